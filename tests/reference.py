@@ -1,0 +1,52 @@
+"""Independent references for the tests: derivatives by nested torch autograd.
+
+Nothing here uses torch_hyper: the tests compare the hypercomplex algebra against torch's own
+differentiation (nested ``torch.autograd.grad`` with ``create_graph=True``) of the same real
+function of time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+from torch import Tensor
+
+
+def nested_derivatives(f: Callable[[Tensor], Tensor], t0: Tensor | float, order: int) -> Tensor:
+    """Derivatives ``[f(t0), f'(t0), ..., f^(order)(t0)]`` by nested reverse-mode autograd.
+
+    Each output component is differentiated on its own (reverse mode of a scalar), which for a
+    scalar time is far cheaper than nested ``jacfwd`` at high order.
+
+    Args:
+        f: function of a 0-d float64 time tensor, returning a tensor of any shape.
+        t0: time (0-d).
+        order: highest derivative.
+
+    Returns:
+        (order+1, *f(t0).shape) stacked derivatives, float64.
+    """
+    t = torch.as_tensor(t0, dtype=torch.float64).detach().clone().requires_grad_(True)
+    y = f(t)
+    flat = y.reshape(-1)
+    out = torch.zeros((order + 1, flat.numel()), dtype=torch.float64)
+    out[0] = flat.detach()
+    for i in range(flat.numel()):
+        d = flat[i]
+        for k in range(1, order + 1):
+            if not d.requires_grad:
+                break  # this component is a polynomial of lower degree: the rest are zero
+            (d,) = torch.autograd.grad(d, t, create_graph=True, allow_unused=True)
+            if d is None:
+                break
+            out[k, i] = d.detach()
+    return out.reshape((order + 1,) + tuple(y.shape))
+
+
+def to_coeffs(derivs: Tensor) -> Tensor:
+    """Derivatives (K+1, ...) -> normalised Taylor coefficients (divide slot j by j!)."""
+    k = derivs.shape[0]
+    fact = torch.tensor([float(math.factorial(j)) for j in range(k)], dtype=derivs.dtype)
+    return derivs / fact.reshape((-1,) + (1,) * (derivs.ndim - 1))

@@ -1,0 +1,18 @@
+"""torch_hyper: exact higher-order kinematics with nilpotent hypercomplex tensors.
+
+A :class:`HyperTensor` holds ``x0 + x1 e + ... + xK e^K`` with ``e^(K+1) = 0``; evaluating any
+function at ``variable(t, K)`` (``t + e``) gives all its time derivatives up to order K exactly.
+Coefficients are normalised Taylor coefficients (``x_j = x^(j)/j!``); ``derivative(j)`` is
+``j!`` times ``coeff(j)``.
+"""
+
+from ._tensor import HyperTensor as HyperTensor
+from ._tensor import LiftMode as LiftMode
+from ._tensor import constant as constant
+from ._tensor import jet as jet
+from ._tensor import lift as lift
+from ._tensor import variable as variable
+
+__version__ = "0.1.0"
+
+__all__ = ["HyperTensor", "LiftMode", "constant", "jet", "lift", "variable"]

@@ -1,0 +1,276 @@
+"""Ring kernels: truncated Taylor arithmetic on plain coefficient stacks.
+
+Every function here takes and returns plain ``torch.Tensor`` stacks of shape ``(K+1, *shape)``
+whose entry ``j`` is the *normalised* Taylor coefficient of e^j (paper eq. (32): f^(j)/j!).
+``K`` is the truncation order (e^(K+1) = 0). Nothing here knows about :class:`HyperTensor`;
+the tensor type is a thin container that routes torch ops to these kernels.
+
+The kernels are written with out-of-place ops and ``torch.stack`` so that ordinary autograd,
+``torch.func`` transforms and ``torch.compile`` see a plain differentiable graph.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "constant",
+    "mul",
+    "bilinear",
+    "matmul",
+    "div",
+    "reciprocal",
+    "exp",
+    "log",
+    "sin_cos",
+    "sinh_cosh",
+    "pow_scalar",
+    "pow_int",
+    "integrate",
+    "derivative_series",
+    "compose_derivative",
+    "inv",
+    "solve",
+]
+
+
+def constant(x: Tensor, order: int) -> Tensor:
+    """Coefficient stack of a constant: ``x`` in slot 0, zeros above.
+
+    Args:
+        x: (*shape) value.
+        order: truncation order K.
+
+    Returns:
+        (K+1, *shape) coefficients.
+    """
+    return torch.cat([x.unsqueeze(0), x.new_zeros((order,) + x.shape)], 0)
+
+
+@functools.lru_cache(maxsize=64)
+def _pair_index(order: int, device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
+    """Index pairs (p, q) with p + q <= K, and their sum: the terms of a Cauchy product."""
+    p, q = zip(*[(p, q) for p in range(order + 1) for q in range(order + 1 - p)])
+    pi = torch.tensor(p, device=device)
+    qi = torch.tensor(q, device=device)
+    return pi, qi, pi + qi
+
+
+def bilinear(f: Callable[[Tensor, Tensor], Tensor], a: Tensor, b: Tensor) -> Tensor:
+    """Cauchy product of a bilinear map: ``c_j = sum_{p+q=j} f(a_p, b_q)`` (eq. (14)).
+
+    All (K+1)(K+2)/2 coefficient pairs go through ``f`` in one batched call (the pair index is a
+    leading batch axis that ``f`` must broadcast over), then are summed into their orders with
+    one ``index_add``. That is one kernel per product instead of a Python loop over pairs.
+
+    Args:
+        f: bilinear function of two tensors that broadcasts over leading dimensions
+            (``torch.mul``, ``torch.matmul``, a cross product over the last axis, ...).
+        a: (K+1, *sa) coefficients.
+        b: (K+1, *sb) coefficients, same K.
+
+    Returns:
+        (K+1, *f(sa, sb)) coefficients.
+    """
+    order = a.shape[0] - 1
+    pi, qi, si = _pair_index(order, a.device)
+    terms = f(a[pi], b[qi])
+    out = terms.new_zeros((order + 1,) + terms.shape[1:])
+    return out.index_add(0, si, terms)
+
+
+def mul(a: Tensor, b: Tensor) -> Tensor:
+    """Elementwise product of two series (broadcasting), eq. (14)."""
+    return bilinear(torch.mul, a, b)
+
+
+def matmul(a: Tensor, b: Tensor) -> Tensor:
+    """Matrix product of two matrix series: ``C_j = sum_p A_p @ B_(j-p)``."""
+    return bilinear(torch.matmul, a, b)
+
+
+def div(a: Tensor, b: Tensor) -> Tensor:
+    """Quotient series ``a / b`` by the recurrence ``b_0 c_j = a_j - sum_{p<j} c_p b_(j-p)``.
+
+    A zero primal in ``b`` follows torch's convention for ``x / 0`` (inf or nan), in every
+    coefficient that depends on it.
+    """
+    order = a.shape[0] - 1
+    b0 = b[0]
+    out: list[Tensor] = []
+    for j in range(order + 1):
+        acc = a[j]
+        for p in range(j):
+            acc = acc - out[p] * b[j - p]
+        out.append(acc / b0)
+    return torch.stack(torch.broadcast_tensors(*out), 0)
+
+
+def reciprocal(b: Tensor) -> Tensor:
+    """``1 / b`` (series)."""
+    one = constant(torch.ones_like(b[0]), b.shape[0] - 1)
+    return div(one, b)
+
+
+def exp(x: Tensor) -> Tensor:
+    """``exp(x)`` from ``y' = y x'``: ``j y_j = sum_{p=1..j} p x_p y_(j-p)``."""
+    order = x.shape[0] - 1
+    out = [torch.exp(x[0])]
+    for j in range(1, order + 1):
+        acc = sum(p * x[p] * out[j - p] for p in range(1, j + 1))
+        out.append(acc / j)
+    return torch.stack(out, 0)
+
+
+def log(x: Tensor) -> Tensor:
+    """``log(x)`` from ``x y' = x'``: ``x_0 y_j = x_j - (1/j) sum_{p=1..j-1} p y_p x_(j-p)``."""
+    order = x.shape[0] - 1
+    out = [torch.log(x[0])]
+    for j in range(1, order + 1):
+        acc = x[j]
+        for p in range(1, j):
+            acc = acc - (p / j) * out[p] * x[j - p]
+        out.append(acc / x[0])
+    return torch.stack(out, 0)
+
+
+def _trig_pair(x: Tensor, hyperbolic: bool) -> tuple[Tensor, Tensor]:
+    # s' = c x', c' = -/+ s x': the pair is propagated together, as in jet's sin/cos rule.
+    order = x.shape[0] - 1
+    if hyperbolic:
+        s, c = [torch.sinh(x[0])], [torch.cosh(x[0])]
+    else:
+        s, c = [torch.sin(x[0])], [torch.cos(x[0])]
+    sign = 1.0 if hyperbolic else -1.0
+    for j in range(1, order + 1):
+        sj = sum(p * x[p] * c[j - p] for p in range(1, j + 1)) / j
+        cj = sign * sum(p * x[p] * s[j - p] for p in range(1, j + 1)) / j
+        s.append(sj)
+        c.append(cj)
+    return torch.stack(s, 0), torch.stack(c, 0)
+
+
+def sin_cos(x: Tensor) -> tuple[Tensor, Tensor]:
+    """``(sin x, cos x)`` as series."""
+    return _trig_pair(x, hyperbolic=False)
+
+
+def sinh_cosh(x: Tensor) -> tuple[Tensor, Tensor]:
+    """``(sinh x, cosh x)`` as series."""
+    return _trig_pair(x, hyperbolic=True)
+
+
+def pow_scalar(x: Tensor, r: float) -> Tensor:
+    """``x ** r`` for a real exponent, from ``x y' = r x' y``.
+
+    ``x_0 j y_j = sum_{p=1..j} (r p - (j - p)) x_p y_(j-p)``. Needs a nonzero primal for the
+    higher coefficients (torch's inf/nan otherwise, as for the derivative of ``x ** r`` at 0).
+    """
+    order = x.shape[0] - 1
+    out = [torch.pow(x[0], r)]
+    for j in range(1, order + 1):
+        acc = sum((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
+        out.append(acc / (j * x[0]))
+    return torch.stack(out, 0)
+
+
+def pow_int(x: Tensor, n: int) -> Tensor:
+    """``x ** n`` for an integer ``n`` by repeated squaring (exact also at a zero primal)."""
+    if n < 0:
+        return reciprocal(pow_int(x, -n))
+    result: Tensor | None = None
+    base = x
+    while n:
+        if n & 1:
+            result = base if result is None else mul(result, base)
+        n >>= 1
+        if n:
+            base = mul(base, base)
+    if result is None:
+        return constant(torch.ones_like(x[0]), x.shape[0] - 1)
+    return result
+
+
+def derivative_series(x: Tensor) -> Tensor:
+    """Series of ``dx/dt`` truncated to order K-1: entry m is ``(m+1) x_(m+1)``."""
+    order = x.shape[0] - 1
+    scale = torch.arange(1, order + 1, dtype=x.dtype, device=x.device)
+    return x[1:] * scale.reshape((order,) + (1,) * (x.ndim - 1))
+
+
+def integrate(f0: Tensor, g: Tensor) -> Tensor:
+    """Series ``y`` with ``y_0 = f0`` and ``dy/dt = g``: ``y_j = g_(j-1) / j``.
+
+    Args:
+        f0: (*shape) primal of the result.
+        g: (K, *shape) series of the derivative, order K-1.
+    """
+    order = g.shape[0]
+    scale = torch.arange(1, order + 1, dtype=g.dtype, device=g.device)
+    g = g / scale.reshape((order,) + (1,) * (g.ndim - 1))
+    f0, g0 = torch.broadcast_tensors(f0, g[0])
+    return torch.cat([f0.unsqueeze(0), torch.broadcast_to(g, (order,) + g0.shape)], 0)
+
+
+def compose_derivative(
+    x: Tensor, f0: Tensor, fprime: Callable[[Tensor], Tensor]
+) -> Tensor:
+    """``f(x)`` for an ``f`` known by its derivative: ``d f(x)/dt = f'(x) x'`` (eq. (16)).
+
+    ``fprime`` maps a series of order K-1 to the series of ``f'`` at it; only orders up to K-1
+    of ``f'(x)`` are needed because ``x'`` starts at order 0 and the product is integrated once.
+
+    Args:
+        x: (K+1, *shape) argument series.
+        f0: (*shape) ``f(x_0)``.
+        fprime: kernel for ``f'`` on coefficient stacks.
+    """
+    order = x.shape[0] - 1
+    if order == 0:
+        return f0.unsqueeze(0)
+    dx = derivative_series(x)
+    g = mul(fprime(x[:order]), dx)
+    return integrate(f0, g)
+
+
+def inv(a: Tensor) -> Tensor:
+    """Inverse of a matrix series with invertible primal.
+
+    ``X_0 = A_0^-1``, ``X_j = -X_0 sum_{p=1..j} A_p X_(j-p)``: the nilpotent part makes the
+    Neumann series finite.
+
+    Args:
+        a: (K+1, ..., m, m) coefficients.
+    """
+    order = a.shape[0] - 1
+    x0 = torch.linalg.inv(a[0])
+    out = [x0]
+    for j in range(1, order + 1):
+        acc = sum(a[p] @ out[j - p] for p in range(1, j + 1))
+        out.append(-(x0 @ acc))
+    return torch.stack(out, 0)
+
+
+def solve(a: Tensor, b: Tensor) -> Tensor:
+    """Solve ``A X = B`` for matrix series with invertible primal ``A_0``.
+
+    ``A_0 X_j = B_j - sum_{p=1..j} A_p X_(j-p)``, one LU factorisation of ``A_0`` reused for all
+    orders.
+
+    Args:
+        a: (K+1, ..., m, m) coefficients.
+        b: (K+1, ..., m, k) coefficients.
+    """
+    order = a.shape[0] - 1
+    lu, piv = torch.linalg.lu_factor(a[0])
+    out: list[Tensor] = []
+    for j in range(order + 1):
+        acc = b[j]
+        for p in range(1, j + 1):
+            acc = acc - a[p] @ out[j - p]
+        out.append(torch.linalg.lu_solve(lu, piv, acc))
+    return torch.stack(torch.broadcast_tensors(*out), 0)
