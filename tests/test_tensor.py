@@ -24,7 +24,9 @@ def test_is_a_tensor_with_logical_metadata():
 def test_variable_coeff_and_derivative_conventions():
     t = th.variable(torch.tensor(0.5, dtype=f64), 4)
     y = t**3  # y = t^3: derivatives t^3, 3t^2, 6t, 6, 0
-    torch.testing.assert_close(y.derivatives(), torch.tensor([0.125, 0.75, 3.0, 6.0, 0.0], dtype=f64))
+    torch.testing.assert_close(
+        y.derivatives(), torch.tensor([0.125, 0.75, 3.0, 6.0, 0.0], dtype=f64)
+    )
     # coefficient of e^j is derivative / j!
     for j in range(5):
         torch.testing.assert_close(y.coeff(j), y.derivative(j) / math.factorial(j))
@@ -61,8 +63,10 @@ def test_structural_ops_act_on_every_coefficient():
         "cat": (lambda v: torch.cat([v, v], 1), lambda k: torch.cat([k, k], 2)),
         "flip": (lambda v: v.flip(0), lambda k: k.flip(1)),
         "clone": (lambda v: v.clone(), lambda k: k),
-        "diagonal": (lambda v: v[:, :3, :3].diagonal(dim1=-2, dim2=-1),
-                     lambda k: k[:, :, :3, :3].diagonal(dim1=-2, dim2=-1)),
+        "diagonal": (
+            lambda v: v[:, :3, :3].diagonal(dim1=-2, dim2=-1),
+            lambda k: k[:, :, :3, :3].diagonal(dim1=-2, dim2=-1),
+        ),
     }
     for name, (op, ref) in cases.items():
         got = op(x)
@@ -146,7 +150,10 @@ def test_torch_func_grad_and_jacrev_over_plain_parameters():
     # closed form: d3/dt3 a sin(b t) = -a b^3 cos(b t)
     a, b, t = p[0], p[1], 0.2
     want = torch.stack(
-        [-(b**3) * torch.cos(b * t), -a * (3 * b**2 * torch.cos(b * t) - b**3 * t * torch.sin(b * t))]
+        [
+            -(b**3) * torch.cos(b * t),
+            -a * (3 * b**2 * torch.cos(b * t) - b**3 * t * torch.sin(b * t)),
+        ]
     )
     torch.testing.assert_close(g, want)
     j = torch.func.jacrev(lambda q: torch.stack([jerk(q), 2 * jerk(q)]))(p)
@@ -200,8 +207,9 @@ def test_lift_mode_makes_third_party_buffers_hyper():
     want = nested_derivatives(lambda t: third_party_rotation(torch.sin(2 * t))[0], t0, 4)
     torch.testing.assert_close(m.derivatives(), want, rtol=1e-10, atol=1e-10)
     # R R^T = I as a hyper identity
-    torch.testing.assert_close((m @ m.mT).coeffs[1:], torch.zeros(4, 3, 3, dtype=f64), atol=1e-12,
-                               rtol=0)
+    torch.testing.assert_close(
+        (m @ m.mT).coeffs[1:], torch.zeros(4, 3, 3, dtype=f64), atol=1e-12, rtol=0
+    )
 
 
 def test_jet_matches_jax_convention_against_nested_autograd():

@@ -12,7 +12,7 @@ The kernels are written with out-of-place ops and ``torch.stack`` so that ordina
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import torch
 from torch import Tensor
@@ -38,6 +38,15 @@ __all__ = [
 ]
 
 
+def _total(terms: Iterable[Tensor]) -> Tensor:
+    """Sum of a non-empty sequence of tensors (typed, unlike ``sum``)."""
+    it = iter(terms)
+    acc = next(it)
+    for t in it:
+        acc = acc + t
+    return acc
+
+
 def constant(x: Tensor, order: int) -> Tensor:
     """Coefficient stack of a constant: ``x`` in slot 0, zeros above.
 
@@ -60,12 +69,20 @@ def _pair_index(order: int, device: torch.device) -> tuple[Tensor, Tensor, Tenso
     return pi, qi, pi + qi
 
 
+# Above this many elements per coefficient, a Python loop over the (K+1)(K+2)/2 coefficient
+# pairs beats the single gathered call: the gather copies every operand (K+2)/2 times and the
+# index_add is memory-bound, while the loop's kernels each stream the data once. Measured on a
+# 2-core x86 CPU (benchmarks/bench_ops.py): at 1e5 elements the loop is ~20x faster for mul and
+# ~1.5x for batched 4x4 matmul; at 1 element the gathered call is ~5x faster.
+_LOOP_THRESHOLD = 4096
+
+
 def bilinear(f: Callable[[Tensor, Tensor], Tensor], a: Tensor, b: Tensor) -> Tensor:
     """Cauchy product of a bilinear map: ``c_j = sum_{p+q=j} f(a_p, b_q)`` (eq. (14)).
 
-    All (K+1)(K+2)/2 coefficient pairs go through ``f`` in one batched call (the pair index is a
-    leading batch axis that ``f`` must broadcast over), then are summed into their orders with
-    one ``index_add``. That is one kernel per product instead of a Python loop over pairs.
+    For small operands all (K+1)(K+2)/2 coefficient pairs go through ``f`` in one batched call
+    (the pair index is a leading batch axis that ``f`` must broadcast over) and are summed into
+    their orders with one ``index_add``; for large operands a loop over the pairs is faster.
 
     Args:
         f: bilinear function of two tensors that broadcasts over leading dimensions
@@ -77,10 +94,18 @@ def bilinear(f: Callable[[Tensor, Tensor], Tensor], a: Tensor, b: Tensor) -> Ten
         (K+1, *f(sa, sb)) coefficients.
     """
     order = a.shape[0] - 1
+    if max(a[0].numel(), b[0].numel()) > _LOOP_THRESHOLD:
+        out = []
+        for j in range(order + 1):
+            acc = f(a[0], b[j])
+            for p in range(1, j + 1):
+                acc = acc + f(a[p], b[j - p])
+            out.append(acc)
+        return torch.stack(out, 0)
     pi, qi, si = _pair_index(order, a.device)
     terms = f(a[pi], b[qi])
-    out = terms.new_zeros((order + 1,) + terms.shape[1:])
-    return out.index_add(0, si, terms)
+    out_t = terms.new_zeros((order + 1,) + terms.shape[1:])
+    return out_t.index_add(0, si, terms)
 
 
 def mul(a: Tensor, b: Tensor) -> Tensor:
@@ -121,7 +146,7 @@ def exp(x: Tensor) -> Tensor:
     order = x.shape[0] - 1
     out = [torch.exp(x[0])]
     for j in range(1, order + 1):
-        acc = sum(p * x[p] * out[j - p] for p in range(1, j + 1))
+        acc = _total(p * x[p] * out[j - p] for p in range(1, j + 1))
         out.append(acc / j)
     return torch.stack(out, 0)
 
@@ -147,8 +172,8 @@ def _trig_pair(x: Tensor, hyperbolic: bool) -> tuple[Tensor, Tensor]:
         s, c = [torch.sin(x[0])], [torch.cos(x[0])]
     sign = 1.0 if hyperbolic else -1.0
     for j in range(1, order + 1):
-        sj = sum(p * x[p] * c[j - p] for p in range(1, j + 1)) / j
-        cj = sign * sum(p * x[p] * s[j - p] for p in range(1, j + 1)) / j
+        sj = _total(p * x[p] * c[j - p] for p in range(1, j + 1)) / j
+        cj = sign * _total(p * x[p] * s[j - p] for p in range(1, j + 1)) / j
         s.append(sj)
         c.append(cj)
     return torch.stack(s, 0), torch.stack(c, 0)
@@ -173,7 +198,7 @@ def pow_scalar(x: Tensor, r: float) -> Tensor:
     order = x.shape[0] - 1
     out = [torch.pow(x[0], r)]
     for j in range(1, order + 1):
-        acc = sum((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
+        acc = _total((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
         out.append(acc / (j * x[0]))
     return torch.stack(out, 0)
 
@@ -216,9 +241,7 @@ def integrate(f0: Tensor, g: Tensor) -> Tensor:
     return torch.cat([f0.unsqueeze(0), torch.broadcast_to(g, (order,) + g0.shape)], 0)
 
 
-def compose_derivative(
-    x: Tensor, f0: Tensor, fprime: Callable[[Tensor], Tensor]
-) -> Tensor:
+def compose_derivative(x: Tensor, f0: Tensor, fprime: Callable[[Tensor], Tensor]) -> Tensor:
     """``f(x)`` for an ``f`` known by its derivative: ``d f(x)/dt = f'(x) x'`` (eq. (16)).
 
     ``fprime`` maps a series of order K-1 to the series of ``f'`` at it; only orders up to K-1
@@ -250,7 +273,7 @@ def inv(a: Tensor) -> Tensor:
     x0 = torch.linalg.inv(a[0])
     out = [x0]
     for j in range(1, order + 1):
-        acc = sum(a[p] @ out[j - p] for p in range(1, j + 1))
+        acc = _total(a[p] @ out[j - p] for p in range(1, j + 1))
         out.append(-(x0 @ acc))
     return torch.stack(out, 0)
 

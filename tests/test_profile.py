@@ -1,0 +1,340 @@
+"""``torch-hyper profile`` against independent end-effector derivatives.
+
+References, none computed by torch_hyper:
+
+* iiwa 7: nested reverse-mode autograd through pytorch-kinematics' own FK (pk's own URDF reader,
+  float64 chain) of the sinusoidal joint trajectory, batched over the samples (each sample
+  depends only on its own time, so the gradient of the sum over samples is the per-sample
+  derivative);
+* a generated RRP URDF (two revolute z joints, a prismatic z joint, a fixed tool offset): the
+  closed-form position of its tool frame, differentiated the same way;
+* the spline fit: ``scipy.interpolate.make_interp_spline`` (degree 5 and 7, not-a-knot).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import pytorch_kinematics as pk
+import torch
+from scipy.interpolate import make_interp_spline
+
+from torch_hyper import cli
+from torch_hyper._profile import InterpolatingSpline, end_link_derivatives, load_input
+from torch_hyper.pk import build_serial_chain_from_urdf, screw_chain_from_pk
+from torch_hyper.robots import IIWA7_URDF_PATH
+
+ORDER = 4
+NAMES = ("velocity", "acceleration", "jerk", "snap")
+NAMES_Q = ("qd", "qdd", "qddd", "qdddd")
+
+# ------------------------------------------------------------------------------ trajectories
+
+
+def _sinusoid_params(n_traj: int, n_joints: int, seed: int) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    amp = rng.uniform(0.2, 0.8, (n_traj, 1, n_joints))
+    omega = rng.uniform(0.8, 2.5, (n_traj, 1, n_joints))
+    phase = rng.uniform(-math.pi, math.pi, (n_traj, 1, n_joints))
+    offset = rng.uniform(-0.5, 0.5, (n_traj, 1, n_joints))
+    return amp, omega, phase, offset
+
+
+def sinusoid_derivatives(params: tuple[np.ndarray, ...], t: np.ndarray) -> list[np.ndarray]:
+    """Closed form: d^j/dt^j [a sin(w t + p) + b] = a w^j sin(w t + p + j pi/2) (+ b at j=0)."""
+    amp, omega, phase, offset = params
+    arg = omega * t[None, :, None] + phase
+    out = [amp * np.sin(arg) + offset]
+    out += [amp * omega**j * np.sin(arg + j * math.pi / 2) for j in range(1, ORDER + 1)]
+    return out
+
+
+def _autograd_derivatives(position, params, t: np.ndarray) -> np.ndarray:
+    """(ORDER+1, N, T, 3) derivatives of ``position(q)`` along the sinusoid, nested autograd."""
+    amp, omega, phase, offset = (torch.as_tensor(p, dtype=torch.float64) for p in params)
+    tt = torch.as_tensor(t, dtype=torch.float64).expand(amp.shape[0], -1).clone()
+    tt.requires_grad_(True)
+    q = amp * torch.sin(omega * tt[..., None] + phase) + offset  # (N, T, n)
+    r = position(q)  # (N, T, 3)
+    out = np.zeros((ORDER + 1,) + tuple(r.shape))
+    out[0] = r.detach().numpy()
+    for c in range(3):
+        d = r[..., c]
+        for j in range(1, ORDER + 1):
+            (d,) = torch.autograd.grad(d.sum(), tt, create_graph=True)
+            out[j, ..., c] = d.detach().numpy()
+    return out
+
+
+def _peak_rms(dr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    norms = np.linalg.norm(dr[1:], axis=-1)  # (4, N, T)
+    return norms.max(-1).T, np.sqrt((norms**2).mean(-1)).T
+
+
+def _iiwa_pk_position():
+    chain = pk.build_chain_from_urdf(IIWA7_URDF_PATH.read_text()).to(dtype=torch.float64)
+    ee = chain.frame_to_idx["iiwa_link_ee"]
+
+    def position(q):
+        # analytical_grad=False: pk's default attaches a first-order-only custom backward,
+        # whose second derivatives are wrong
+        m = chain.forward_kinematics_tensor(q.reshape(-1, 7), analytical_grad=False)[ee]
+        return m[:, :3, 3].reshape(q.shape[:-1] + (3,))
+
+    return position
+
+
+RRP = dict(h=0.3, l1=0.45, l2=0.35, l3=0.12)
+
+
+def rrp_urdf() -> str:
+    """Two revolute z joints, a prismatic z joint and a fixed tool offset along x."""
+    h, l1, l2, l3 = RRP["h"], RRP["l1"], RRP["l2"], RRP["l3"]
+    joints = [
+        ("j1", "revolute", "base", "link1", f"0 0 {h}", "0 0 1"),
+        ("j2", "revolute", "link1", "link2", f"{l1} 0 0", "0 0 1"),
+        ("j3", "prismatic", "link2", "link3", f"{l2} 0 0", "0 0 1"),
+        ("tool_joint", "fixed", "link3", "tool", f"{l3} 0 0", None),
+    ]
+    out = ['<robot name="rrp">'] + [
+        f'  <link name="{n}"/>' for n in ("base", "link1", "link2", "link3", "tool")
+    ]
+    for name, kind, parent, child, xyz, axis in joints:
+        out.append(f'  <joint name="{name}" type="{kind}">')
+        out.append(f'    <parent link="{parent}"/><child link="{child}"/>')
+        out.append(f'    <origin xyz="{xyz}" rpy="0 0 0"/>')
+        if axis:
+            out.append(f'    <axis xyz="{axis}"/>')
+            out.append('    <limit lower="-3" upper="3" effort="1" velocity="1"/>')
+        out.append("  </joint>")
+    return "\n".join(out + ["</robot>"])
+
+
+def rrp_position(q):
+    """Closed-form tool position of :func:`rrp_urdf`."""
+    q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
+    reach = RRP["l2"] + RRP["l3"]
+    x = RRP["l1"] * torch.cos(q1) + reach * torch.cos(q1 + q2)
+    y = RRP["l1"] * torch.sin(q1) + reach * torch.sin(q1 + q2)
+    z = RRP["h"] + q3
+    return torch.stack([x, y, z], -1)
+
+
+def _run_main(args, capsys):
+    rc = cli.main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _doc_arrays(doc) -> tuple[np.ndarray, np.ndarray]:
+    trajs = doc["trajectories"]
+    peak = np.array([[t[k]["peak"] for k in NAMES] for t in trajs])
+    rms = np.array([[t[k]["rms"] for k in NAMES] for t in trajs])
+    return peak, rms
+
+
+def _rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-12)))
+
+
+# ------------------------------------------------------------------------------------- tests
+
+
+def test_screw_chain_from_urdf_matches_pk_fk_and_autograd():
+    """The fast path (pk bridge screws + Theorem 2) against nested autograd through pk's FK."""
+    params = _sinusoid_params(2, 7, seed=1)
+    t = np.linspace(0.0, 2.0, 5)
+    dq = sinusoid_derivatives(params, t)
+    chain = build_serial_chain_from_urdf(IIWA7_URDF_PATH.read_text(), "iiwa_link_ee")
+    screw = screw_chain_from_pk(chain)
+    got = end_link_derivatives(screw, torch.as_tensor(np.stack(dq))).numpy()
+    ref = _autograd_derivatives(_iiwa_pk_position(), params, t)
+    for j in range(ORDER + 1):
+        scale = np.abs(ref[j]).max()
+        # pk's own reader rounds the geometry to float32: about 1e-7 relative
+        assert np.abs(got[j] - ref[j]).max() <= 1e-6 * scale, j
+
+
+def test_profile_json_contract_iiwa_given_derivatives(tmp_path):
+    """The contract, as a subprocess: --urdf F --end-link L --input X.npz --json."""
+    params = _sinusoid_params(3, 7, seed=2)
+    t = np.linspace(0.0, 3.0, 7)
+    q, qd, qdd, qddd, qdddd = sinusoid_derivatives(params, t)
+    path = tmp_path / "sin.npz"
+    np.savez(path, q=q, qd=qd, qdd=qdd, qddd=qddd, qdddd=qdddd)
+    r = subprocess.run(
+        [sys.executable, "-m", "torch_hyper", "profile", "--urdf", str(IIWA7_URDF_PATH)]
+        + ["--end-link", "iiwa_link_ee", "--input", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)  # stdout is clean JSON (no progress bar)
+    assert len(doc["trajectories"]) == 3
+    assert doc["fit"]["method"] == "given derivatives"
+    peak, rms = _doc_arrays(doc)
+    ref_peak, ref_rms = _peak_rms(_autograd_derivatives(_iiwa_pk_position(), params, t))
+    assert _rel_err(peak, ref_peak) <= 1e-6
+    assert _rel_err(rms, ref_rms) <= 1e-6
+
+
+def test_profile_rrp_closed_form_derivatives_and_spline(tmp_path, capsys):
+    """Small generated URDF with a prismatic joint: closed form; and the dt (spline) path."""
+    urdf = tmp_path / "rrp.urdf"
+    urdf.write_text(rrp_urdf())
+    params = _sinusoid_params(4, 3, seed=3)
+    t = np.arange(401) * 0.005  # 2 s
+    dq = sinusoid_derivatives(params, t)
+    ref_peak, ref_rms = _peak_rms(_autograd_derivatives(rrp_position, params, t))
+    exact = tmp_path / "exact.npz"
+    np.savez(exact, q=dq[0], qd=dq[1], qdd=dq[2], qddd=dq[3], qdddd=dq[4])
+    sampled = tmp_path / "sampled.npz"
+    np.savez(sampled, q=dq[0], dt=np.float64(0.005))
+    base = ["profile", "--urdf", urdf, "--end-link", "tool", "--json", "--no-progress"]
+    rc, out, _ = _run_main(base + ["--input", exact, "--chunk", "3"], capsys)
+    assert rc == 0
+    peak, rms = _doc_arrays(json.loads(out))
+    assert _rel_err(peak, ref_peak) <= 1e-10
+    assert _rel_err(rms, ref_rms) <= 1e-10
+    # Spline path: quintic not-a-knot fit of samples 5 ms apart. Its derivative error is
+    # O(dt^(6-j)), largest at the one-sided ends; observed relative errors of peak and RMS:
+    # velocity 1e-13, acceleration 1e-8, jerk 4e-9, snap 1e-5. Tolerances about 10x that.
+    rc, out, _ = _run_main(base + ["--input", sampled, "--threads", "2", "--chunk", "1"], capsys)
+    assert rc == 0
+    doc = json.loads(out)
+    assert doc["fit"]["method"] == "interpolating B-spline" and doc["fit"]["degree"] == 5
+    assert doc["fit"]["end_conditions"] == "not-a-knot" and doc["fit"]["dt"] == 0.005
+    peak, rms = _doc_arrays(doc)
+    tol = np.array([1e-11, 1e-7, 5e-8, 1e-4])  # velocity .. snap
+    assert np.all(np.abs(peak - ref_peak) / ref_peak <= tol)
+    assert np.all(np.abs(rms - ref_rms) / ref_rms <= tol)
+
+
+@pytest.mark.parametrize("degree", [5, 7])
+def test_interpolating_spline_is_scipys_not_a_knot_spline(degree):
+    rng = np.random.default_rng(degree)
+    for n in (degree + 1, degree + 2, 40):
+        dt = 0.03
+        y = rng.standard_normal((n, 5))
+        got = InterpolatingSpline(n, dt, degree).derivatives(y, ORDER)
+        ref = make_interp_spline(np.arange(n) * dt, y, k=degree)
+        for j in range(ORDER + 1):
+            want = ref(np.arange(n) * dt, nu=j)
+            assert np.abs(got[j] - want).max() <= 1e-9 * np.abs(want).max(), (n, j)
+
+
+def test_csv_input_and_csv_output_and_plot(tmp_path, capsys):
+    urdf = tmp_path / "rrp.urdf"
+    urdf.write_text(rrp_urdf())
+    params = _sinusoid_params(2, 3, seed=4)
+    t = 0.25 + np.arange(6) * 0.1
+    dq = sinusoid_derivatives(params, t)
+    ref_peak, ref_rms = _peak_rms(_autograd_derivatives(rrp_position, params, t))
+    lines = [
+        "# sinusoids",
+        "traj,t," + ",".join(f"{g}{i}" for g in ("q",) + NAMES_Q for i in range(3)),
+    ]
+    for k in range(2):
+        for i in range(len(t)):
+            vals = [7 - k, t[i]] + [dq[j][k, i, m] for j in range(5) for m in range(3)]
+            lines.append(",".join(repr(float(v)) for v in vals))
+    src = tmp_path / "traj.csv"
+    src.write_text("\n".join(lines) + "\n")
+    out_csv, png = tmp_path / "out.csv", tmp_path / "plot.png"
+    args = ["profile", "--urdf", urdf, "--end-link", "tool", "--input", src, "--output", out_csv]
+    rc, out, err = _run_main(args + ["--plot", png, "--plot-index", "1", "0"], capsys)
+    assert rc == 0, err
+    assert out == ""
+    text = out_csv.read_text().splitlines()
+    assert text[1].startswith("# fit:") and "given derivatives" in text[1]
+    rows = [r for r in text if not r.startswith("#")]
+    assert rows[0].split(",")[:3] == ["index", "velocity_peak", "velocity_rms"]
+    vals = np.array([[float(v) for v in r.split(",")[1:]] for r in rows[1:]])
+    assert _rel_err(vals[:, 0::2], ref_peak) <= 1e-10
+    assert _rel_err(vals[:, 1::2], ref_rms) <= 1e-10
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+def _npz(path: Path, **arrays) -> Path:
+    np.savez(path, **arrays)
+    return path
+
+
+def _bad_files(tmp: Path) -> list[tuple[Path, str]]:
+    good = np.zeros((2, 8, 7))
+    nan = good.copy()
+    nan[1, 3, 2] = np.nan
+    garbage = tmp / "garbage.npz"
+    garbage.write_bytes(b"this is not a zip file")
+    ragged = tmp / "ragged.csv"
+    ragged.write_text("traj,t,q0,q1,q2,q3,q4,q5,q6\n0,0,1,2,3,4,5,6,7\n0,0.1,1,2\n")
+    uneven = tmp / "uneven.csv"
+    rows = ["traj,t," + ",".join(f"q{i}" for i in range(7))]
+    rows += [f"{k},{i * 0.1}," + ",".join(["0"] * 7) for k, m in ((0, 8), (1, 9)) for i in range(m)]
+    uneven.write_text("\n".join(rows) + "\n")
+    return [
+        (garbage, "not a readable .npz"),
+        (_npz(tmp / "noq.npz", x=good, dt=0.1), "no array 'q'"),
+        (_npz(tmp / "nodt.npz", q=good), "needs either 'dt'"),
+        (_npz(tmp / "partial.npz", q=good, qd=good, qdd=good), "not qddd, qdddd"),
+        (_npz(tmp / "joints.npz", q=np.zeros((2, 8, 6)), dt=0.1), "6 joints, the robot has 7"),
+        (_npz(tmp / "nan.npz", q=nan, dt=0.1), "trajectory 1, sample 3, joint 2"),
+        (
+            _npz(tmp / "shape.npz", q=good, qd=good, qdd=good, qddd=good, qdddd=good[:, :5]),
+            "'qdddd' has shape (2, 5, 7)",
+        ),
+        (_npz(tmp / "dt.npz", q=good, dt=-0.1), "'dt' must be positive"),
+        (_npz(tmp / "short.npz", q=good[:, :4], dt=0.1), "at least 6 samples"),
+        (_npz(tmp / "flat.npz", q=np.zeros((8, 7)), dt=0.1), "shape (N, T, n)"),
+        (ragged, "data row 2"),
+        (uneven, "different numbers of samples"),
+        (tmp / "missing.npz", "no such file"),
+    ]
+
+
+def test_bad_files_fail_with_one_line_exit_2_and_write_nothing(tmp_path, capsys):
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    target = out_dir / "result.json"
+    for path, message in _bad_files(tmp_path):
+        args = ["profile", "--robot", "iiwa7", "--input", path, "--output", target]
+        rc, out, err = _run_main(args + ["--plot", out_dir / "p.png"], capsys)
+        assert rc == 2, (path, err)
+        assert out == ""
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, err
+        assert lines[0].startswith("torch-hyper profile: error: ")
+        assert str(path) in lines[0] and message in lines[0], (message, lines[0])
+        assert os.listdir(out_dir) == [], path
+
+
+def test_bad_robot_arguments(tmp_path, capsys):
+    urdf = tmp_path / "rrp.urdf"
+    urdf.write_text(rrp_urdf())
+    src = _npz(tmp_path / "ok.npz", q=np.zeros((1, 8, 3)), dt=0.1)
+    rc, _, err = _run_main(["profile", "--urdf", urdf, "--input", src], capsys)
+    assert rc == 2 and "--end-link" in err
+    rc, _, err = _run_main(
+        ["profile", "--urdf", urdf, "--end-link", "nope", "--input", src], capsys
+    )
+    assert rc == 2 and str(urdf) in err and "nope" in err and err.count("\n") == 1
+    rc, _, err = _run_main(
+        ["profile", "--urdf", urdf, "--end-link", "tool", "--input", src, "--output", "x.txt"],
+        capsys,
+    )
+    assert rc == 2 and ".json or .csv" in err
+
+
+def test_load_input_errors_are_value_errors(tmp_path):
+    path = _npz(tmp_path / "x.npz", q=np.zeros((1, 8, 7)))
+    with pytest.raises(ValueError, match="x.npz"):
+        load_input(path, 7)
