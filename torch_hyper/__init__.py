@@ -6,6 +6,10 @@ Coefficients are normalised Taylor coefficients (``x_j = x^(j)/j!``); ``derivati
 ``j!`` times ``coeff(j)``.
 """
 
+from . import pk as pk
+from . import robots as robots
+from ._chain import ScrewChain as ScrewChain
+from ._se3 import HyperSE3 as HyperSE3
 from ._tensor import HyperTensor as HyperTensor
 from ._tensor import LiftMode as LiftMode
 from ._tensor import constant as constant
@@ -15,4 +19,15 @@ from ._tensor import variable as variable
 
 __version__ = "0.1.0"
 
-__all__ = ["HyperTensor", "LiftMode", "constant", "jet", "lift", "variable"]
+__all__ = [
+    "HyperSE3",
+    "HyperTensor",
+    "LiftMode",
+    "ScrewChain",
+    "constant",
+    "jet",
+    "lift",
+    "pk",
+    "robots",
+    "variable",
+]

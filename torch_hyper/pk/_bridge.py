@@ -1,0 +1,292 @@
+"""Hyper-states of pytorch-kinematics chains: pk's own FK on HyperTensors, and its screws.
+
+Two routes from a pk ``Chain``/``SerialChain`` to exact higher-order kinematics:
+
+* :func:`forward_kinematics` runs pk's own batched FK (``Chain.forward_kinematics_tensor``) on
+  hyper joint values under :func:`torch_hyper.lift`, so that the buffers pk allocates with
+  ``torch.zeros``/``eye``/``empty`` are hyper and every frame of the tree comes out as a hyper
+  transform in one pass, following pk's conventions exactly (URDF, SDF and MJCF chains alike).
+* :func:`screw_chain_from_pk` reads the spatial screws of a serial chain at its zero
+  configuration and returns a :class:`torch_hyper.ScrewChain`, whose Theorem-2 product (paper
+  eq. (48)) is much faster than running pk's code on hyper numbers.
+
+pk calls covered with HyperTensor joint values (all under ``with torch_hyper.lift(K):``; the
+functions here enter that mode themselves):
+
+* ``Chain.forward_kinematics(q)`` and ``Chain.forward_kinematics(q, frame_indices)``: dict of
+  ``Transform3d`` whose ``get_matrix()`` is a HyperTensor (B, 4, 4);
+* ``Chain.forward_kinematics_tensor(q, analytical_grad=False)`` (and with the default
+  ``analytical_grad=True``, which under lift takes the same autograd-exact path, because a
+  HyperTensor reports ``requires_grad=False`` there): HyperTensor (num_frames, B, 4, 4);
+* ``SerialChain.forward_kinematics(q, end_only=True/False)`` with the serial chain's joints;
+* ``SerialChain.jacobian(q)``: the hyper geometric Jacobian (B, 6, n), i.e. the Taylor
+  expansion of J(q(t));
+* ``Transform3d.get_matrix()`` on those results.
+
+These are the calls the tests check against nested ``torch.func.jvp`` (tests/test_pk_bridge.py).
+
+pk's default ``analytical_grad=True`` attaches a first-order ``autograd.Function`` to FK run on
+``q.detach()``; with hyper inputs that would cut the coefficients' autograd graph. The functions
+here always call ``analytical_grad=False``, and ``lift`` keeps unmodified pk calls off that
+path. Any other pk function given a HyperTensor runs only through the HyperTensor op table, never
+plain-tensor maths: it raises ``NotImplementedError`` naming the torch op that has no rule (e.g.
+``matrix_to_quaternion``, hence ``repr`` of a hyper ``Transform3d`` and pk's IK solvers), or,
+where every op it uses has a rule, it runs but is not checked here (e.g. ``Transform3d.
+transform_points``, ``compose``, ``inverse``). pk FK outside ``lift`` raises ``TypeError`` (pk
+would write hyper values into plain buffers).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import cast
+
+import pytorch_kinematics as pk
+import torch
+from pytorch_kinematics.transforms import Transform3d
+from torch import Tensor
+
+from .._chain import ScrewChain
+from .._se3 import HyperSE3
+from .._tensor import HyperTensor, lift
+
+__all__ = ["forward_kinematics", "forward_kinematics_tensor", "hyper_states", "screw_chain_from_pk"]
+
+
+def _check_chain(chain: object) -> pk.Chain:
+    if not isinstance(chain, pk.Chain):
+        raise TypeError(
+            f"expected a pytorch_kinematics Chain or SerialChain, got {type(chain).__name__}"
+        )
+    return chain
+
+
+def _check_q(chain: pk.Chain, q: object) -> HyperTensor:
+    if not isinstance(q, HyperTensor):
+        raise TypeError(
+            "q must be a HyperTensor (..., n) of joint values, e.g. "
+            "torch_hyper.HyperTensor.from_coeffs(c) with c (K+1, ..., n); for plain joint values "
+            "call pk's chain.forward_kinematics directly"
+        )
+    if q.ndim < 1 or q.shape[-1] != chain.n_joints:
+        names = chain.get_joint_parameter_names()
+        raise ValueError(
+            f"q must have shape (..., {chain.n_joints}) for the joints {names}, "
+            f"got {tuple(q.shape)}"
+        )
+    if q.dtype != chain.dtype:
+        raise TypeError(
+            f"q has dtype {q.dtype} but the chain is {chain.dtype}; convert one of them "
+            "(chain.to(dtype=...) or q.to(...)) so that pk's offsets and q share a dtype"
+        )
+    if q.device != torch.device(chain.device):
+        raise ValueError(f"q is on {q.device} but the chain is on {chain.device}")
+    return q
+
+
+def _frame_indices(chain: pk.Chain, frames: Sequence[str] | None) -> list[int]:
+    if frames is None:
+        # pk's own order for its dicts (depth-first frame names), not its internal BFS order
+        return [chain.frame_to_idx[n] for n in chain.get_frame_names(exclude_fixed=False)]
+    if isinstance(frames, str):
+        frames = [frames]
+    out = []
+    for name in frames:
+        if name not in chain.frame_to_idx:
+            raise ValueError(
+                f"frame {name!r} is not in the chain; frames: {list(chain.frame_to_idx)}"
+            )
+        out.append(chain.frame_to_idx[name])
+    return out
+
+
+def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
+    """Hyper transforms of all frames, stacked, by pk's own batched FK.
+
+    Args:
+        chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` (any tree; revolute, prismatic
+            and fixed joints), of the same dtype as ``q``.
+        q: HyperTensor (..., n) hyper joint values of order K, joints in the order of
+            ``chain.get_joint_parameter_names()``.
+
+    Returns:
+        HyperTensor (num_frames, ..., 4, 4): the world (chain root) transform of every frame, in
+        pk's frame order (``chain.idx_to_frame``); coefficient j is the j-th normalised Taylor
+        coefficient of the frame's pose.
+
+    Raises:
+        TypeError: ``chain`` is not a pk chain, ``q`` is not a HyperTensor, or dtypes differ.
+        ValueError: ``q`` has the wrong number of joints or is on another device.
+    """
+    chain = _check_chain(chain)
+    q = _check_q(chain, q)
+    batch = tuple(q.shape[:-1])
+    # pk's kernel wants (B, n); flatten any batch shape (a 0-d batch becomes B = 1).
+    flat = q.reshape(-1, chain.n_joints)
+    with lift(q.order):
+        # analytical_grad=False: pk's default would attach a first-order custom backward to FK
+        # run on a detached q, cutting the coefficients' autograd graph.
+        t = chain.forward_kinematics_tensor(flat, analytical_grad=False)
+    if not isinstance(t, HyperTensor):
+        # would mean pk built its result without the lifted buffers: derivatives lost
+        raise RuntimeError(
+            "pytorch_kinematics returned a plain tensor for hyper joint values; this pk version "
+            "is not supported by torch_hyper.pk (please report it)"
+        )
+    return cast(HyperTensor, t.reshape((t.shape[0],) + batch + (4, 4)))
+
+
+def forward_kinematics(
+    chain: pk.Chain, q: HyperTensor, frames: Sequence[str] | str | None = None
+) -> dict[str, HyperTensor]:
+    """Hyper transforms of the frames of a pk chain, computed by pk's own FK code.
+
+    Args:
+        chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` of q's dtype.
+        q: HyperTensor (..., n) hyper joint values (order K), joints in the order of
+            ``chain.get_joint_parameter_names()``.
+        frames: frame names to return; None (default) for every frame of the chain, like pk.
+
+    Returns:
+        dict frame name -> HyperTensor (..., 4, 4) world transform of that frame; coefficient j
+        is the j-th normalised Taylor coefficient (``derivative(j)`` the j-th time derivative).
+
+    Raises:
+        TypeError: ``chain`` is not a pk chain, ``q`` is not a HyperTensor, or dtypes differ.
+        ValueError: wrong joint count, unknown frame name, or devices differ.
+    """
+    idx = _frame_indices(_check_chain(chain), frames)
+    t = forward_kinematics_tensor(chain, q)
+    return {chain.idx_to_frame[i]: cast(HyperTensor, t[i]) for i in idx}
+
+
+def hyper_states(
+    chain: pk.Chain, q: HyperTensor, frames: Sequence[str] | str | None = None
+) -> dict[str, HyperSE3]:
+    """Hyper-states ``h = g~ g^-1`` (eqs. (39)-(40)) of the frames of a pk chain, one FK pass.
+
+    For users who penalise the motion of points along the arm (every link), not only the tool.
+
+    Args:
+        chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` of q's dtype.
+        q: HyperTensor (..., n) hyper joint values of order K.
+        frames: frame names; None for every frame.
+
+    Returns:
+        dict frame name -> :class:`torch_hyper.HyperSE3` with batch shape ``q.shape[:-1]``
+        (``.phi(j)``, ``.a(j)``, ``.point(r)``, ``.pose``).
+
+    Raises:
+        TypeError, ValueError: as :func:`forward_kinematics`.
+    """
+    idx = _frame_indices(_check_chain(chain), frames)
+    t = forward_kinematics_tensor(chain, q)
+    # Normalise all frames in one batched call, then hand out per-frame views.
+    all_states = HyperSE3.from_transform(cast(HyperTensor, t[idx]))
+    c, pose = all_states.coeffs, all_states.pose
+    return {chain.idx_to_frame[i]: HyperSE3(c[:, k], pose[k]) for k, i in enumerate(idx)}
+
+
+# ---------------------------------------------------------------------------------------------
+# Screws
+# ---------------------------------------------------------------------------------------------
+
+
+def _branch_point(chain: pk.Chain) -> tuple[str, list[str]] | None:
+    stack = [chain._root]
+    while stack:
+        fr = stack.pop()
+        if len(fr.children) > 1:
+            return fr.name, [c.name for c in fr.children]
+        stack.extend(fr.children)
+    return None
+
+
+def _leaves(chain: pk.Chain) -> list[str]:
+    out, stack = [], [chain._root]
+    while stack:
+        fr = stack.pop()
+        if not fr.children:
+            out.append(fr.name)
+        stack.extend(reversed(fr.children))
+    return out
+
+
+def _tool_matrix(tool: object) -> Tensor:
+    if isinstance(tool, Transform3d):
+        m = tool.get_matrix()
+        if m.shape[0] != 1:
+            raise ValueError(f"tool must be a single transform, got a batch of {m.shape[0]}")
+        return m[0].to(torch.float64)
+    t = torch.as_tensor(tool, dtype=torch.float64)
+    if t.shape == (3,):
+        m = torch.eye(4, dtype=torch.float64)
+        m[:3, 3] = t
+        return m
+    if t.shape == (4, 4):
+        return t
+    raise ValueError(
+        f"tool must be a Transform3d, a (4, 4) homogeneous matrix or a (3,) position, "
+        f"got shape {tuple(t.shape)}"
+    )
+
+
+def screw_chain_from_pk(serial_chain: pk.Chain, tool: object = None) -> ScrewChain:
+    """The spatial screws of a pk serial chain at its zero configuration, as a ScrewChain.
+
+    For joint k (pk's joint order) with frame f, pk's pose is ``T_f(q) = A_f(q) J(axis_k, q_k)``
+    with ``A_f`` the parent's pose times the frame's fixed offset; at q = 0 the joint's world
+    axis is ``R_f(0) axis_k`` through the point ``p_f(0)`` (revolute) or that direction
+    (prismatic). The home pose is the end frame's zero-configuration pose, times ``tool``.
+
+    Args:
+        serial_chain: a ``pytorch_kinematics.SerialChain`` (or a ``Chain`` without branches)
+            with at least one moving joint. Lengths come out in the chain's units (metres for
+            URDF).
+        tool: optional fixed offset from the end frame: ``Transform3d``, (4, 4) matrix, or (3,)
+            position in end-frame coordinates.
+
+    Returns:
+        :class:`torch_hyper.ScrewChain` whose joints are pk's joints in pk's order, so that
+        ``screw_chain.hyper_state(q)`` is the hyper-state of the end frame (times tool) for the
+        same q as ``serial_chain.forward_kinematics(q)``.
+
+    Raises:
+        TypeError: not a pk chain.
+        ValueError: the chain branches (pick an end frame) or has no moving joint.
+    """
+    chain = _check_chain(serial_chain)
+    branch = _branch_point(chain)
+    if branch is not None:
+        name, kids = branch
+        raise ValueError(
+            f"ScrewChain.from_pk needs a serial chain, but this chain branches at frame "
+            f"{name!r} (children {kids}). Pick an end frame: "
+            f"pytorch_kinematics.SerialChain(chain, end_frame_name, dtype=chain.dtype) or "
+            f"torch_hyper.pk.build_serial_chain_from_urdf(data, end_link_name); "
+            f"end frames of this tree: {_leaves(chain)}"
+        )
+    n = chain.n_joints
+    if n == 0:
+        raise ValueError("the chain has no moving joint; a ScrewChain needs at least one")
+    zero = torch.zeros(1, n, dtype=chain.dtype, device=chain.device)
+    t0 = chain.forward_kinematics_tensor(zero, analytical_grad=False)[:, 0]
+    t0 = t0.detach().to(device="cpu", dtype=torch.float64)
+    ji = chain.joint_indices.tolist()
+    types = chain.joint_type_indices.tolist()
+    axes = torch.zeros(n, 3, dtype=torch.float64)
+    points = torch.zeros(n, 3, dtype=torch.float64)
+    kinds = [""] * n
+    for f, j in enumerate(ji):
+        if j < 0:
+            continue
+        local = chain.axes[j].detach().to(device="cpu", dtype=torch.float64)
+        axes[j] = t0[f, :3, :3] @ local
+        points[j] = t0[f, :3, 3]
+        kinds[j] = pk.frame.Joint.TYPES[types[f]]
+    # The end frame of a serial chain is its deepest frame (the single leaf).
+    end = _leaves(chain)[0]
+    home = t0[chain.frame_to_idx[end]]
+    if tool is not None:
+        home = home @ _tool_matrix(tool)
+    return ScrewChain(axes, points, kinds, home=home)
