@@ -7,7 +7,6 @@ import pytest
 import scipy.integrate
 import torch
 
-import torch_hyper as th
 from torch_hyper import losses as L
 from torch_hyper.robots import iiwa7
 from torch_hyper.trajectory import BSpline
@@ -15,6 +14,17 @@ from torch_hyper.trajectory import BSpline
 from .reference import nested_derivatives
 
 torch.set_default_dtype(torch.float64)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    # The ring kernels run many tiny ops; on a shared 2-core box OpenMP's thread hand-off costs
+    # far more than the work (index_add on a few hundred numbers: ~0.1 s with 2 threads).
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
 
 ROBOT = iiwa7()
 CHAIN = ROBOT.screw_chain
@@ -30,7 +40,11 @@ def _spline(seed=0, m=9, degree=7):
 def _skew(u):
     z = torch.zeros((), dtype=u.dtype)
     return torch.stack(
-        [torch.stack([z, -u[2], u[1]]), torch.stack([u[2], z, -u[0]]), torch.stack([-u[1], u[0], z])]
+        [
+            torch.stack([z, -u[2], u[1]]),
+            torch.stack([u[2], z, -u[0]]),
+            torch.stack([-u[1], u[0], z]),
+        ]
     )
 
 
@@ -74,9 +88,7 @@ def test_translational_penalty_mean_matches_nested_autograd(j):
     times = _times(3)
     state = CHAIN.hyper_state(spl.sample(times, j))
     got = L.motion_penalty(state, j)
-    ref = torch.stack(
-        [nested_derivatives(lambda t: _fk(spl(t))[:3, 3], t0, j)[j] for t0 in times]
-    )
+    ref = torch.stack([nested_derivatives(lambda t: _fk(spl(t))[:3, 3], t0, j)[j] for t0 in times])
     torch.testing.assert_close(got, (ref**2).sum(-1).mean(), rtol=1e-9, atol=0)
     fn = L.jerk_penalty if j == 3 else L.snap_penalty
     torch.testing.assert_close(fn(state), got, rtol=1e-14, atol=0)
@@ -117,9 +129,7 @@ def test_integrated_penalty_matches_quadrature_of_nested_autograd(rule):
     want = integ(sq, x=times.numpy())
     np.testing.assert_allclose(got.item(), want, rtol=1e-9)
     dt = float(times[1] - times[0])
-    np.testing.assert_allclose(
-        L.jerk_penalty(state, reduction=rule, dt=dt).item(), want, rtol=1e-9
-    )
+    np.testing.assert_allclose(L.jerk_penalty(state, reduction=rule, dt=dt).item(), want, rtol=1e-9)
 
 
 # ----------------------------------------------------------------------- rotational parts

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.interpolate import BSpline as SciBSpline
 
 import torch_hyper as th
@@ -24,6 +26,17 @@ from .reference import nested_derivatives
 
 torch.set_default_dtype(torch.float64)
 
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    # The ring kernels run many tiny ops; on a shared 2-core box OpenMP's thread hand-off costs
+    # far more than the work (index_add on a few hundred numbers: ~0.1 s with 2 threads).
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 ORDERS = [1, 2, 3, 4, 5]
 
 
@@ -32,7 +45,7 @@ def _gen(seed):
 
 
 def _check_against(traj, ref, times, order, rtol=1e-10, atol=1e-10):
-    """Hyper derivatives of ``traj`` at ``times`` vs nested autograd of the real function ``ref``."""
+    """Hyper derivatives of ``traj`` at ``times`` vs nested autograd of the function ``ref``."""
     q = traj(th.variable(times, order))
     assert isinstance(q, th.HyperTensor) and q.order == order
     got = q.derivatives()  # (K+1, N, n)
@@ -75,7 +88,11 @@ def test_sinusoid_closed_form_derivatives():
 @pytest.mark.parametrize("order", ORDERS)
 def test_fourier_derivatives_match_nested_autograd(order):
     g = _gen(4)
-    a0, a, b = torch.randn(2, generator=g), torch.randn(3, 2, generator=g), torch.randn(3, 2, generator=g)
+    a0, a, b = (
+        torch.randn(2, generator=g),
+        torch.randn(3, 2, generator=g),
+        torch.randn(3, 2, generator=g),
+    )
     period = 2.5
     traj = Fourier(a0, a, b, period)
     times = torch.rand(3, generator=g) * 5
@@ -100,8 +117,10 @@ def test_rest_to_rest_derivatives_match_nested_autograd(order, kind):
 
     def ref(t):
         s = t / T
-        blend = 10 * s**3 - 15 * s**4 + 6 * s**5 if kind == "jerk" else (
-            35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7
+        blend = (
+            10 * s**3 - 15 * s**4 + 6 * s**5
+            if kind == "jerk"
+            else (35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7)
         )
         return q0 + (q1 - q0) * blend
 
@@ -144,6 +163,28 @@ def test_bspline_primal_matches_scipy_all_degrees_and_ends():
             # clamped: starts at the first control point, ends at the last
             torch.testing.assert_close(spl(torch.tensor(0.0)), cp[0], rtol=0, atol=1e-12)
             torch.testing.assert_close(spl(torch.tensor(T)), cp[-1], rtol=0, atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    degree=st.integers(1, 9),
+    extra=st.integers(0, 6),
+    duration=st.floats(0.1, 20.0),
+    seed=st.integers(0, 2**31 - 1),
+    shape=st.sampled_from([(), (1,), (3, 1, 2)]),
+)
+def test_bspline_matches_scipy_property(degree, extra, duration, seed, shape):
+    g = _gen(seed)
+    cp = torch.randn(degree + 1 + extra, 2, generator=g)
+    spl = BSpline(cp, degree, duration)
+    ref = SciBSpline(spl.knots.numpy(), cp.numpy(), degree)
+    t = torch.rand(shape, generator=g) * duration
+    q = spl(th.variable(t, 3))
+    assert q.shape == shape + (2,)
+    for j in range(4):
+        want = ref.derivative(j)(t.numpy()) if j <= degree else np.zeros(shape + (2,))
+        scale = max(1.0, float(np.abs(want).max(initial=0.0)))
+        np.testing.assert_allclose(q.derivative(j).numpy(), want, rtol=1e-9, atol=1e-10 * scale)
 
 
 def test_bspline_knots_are_clamped_uniform():
@@ -231,7 +272,10 @@ def test_outside_policies():
     hold = BSpline(cp, 3, 1.0, outside="hold")(th.variable(torch.tensor([-0.5, 0.5, 1.5]), 3))
     torch.testing.assert_close(hold.primal[0], cp[0])
     torch.testing.assert_close(hold.primal[2], cp[-1])
-    assert torch.count_nonzero(hold.coeffs[1:, 0]) == 0 and torch.count_nonzero(hold.coeffs[1:, 2]) == 0
+    assert (
+        torch.count_nonzero(hold.coeffs[1:, 0]) == 0
+        and torch.count_nonzero(hold.coeffs[1:, 2]) == 0
+    )
     assert torch.count_nonzero(hold.coeffs[1:, 1]) > 0
 
 

@@ -1,0 +1,160 @@
+"""The ``torch-hyper`` command line, run as a subprocess."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from torch_hyper.cli import main, parse_number
+
+PHI4_ROW0 = [-257.5302, 393.9938, 219.1441]
+A4 = [-236158.9, -85392.0, 85789.63]
+
+
+def _run(*args, exe=(sys.executable, "-m", "torch_hyper")):
+    return subprocess.run([*exe, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_table1_default_prints_the_table_with_paper_and_diff():
+    r = _run("table1")
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "TABLE I" in out and "0.7 pi" in out
+    # every printed paper entry appears (as computed, rounded to 4 decimals, and as paper)
+    for j, value in [(1, "1.7673"), (2, "-10.4905"), (3, "66.7533"), (4, "393.9938")]:
+        assert out.count(value) >= 2, (j, value)
+    assert "-236158.8850" in out and "-236158.9000" in out
+    assert "all printed entries reproduced: yes" in out
+    rows = [line for line in out.splitlines() if line.lstrip().startswith(("1 ", "4 "))]
+    assert len(rows) == 2
+
+
+def test_table1_json():
+    r = _run("table1", "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert set(doc) == {"t", "order", "orders"}
+    assert doc["order"] == 4 and math.isclose(doc["t"], 0.7 * math.pi)
+    assert sorted(doc["orders"]) == ["1", "2", "3", "4"]
+    o4 = doc["orders"]["4"]
+    assert len(o4["Phi"]) == 3 and all(len(row) == 3 for row in o4["Phi"])
+    assert all(abs(a - b) <= 5e-5 for a, b in zip(o4["Phi"][0], PHI4_ROW0))
+    assert all(abs(a - b) <= max(3e-4, 2e-7 * abs(b)) for a, b in zip(o4["a"], A4))
+
+
+def test_table1_order6_and_expression_time():
+    r = _run("table1", "--order", "6", "--t", "7*pi/10", "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert sorted(doc["orders"]) == [str(j) for j in range(1, 7)]
+    assert abs(doc["orders"]["4"]["Phi"][0][1] - PHI4_ROW0[1]) <= 5e-5
+    text = _run("table1", "--order", "6").stdout
+    assert any(line.lstrip().startswith("6 ") for line in text.splitlines())
+
+
+def test_table1_other_time_has_no_paper_columns():
+    r = _run("table1", "--t", "1.0")
+    assert r.returncode == 0
+    assert "paper prints values only at t = 0.7*pi" in r.stdout
+    assert "Phi_j paper" not in r.stdout
+
+
+def test_table1_float32():
+    r = _run("table1", "--dtype", "float32", "--json")
+    assert r.returncode == 0, r.stderr
+    phi = json.loads(r.stdout)["orders"]["4"]["Phi"][0]
+    assert all(abs(a - b) <= 1e-3 for a, b in zip(phi, PHI4_ROW0))
+
+
+BAD_INPUTS = [
+    ("table1", "--t", "abc"),
+    ("table1", "--t", "__import__('os').system('echo hi')"),
+    ("table1", "--t", "1/0"),
+    ("table1", "--t", "10**10**10"),
+    ("table1", "--order", "0"),
+    ("table1", "--order", "-3"),
+    ("table1", "--order", "two"),
+    ("table1", "--dtype", "float16"),
+    ("table1", "--bogus"),
+]
+
+
+@pytest.mark.parametrize("args", [BAD_INPUTS[1], BAD_INPUTS[4]])
+def test_bad_input_one_line_exit_2_subprocess(args):
+    r = _run(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "error" in lines[0] and "Traceback" not in r.stderr
+    assert r.stdout == ""
+
+
+@pytest.mark.parametrize("args", BAD_INPUTS)
+def test_bad_input_one_line_exit_2(args, capsys):
+    """Same contract in-process (faster): SystemExit(2) or return 2, one stderr line."""
+    try:
+        code = main(list(args))
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("torch-hyper") and ": error: " in lines[0]
+    assert captured.out == ""
+
+
+def test_console_script():
+    exe = shutil.which("torch-hyper")
+    if exe is None:
+        pytest.skip("torch-hyper console script not installed in this environment")
+    r = _run("table1", "--json", exe=(exe,))
+    assert r.returncode == 0 and json.loads(r.stdout)["order"] == 4
+
+
+def test_no_command_is_usage_error():
+    r = _run()
+    assert r.returncode == 2
+
+
+@pytest.mark.parametrize(
+    "text,value",
+    [
+        ("0.7*pi", 0.7 * math.pi),
+        ("2", 2.0),
+        ("-1.5e-3", -1.5e-3),
+        ("(1+2)*3/4", 2.25),
+        ("2**-1", 0.5),
+        ("tau/2 - pi", 0.0),
+        ("+e", math.e),
+    ],
+)
+def test_parse_number_accepts(text, value):
+    assert math.isclose(parse_number(text), value, abs_tol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        "pi()",
+        "x",
+        "1 if 1 else 2",
+        "[1]",
+        "True",
+        "1j",
+        "().__class__",
+        "2 % 3",
+        "'1'",
+        "1e400",
+        "9" * 300,
+    ],
+)
+def test_parse_number_rejects(text):
+    with pytest.raises(ValueError):
+        parse_number(text)

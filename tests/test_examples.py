@@ -1,0 +1,42 @@
+"""The examples run end to end in their small (CI) mode."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_optimize_trajectory_quick(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(EXAMPLES / "optimize_trajectory.py"),
+            "--quick",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-4000:]
+    last = r.stdout.strip().splitlines()[-1]
+    assert last.startswith("RESULT ")
+    doc = json.loads(last[len("RESULT ") :])
+    assert doc == json.loads((tmp_path / "results.json").read_text())
+    res = doc["results"]
+    start, exact = res["start"], res["exact"]
+    # the exact-snap optimum has lower true flange snap than the unoptimised start ...
+    assert exact["rms_snap"] < start["rms_snap"]
+    assert exact["peak_snap"] < start["peak_snap"]
+    # ... while still passing through the waypoints (sigma = 1 mm in the loss)
+    assert exact["waypoint_error_mm"] < 0.5
+    # the nested-jvp penalty computes the same number as the exact one
+    assert abs(doc["nested_jvp_value"] - doc["exact_value"]) <= 1e-9 * abs(doc["exact_value"])
+    for name in doc["plots"]:
+        assert (tmp_path / name).stat().st_size > 1000
+    assert set(res) == {"start", "exact", "fd", "joint", "nested-jvp"}

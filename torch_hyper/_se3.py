@@ -1,0 +1,271 @@
+"""Rigid-body hyper-states: the normalised hyper homogeneous matrix h (paper Section IV).
+
+For a rigid-body motion ``g(t) = [R r; 0 1]`` (eq. (1)) and its hyper transform
+``g~ = [R~ r~; 0 1]`` (eq. (38)), the normalised matrix
+
+    h = g~ g^-1 = [Phi^  a^; 0 1]                                              eqs. (39)-(40)
+
+carries the invariants of every order at once: ``Phi^ = R~ R^T = I + sum_j Phi_j e^j / j!`` and
+``a^ = r~ - R~ R^T r = sum_j a_j e^j / j!`` (eqs. (41)-(44)), with ``Phi_j = R^(j) R^T`` and
+``a_j = r^(j) - Phi_j r`` (eqs. (3)-(4)). :class:`HyperSE3` stores the top three rows of ``h`` as
+a coefficient stack, plus the plain pose ``g``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from ._tensor import HyperTensor
+
+__all__ = ["HyperSE3", "vect"]
+
+
+def vect(m: Tensor) -> Tensor:
+    """Axial vector of the skew part of a 3x3 matrix: ``vect((w x)) = w``.
+
+    Args:
+        m: (..., 3, 3).
+
+    Returns:
+        (..., 3) ``0.5 * (m32 - m23, m13 - m31, m21 - m12)``.
+    """
+    return 0.5 * torch.stack(
+        [
+            m[..., 2, 1] - m[..., 1, 2],
+            m[..., 0, 2] - m[..., 2, 0],
+            m[..., 1, 0] - m[..., 0, 1],
+        ],
+        -1,
+    )
+
+
+class HyperSE3:
+    """Hyper-state of a rigid body: ``h = g~ g^-1`` (eqs. (39)-(40)) and the plain pose ``g``.
+
+    Usually obtained from :meth:`torch_hyper.ScrewChain.hyper_state` or
+    :meth:`HyperSE3.from_transform`. All ``phi``/``a`` accessors return *derivatives*
+    (``j!`` times the e^j coefficient), in the units of the pose per second^j when the
+    expansion variable is time.
+
+    Args:
+        coeffs: (K+1, ..., 3, 4) normalised Taylor coefficients of the top three rows of ``h``;
+            coefficient 0 must be ``[I | 0]`` (checked loosely: shape only, the value is the
+            caller's contract, since rounding makes an exact check meaningless).
+        pose: (..., 4, 4) the plain pose ``g``.
+
+    Raises:
+        ValueError: inconsistent shapes.
+    """
+
+    def __init__(self, coeffs: Tensor, pose: Tensor) -> None:
+        if isinstance(coeffs, HyperTensor) or isinstance(pose, HyperTensor):
+            raise TypeError("HyperSE3(coeffs, pose) takes plain tensors; see from_transform")
+        if coeffs.ndim < 3 or coeffs.shape[-2:] != (3, 4):
+            raise ValueError(f"coeffs must have shape (K+1, ..., 3, 4), got {tuple(coeffs.shape)}")
+        if pose.shape[-2:] != (4, 4) or pose.shape[:-2] != coeffs.shape[1:-2]:
+            raise ValueError(
+                f"pose must have shape {tuple(coeffs.shape[1:-2]) + (4, 4)}, "
+                f"got {tuple(pose.shape)}"
+            )
+        self._c = coeffs
+        self._pose = pose
+
+    # -- construction ------------------------------------------------------------------------
+
+    @classmethod
+    def from_transform(cls, g: HyperTensor) -> HyperSE3:
+        """Normalise a hyper homogeneous transform: ``h = g~ g^-1`` (eq. (39)).
+
+        Args:
+            g: HyperTensor (..., 4, 4) hyper pose ``g~`` (eq. (38)); its primal must be a rigid
+                transform (bottom row 0 0 0 1; the plain inverse ``[R^T, -R^T r]`` is used).
+
+        Returns:
+            HyperSE3 with batch shape ``g.shape[:-2]``.
+        """
+        if not isinstance(g, HyperTensor):
+            raise TypeError("from_transform needs a HyperTensor (..., 4, 4)")
+        if g.ndim < 2 or g.shape[-2:] != (4, 4):
+            raise ValueError(f"g must have shape (..., 4, 4), got {tuple(g.shape)}")
+        c = g.coeffs
+        pose = c[0]
+        rot = pose[..., :3, :3]
+        r = pose[..., :3, 3:]
+        rt = rot.transpose(-1, -2)
+        # closed-form rigid inverse, eq. (39): no general matrix inverse needed
+        ginv = torch.zeros_like(pose)
+        ginv[..., :3, :3] = rt
+        ginv[..., :3, 3:] = -(rt @ r)
+        ginv[..., 3, 3] = 1.0
+        h34 = c[..., :3, :] @ ginv
+        return cls(h34, pose)
+
+    # -- basic properties --------------------------------------------------------------------
+
+    @property
+    def order(self) -> int:
+        """Truncation order K."""
+        return self._c.shape[0] - 1
+
+    @property
+    def shape(self) -> torch.Size:
+        """Batch shape."""
+        return self._pose.shape[:-2]
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self._c.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self._c.device
+
+    @property
+    def coeffs(self) -> Tensor:
+        """(K+1, ..., 3, 4) coefficients of the top three rows of ``h`` (normalised, eq. (32))."""
+        return self._c
+
+    @property
+    def pose(self) -> Tensor:
+        """(..., 4, 4) the plain pose ``g``."""
+        return self._pose
+
+    @property
+    def rotation(self) -> Tensor:
+        """(..., 3, 3) plain rotation ``R``."""
+        return self._pose[..., :3, :3]
+
+    @property
+    def translation(self) -> Tensor:
+        """(..., 3) plain position ``r_Q`` of the reference point."""
+        return self._pose[..., :3, 3]
+
+    @property
+    def h(self) -> HyperTensor:
+        """HyperTensor (..., 4, 4): ``h = [Phi^ a^; 0 1]`` (eq. (40))."""
+        bottom = self._c.new_zeros(self._c.shape[:-2] + (1, 4))
+        bottom[0, ..., 0, 3] = 1.0
+        return HyperTensor.from_coeffs(torch.cat([self._c, bottom], -2))
+
+    @property
+    def phi_hat(self) -> HyperTensor:
+        """HyperTensor (..., 3, 3): ``Phi^ = R~ R^T`` (eqs. (41), (43))."""
+        return HyperTensor.from_coeffs(self._c[..., :3])
+
+    @property
+    def a_hat(self) -> HyperTensor:
+        """HyperTensor (..., 3): ``a^ = r~ - R~ R^T r`` (eqs. (42), (44))."""
+        return HyperTensor.from_coeffs(self._c[..., 3])
+
+    @property
+    def transform(self) -> HyperTensor:
+        """HyperTensor (..., 4, 4): the hyper pose ``g~ = h g``."""
+        top = self._c @ self._pose  # (K+1, ..., 3, 4): coefficient-wise, g is plain
+        bottom = self._c.new_zeros(self._c.shape[:-2] + (1, 4))
+        bottom[0] = self._pose[..., 3:, :]
+        return HyperTensor.from_coeffs(torch.cat([top, bottom], -2))
+
+    # -- invariants (derivatives, j! times coefficients) -------------------------------------
+
+    def _check_j(self, j: int) -> None:
+        if isinstance(j, bool) or not isinstance(j, int):
+            raise TypeError(f"order index j must be an int, got {type(j).__name__}")
+        if not 1 <= j <= self.order:
+            raise ValueError(f"j must satisfy 1 <= j <= K = {self.order}, got {j}")
+
+    def phi(self, j: int) -> Tensor:
+        """Invariant tensor ``Phi_j = R^(j) R^T`` (eqs. (3), (43)): a derivative, j! coeff j.
+
+        Args:
+            j: 1 <= j <= K.
+
+        Returns:
+            (..., 3, 3).
+        """
+        self._check_j(j)
+        return math.factorial(j) * self._c[j, ..., :3]
+
+    def a(self, j: int) -> Tensor:
+        """Invariant vector ``a_j = r^(j) - Phi_j r`` (eqs. (4), (44)): a derivative.
+
+        Args:
+            j: 1 <= j <= K.
+
+        Returns:
+            (..., 3).
+        """
+        self._check_j(j)
+        return math.factorial(j) * self._c[j, ..., 3]
+
+    def invariants(self) -> tuple[Tensor, Tensor]:
+        """All invariants at once (derivatives).
+
+        Returns:
+            ``(Phi, a)``: (K, ..., 3, 3) and (K, ..., 3), entry ``j-1`` is order ``j``.
+        """
+        scale = torch.tensor(
+            [math.factorial(j) for j in range(1, self.order + 1)],
+            dtype=self._c.dtype,
+            device=self._c.device,
+        ).reshape((self.order,) + (1,) * (self._c.ndim - 1))
+        d = self._c[1:] * scale
+        return d[..., :3], d[..., 3]
+
+    @property
+    def omega(self) -> Tensor:
+        """(..., 3) angular velocity ``w = vect(Phi_1)`` (eq. (6)), spatial frame."""
+        return vect(self.phi(1))
+
+    @property
+    def angular_acceleration(self) -> Tensor:
+        """(..., 3) angular acceleration ``dw/dt``, spatial frame. Needs K >= 2.
+
+        By eq. (5), ``Phi_2 = dPhi_1/dt + Phi_1^2``; ``Phi_1^2`` is symmetric, so
+        ``vect(Phi_2) = vect(dPhi_1/dt) = dw/dt``.
+        """
+        if self.order < 2:
+            raise ValueError("angular_acceleration needs order K >= 2")
+        return vect(self.phi(2))
+
+    @property
+    def velocity(self) -> Tensor:
+        """(..., 3) ``a_1 = v``: velocity of the body point now at the origin (eq. (6))."""
+        return self.a(1)
+
+    def point(self, r: Tensor) -> HyperTensor:
+        """Hyper position of a body point: ``[a^_r; 1] = h [r; 1]`` (eqs. (45)-(46)).
+
+        Derivative j of the result is the j-th order motion field at the point,
+        ``a_r^(j) = a_j + Phi_j r`` (eq. (2)): velocity, acceleration, jerk, snap, ...
+
+        Args:
+            r: (..., 3) current world position of the body point (plain), broadcastable against
+                the batch shape.
+
+        Returns:
+            HyperTensor (..., 3), primal ``r``.
+        """
+        if isinstance(r, HyperTensor):
+            raise TypeError("point(r) takes the plain current position r of the body point")
+        r = torch.as_tensor(r, dtype=self._c.dtype, device=self._c.device)
+        if r.ndim < 1 or r.shape[-1] != 3:
+            raise ValueError(f"r must have shape (..., 3), got {tuple(r.shape)}")
+        try:
+            batch = torch.broadcast_shapes(self.shape, r.shape[:-1])
+        except RuntimeError:
+            raise ValueError(
+                f"r of shape {tuple(r.shape)} does not broadcast against the batch shape "
+                f"{tuple(self.shape)}"
+            ) from None
+        # pad the batch axes of h so that extra leading axes of r never meet the coefficient axis
+        c = self._c.reshape(
+            self._c.shape[:1] + (1,) * (len(batch) - len(self.shape)) + self._c.shape[1:]
+        )
+        out = (c[..., :3] @ r.unsqueeze(-1)).squeeze(-1) + c[..., 3]
+        return HyperTensor.from_coeffs(out)
+
+    def __repr__(self) -> str:
+        return f"HyperSE3(shape={tuple(self.shape)}, order={self.order}, dtype={self.dtype})"

@@ -1,0 +1,469 @@
+"""Differentiable penalties on exact higher derivatives: jerk, snap and joint limits.
+
+Every penalty takes hyper quantities evaluated on a set of samples (any batch shape, typically
+``(N,)`` time samples or ``(B, N)`` for B trajectories) and returns a scalar tensor that
+backpropagates to whatever produced them (trajectory parameters, joint values, chain geometry):
+
+* a body point: a HyperTensor ``(..., 3)``, e.g. ``state.point(r)`` (eqs. (45)-(46)), whose
+  derivative j is the j-th order motion field ``a_r^(j) = a_j + Phi_j r`` (eq. (2));
+* a rigid body: a :class:`~torch_hyper.HyperSE3` hyper-state (eqs. (39)-(44)), from which a
+  body point (by default the origin of the body frame, ``state.translation``) and the rotational
+  quantities below are taken;
+* joint values: a HyperTensor ``(..., n)``, e.g. ``trajectory.sample(times, 4)``.
+
+Reduction over the samples (``reduction=``):
+
+* ``"mean"`` (default): the mean of the per-sample squared norm over every batch axis;
+* ``"trapezoid"`` / ``"simpson"``: the integral over time along axis ``time_dim`` of the batch,
+  ``int |x^(j)(t)|^2 dt``, by the composite trapezoid rule (any grid, ``times`` or uniform
+  spacing ``dt``) or composite Simpson's rule (uniform grid with an odd number >= 3 of samples;
+  exact for the integrand's cubic part, error O(dt^4)); the other batch axes are then averaged.
+
+Rotational part (``rotation=``), weighted separately from the translational part:
+
+* ``"angular"`` (default): derivatives of the spatial angular velocity ``w = vect(R' R^T)``
+  (eq. (6)). Rotational jerk is ``w''`` and rotational snap is ``w'''`` (the rotational
+  analogue of the third / fourth derivative of position, in rad/s^3 and rad/s^4). The series of
+  ``w`` is exact: with ``Phi^ = R~ R^T`` (eq. (41)), ``R~' R~^T = Phi^' Phi^^T``, so
+  ``w~ = vect(D(Phi^) Phi^^T)`` with ``D`` the derivative of a series; it has order K-1, so
+  rotational jerk needs K >= 3 and rotational snap K >= 4.
+* ``"phi"``: the squared Frobenius norm of the invariant tensor ``Phi_j = R^(j) R^T``
+  (eq. (3)). Note that ``Phi_j`` is not zero for a constant angular velocity (e.g.
+  ``Phi_2 = Phi_1' + Phi_1^2``, eq. (5)), so this also penalises centripetal-type terms.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from . import _series as S
+from ._se3 import HyperSE3, vect
+from ._tensor import HyperTensor
+
+__all__ = [
+    "time_integral",
+    "derivative_penalty",
+    "angular_velocity",
+    "motion_penalty",
+    "jerk_penalty",
+    "snap_penalty",
+    "joint_jerk_penalty",
+    "joint_snap_penalty",
+    "limit_penalty",
+    "velocity_limit_penalty",
+    "acceleration_limit_penalty",
+    "jerk_limit_penalty",
+    "position_limit_penalty",
+    "joint_limit_penalty",
+]
+
+_REDUCTIONS = ("mean", "trapezoid", "simpson")
+
+
+# ------------------------------------------------------------------------------ quadrature
+def time_integral(
+    values: Tensor,
+    times: Tensor | None = None,
+    *,
+    dt: float | None = None,
+    dim: int = 0,
+    rule: str = "trapezoid",
+) -> Tensor:
+    """Integral of sampled values over time along one axis.
+
+    Args:
+        values: (..., N, ...) samples, time along ``dim``.
+        times: (N,) sample times (increasing). Give ``times`` or ``dt``.
+        dt: uniform spacing, instead of ``times``.
+        dim: time axis of ``values``.
+        rule: ``"trapezoid"`` (any grid) or ``"simpson"`` (composite Simpson, uniform grid,
+            odd N >= 3).
+
+    Returns:
+        ``values`` with axis ``dim`` integrated out.
+
+    Raises:
+        ValueError: neither or both of ``times``/``dt``, a length mismatch, a non-uniform or
+            even-length grid for Simpson, an unknown rule.
+    """
+    if isinstance(values, HyperTensor):
+        raise TypeError("time_integral takes plain sampled values (e.g. x.derivative(j) ** 2)")
+    if values.ndim == 0:
+        raise ValueError("values must have a time axis")
+    n = values.shape[dim]
+    if (times is None) == (dt is None):
+        raise ValueError("give exactly one of times (N,) or dt (uniform spacing)")
+    if times is not None:
+        times = torch.as_tensor(times, dtype=values.dtype, device=values.device)
+        if times.ndim != 1 or times.shape[0] != n:
+            raise ValueError(f"times must have shape ({n},) to match values along dim {dim}")
+        if n >= 2 and not bool((times[1:] > times[:-1]).all()):
+            raise ValueError("times must be strictly increasing")
+    elif not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite positive number, got {dt!r}")
+    if rule == "trapezoid":
+        if n < 2:
+            raise ValueError("the trapezoid rule needs at least 2 samples")
+        if times is not None:
+            return torch.trapezoid(values, times, dim=dim)
+        return torch.trapezoid(values, dx=float(dt), dim=dim)  # type: ignore[arg-type]
+    if rule == "simpson":
+        if n < 3 or n % 2 == 0:
+            raise ValueError(f"Simpson's rule needs an odd number >= 3 of samples, got {n}")
+        if times is not None:
+            steps = times[1:] - times[:-1]
+            h = float(steps.mean())
+            if not bool(torch.allclose(steps, steps.new_full(steps.shape, h), rtol=1e-9)):
+                raise ValueError("Simpson's rule here needs a uniform grid; use 'trapezoid'")
+        else:
+            h = float(dt)  # type: ignore[arg-type]
+        w = values.new_ones(n)
+        w[1:-1:2] = 4.0
+        w[2:-1:2] = 2.0
+        shape = [1] * values.ndim
+        shape[dim] = n
+        return (values * w.reshape(shape)).sum(dim) * (h / 3.0)
+    raise ValueError(f"rule must be 'trapezoid' or 'simpson', got {rule!r}")
+
+
+def _reduce(
+    per_sample: Tensor,
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+) -> Tensor:
+    """Per-sample values (...) -> scalar: mean, or time integral then mean."""
+    if reduction == "mean":
+        return per_sample.mean()
+    if reduction not in _REDUCTIONS:
+        raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
+    if per_sample.ndim == 0:
+        raise ValueError(f"reduction {reduction!r} needs samples with a time axis")
+    return time_integral(per_sample, times, dt=dt, dim=time_dim, rule=reduction).mean()
+
+
+def _check_hyper(x: Any, name: str, order: int) -> HyperTensor:
+    if not isinstance(x, HyperTensor):
+        raise TypeError(f"{name} must be a HyperTensor, got {type(x).__name__}")
+    if x.order < order:
+        raise ValueError(f"{name} has order {x.order}; this penalty needs order >= {order}")
+    if x.ndim < 1:
+        raise ValueError(f"{name} must have shape (..., d) with a component axis")
+    return x
+
+
+def _weights(w: Any, n: int, like: Tensor, name: str) -> Tensor | None:
+    if w is None:
+        return None
+    wt = torch.as_tensor(w, dtype=like.dtype, device=like.device)
+    if wt.ndim > 1 or (wt.ndim == 1 and wt.shape[0] != n):
+        raise ValueError(f"{name} must be a number or have shape ({n},), got {tuple(wt.shape)}")
+    return wt
+
+
+# ------------------------------------------------------------------ derivative penalties
+def derivative_penalty(
+    x: HyperTensor,
+    j: int,
+    *,
+    weights: Tensor | None = None,
+    reduction: str = "mean",
+    times: Tensor | None = None,
+    dt: float | None = None,
+    time_dim: int = 0,
+) -> Tensor:
+    """Squared norm of the j-th time derivative of a hyper quantity, reduced over samples.
+
+    ``P = reduce_samples( sum_k w_k (x_k^(j))^2 )`` with ``x^(j) = j! x.coeff(j)``.
+
+    Args:
+        x: HyperTensor (..., d) of order >= j (a body point, joint values, ...).
+        j: derivative order >= 1 (3: jerk, 4: snap).
+        weights: optional (d,) or scalar weights per component.
+        reduction: ``"mean"``, ``"trapezoid"`` or ``"simpson"`` (see the module docstring).
+        times: (N,) times of the samples along ``time_dim`` (integrating reductions).
+        dt: uniform spacing instead of ``times``.
+        time_dim: batch axis of ``x`` that is time.
+
+    Returns:
+        0-d tensor.
+    """
+    if isinstance(j, bool) or not isinstance(j, int) or j < 1:
+        raise ValueError(f"j must be an int >= 1, got {j!r}")
+    x = _check_hyper(x, "x", j)
+    sq = x.derivative(j) ** 2
+    w = _weights(weights, x.shape[-1], sq, "weights")
+    if w is not None:
+        sq = sq * w
+    return _reduce(sq.sum(-1), reduction, times, dt, _batch_dim(time_dim, x.ndim - 1))
+
+
+def _batch_dim(time_dim: int, batch_ndim: int) -> int:
+    if not -batch_ndim <= time_dim < max(batch_ndim, 1):
+        raise ValueError(f"time_dim {time_dim} out of range for {batch_ndim} batch axes")
+    return time_dim % max(batch_ndim, 1)
+
+
+def angular_velocity(state: HyperSE3) -> HyperTensor:
+    """Exact series of the spatial angular velocity ``w = vect(R' R^T)`` (eq. (6)).
+
+    ``R~ = Phi^ R`` (eq. (41)) gives ``R~' R~^T = Phi^' Phi^^T`` (``R R^T = I``), so
+    ``w~ = vect(D(Phi^) Phi^^T)``, where ``D`` shifts the series (``D(x)_m = (m+1) x_(m+1)``).
+
+    Args:
+        state: hyper-state of order K >= 2.
+
+    Returns:
+        HyperTensor (..., 3) of order K-1: derivative i is ``w^(i)`` [rad/s^(i+1)].
+    """
+    if not isinstance(state, HyperSE3):
+        raise TypeError(f"state must be a HyperSE3, got {type(state).__name__}")
+    if state.order < 2:
+        raise ValueError("angular_velocity needs a hyper-state of order K >= 2")
+    c = state.coeffs[..., :3]  # (K+1, ..., 3, 3) series of Phi^
+    dphi = HyperTensor(S.derivative_series(c))
+    phi = HyperTensor(c[:-1])
+    w = vect(torch.matmul(dphi, phi.mT))
+    if not isinstance(w, HyperTensor):
+        raise TypeError("internal: angular velocity series lost its hyper type")
+    return w
+
+
+def motion_penalty(
+    x: HyperSE3 | HyperTensor,
+    j: int,
+    *,
+    point: Tensor | None = None,
+    translation_weight: float = 1.0,
+    rotation_weight: float = 0.0,
+    rotation: str = "angular",
+    reduction: str = "mean",
+    times: Tensor | None = None,
+    dt: float | None = None,
+    time_dim: int = 0,
+) -> Tensor:
+    """Translational + rotational j-th order motion penalty of a body (point).
+
+    ``P = w_t reduce(|a_r^(j)|^2) + w_r reduce(|rot_j|^2)``, where ``a_r^(j)`` is the j-th
+    derivative of the body point's position (eq. (2)) and ``rot_j`` is ``w^(j-1)`` (angular,
+    default) or ``Phi_j`` (``rotation="phi"``, Frobenius norm); see the module docstring.
+
+    Args:
+        x: a :class:`HyperSE3` (..., order >= j), or a hyper body point HyperTensor (..., 3)
+            (translational part only; ``rotation_weight`` must then be 0).
+        j: derivative order >= 1.
+        point: (..., 3) current world position of the body point for a HyperSE3 (default: the
+            origin of the body frame, ``x.translation``).
+        translation_weight: weight of the translational part [1/(m/s^j)^2 in SI units].
+        rotation_weight: weight of the rotational part.
+        rotation: ``"angular"`` or ``"phi"``.
+        reduction, times, dt, time_dim: as in :func:`derivative_penalty`.
+
+    Returns:
+        0-d tensor.
+    """
+    if isinstance(j, bool) or not isinstance(j, int) or j < 1:
+        raise ValueError(f"j must be an int >= 1, got {j!r}")
+    if rotation not in ("angular", "phi"):
+        raise ValueError(f"rotation must be 'angular' or 'phi', got {rotation!r}")
+    kw: dict[str, Any] = {"reduction": reduction, "times": times, "dt": dt, "time_dim": time_dim}
+    if isinstance(x, HyperTensor):
+        if point is not None:
+            raise ValueError("point= is only meaningful for a HyperSE3")
+        if rotation_weight != 0.0:
+            raise ValueError("a hyper point has no rotation; pass the HyperSE3 for rotation_weight")
+        if x.shape[-1] != 3:
+            raise ValueError(f"a hyper point must have shape (..., 3), got {tuple(x.shape)}")
+        return translation_weight * derivative_penalty(x, j, **kw)
+    if not isinstance(x, HyperSE3):
+        raise TypeError(f"x must be a HyperSE3 or a HyperTensor point, got {type(x).__name__}")
+    if x.order < j:
+        raise ValueError(f"the hyper-state has order {x.order}; this penalty needs order >= {j}")
+    total: Tensor | None = None
+    if translation_weight != 0.0:
+        r = x.translation if point is None else point
+        total = translation_weight * derivative_penalty(x.point(r), j, **kw)
+    if rotation_weight != 0.0:
+        if rotation == "angular":
+            if j < 2:
+                rot = x.phi(1)
+                sq = vect(rot) ** 2  # j = 1: the angular velocity itself
+                per = sq.sum(-1)
+            else:
+                per = (angular_velocity(x).derivative(j - 1) ** 2).sum(-1)
+        else:
+            per = (x.phi(j) ** 2).sum((-2, -1))
+        rot_term = rotation_weight * _reduce(
+            per, reduction, times, dt, _batch_dim(time_dim, len(x.shape))
+        )
+        total = rot_term if total is None else total + rot_term
+    if total is None:
+        return x.coeffs.sum() * 0.0
+    return total
+
+
+def jerk_penalty(x: HyperSE3 | HyperTensor, **kwargs: Any) -> Tensor:
+    """Jerk penalty of a body (point): :func:`motion_penalty` with j = 3 (needs order >= 3).
+
+    Translational: ``|d^3 r/dt^3|^2`` [m^2/s^6]; rotational (``rotation_weight``): ``|w''|^2``
+    (or ``|Phi_3|_F^2``). Keyword arguments as in :func:`motion_penalty`.
+    """
+    return motion_penalty(x, 3, **kwargs)
+
+
+def snap_penalty(x: HyperSE3 | HyperTensor, **kwargs: Any) -> Tensor:
+    """Snap penalty of a body (point): :func:`motion_penalty` with j = 4 (needs order >= 4).
+
+    Translational: ``|d^4 r/dt^4|^2`` [m^2/s^8]; rotational (``rotation_weight``): ``|w'''|^2``
+    (or ``|Phi_4|_F^2``). A B-spline trajectory needs degree >= 5 for this to be meaningful
+    (see :class:`torch_hyper.trajectory.BSpline`). Keyword arguments as in
+    :func:`motion_penalty`.
+    """
+    return motion_penalty(x, 4, **kwargs)
+
+
+def joint_jerk_penalty(q: HyperTensor, **kwargs: Any) -> Tensor:
+    """Joint-space jerk penalty ``reduce(sum_k w_k (q_k''')^2)``: :func:`derivative_penalty`, j=3.
+
+    Args:
+        q: HyperTensor (..., n) joint values, order >= 3.
+        **kwargs: ``weights``, ``reduction``, ``times``, ``dt``, ``time_dim``.
+    """
+    return derivative_penalty(q, 3, **kwargs)
+
+
+def joint_snap_penalty(q: HyperTensor, **kwargs: Any) -> Tensor:
+    """Joint-space snap penalty ``reduce(sum_k w_k (q_k'''')^2)``: :func:`derivative_penalty`, j=4.
+
+    Args:
+        q: HyperTensor (..., n) joint values, order >= 4.
+        **kwargs: ``weights``, ``reduction``, ``times``, ``dt``, ``time_dim``.
+    """
+    return derivative_penalty(q, 4, **kwargs)
+
+
+# ------------------------------------------------------------------------- limit hinges
+def _hinge_sq(excess: Tensor) -> Tensor:
+    # squared hinge: zero (with zero gradient) inside the limit, C^1 across it
+    return torch.relu(excess) ** 2
+
+
+def limit_penalty(
+    q: HyperTensor,
+    j: int,
+    limit: Tensor | float,
+    *,
+    reduction: str = "mean",
+    times: Tensor | None = None,
+    dt: float | None = None,
+    time_dim: int = 0,
+) -> Tensor:
+    """Soft hinge on a symmetric per-joint limit of the j-th derivative.
+
+    ``P = reduce_samples( sum_k relu(|q_k^(j)| / L_k - 1)^2 )``: zero while every joint is
+    within its limit, growing quadratically with the relative excess (dimensionless, so limits
+    of different orders can be summed).
+
+    Args:
+        q: HyperTensor (..., n) joint values of order >= j.
+        j: 1 velocity, 2 acceleration, 3 jerk, ...
+        limit: (n,) or scalar positive limits ``L_k`` (e.g. ``iiwa7().velocity_limit``).
+        reduction, times, dt, time_dim: as in :func:`derivative_penalty`.
+
+    Returns:
+        0-d tensor.
+    """
+    if isinstance(j, bool) or not isinstance(j, int) or j < 1:
+        raise ValueError(f"j must be an int >= 1, got {j!r}")
+    q = _check_hyper(q, "q", j)
+    d = q.derivative(j)
+    lim = _weights(limit, q.shape[-1], d, "limit")
+    if lim is None or not bool((lim > 0).all()):
+        raise ValueError("limits must be positive")
+    per = _hinge_sq(d.abs() / lim - 1.0).sum(-1)
+    return _reduce(per, reduction, times, dt, _batch_dim(time_dim, q.ndim - 1))
+
+
+def velocity_limit_penalty(q: HyperTensor, limit: Tensor | float, **kwargs: Any) -> Tensor:
+    """:func:`limit_penalty` with j = 1 (joint speed; iiwa: ``iiwa7().velocity_limit``)."""
+    return limit_penalty(q, 1, limit, **kwargs)
+
+
+def acceleration_limit_penalty(q: HyperTensor, limit: Tensor | float, **kwargs: Any) -> Tensor:
+    """:func:`limit_penalty` with j = 2 (joint acceleration)."""
+    return limit_penalty(q, 2, limit, **kwargs)
+
+
+def jerk_limit_penalty(q: HyperTensor, limit: Tensor | float, **kwargs: Any) -> Tensor:
+    """:func:`limit_penalty` with j = 3 (joint jerk)."""
+    return limit_penalty(q, 3, limit, **kwargs)
+
+
+def position_limit_penalty(
+    q: Tensor,
+    lower: Tensor,
+    upper: Tensor,
+    *,
+    reduction: str = "mean",
+    times: Tensor | None = None,
+    dt: float | None = None,
+    time_dim: int = 0,
+) -> Tensor:
+    """Soft hinge on joint position limits, relative to the joint range.
+
+    ``P = reduce_samples( sum_k (relu(q_k - u_k) + relu(l_k - q_k))^2 / (u_k - l_k)^2 )``.
+
+    Args:
+        q: (..., n) joint values, HyperTensor (its primal is used) or plain.
+        lower: (n,) lower limits. upper: (n,) upper limits (> lower).
+        reduction, times, dt, time_dim: as in :func:`derivative_penalty`.
+    """
+    q0 = q.primal if isinstance(q, HyperTensor) else q
+    lo = torch.as_tensor(lower, dtype=q0.dtype, device=q0.device)
+    hi = torch.as_tensor(upper, dtype=q0.dtype, device=q0.device)
+    if lo.shape != hi.shape or (lo.ndim == 1 and lo.shape[0] != q0.shape[-1]):
+        raise ValueError("lower and upper must have shape (n,) matching q")
+    if not bool((hi > lo).all()):
+        raise ValueError("every upper limit must exceed its lower limit")
+    excess = torch.relu(q0 - hi) + torch.relu(lo - q0)
+    per = ((excess / (hi - lo)) ** 2).sum(-1)
+    return _reduce(per, reduction, times, dt, _batch_dim(time_dim, q0.ndim - 1))
+
+
+def joint_limit_penalty(
+    q: HyperTensor,
+    *,
+    position: tuple[Tensor, Tensor] | None = None,
+    velocity: Tensor | float | None = None,
+    acceleration: Tensor | float | None = None,
+    jerk: Tensor | float | None = None,
+    **kwargs: Any,
+) -> Tensor:
+    """Sum of the soft limit hinges that are given (each dimensionless, see above).
+
+    Args:
+        q: HyperTensor (..., n) joint values (order >= the highest limited derivative).
+        position: ``(lower, upper)`` joint limits, e.g.
+            ``(robot.position_lower, robot.position_upper)``.
+        velocity: (n,) speed limits (``iiwa7().velocity_limit``).
+        acceleration: (n,) acceleration limits.
+        jerk: (n,) jerk limits.
+        **kwargs: ``reduction``, ``times``, ``dt``, ``time_dim``.
+
+    Returns:
+        0-d tensor (0 with no limits given).
+    """
+    if not isinstance(q, HyperTensor):
+        raise TypeError(f"q must be a HyperTensor, got {type(q).__name__}")
+    total = q.coeffs.sum() * 0.0
+    if position is not None:
+        total = total + position_limit_penalty(q, position[0], position[1], **kwargs)
+    for j, lim in ((1, velocity), (2, acceleration), (3, jerk)):
+        if lim is not None:
+            total = total + limit_penalty(q, j, lim, **kwargs)
+    return total
