@@ -6,8 +6,10 @@ Coefficients are normalised Taylor coefficients (``x_j = x^(j)/j!``); ``derivati
 ``j!`` times ``coeff(j)``.
 """
 
+from . import losses as losses
 from . import pk as pk
 from . import robots as robots
+from . import trajectory as trajectory
 from ._chain import ScrewChain as ScrewChain
 from ._se3 import HyperSE3 as HyperSE3
 from ._tensor import HyperTensor as HyperTensor
@@ -27,7 +29,9 @@ __all__ = [
     "constant",
     "jet",
     "lift",
+    "losses",
     "pk",
     "robots",
+    "trajectory",
     "variable",
 ]
