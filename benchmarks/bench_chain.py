@@ -269,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     head = (
         f"{'B':>7} {'method':<7} {'time':>10} {'cpu time':>10} {'samples/s':>11} "
-        f"{'peak MB':>8}  ratios (wall)"
+        f"{'peak MB':>8}  ratios (of cpu times)"
     )
     print(head)
     print("-" * len(head) + "-" * 40)
@@ -279,9 +279,9 @@ def main(argv: list[str] | None = None) -> int:
             r = results.get((name, size))
             if r is None:
                 continue
-            tm = r["time_s"]
+            tm, cpu = r["time_s"], r["cpu_s"]
             line = (
-                f"{size:>7} {name:<7} {_fmt_time(tm):>10} {_fmt_time(r['cpu_s']):>10} "
+                f"{size:>7} {name:<7} {_fmt_time(tm):>10} {_fmt_time(cpu):>10} "
                 f"{size / tm:>11.3g} {r['peak_mb']:>8.1f}  "
             )
             if name == "hyper":
@@ -289,13 +289,13 @@ def main(argv: list[str] | None = None) -> int:
                 for other in ("jvp", "fd"):
                     o = results.get((other, size))
                     if o is not None:
-                        parts.append(f"{o['time_s'] / tm:.1f}x faster than {other}")
+                        parts.append(f"{o['cpu_s'] / cpu:.1f}x faster than {other}")
                 ref = REFERENCE["jax_jet"].get(size)
                 if ref is not None:
-                    parts.append(f"{ref / tm:.1f}x vs JAX jet reference ({_fmt_time(ref)})")
+                    parts.append(f"{ref / cpu:.1f}x vs JAX jet reference ({_fmt_time(ref)})")
                 line += ", ".join(parts)
             elif hyper is not None:
-                line += f"{tm / hyper['time_s']:.1f}x the hyper time"
+                line += f"{cpu / hyper['cpu_s']:.1f}x the hyper time"
             print(line)
     print()
     print("reference, measured earlier on this machine kind (issue 3), not run here:")

@@ -16,11 +16,12 @@ Methods:
   stencils, 5 points for jerk and snap) of the positions (interior samples only; what cuRobo /
   PyRoki style code does). Its relative error in peak snap against ``profile`` is printed.
 
-Each method runs in its own subprocess. Memory: the growth of the process's peak RSS
-(``resource.getrusage(RUSAGE_SELF).ru_maxrss``) over the RSS just before the timed call, which
-includes the method's temporaries (and for ``profile`` its chunk buffers) but not the input
-arrays, created before. Time: best of ``--repeat`` calls after a warm-up; CPU seconds beside
-wall seconds, since the machine may be shared (the load average is printed).
+Each method runs in its own subprocess. Memory: the kernel's peak-RSS mark is reset just before
+the first call (``/proc/self/clear_refs``, Linux; elsewhere ``ru_maxrss`` since start is used);
+reported is the peak RSS during that call minus the RSS just before it: the method's
+temporaries (for ``profile`` its chunk buffers and one-time lazy initialisation), not the input
+arrays, created before. Time: best of ``--repeat`` later calls (the first is the warm-up); CPU
+seconds beside wall seconds, since the machine may be shared (the load average is printed).
 
 Usage::
 
@@ -49,7 +50,22 @@ def _rss_mb() -> float:
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def _peak_mb() -> float:
+def _reset_peak() -> bool:
+    """Reset the kernel's peak-RSS mark (VmHWM) of this process; False if not possible."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_mb(reset: bool) -> float:
+    if reset:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
 
 
@@ -131,15 +147,18 @@ def _worker(method: str, n: int, t: int, threads: int, repeat: int) -> dict:
     else:
         raise ValueError(method)
 
+    # memory from the first call (allocations are then fresh, not reused from a warm-up; one-time
+    # lazy initialisation, a few MB, is included), time from the best of the later calls
+    reset = _reset_peak()
     base = _rss_mb()
+    out = run()
+    peak = _peak_mb(reset)
     best, cpu = float("inf"), float("inf")
-    out = None
-    for _ in range(repeat + 1):
+    for _ in range(repeat):
         c0, w0 = time.process_time(), time.perf_counter()
         out = run()
         w1, c1 = time.perf_counter() - w0, time.process_time() - c0
         best, cpu = min(best, w1), min(cpu, c1)
-    peak = _peak_mb()
     if method == "fd":
         # exact snap on the same interior samples (t = 2 .. T-3)
         dr = end_link_derivatives(robot.screw_chain, torch.as_tensor(np.stack(d))[:, :, 2 : t - 2])
@@ -184,7 +203,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000, help="trajectories")
     ap.add_argument("--t", type=int, default=200, help="samples per trajectory")
-    ap.add_argument("--jvp-n", type=int, default=None, help="trajectories for jvp (default n/10)")
+    ap.add_argument("--jvp-n", type=int, default=None, help="trajectories for jvp (default n/100)")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
@@ -194,7 +213,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     print(_machine())
     print(f"task: N = {args.n} trajectories x T = {args.t} samples, iiwa 7, float64, CPU")
-    jvp_n = args.jvp_n or max(1, args.n // 10)
+    jvp_n = args.jvp_n or max(1, args.n // 100)
     runs = [("profile", 1, args.n), ("profile", 2, args.n), ("profile-fit", 1, args.n)]
     runs += [("profile-fit", 2, args.n), ("jvp", 1, jvp_n), ("fd", 1, args.n)]
     print(

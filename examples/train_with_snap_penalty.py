@@ -368,10 +368,12 @@ def plot(path: Path, evals: dict[str, dict]) -> None:
     import matplotlib.pyplot as plt
 
     fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 4))
+    top = max(max(ev["peak_snap"]) for ev in evals.values())
+    bins = torch.linspace(0.0, top * 1.02, 41).tolist()  # shared bins: comparable bars
     for (name, ev), color in zip(evals.items(), ("tab:red", "tab:blue")):
         for k, curve in enumerate(ev["snap_curves"]):
             a0.plot(ev["times"], curve, color=color, alpha=0.8, label=name if k == 0 else None)
-        a1.hist(ev["peak_snap"], bins=20, alpha=0.6, color=color, label=name)
+        a1.hist(ev["peak_snap"], bins=bins, alpha=0.6, color=color, label=name)
     a0.set_xlabel("t [s]")
     a0.set_ylabel("|flange snap| [m/s^4]")
     a0.set_title("three held-out goals")

@@ -3,8 +3,13 @@
 One intra-op thread: the suite runs many tiny kernels, for which thread hand-off costs far more
 than the work on a small shared CPU (a 12 us ``index_add`` took ~87 ms with 2 threads under load).
 Tests that measure threading start their own subprocesses.
+
+Default dtype float64: several test modules set it at import, and pytest imports every module at
+collection, so the whole run uses it; setting it here makes that explicit and order-independent.
+Library code never relies on the default dtype (it follows its inputs).
 """
 
 import torch
 
 torch.set_num_threads(1)
+torch.set_default_dtype(torch.float64)

@@ -35,7 +35,15 @@ def _chain(name: str) -> pk.Chain:
     if name == "mjcf":
         return thpk.build_chain_from_mjcf(MJCF_MODEL)
     if name == "sdf":  # pk's own SDF reader (float32 geometry, moved to float64)
-        return pk.build_chain_from_sdf(SDF_MODEL).to(dtype=torch.float64)
+        # pk's SDF reader mixes explicit float32 with default-dtype tensors; build it under its
+        # own float32 default so the test does not depend on the suite's default dtype.
+        previous = torch.get_default_dtype()
+        torch.set_default_dtype(torch.float32)
+        try:
+            sdf_chain = pk.build_chain_from_sdf(SDF_MODEL)
+        finally:
+            torch.set_default_dtype(previous)
+        return sdf_chain.to(dtype=torch.float64)
     raise KeyError(name)
 
 
@@ -328,7 +336,7 @@ def test_bridge_input_errors() -> None:
     with pytest.raises(ValueError, match=r"shape \(\.\.\., 7\)"):
         thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.rand(3, 2, 6).double()))
     with pytest.raises(TypeError, match="dtype"):
-        thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.rand(3, 2, 7)))
+        thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.rand(3, 2, 7, dtype=torch.float32)))
     with pytest.raises(ValueError, match="frame 'nope' is not in the chain"):
         thpk.forward_kinematics(chain, q, frames=["nope"])
     with pytest.raises(TypeError, match="pytorch_kinematics Chain"):

@@ -839,8 +839,10 @@ def _load_robot(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
             raise UsageError("--urdf needs --end-link NAME")
         try:
             text = Path(args.urdf).read_text()
-        except (OSError, UnicodeDecodeError) as exc:
+        except OSError as exc:
             raise UsageError(f"{args.urdf}: cannot read the URDF ({exc.strerror or exc})") from None
+        except UnicodeDecodeError as exc:
+            raise UsageError(f"{args.urdf}: cannot read the URDF ({exc})") from None
         try:
             chain = build_serial_chain_from_urdf(text, args.end_link, dtype=torch.float64)
             screw = screw_chain_from_pk(chain)
