@@ -336,7 +336,9 @@ def test_bridge_input_errors() -> None:
     with pytest.raises(ValueError, match=r"shape \(\.\.\., 7\)"):
         thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.rand(3, 2, 6).double()))
     with pytest.raises(TypeError, match="dtype"):
-        thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.rand(3, 2, 7, dtype=torch.float32)))
+        thpk.forward_kinematics(
+            chain, HyperTensor.from_coeffs(torch.rand(3, 2, 7, dtype=torch.float32))
+        )
     with pytest.raises(ValueError, match="frame 'nope' is not in the chain"):
         thpk.forward_kinematics(chain, q, frames=["nope"])
     with pytest.raises(TypeError, match="pytorch_kinematics Chain"):

@@ -188,7 +188,9 @@ class HyperTensor(Tensor):
         """From derivatives ``d`` (K+1, *shape): ``d_j = j! c_j`` (value, velocity, ...)."""
         d = torch.as_tensor(derivatives)
         if d.ndim < 1 or d.shape[0] < 2:
-            raise ValueError(f"derivative stack must have shape (K+1, *shape), got {tuple(d.shape)}")
+            raise ValueError(
+                f"derivative stack must have shape (K+1, *shape), got {tuple(d.shape)}"
+            )
         return cls(d / _factorials(d.shape[0] - 1, d).reshape((-1,) + (1,) * (d.ndim - 1)))
 
     # ----------------------------------------------------------------------- access
@@ -231,7 +233,7 @@ class HyperTensor(Tensor):
             raise IndexError(f"coefficient index must be an int in [0, {self.order}], got {j!r}")
         return j
 
-    def __repr__(self, *, tensor_contents: Any = None) -> str:
+    def __repr__(self, *, tensor_contents: Any = None) -> str:  # type: ignore[override]
         return (
             f"HyperTensor(order={self.order}, shape={tuple(self.shape)}, dtype={self.dtype}, "
             f"device={self.device},\n  coeffs={self._coeffs!r})"
@@ -438,8 +440,12 @@ def _mul(a: Any, b: Any) -> HyperTensor:
 
 
 @implements(
-    *_ops("div", dunder=False), Tensor.__truediv__, torch.true_divide, Tensor.true_divide,
-    torch.divide, Tensor.divide,
+    *_ops("div", dunder=False),
+    Tensor.__truediv__,
+    torch.true_divide,
+    Tensor.true_divide,
+    torch.divide,
+    Tensor.divide,
 )
 def _div(a: Any, b: Any, *, rounding_mode: Any = None) -> HyperTensor:
     if rounding_mode is not None:
@@ -599,9 +605,7 @@ _unary(
     "arcsinh",
 )
 _unary(
-    lambda c: S.compose_derivative(
-        c, torch.atanh(c[0]), lambda x: S.reciprocal(_one_minus_sq(x))
-    ),
+    lambda c: S.compose_derivative(c, torch.atanh(c[0]), lambda x: S.reciprocal(_one_minus_sq(x))),
     "atanh",
     "arctanh",
 )
@@ -693,8 +697,13 @@ def _compare(real: Callable[..., Tensor]) -> Callable[..., Tensor]:
 
 for _n in ["lt", "le", "gt", "ge", "eq", "ne"]:
     implements(*_ops(_n, dunder=True))(_compare(getattr(torch, _n)))
-for _n, _alias in [("lt", "less"), ("le", "less_equal"), ("gt", "greater"),
-                   ("ge", "greater_equal"), ("ne", "not_equal")]:
+for _n, _alias in [
+    ("lt", "less"),
+    ("le", "less_equal"),
+    ("gt", "greater"),
+    ("ge", "greater_equal"),
+    ("ne", "not_equal"),
+]:
     implements(*_ops(_alias))(_compare(getattr(torch, _n)))
 
 
@@ -711,8 +720,15 @@ def _not_defined_elementwise(a: HyperTensor) -> Tensor:
     )
 
 
-@implements(Tensor.item, Tensor.tolist, Tensor.numpy, Tensor.__float__, Tensor.__int__,
-            Tensor.__index__, Tensor.__array__)
+@implements(
+    Tensor.item,
+    Tensor.tolist,
+    Tensor.numpy,
+    Tensor.__float__,
+    Tensor.__int__,
+    Tensor.__index__,
+    Tensor.__array__,
+)
 def _to_python(a: HyperTensor, *args: Any, **kwargs: Any) -> Any:
     raise NotImplementedError(
         "torch_hyper: converting a HyperTensor to a Python or NumPy value would drop its "
@@ -727,8 +743,9 @@ def _vec_to_mat(c: Tensor, logical_ndim: int, side: str) -> tuple[Tensor, bool]:
     return c, False
 
 
-@implements(*_ops("matmul", dunder=True), Tensor.__rmatmul__, *_ops("mm"), *_ops("bmm"),
-            *_ops("mv"))
+@implements(
+    *_ops("matmul", dunder=True), Tensor.__rmatmul__, *_ops("mm"), *_ops("bmm"), *_ops("mv")
+)
 def _matmul(a: Any, b: Any) -> HyperTensor:
     order = _common_order(a, b)
     like = a._coeffs if _is_hyper(a) else b._coeffs
@@ -736,8 +753,8 @@ def _matmul(a: Any, b: Any) -> HyperTensor:
     b_t = b if _is_hyper(b) else _plain(b, like)
     if a_t.ndim == 0 or b_t.ndim == 0:
         raise RuntimeError("matmul: both arguments need at least 1 dimension")
-    ca = a_t._coeffs if _is_hyper(a_t) else a_t.unsqueeze(0)
-    cb = b_t._coeffs if _is_hyper(b_t) else b_t.unsqueeze(0)
+    ca = a_t._coeffs if _is_hyper(a_t) else a_t.unsqueeze(0)  # type: ignore[union-attr]
+    cb = b_t._coeffs if _is_hyper(b_t) else b_t.unsqueeze(0)  # type: ignore[union-attr]
     ca, sq_left = _vec_to_mat(ca, a_t.ndim, "left")
     cb, sq_right = _vec_to_mat(cb, b_t.ndim, "right")
     nd = max(ca.ndim, cb.ndim) - 1
@@ -872,8 +889,9 @@ def _norm(a: HyperTensor, p: Any = "fro", dim: Any = None, keepdim: bool = False
 
 
 @implements(torch.linalg.norm, torch.linalg.vector_norm)
-def _linalg_norm(a: HyperTensor, ord: Any = None, dim: Any = None, keepdim: bool = False,
-                 **kw: Any):
+def _linalg_norm(
+    a: HyperTensor, ord: Any = None, dim: Any = None, keepdim: bool = False, **kw: Any
+):
     if ord not in (None, 2, 2.0, "fro"):
         raise NotImplementedError(
             f"torch_hyper: linalg norm with ord={ord!r}; only the 2-/Frobenius norm is supported"
@@ -980,7 +998,12 @@ def _unsqueeze(a: HyperTensor, dim: int) -> HyperTensor:
 
 def _atleast(n: int, real: Callable[..., Any]) -> Callable[..., Any]:
     # torch's padding rules: 0-d -> (1,)*n; 1-d (m,) -> (1, m) [-> (1, m, 1)]; 2-d -> (.., 1).
-    pads = {1: {0: (1,)}, 2: {0: (1, 1), 1: (1, -1)}, 3: {0: (1, 1, 1), 1: (1, -1, 1)}}[n]
+    table: dict[int, dict[int, tuple[int, ...]]] = {
+        1: {0: (1,)},
+        2: {0: (1, 1), 1: (1, -1)},
+        3: {0: (1, 1, 1), 1: (1, -1, 1)},
+    }
+    pads = table[n]
 
     def one(t: Any) -> Any:
         if not _is_hyper(t):
@@ -1000,9 +1023,9 @@ def _atleast(n: int, real: Callable[..., Any]) -> Callable[..., Any]:
     return impl
 
 
-for _n, _f in [(1, torch.atleast_1d), (2, torch.atleast_2d), (3, torch.atleast_3d)]:
+for _k, _f in [(1, torch.atleast_1d), (2, torch.atleast_2d), (3, torch.atleast_3d)]:
     # A list argument skips the Python-level override and arrives as the _VF builtin.
-    implements(_f, getattr(torch._C._VariableFunctions, _f.__name__))(_atleast(_n, _f))
+    implements(_f, getattr(torch._C._VariableFunctions, _f.__name__))(_atleast(_k, _f))
 
 
 @implements(*_ops("squeeze"))
@@ -1194,8 +1217,9 @@ def _empty_like(a: HyperTensor, *, dtype: Any = None, device: Any = None, **kw: 
 
 
 @implements(torch.full_like)
-def _full_like(a: HyperTensor, fill_value: Any, *, dtype: Any = None, device: Any = None,
-               **kw: Any):
+def _full_like(
+    a: HyperTensor, fill_value: Any, *, dtype: Any = None, device: Any = None, **kw: Any
+):
     return _const_like(a, torch.full_like(a.primal, fill_value, dtype=dtype, device=device))
 
 
@@ -1213,9 +1237,19 @@ for _n in ["new_zeros", "new_ones", "new_empty", "new_full", "new_tensor"]:
 
 # ---------------------------------------------------------------------------- lift mode
 _FACTORIES = {
-    torch.zeros, torch.ones, torch.empty, torch.eye, torch.full,
-    torch.zeros_like, torch.ones_like, torch.empty_like, torch.full_like,
-    Tensor.new_zeros, Tensor.new_ones, Tensor.new_empty, Tensor.new_full,
+    torch.zeros,
+    torch.ones,
+    torch.empty,
+    torch.eye,
+    torch.full,
+    torch.zeros_like,
+    torch.ones_like,
+    torch.empty_like,
+    torch.full_like,
+    Tensor.new_zeros,
+    Tensor.new_ones,
+    Tensor.new_empty,
+    Tensor.new_full,
 }
 
 
