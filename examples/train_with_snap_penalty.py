@@ -152,16 +152,18 @@ class GoalNet(nn.Module):
     def __init__(self, dof: int, n_mid: int, hidden: int = 64) -> None:
         super().__init__()
         self.dof, self.n_mid = dof, n_mid
+        # explicit dtype: the initial weights (their random draws) must not depend on the
+        # caller's torch.get_default_dtype(), or runs in different processes would differ
         self.net = nn.Sequential(
-            nn.Linear(3, hidden),
+            nn.Linear(3, hidden, dtype=DTYPE),
             nn.Tanh(),
-            nn.Linear(hidden, hidden),
+            nn.Linear(hidden, hidden, dtype=DTYPE),
             nn.Tanh(),
-            nn.Linear(hidden, (n_mid + 1) * dof),
+            nn.Linear(hidden, (n_mid + 1) * dof, dtype=DTYPE),
         )
         # centre and scale of the goals (about the workspace region sampled), so inputs are O(1)
-        self.register_buffer("centre", torch.tensor([0.0, 0.0, 0.8]))
-        self.register_buffer("scale", torch.tensor(0.4))
+        self.register_buffer("centre", torch.tensor([0.0, 0.0, 0.8], dtype=DTYPE))
+        self.register_buffer("scale", torch.tensor(0.4, dtype=DTYPE))
 
     def forward(self, goals: Tensor) -> Tensor:
         out = self.net((goals - self.centre) / self.scale)
@@ -326,7 +328,7 @@ def evaluate(core: nn.Module, goals: Tensor, problem: Problem, samples: int) -> 
         "peak_snap": snap.amax(-1).tolist(),
         "rms_snap": snap.square().mean(-1).sqrt().tolist(),
         "snap_curves": snap[:3].tolist(),
-        "times": torch.linspace(0, problem.duration, samples).tolist(),
+        "times": torch.linspace(0, problem.duration, samples, dtype=DTYPE).tolist(),
     }
 
 

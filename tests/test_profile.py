@@ -281,6 +281,10 @@ def _bad_files(tmp: Path) -> list[tuple[Path, str]]:
     rows = ["traj,t," + ",".join(f"q{i}" for i in range(7))]
     rows += [f"{k},{i * 0.1}," + ",".join(["0"] * 7) for k, m in ((0, 8), (1, 9)) for i in range(m)]
     uneven.write_text("\n".join(rows) + "\n")
+    nonuniform = tmp / "nonuniform.csv"
+    rows = ["traj,t," + ",".join(f"q{i}" for i in range(7))]
+    rows += [f"0,{(i * 0.1) ** 1.5}," + ",".join(["0"] * 7) for i in range(8)]
+    nonuniform.write_text("\n".join(rows) + "\n")
     return [
         (garbage, "not a readable .npz"),
         (_npz(tmp / "noq.npz", x=good, dt=0.1), "no array 'q'"),
@@ -297,6 +301,7 @@ def _bad_files(tmp: Path) -> list[tuple[Path, str]]:
         (_npz(tmp / "flat.npz", q=np.zeros((8, 7)), dt=0.1), "shape (N, T, n)"),
         (ragged, "data row 2"),
         (uneven, "different numbers of samples"),
+        (nonuniform, "one uniform grid"),
         (tmp / "missing.npz", "no such file"),
     ]
 
@@ -332,6 +337,42 @@ def test_bad_robot_arguments(tmp_path, capsys):
         capsys,
     )
     assert rc == 2 and ".json or .csv" in err
+    missing_dir = tmp_path / "no" / "such" / "out.json"
+    rc, _, err = _run_main(
+        ["profile", "--urdf", urdf, "--end-link", "tool", "--input", src, "--output", missing_dir],
+        capsys,
+    )
+    assert rc == 2 and "not writable" in err and err.count("\n") == 1
+
+
+def test_csv_samples_fit_equals_npz_dt_fit(tmp_path, capsys):
+    """CSV with only q columns on a uniform grid (start 1.5 s) takes the spline path too."""
+    urdf = tmp_path / "rrp.urdf"
+    urdf.write_text(rrp_urdf())
+    params = _sinusoid_params(2, 3, seed=6)
+    t = np.arange(30) * 0.02
+    q = sinusoid_derivatives(params, t)[0]
+    npz = _npz(tmp_path / "s.npz", q=q, dt=0.02)
+    lines = ["traj,t,q0,q1,q2"] + [
+        ",".join(repr(float(v)) for v in [k, 1.5 + t[i], *q[k, i]])
+        for k in range(2)
+        for i in range(len(t))
+    ]
+    src = tmp_path / "s.csv"
+    src.write_text("\n".join(lines) + "\n")
+    base = ["profile", "--urdf", urdf, "--end-link", "tool", "--json"]
+    docs = []
+    for path in (npz, src):
+        rc, out, err = _run_main(base + ["--input", path], capsys)
+        assert rc == 0, err
+        docs.append(json.loads(out))
+    assert docs[1]["fit"]["method"] == "interpolating B-spline"
+    a, b = _doc_arrays(docs[0]), _doc_arrays(docs[1])
+    # dt recovered from the CSV times differs from 0.02 by rounding (~1e-15 relative); the knots
+    # i * dt then round differently, and the fit's 4th differences amplify rounding by about
+    # |q| / (dt^4 |q|): ~3e-9 relative in snap here
+    np.testing.assert_allclose(a[0], b[0], rtol=1e-7)
+    np.testing.assert_allclose(a[1], b[1], rtol=1e-7)
 
 
 def test_load_input_errors_are_value_errors(tmp_path):

@@ -142,7 +142,9 @@ class InterpolatingSpline:
 
     The fit's error for a smooth signal decreases like ``dt^(p + 1 - j)`` for derivative j
     (``dt^2`` for snap with a quintic); the not-a-knot ends are one-sided, so the error is
-    largest in the first and last few samples.
+    largest in the first and last few samples. Rounding: derivative j comes from j-th
+    differences of the coefficients, so it carries an absolute rounding error of roughly
+    ``1e-16 max|q| / dt^j`` (in float64): about ``1e-4 max|q|`` per s^4 for snap at dt = 1 ms.
 
     Args:
         num_samples: T >= degree + 1.
@@ -661,7 +663,11 @@ def profile(
                     b0, b1 = pending.pop()  # list.pop is atomic under the GIL
                 except IndexError:
                     return
-                done = work(b0, b1, chains[k])
+                try:
+                    done = work(b0, b1, chains[k])
+                except BaseException:
+                    pending.clear()  # stop the other workers early; the error is re-raised
+                    raise
                 if progress is not None:
                     progress(done)
 
@@ -694,6 +700,10 @@ def _atomic_write(path: str, write: Callable[[Any], None], binary: bool = False)
     try:
         with os.fdopen(fd, "wb" if binary else "w", newline=None if binary else "") as fh:
             write(fh)
+        # mkstemp makes the file private (0600); give it the mode a plain open() would
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -862,6 +872,12 @@ def run_profile(args: argparse.Namespace) -> int:
     screw, meta = _load_robot(args)
     if args.output is not None and Path(args.output).suffix.lower() not in (".json", ".csv"):
         raise UsageError(f"--output {args.output}: the file name must end in .json or .csv")
+    for opt, target in (("--output", args.output), ("--plot", args.plot)):
+        # checked before the (possibly long) computation, not after it
+        if target is not None:
+            parent = Path(target).parent
+            if not parent.is_dir() or not os.access(parent, os.W_OK):
+                raise UsageError(f"{opt} {target}: directory {str(parent)!r} is not writable")
     if args.plot is not None:
         try:
             import matplotlib  # noqa: F401
