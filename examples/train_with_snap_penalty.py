@@ -116,6 +116,7 @@ def make_problem(
     duration: float = 2.0,
     samples: int = 25,
     snap_weight: float = 1.0,
+    device: torch.device | str = "cpu",
 ) -> Problem:
     """The iiwa 7 problem (or any ScrewChain with its own start configuration).
 
@@ -126,6 +127,7 @@ def make_problem(
         duration: T [s].
         samples: S snap samples on [0, T] (uniform, both ends included).
         snap_weight: w.
+        device: where the problem's tensors live (the chain follows its inputs' device).
 
     Returns:
         :class:`Problem`.
@@ -137,7 +139,7 @@ def make_problem(
         raise ValueError("need n_mid >= 0, samples >= 2, duration > 0")
     times = torch.linspace(0.0, duration, samples, dtype=DTYPE)
     basis = spline_basis(2 * PINNED + n_mid, duration, times)
-    return Problem(chain, q0, basis, n_mid, duration, snap_weight)
+    return Problem(chain, q0.to(device), basis.to(device), n_mid, duration, snap_weight)
 
 
 class GoalNet(nn.Module):
@@ -315,7 +317,7 @@ def evaluate(core: nn.Module, goals: Tensor, problem: Problem, samples: int) -> 
     """Reaching error and true peak / RMS flange snap on a dense grid, per held-out goal."""
     dense = make_problem(
         problem.chain, problem.q_start, n_mid=problem.n_mid, duration=problem.duration,
-        samples=samples,
+        samples=samples, device=problem.q_start.device,
     )  # fmt: skip
     with torch.no_grad():
         cp = control_points(core(goals), problem)
@@ -438,14 +440,14 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def _run(args: argparse.Namespace, d: Dist) -> dict:
-    problem = make_problem(samples=args.samples, snap_weight=args.snap_weight)
+    problem = make_problem(samples=args.samples, snap_weight=args.snap_weight, device=d.device)
     chain = problem.chain
     train_goals = sample_goals(args.train_goals, args.seed + 10, chain)
     test_goals = sample_goals(args.test_goals, args.seed + 20, chain)
     fixed = train_goals[: args.batch]
     if args.print_loss:
         torch.manual_seed(args.seed)
-        init = GoalNet(problem.dof, problem.n_mid, args.hidden).to(dtype=DTYPE)
+        init = GoalNet(problem.dof, problem.n_mid, args.hidden).to(d.device)
         before = global_loss(init, fixed, problem, d)
         core = train(problem, train_goals, args, d, "penalised")
         after = global_loss(core, fixed, problem, d)
@@ -456,10 +458,10 @@ def _run(args: argparse.Namespace, d: Dist) -> dict:
     evals, rows = {}, []
     t0 = time.perf_counter()
     for name, w in (("reach only", 0.0), ("snap penalty", args.snap_weight)):
-        pb = make_problem(samples=args.samples, snap_weight=w)
+        pb = make_problem(samples=args.samples, snap_weight=w, device=d.device)
         core = train(pb, train_goals, args, d, name)
         if d.main:
-            evals[name] = evaluate(core, test_goals, pb, 201)
+            evals[name] = evaluate(core, test_goals.to(d.device), pb, 201)
             rows.append(summarise(name, w, evals[name]))
     result = {"rows": rows, "seconds": time.perf_counter() - t0, "world_size": d.world}
     if d.main:

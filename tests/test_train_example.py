@@ -62,7 +62,8 @@ def test_one_gradient_step_matches_central_finite_differences():
     params = list(model.parameters())
     grads = torch.autograd.grad(loss, params)
     # both terms matter in this loss: the check covers the snap path, not only reaching
-    assert float(ex.snap_penalty_of(ex.control_points(model(goals), problem), problem)) > 0
+    with torch.no_grad():
+        assert float(ex.snap_penalty_of(ex.control_points(model(goals), problem), problem)) > 0
     eps = 1e-6
     with torch.no_grad():
         for p, g in zip(params, grads):
@@ -90,7 +91,8 @@ def test_adam_step_decreases_the_loss():
     before = ex.loss_fn(model, goals, problem)
     before.backward()
     opt.step()
-    assert float(ex.loss_fn(model, goals, problem)) < float(before)
+    with torch.no_grad():
+        assert float(ex.loss_fn(model, goals, problem)) < float(before.detach())
 
 
 def _free_port() -> int:
@@ -118,6 +120,7 @@ def test_ddp_two_processes_match_single_process_loss(capsys):
     assert single["loss_after"] < single["loss_before"]
 
 
+@pytest.mark.filterwarnings("ignore:Dynamo does not know how to trace:UserWarning")
 def test_snap_penalty_under_torch_compile_matches_eager():
     # backend="aot_eager": dynamo + AOTAutograd trace the penalty and its backward, without
     # inductor's C++ code generation. Inductor also works on this machine (gcc present), but
@@ -141,7 +144,7 @@ def test_snap_penalty_under_torch_compile_matches_eager():
     c2 = cp.clone().requires_grad_(True)
     eager_value = penalty(c1)
     compiled_value = compiled(c2)
-    assert float(eager_value) > 0
+    assert float(eager_value.detach()) > 0
     torch.testing.assert_close(compiled_value, eager_value, rtol=1e-12, atol=0)
     eager_value.backward()
     compiled_value.backward()

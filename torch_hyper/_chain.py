@@ -218,14 +218,16 @@ class _Plan:
         self.ww_args = (wr[:, :, None, :], wr[:, None, :, :])
         self.ww_diag = torch.diagonal(self.ww, dim1=1, dim2=2)
         self.cross_wv = _cross_ops(jj[:, :, 7], wr, v)  # J^2 translation: w x v
-        # stage D: series of sin(dq) and 1 - cos(dq); cb[0] (order 1 of 1 - cos) stays zero
-        dq = self.q[1:]
-        self.dq = dq
-        self.ix = buf(order, n, b)
-        self.scale = torch.arange(1, order + 1, dtype=dtype, device=device)[:, None, None]
-        self.sb, self.cb = buf(order, n, b), buf(order, n, b)
+        # stage D: series of sin(dq) and 1 - cos(dq). dq is copied straight into sb and turned
+        # into sin(dq) in place (s_1 = dq_1, s_2 = dq_2 need no op); cb[0] (order 1 of
+        # 1 - cos) stays zero. eb keeps e_m = dq_m - s_m where a later order still needs dq_m.
+        self.sb = self.q[1:]
+        self.cb = buf(order, n, b)
+        self.eb = buf(order, n, b) if order >= 5 else None
+        self.zero = torch.zeros((), dtype=dtype, device=device)
         self.pris = [k for k in range(n) if not cst.revolute[k]]
-        self.pris_ops = [(self.sb[:, k], dq[:, k], self.cb[:, k]) for k in self.pris]
+        self.pris_dq = buf(order, len(self.pris), b) if self.pris else None
+        self._pris_idx = torch.tensor(self.pris, dtype=torch.long, device=device)
         # stage E: the ordered product, h and the factor a_k
         self.h = buf(order, 3, 4, b)
         self.ak = buf(order, 3, 4, b)
@@ -287,24 +289,40 @@ class _Plan:
         torch.mul(*self.ww_args, out=self.ww)
         self.ww_diag.sub_(1.0)  # (w x)^2 = w w^T - I for a unit w
         _run_cross(self.cross_wv)
-        # D: s' = c x', c' = -s x' with x = dq nilpotent (s_0 = 0, c_0 = 1, c_1 = 0)
-        ix, sb, cb = self.ix, self.sb, self.cb
-        torch.mul(self.dq, self.scale, out=ix)
-        for m in range(1, order + 1):
-            dst = sb[m - 1]
-            dst.copy_(ix[m - 1])
-            for i in range(1, m - 1):
-                dst.addcmul_(ix[i - 1], cb[m - i - 1], value=-1.0)
-            dst.mul_(1.0 / m)
-            if m >= 2:
-                dst = cb[m - 1]
-                torch.mul(ix[0], sb[m - 2], out=dst)
-                for i in range(2, m):
-                    dst.addcmul_(ix[i - 1], sb[m - i - 1])
-                dst.mul_(1.0 / m)
-        for s_k, dq_k, c_k in self.pris_ops:
-            s_k.copy_(dq_k)
-            c_k.zero_()
+        # D: sin and 1 - cos of x = dq (x_0 = 0), written d = 1 - cos; with s' = c x':
+        #   s_m = x_m - sum_(i=1..m-2) (i/m) x_i d_(m-i)       (in place over x_m)
+        #   d_m = (1/2) sum_(i+j=m) (s_i s_j + d_i d_j)          (from s^2 + (1 - d)^2 = 1)
+        # x_i = s_i for i <= 2; for i >= 3, x_i = s_i + e_i with e_i kept in eb.
+        sb, cb, eb = self.sb, self.cb, self.eb
+        if self.pris_dq is not None:
+            torch.index_select(sb, 1, self._pris_idx, out=self.pris_dq)
+        for m in range(2, order + 1):
+            if m >= 3:
+                keep = eb is not None and m <= order - 2
+                dst = eb[m - 1] if keep else sb[m - 1]
+                first = keep
+                for i in range(1, m - 1):
+                    for xi in (sb[i - 1],) if i <= 2 else (sb[i - 1], eb[i - 1]):  # type: ignore[index]
+                        if first:
+                            torch.mul(xi, cb[m - i - 1], out=dst)
+                            dst.mul_(i / m)
+                            first = False
+                        else:
+                            dst.addcmul_(xi, cb[m - i - 1], value=(-i / m) if not keep else (i / m))
+                if keep:
+                    sb[m - 1].sub_(dst)
+            dst = cb[m - 1]
+            torch.addcmul(self.zero, sb[0], sb[m - 2], value=1.0 if m > 2 else 0.5, out=dst)
+            for i in range(2, m // 2 + 1):
+                j = m - i
+                dst.addcmul_(sb[i - 1], sb[j - 1], value=1.0 if i < j else 0.5)
+            for i in range(2, m // 2 + 1):
+                j = m - i
+                if j >= 2:
+                    dst.addcmul_(cb[i - 1], cb[j - 1], value=1.0 if i < j else 0.5)
+        if self.pris_dq is not None:
+            sb[:, self._pris_idx] = self.pris_dq
+            cb[:, self._pris_idx] = 0.0
         # E: h <- h (I + A_k), A_k = s J_k + c J_k^2 (eq. (48)); coefficient m gains
         # A_m + sum_(p=1..m-1) H_p A_(m-p). Bottom rows are zero, so H_p A needs only the 3x3
         # block of H_p; p runs downwards so that H_p is read before it is updated.

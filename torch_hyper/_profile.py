@@ -66,6 +66,7 @@ from torch import Tensor
 
 __all__ = [
     "QUANTITIES",
+    "InputError",
     "InterpolatingSpline",
     "ProfileInput",
     "ProfileResult",
