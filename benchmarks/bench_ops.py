@@ -16,14 +16,12 @@ a table of median times and ratios. Run: ``python benchmarks/bench_ops.py [--qui
 from __future__ import annotations
 
 import argparse
-import math
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
 
 import torch
+from _machine import describe
 
 import torch_hyper as th
 
@@ -55,14 +53,14 @@ def nested_jvp(f: Callable[[torch.Tensor], torch.Tensor], order: int):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="B up to 1e3 and fewer repeats")
+    ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     dtype = torch.float64
     sizes = [1, 1000] if args.quick else [1, 1000, 100_000]
-    print(
-        f"machine: {platform.machine()} {platform.processor() or ''} | cpus={os.cpu_count()} | "
-        f"torch {torch.__version__} | threads={torch.get_num_threads()} | dtype=float64 | K={K}"
-    )
+    print(f"machine: {describe()} | dtype=float64 | K={K}")
     ops: dict[str, tuple[Callable, Callable[[int], tuple[torch.Tensor, ...]]]] = {
         "mul": (
             torch.mul,
@@ -111,7 +109,6 @@ def main() -> None:
         "\nplain: real op only (no derivatives). hyper: value + 4 derivatives. jvp x4: 4 nested "
         "torch.func.jvp giving the 4th derivative. ratios > 1 mean the right-hand one is slower."
     )
-    _ = math
 
 
 if __name__ == "__main__":

@@ -20,11 +20,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import platform
 import time
 
 import torch
+from _machine import describe
 
 import torch_hyper.pk as thpk
 from torch_hyper import HyperTensor
@@ -79,19 +78,7 @@ def best_time(fn, repeats: int) -> tuple[float, object]:
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return (
-        f"{cpu}; {os.cpu_count()} logical cores, torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads), Python {platform.python_version()}"
-    )
+    return describe()
 
 
 def main() -> None:

@@ -35,7 +35,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -180,23 +179,9 @@ def _worker(method: str, n: int, t: int, threads: int, repeat: int) -> dict:
 
 def _machine() -> str:
     import numpy
-    import torch
+    from _machine import describe
 
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",)
-    return (
-        f"{platform.platform()} | {cpu} | {os.cpu_count()} logical CPUs | "
-        f"python {platform.python_version()} | torch {torch.__version__} | numpy "
-        f"{numpy.__version__} | load average {', '.join(f'{x:.2f}' for x in load)}"
-    )
+    return f"{describe()} | numpy {numpy.__version__}"
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -45,6 +45,22 @@ def nested_derivatives(f: Callable[[Tensor], Tensor], t0: Tensor | float, order:
     return out.reshape((order + 1,) + tuple(y.shape))
 
 
+def nested_jvp_derivatives(f: Callable[[Tensor], Tensor], t: Tensor, order: int) -> tuple:
+    """``(f(t), f'(t), ..., f^(order)(t))`` by nested ``torch.func.jvp`` (any output shape).
+
+    Forward mode, nested ``order`` times; each level returns the whole tuple of lower orders so
+    one evaluation gives every derivative.
+    """
+    if order == 0:
+        return (f(t),)
+
+    def inner(tt: Tensor) -> tuple:
+        return nested_jvp_derivatives(f, tt, order - 1)
+
+    primal, tangent = torch.func.jvp(inner, (t,), (torch.ones_like(t),))
+    return tuple(primal) + (tangent[-1],)
+
+
 def to_coeffs(derivs: Tensor) -> Tensor:
     """Derivatives (K+1, ...) -> normalised Taylor coefficients (divide slot j by j!)."""
     k = derivs.shape[0]

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torch_hyper as th
+from tests.reference import nested_jvp_derivatives
 from torch_hyper import _chain
 from torch_hyper._chain import ScrewChain
 from torch_hyper._se3 import HyperSE3
@@ -48,17 +49,6 @@ def _reference_fk(q, axes, points, types):
             x[:3, 3] = u
         g = g @ torch.linalg.matrix_exp(q[..., k, None, None] * x)
     return g
-
-
-def _nested_derivs(f, t, order):
-    if order == 0:
-        return (f(t),)
-
-    def inner(tt):
-        return _nested_derivs(f, tt, order - 1)
-
-    primal, tangent = torch.func.jvp(inner, (t,), (torch.ones_like(t),))
-    return tuple(primal) + (tangent[-1],)
 
 
 def _rel(a, b):
@@ -102,8 +92,8 @@ def test_against_nested_jvp_of_plain_fk(order, method):
     def traj(t):
         return amp * torch.sin(freq * t[:, None]) + lin * t[:, None]
 
-    q_d = _nested_derivs(traj, t0, order)
-    g_d = _nested_derivs(lambda t: _reference_fk(traj(t), axes, points, types), t0, order)
+    q_d = nested_jvp_derivatives(traj, t0, order)
+    g_d = nested_jvp_derivatives(lambda t: _reference_fk(traj(t), axes, points, types), t0, order)
     q = th.HyperTensor.from_derivatives(torch.stack(q_d))
     state = chain.hyper_state(q, method=method)
     rot, r = g_d[0][..., :3, :3], g_d[0][..., :3, 3]

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torch_hyper as th
+from tests.reference import nested_jvp_derivatives
 from torch_hyper import _series
 from torch_hyper._se3 import HyperSE3, vect
 
@@ -48,18 +49,6 @@ def _motion(t, params):
     return torch.stack([torch.stack(row, -1) for row in m], -2)
 
 
-def _nested_derivs(f, t, order):
-    """[f(t), f'(t), ..., f^(order)(t)] by nested torch.func.jvp (independent of torch_hyper)."""
-    if order == 0:
-        return (f(t),)
-
-    def inner(tt):
-        return _nested_derivs(f, tt, order - 1)
-
-    primal, tangent = torch.func.jvp(inner, (t,), (torch.ones_like(t),))
-    return tuple(primal) + (tangent[-1],)
-
-
 def _case(shape, order, seed):
     g = torch.Generator().manual_seed(seed)
     t0 = torch.rand(shape, generator=g) * 2.0 - 1.0
@@ -76,7 +65,7 @@ def _case(shape, order, seed):
 def test_invariants_match_definitions_by_nested_jvp(shape, order):
     """Phi_j = R^(j) R^T, a_j = r^(j) - Phi_j r (eqs. (3)-(4)) against nested jvp."""
     t0, params, state = _case(shape, order, seed=11 + order)
-    d = _nested_derivs(lambda t: _motion(t, params), t0, order)
+    d = nested_jvp_derivatives(lambda t: _motion(t, params), t0, order)
     rot, r = d[0][..., :3, :3], d[0][..., :3, 3]
     assert torch.allclose(state.pose, d[0], atol=1e-14)
     for j in range(1, order + 1):
@@ -103,7 +92,7 @@ def test_point_fields_are_the_derivatives_of_a_body_point(shape):
         g = _motion(t, params)
         return (g[..., :3, :3] @ body.unsqueeze(-1)).squeeze(-1) + g[..., :3, 3]
 
-    d = _nested_derivs(path, t0, order)
+    d = nested_jvp_derivatives(path, t0, order)
     hp = state.point(r_now)
     assert isinstance(hp, th.HyperTensor) and hp.order == order
     assert torch.allclose(hp.primal, r_now, atol=1e-14)

@@ -32,15 +32,6 @@ def _load_example():
 ex = _load_example()
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    # the example's ops are small: on a shared 2-core machine, 2 OpenMP threads were far slower
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def _small_chain():
     """A 3-joint RRP ScrewChain (cheap to trace for torch.compile)."""
     from torch_hyper._chain import ScrewChain

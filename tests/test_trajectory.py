@@ -27,16 +27,6 @@ from .reference import nested_derivatives
 torch.set_default_dtype(torch.float64)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # The ring kernels run many tiny ops; on a shared 2-core box OpenMP's thread hand-off costs
-    # far more than the work (index_add on a few hundred numbers: ~0.1 s with 2 threads).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 ORDERS = [1, 2, 3, 4, 5]
 
 
