@@ -1,0 +1,49 @@
+"""The README shows real output: every Python example followed by an output block reproduces it.
+
+Each ```python block that is immediately followed by a plain ``` block is executed in a fresh
+namespace, and what it prints must equal that block character for character.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+from pathlib import Path
+
+import pytest
+import torch
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+PAIRS = re.findall(r"```python\n(.*?)```\n\n```\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_has_examples_with_output():
+    assert len(PAIRS) >= 2
+
+
+@pytest.mark.parametrize("code,expected", PAIRS, ids=[f"example{i}" for i in range(len(PAIRS))])
+def test_readme_example_prints_what_it_shows(code, expected):
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float32)  # a fresh interpreter's default, as a reader runs it
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf):
+            exec(compile(code, str(README), "exec"), {"__name__": "__readme__"})
+    finally:
+        torch.set_default_dtype(previous)
+    assert buf.getvalue() == expected
+
+
+def test_readme_table1_is_the_real_output():
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "torch_hyper", "table1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout
+    assert out.strip() in README.read_text()
