@@ -47,7 +47,7 @@ _JOINT_TYPES = ("revolute", "prismatic")
 # ---------------------------------------------------------------------------------------------
 
 #: samples per chunk in :func:`theorem2_coeffs`. Eager torch costs a few microseconds per op and
-#: a chunk takes about 170 ops (K=4, n=7), so chunks must be long; the buffers take about 5 kB
+#: a chunk takes about 135 ops (K=4, n=7), so chunks must be long; the buffers take about 5 kB
 #: per sample (10 MB per plan at 2048), bounding the memory of any batch size. 2048-4096 were
 #: fastest on a 2-core machine with 512 kB L2 per core and 8 MB L3.
 CHUNK = 2048
@@ -149,7 +149,7 @@ class _Plan:
     In eager torch building a view costs a few microseconds, as much as a multiply-add over a
     whole chunk, and a fresh output of more than 128 kB is a fresh mmap (page faults on first
     touch). So every buffer is allocated once, every view the kernel needs is made once, and
-    :meth:`run` is only a sequence of ``out=``/in-place ops on them (about 170 per chunk at
+    :meth:`run` is only a sequence of ``out=``/in-place ops on them (about 135 per chunk at
     K=4, n=7). Not differentiable; :func:`_theorem2_block` is the autograd twin.
     """
 
@@ -218,16 +218,16 @@ class _Plan:
         self.ww_args = (wr[:, :, None, :], wr[:, None, :, :])
         self.ww_diag = torch.diagonal(self.ww, dim1=1, dim2=2)
         self.cross_wv = _cross_ops(jj[:, :, 7], wr, v)  # J^2 translation: w x v
-        # stage D: series of sin(dq) and 1 - cos(dq). dq is copied straight into sb and turned
-        # into sin(dq) in place (s_1 = dq_1, s_2 = dq_2 need no op); cb[0] (order 1 of
-        # 1 - cos) stays zero. eb keeps e_m = dq_m - s_m where a later order still needs dq_m.
+        # stage D: series of sin(dq) and 1 - cos(dq). dq lands in sb (= q[1:]) and is turned
+        # into sin(dq) in place; cb[0] (order 1 of 1 - cos) stays zero
         self.sb = self.q[1:]
         self.cb = buf(order, n, b)
-        self.eb = buf(order, n, b) if order >= 5 else None
+        eb = buf(order, n, b) if order >= 5 else None
         self.zero = torch.zeros((), dtype=dtype, device=device)
-        self.pris = [k for k in range(n) if not cst.revolute[k]]
-        self.pris_dq = buf(order, len(self.pris), b) if self.pris else None
-        self._pris_idx = torch.tensor(self.pris, dtype=torch.long, device=device)
+        self.d_ops = _series_ops(self.sb, self.cb, eb)
+        pris = [k for k in range(n) if not cst.revolute[k]]
+        self.pris_dq = buf(order, len(pris), b) if pris else None
+        self.pris_idx = torch.tensor(pris, dtype=torch.long, device=device)
         # stage E: the ordered product, h and the factor a_k
         self.h = buf(order, 3, 4, b)
         self.ak = buf(order, 3, 4, b)
@@ -243,11 +243,18 @@ class _Plan:
             )
             for k, dst in enumerate([self.h] + [self.ak] * (n - 1))
         ]
-        self.e_ops = [
-            (self.h[p:], self.h[p - 1, :, j, None, :], self.ak[: order - p, j, None])
-            for p in range(order - 1, 0, -1)
-            for j in range(3)
-        ]
+        self.e_ops = _toeplitz_ops(self.h, self.ak, order, [(j, 0, 3) for j in range(3)])
+        # after the first joint H = A_1 = s S_1 + c S_1^2 with the constant screw S_1 = J_1
+        # (P_0 = I): its rotation block is zero outside the support of S_1 and S_1^2 (e.g. the
+        # third row and column for a z axis, all of it for a prismatic joint), so the product
+        # for the second joint skips those columns and rows
+        rot = (cst.x1[0, :, :3] != 0) | (cst.x2[0, :, :3] != 0)
+        support = []
+        for j in range(3):
+            rows = rot[:, j].nonzero().flatten().tolist()
+            if rows:
+                support.append((j, rows[0], rows[-1] + 1))
+        self.e_ops_second = _toeplitz_ops(self.h, self.ak, order, support)
 
     def run(self) -> None:
         """Compute from ``self.q``; results in ``self.h`` (K, 3, 4, b), ``self.prev[n]``."""
@@ -289,40 +296,22 @@ class _Plan:
         torch.mul(*self.ww_args, out=self.ww)
         self.ww_diag.sub_(1.0)  # (w x)^2 = w w^T - I for a unit w
         _run_cross(self.cross_wv)
-        # D: sin and 1 - cos of x = dq (x_0 = 0), written d = 1 - cos; with s' = c x':
-        #   s_m = x_m - sum_(i=1..m-2) (i/m) x_i d_(m-i)       (in place over x_m)
-        #   d_m = (1/2) sum_(i+j=m) (s_i s_j + d_i d_j)          (from s^2 + (1 - d)^2 = 1)
-        # x_i = s_i for i <= 2; for i >= 3, x_i = s_i + e_i with e_i kept in eb.
-        sb, cb, eb = self.sb, self.cb, self.eb
+        # D: sin(dq) in place over dq, and 1 - cos(dq) (see _series_ops)
         if self.pris_dq is not None:
-            torch.index_select(sb, 1, self._pris_idx, out=self.pris_dq)
-        for m in range(2, order + 1):
-            if m >= 3:
-                keep = eb is not None and m <= order - 2
-                dst = eb[m - 1] if keep else sb[m - 1]
-                first = keep
-                for i in range(1, m - 1):
-                    for xi in (sb[i - 1],) if i <= 2 else (sb[i - 1], eb[i - 1]):  # type: ignore[index]
-                        if first:
-                            torch.mul(xi, cb[m - i - 1], out=dst)
-                            dst.mul_(i / m)
-                            first = False
-                        else:
-                            dst.addcmul_(xi, cb[m - i - 1], value=(-i / m) if not keep else (i / m))
-                if keep:
-                    sb[m - 1].sub_(dst)
-            dst = cb[m - 1]
-            torch.addcmul(self.zero, sb[0], sb[m - 2], value=1.0 if m > 2 else 0.5, out=dst)
-            for i in range(2, m // 2 + 1):
-                j = m - i
-                dst.addcmul_(sb[i - 1], sb[j - 1], value=1.0 if i < j else 0.5)
-            for i in range(2, m // 2 + 1):
-                j = m - i
-                if j >= 2:
-                    dst.addcmul_(cb[i - 1], cb[j - 1], value=1.0 if i < j else 0.5)
+            torch.index_select(self.sb, 1, self.pris_idx, out=self.pris_dq)
+        for dst, x, y, value, how in self.d_ops:
+            if how == _SET and value == 1.0:
+                torch.mul(x, y, out=dst)
+            elif how == _SET:  # addcmul from a zero scalar: cheaper than mul then mul_
+                torch.addcmul(self.zero, x, y, value=value, out=dst)
+            elif how == _ADD:
+                dst.addcmul_(x, y, value=value)
+            else:
+                dst.sub_(x)
         if self.pris_dq is not None:
-            sb[:, self._pris_idx] = self.pris_dq
-            cb[:, self._pris_idx] = 0.0
+            # prismatic: exp(J dq) = I + dq J, J^2 = 0
+            self.sb[:, self.pris_idx] = self.pris_dq
+            self.cb[:, self.pris_idx] = 0.0
         # E: h <- h (I + A_k), A_k = s J_k + c J_k^2 (eq. (48)); coefficient m gains
         # A_m + sum_(p=1..m-1) H_p A_(m-p). Bottom rows are zero, so H_p A needs only the 3x3
         # block of H_p; p runs downwards so that H_p is read before it is updated.
@@ -333,9 +322,67 @@ class _Plan:
                 dst_hi.addcmul_(c_hi, j2)
             if k == 0:
                 continue
-            for tgt, hp, a in self.e_ops:
+            for tgt, hp, a in self.e_ops if k > 1 else self.e_ops_second:
                 tgt.addcmul_(hp, a)
             h.add_(ak)
+
+
+_SET, _ADD, _SUB = 0, 1, 2
+
+
+def _series_ops(
+    sb: Tensor, cb: Tensor, eb: Tensor | None
+) -> list[tuple[Tensor, Tensor, Tensor, float, int]]:
+    """Op list for ``s = sin x`` (in place over ``x`` in ``sb``) and ``d = 1 - cos x``.
+
+    With ``x`` nilpotent (``x_0 = 0``), ``s' = (1 - d) x'`` and ``s^2 + (1 - d)^2 = 1`` give::
+
+        s_m = x_m - sum_(i=1..m-2) (i/m) x_i d_(m-i),    d_m = (1/2) sum_(i+j=m) (s_i s_j + d_i d_j)
+
+    so ``s_1 = x_1``, ``s_2 = x_2`` and ``d_1 = 0`` cost nothing, and ``d`` needs no ``x``. Where a
+    later order still reads ``x_i`` (``3 <= i <= K-2``), ``e_i = x_i - s_i`` is kept in ``eb``.
+
+    Args:
+        sb: (K, n, b) holds x; becomes s. cb: (K, n, b) zeros; becomes d. eb: (K, n, b)
+            scratch, needed when K >= 5.
+
+    Returns:
+        ``(dst, x, y, value, how)``: ``dst = value x y`` (_SET), ``dst += value x y`` (_ADD) or
+        ``dst -= x`` (_SUB), in order.
+    """
+    order = sb.shape[0]
+    ops: list[tuple[Tensor, Tensor, Tensor, float, int]] = []
+
+    def xs(i: int) -> list[Tensor]:  # the parts of x_i
+        return [sb[i - 1]] if i <= 2 or eb is None else [sb[i - 1], eb[i - 1]]
+
+    for m in range(2, order + 1):
+        if m >= 3:
+            terms = [(xi, cb[m - i - 1], i / m) for i in range(1, m - 1) for xi in xs(i)]
+            if eb is not None and 3 <= m <= order - 2:
+                e = eb[m - 1]
+                ops.append((e, terms[0][0], terms[0][1], terms[0][2], _SET))
+                ops += [(e, x, y, v, _ADD) for x, y, v in terms[1:]]
+                ops.append((sb[m - 1], e, e, 1.0, _SUB))
+            else:
+                ops += [(sb[m - 1], x, y, -v, _ADD) for x, y, v in terms]
+        pairs = [(sb, i, m - i) for i in range(1, m // 2 + 1)]
+        pairs += [(cb, i, m - i) for i in range(2, m // 2 + 1)]
+        for t, (src, i, j) in enumerate(pairs):
+            v = 1.0 if i < j else 0.5
+            ops.append((cb[m - 1], src[i - 1], src[j - 1], v, _SET if t == 0 else _ADD))
+    return ops
+
+
+def _toeplitz_ops(
+    h: Tensor, ak: Tensor, order: int, support: Sequence[tuple[int, int, int]]
+) -> list[tuple[Tensor, Tensor, Tensor]]:
+    """Views for ``H_m += sum_p H_p A_(m-p)`` over the columns ``j`` of ``H_p`` (rows ``i0:i1``)."""
+    return [
+        (h[p:, i0:i1], h[p - 1, i0:i1, j, None, :], ak[: order - p, j, None])
+        for p in range(order - 1, 0, -1)
+        for j, i0, i1 in support
+    ]
 
 
 def _cross_ops(
@@ -513,12 +560,15 @@ def theorem2_coeffs(
     pose = torch.empty((batch, 3, 4), dtype=dtype, device=device)
     if batch == 0:
         return hc, pose
-    plan = consts.plan(order, min(step, batch))
+    # equal chunks (rounded up to 16 lanes) rather than full ones and a short tail: at B = 1e4
+    # five chunks of 2000 instead of 2048, saving the work on lanes that are dropped
+    n_chunks = -(-batch // step)
+    plan = consts.plan(order, min(batch, -(-batch // (16 * n_chunks)) * 16))
     for b0 in range(0, batch, plan.b):
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
-        # a short last chunk reuses the full plan: the stale lanes hold earlier valid joint
-        # values, every op is lane-wise, and their results are dropped
+        # a short last chunk reuses the full plan: the stale lanes hold finite values of the
+        # previous chunk, every op is lane-wise, and their results are dropped
         plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
         plan.run()
         if order > 0:
