@@ -577,20 +577,27 @@ def theorem2_coeffs(
     return hc, pose
 
 
-def plain_poe(q: Tensor, axes: Tensor, points: Tensor, revolute: Sequence[bool]) -> Tensor:
+def plain_poe(
+    q: Tensor,
+    axes: Tensor,
+    points: Tensor,
+    revolute: Sequence[bool],
+    consts: _ChainConsts | None = None,
+) -> Tensor:
     """Plain batched product of exponentials ``P_n(q)`` (eq. (47), no home pose).
 
     Args:
         q: (..., n) joint values.
         axes: (n, 3) unit directions. points: (n, 3) points on the axes.
         revolute: n flags.
+        consts: precomputed :class:`_ChainConsts` of the same chain (optional).
 
     Returns:
         (..., 4, 4) pose.
     """
     batch_shape = q.shape[:-1]
     n = q.shape[-1]
-    _, top = theorem2_coeffs(q.reshape(1, -1, n), axes, points, revolute)
+    _, top = theorem2_coeffs(q.reshape(1, -1, n), axes, points, revolute, consts=consts)
     return _assemble_pose(top, batch_shape)
 
 
@@ -764,8 +771,8 @@ class ScrewChain:
             raise TypeError("forward_kinematics takes plain joint values; use transform(q)")
         q = torch.as_tensor(q)
         self._check_q(q.shape, q.dtype)
-        axes, points, home = self._params(q.dtype, q.device)
-        return plain_poe(q, axes, points, self._revolute) @ home
+        axes, points, home, consts = self._consts(q.dtype, q.device)
+        return plain_poe(q, axes, points, self._revolute, consts) @ home  # type: ignore[arg-type,operator]
 
     # -- hyper kinematics ------------------------------------------------------------------
 
