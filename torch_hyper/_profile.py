@@ -766,18 +766,10 @@ def _plot(path: str, result: ProfileResult, data: ProfileInput, indices: Sequenc
 # ---------------------------------------------------------------------------------------------
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
-
-
 def add_parser(sub: Any) -> None:
     """Add the ``profile`` sub-command to argparse sub-parsers."""
+    from .cli import int_arg  # the command-line layer; cli imports this module lazily
+
     p = sub.add_parser(
         "profile",
         help="end-effector velocity/acceleration/jerk/snap peak and RMS of many trajectories",
@@ -810,11 +802,13 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--chunk",
-        type=_positive_int,
+        type=int_arg("chunk"),
         metavar="N",
         help=f"trajectories per chunk (default about {_CHUNK_SAMPLES} samples per chunk)",
     )
-    p.add_argument("--threads", type=_positive_int, default=1, metavar="N", help="worker threads")
+    p.add_argument(
+        "--threads", type=int_arg("threads"), default=1, metavar="N", help="worker threads"
+    )
     p.add_argument(
         "--spline-degree",
         type=int,

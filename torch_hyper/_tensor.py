@@ -292,7 +292,7 @@ def variable(t0: Tensor | float, order: int = 4) -> HyperTensor:
     Returns:
         HyperTensor (*shape) with coefficients ``[t0, 1, 0, ..., 0]``.
     """
-    _check_order(order)
+    check_order(order)
     t = torch.as_tensor(t0, dtype=None if isinstance(t0, Tensor) else torch.get_default_dtype())
     if not t.is_floating_point():
         t = t.to(torch.get_default_dtype())
@@ -304,14 +304,15 @@ def variable(t0: Tensor | float, order: int = 4) -> HyperTensor:
 @no_lift
 def constant(x: Tensor | float, order: int = 4) -> HyperTensor:
     """A hyper constant: ``x`` with all higher coefficients zero."""
-    _check_order(order)
+    check_order(order)
     t = torch.as_tensor(x, dtype=None if isinstance(x, Tensor) else torch.get_default_dtype())
     if not t.is_floating_point():
         t = t.to(torch.get_default_dtype())
     return HyperTensor(S.constant(t, order))
 
 
-def _check_order(order: Any) -> None:
+def check_order(order: Any) -> None:
+    """Raise ValueError unless ``order`` is an int >= 1 (a truncation order K)."""
     if isinstance(order, bool) or not isinstance(order, int) or order < 1:
         raise ValueError(f"order must be an int >= 1, got {order!r}")
 
@@ -1267,7 +1268,7 @@ class LiftMode(TorchFunctionMode):
 
     def __init__(self, order: int) -> None:
         super().__init__()
-        _check_order(order)
+        check_order(order)
         self.order = order
 
     def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[override]
@@ -1320,7 +1321,7 @@ def jet(
     if len(orders) != 1:
         raise ValueError(f"jet: every series needs the same number of terms, got {sorted(orders)}")
     order = orders.pop()
-    _check_order(order)
+    check_order(order)
     args = []
     for p, s in zip(primals, series):
         p = torch.as_tensor(p)

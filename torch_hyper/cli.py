@@ -26,7 +26,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
-__all__ = ["main", "command", "build_parser", "parse_number", "UsageError"]
+__all__ = ["main", "command", "build_parser", "parse_number", "int_arg", "UsageError"]
 
 _Registrar = Callable[[Any], None]
 _COMMANDS: list[_Registrar] = []
@@ -147,16 +147,24 @@ def _number_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _order_arg(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"order must be an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"order must be >= 1, got {value}")
-    if value > 64:
-        raise argparse.ArgumentTypeError(f"order must be <= 64, got {value}")
-    return value
+def int_arg(name: str, low: int = 1, high: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type`` for an integer option in ``[low, high]`` (one-line errors)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {low}, got {value}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"{name} must be <= {high}, got {value}")
+        return value
+
+    return parse
+
+
+_order_arg = int_arg("order", 1, 64)
 
 
 # ----------------------------------------------------------------------------------- table1

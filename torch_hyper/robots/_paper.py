@@ -18,7 +18,7 @@ from torch import Tensor
 
 from .._chain import ScrewChain
 from .._se3 import HyperSE3
-from .._tensor import HyperTensor
+from .._tensor import HyperTensor, check_order
 
 __all__ = ["iiwa7_paper", "paper_trajectory", "paper_hyper_state", "PAPER_DELTA", "PAPER_T"]
 
@@ -117,8 +117,7 @@ def paper_trajectory(
     Returns:
         HyperTensor (*T, 7) of order K.
     """
-    if isinstance(order, bool) or not isinstance(order, int) or order < 1:
-        raise ValueError(f"order must be an int >= 1, got {order!r}")
+    check_order(order)
     if not dtype.is_floating_point:
         raise TypeError(f"dtype must be floating point, got {dtype}")
     tt = torch.as_tensor(t, dtype=torch.float64)
