@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 
 import torch
-from _machine import describe
+from _common import describe
 
 import torch_hyper as th
 

@@ -23,7 +23,7 @@ import math
 import time
 
 import torch
-from _machine import describe
+from _common import describe
 
 import torch_hyper.pk as thpk
 from torch_hyper import HyperTensor

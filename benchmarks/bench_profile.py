@@ -179,7 +179,7 @@ def _worker(method: str, n: int, t: int, threads: int, repeat: int) -> dict:
 
 def _machine() -> str:
     import numpy
-    from _machine import describe
+    from _common import describe
 
     return f"{describe()} | numpy {numpy.__version__}"
 

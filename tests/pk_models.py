@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -243,17 +242,3 @@ class Trajectory:
             s = torch.sin(self.omega * t.unsqueeze(-1) + self.phase + j * math.pi / 2)
             out.append(c + self.amp * self.omega**j * s / math.factorial(j))
         return torch.stack(out)
-
-
-def nested_jvp_derivatives(f: Callable[[Tensor], Tensor], t: Tensor, order: int) -> list[Tensor]:
-    """[f(t), f'(t), ..., f^(order)(t)] for a batch of independent times by nested jvp.
-
-    ``f`` maps (B,) times to outputs whose sample axis depends only on its own time (true of
-    batched FK), so a tangent of ones gives every sample's derivative at once.
-    """
-    ones = torch.ones_like(t)
-    fs = [f]
-    for _ in range(order):
-        prev = fs[-1]
-        fs.append(lambda s, prev=prev: torch.func.jvp(prev, (s,), (ones,))[1])
-    return [g(t) for g in fs]

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 import torch_hyper as th
-from tests.reference import nested_derivatives
+from tests._refs import nested_derivatives
 
 ORDERS = [1, 4, 7]
 

@@ -11,7 +11,7 @@ from torch_hyper import losses as L
 from torch_hyper.robots import iiwa7
 from torch_hyper.trajectory import BSpline
 
-from .reference import nested_derivatives
+from ._refs import nested_derivatives
 
 torch.set_default_dtype(torch.float64)
 

@@ -14,11 +14,11 @@ import torch
 
 import torch_hyper
 import torch_hyper.pk as thpk
+from tests._refs import nested_jvp_derivatives
 from tests.pk_models import (
     MJCF_MODEL,
     SDF_MODEL,
     Trajectory,
-    nested_jvp_derivatives,
     random_tree_urdf,
 )
 from torch_hyper import HyperTensor

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torch_hyper as th
-from tests.reference import nested_jvp_derivatives
+from tests._refs import nested_jvp_derivatives
 from torch_hyper import _series
 from torch_hyper._se3 import HyperSE3, vect
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import torch_hyper as th
-from tests.reference import nested_derivatives
+from tests._refs import nested_derivatives
 
 f64 = torch.float64
 

@@ -22,7 +22,7 @@ from torch_hyper.trajectory import (
     Sinusoid,
 )
 
-from .reference import nested_derivatives
+from ._refs import nested_derivatives
 
 torch.set_default_dtype(torch.float64)
 

@@ -1,8 +1,9 @@
 """Independent references for the tests: derivatives by nested torch autograd.
 
-Nothing here uses torch_hyper: the tests compare the hypercomplex algebra against torch's own
-differentiation (nested ``torch.autograd.grad`` with ``create_graph=True``) of the same real
-function of time.
+Nothing here uses torch_hyper's algebra: the tests compare it against torch's own
+differentiation of the same real function of time, by nested ``torch.autograd.grad`` with
+``create_graph=True`` (here) or nested ``torch.func.jvp`` (``torch_hyper.baselines``, pure torch,
+shared with the benchmarks and examples).
 """
 
 from __future__ import annotations
@@ -12,6 +13,10 @@ from collections.abc import Callable
 
 import torch
 from torch import Tensor
+
+from torch_hyper.baselines import nested_jvp_derivatives as nested_jvp_derivatives
+
+__all__ = ["nested_derivatives", "nested_jvp_derivatives", "to_coeffs"]
 
 
 def nested_derivatives(f: Callable[[Tensor], Tensor], t0: Tensor | float, order: int) -> Tensor:
@@ -43,22 +48,6 @@ def nested_derivatives(f: Callable[[Tensor], Tensor], t0: Tensor | float, order:
                 break
             out[k, i] = d.detach()
     return out.reshape((order + 1,) + tuple(y.shape))
-
-
-def nested_jvp_derivatives(f: Callable[[Tensor], Tensor], t: Tensor, order: int) -> tuple:
-    """``(f(t), f'(t), ..., f^(order)(t))`` by nested ``torch.func.jvp`` (any output shape).
-
-    Forward mode, nested ``order`` times; each level returns the whole tuple of lower orders so
-    one evaluation gives every derivative.
-    """
-    if order == 0:
-        return (f(t),)
-
-    def inner(tt: Tensor) -> tuple:
-        return nested_jvp_derivatives(f, tt, order - 1)
-
-    primal, tangent = torch.func.jvp(inner, (t,), (torch.ones_like(t),))
-    return tuple(primal) + (tangent[-1],)
 
 
 def to_coeffs(derivs: Tensor) -> Tensor:
