@@ -12,12 +12,17 @@ The kernels are written with out-of-place ops and ``torch.stack`` so that ordina
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable, Iterable
 
 import torch
 from torch import Tensor
 
 __all__ = [
+    "factorial",
+    "factorials",
+    "scale_to_derivatives",
+    "scale_to_coeffs",
     "constant",
     "mul",
     "bilinear",
@@ -45,6 +50,38 @@ def _total(terms: Iterable[Tensor]) -> Tensor:
     for t in it:
         acc = acc + t
     return acc
+
+
+def factorial(j: int) -> float:
+    """``j!`` as a float (``inf`` past 170, where float64 overflows), never an ``OverflowError``.
+
+    Python's ``math.factorial(j) * tensor`` converts the exact integer to a double and raises for
+    j >= 171; multiplying by this float instead follows IEEE (inf), as torch does elsewhere.
+    """
+    if j < 0:
+        raise ValueError(f"factorial of a negative order {j}")
+    return math.inf if j > 170 else float(math.factorial(j))
+
+
+def factorials(order: int, like: Tensor) -> Tensor:
+    """``[0!, 1!, ..., order!]`` as a 1-D tensor with ``like``'s dtype and device.
+
+    Computed as a cumulative product in float64, then cast (float32 gives inf past 34!).
+    """
+    f = torch.arange(order + 1, dtype=torch.float64, device=like.device).clamp_min(1.0).cumprod(0)
+    return f.to(like.dtype)
+
+
+def scale_to_derivatives(c: Tensor, dim: int = 0) -> Tensor:
+    """Normalised coefficients -> derivatives: slot ``j`` along ``dim`` times ``j!`` (eq. (32))."""
+    f = factorials(c.shape[dim] - 1, c)
+    return c * f.reshape((-1,) + (1,) * (c.ndim - 1 - dim % c.ndim))
+
+
+def scale_to_coeffs(d: Tensor, dim: int = 0) -> Tensor:
+    """Derivatives -> normalised coefficients: slot ``j`` along ``dim`` divided by ``j!``."""
+    f = factorials(d.shape[dim] - 1, d)
+    return d / f.reshape((-1,) + (1,) * (d.ndim - 1 - dim % d.ndim))
 
 
 def constant(x: Tensor, order: int) -> Tensor:
