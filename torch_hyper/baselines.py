@@ -32,10 +32,13 @@ def nested_jvp_derivatives(f: Callable[[Tensor], Tensor], t: Tensor, order: int)
         ``order + 1`` tensors, the j-th one ``d^j f / dt^j`` at ``t``.
     """
     ones = torch.ones_like(t)
+
+    def tangent(g: Callable[[Tensor], Tensor]) -> Callable[[Tensor], Tensor]:
+        return lambda s: torch.func.jvp(g, (s,), (ones,))[1]
+
     fs = [f]
     for _ in range(order):
-        prev = fs[-1]
-        fs.append(lambda s, prev=prev: torch.func.jvp(prev, (s,), (ones,))[1])
+        fs.append(tangent(fs[-1]))
     return [g(t) for g in fs]
 
 
