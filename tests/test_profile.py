@@ -27,8 +27,8 @@ import torch
 from scipy.interpolate import make_interp_spline
 
 from torch_hyper import cli
-from torch_hyper._profile import InterpolatingSpline, end_link_derivatives, load_input
 from torch_hyper.pk import build_serial_chain_from_urdf, screw_chain_from_pk
+from torch_hyper.profile import InterpolatingSpline, end_link_derivatives, load_input
 from torch_hyper.robots import IIWA7_URDF_PATH
 
 ORDER = 4

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,17 +10,12 @@ import torch
 from torch import Tensor
 
 from .._chain import ScrewChain
-from ..pk._bridge import screw_chain_from_pk
-from ..pk._loader import build_serial_chain_from_urdf
+from ._registry import ROBOTS
 
 __all__ = ["IIWA7_URDF_PATH", "Iiwa7", "iiwa7"]
 
-IIWA7_URDF_PATH = Path(__file__).resolve().parent / "assets" / "iiwa7.urdf"
-
-# Datasheet values (KUKA LBR iiwa 7 R800), per axis A1..A7.
-_POSITION_LIMIT_DEG = (170.0, 120.0, 170.0, 120.0, 170.0, 120.0, 175.0)
-_VELOCITY_LIMIT_DEG_S = (98.0, 98.0, 100.0, 130.0, 140.0, 180.0, 180.0)
-_TORQUE_LIMIT_NM = (176.0, 176.0, 110.0, 110.0, 110.0, 40.0, 40.0)
+_ENTRY = ROBOTS["iiwa7"]
+IIWA7_URDF_PATH = _ENTRY.urdf
 
 
 @dataclass(frozen=True)
@@ -63,7 +57,7 @@ def iiwa7(dtype: torch.dtype = torch.float64) -> Iiwa7:
     +-170/120/170/120/170/120/175 deg, speeds 98/98/100/130/140/180/180 deg/s.
 
     This is NOT the iiwa 14 R820, whose lengths are 360/420/400/126 mm; nor the geometry that
-    reproduces the paper's Table I (see ``torch_hyper.robots.iiwa7_paper``). The URDF
+    reproduces the paper's Table I (:func:`torch_hyper.robots.table1_chain`). The URDF
     (``assets/iiwa7.urdf``) is a kinematic model written for torch_hyper from the datasheet;
     it carries no meshes or inertias.
 
@@ -78,17 +72,16 @@ def iiwa7(dtype: torch.dtype = torch.float64) -> Iiwa7:
     Raises:
         TypeError: ``dtype`` is not a floating dtype.
     """
-    urdf = IIWA7_URDF_PATH.read_text()
-    chain = build_serial_chain_from_urdf(urdf, "iiwa_link_ee", dtype=dtype)
-    upper = torch.tensor([math.radians(d) for d in _POSITION_LIMIT_DEG], dtype=dtype)
+    chain, screw = _ENTRY.load(dtype)
+    upper = torch.tensor(_ENTRY.limits.position, dtype=dtype)
     return Iiwa7(
-        urdf_path=IIWA7_URDF_PATH,
-        urdf=urdf,
+        urdf_path=_ENTRY.urdf,
+        urdf=_ENTRY.urdf.read_text(),
         chain=chain,
-        screw_chain=screw_chain_from_pk(chain),
+        screw_chain=screw,
         joint_names=tuple(chain.get_joint_parameter_names()),
         position_lower=-upper,
         position_upper=upper,
-        velocity_limit=torch.tensor([math.radians(d) for d in _VELOCITY_LIMIT_DEG_S], dtype=dtype),
-        torque_limit=torch.tensor(_TORQUE_LIMIT_NM, dtype=dtype),
+        velocity_limit=torch.tensor(_ENTRY.limits.velocity, dtype=dtype),
+        torque_limit=torch.tensor(_ENTRY.limits.torque, dtype=dtype),
     )

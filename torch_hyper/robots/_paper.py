@@ -1,12 +1,9 @@
 """The 7-joint chain and trajectory of the paper's numerical example (Section VI, Table I).
 
 The paper evaluates the end-effector hyper-state of a "KUKA LBR iiwa 7 R800" along
-``q_k(t) = delta_k sin t cos t`` at ``t = 0.7 pi`` but does not print the geometry it used. The
-screw axes below were found by fitting and then checked: with them every entry of Table I is
-reproduced to the printed digits. They are *not* the iiwa 7 R800 datasheet geometry (link
-lengths 340, 400, 400, 126 mm, axes 2/4/6 at 340/740/1140 mm); the axis heights 380, 708 and
-1031 mm coincide with a Schunk LWA 4D arm (segments 240, 328, 323 mm) on a 140 mm pedestal.
-For the real iiwa 7 R800 use :func:`torch_hyper.robots.iiwa7`.
+``q_k(t) = delta_k sin t cos t`` at ``t = 0.7 pi`` but prints no geometry; the chain that
+reproduces Table I, and how it differs from the real arm, is :func:`table1_chain` (the one
+place that says it).
 """
 
 from __future__ import annotations
@@ -18,9 +15,18 @@ from torch import Tensor
 
 from .._chain import ScrewChain
 from .._se3 import HyperSE3
+from .._series import factorial
 from .._tensor import HyperTensor, check_order
 
-__all__ = ["iiwa7_paper", "paper_trajectory", "paper_hyper_state", "PAPER_DELTA", "PAPER_T"]
+__all__ = [
+    "PAPER_DELTA",
+    "PAPER_T",
+    "TABLE1",
+    "iiwa7_paper",
+    "paper_hyper_state",
+    "paper_trajectory",
+    "table1_chain",
+]
 
 #: joint amplitudes delta_k [rad] of the trajectory q_k(t) = delta_k sin t cos t (Section VI)
 PAPER_DELTA: tuple[float, ...] = (
@@ -81,7 +87,7 @@ TABLE1: dict[int, tuple[tuple[tuple[float, ...], ...], tuple[float, ...]]] = {
 }
 
 
-def iiwa7_paper() -> ScrewChain:
+def table1_chain() -> ScrewChain:
     """The 7R chain that reproduces the paper's Table I, in millimetres.
 
     This geometry reproduces every entry of Table I to the printed digits, but it is **not** the
@@ -99,6 +105,10 @@ def iiwa7_paper() -> ScrewChain:
         mm/s^j).
     """
     return ScrewChain(torch.tensor(_AXES), torch.tensor(_POINTS_MM))
+
+
+#: the old name of :func:`table1_chain` (kept; the geometry is not an iiwa's)
+iiwa7_paper = table1_chain
 
 
 def paper_trajectory(
@@ -124,9 +134,7 @@ def paper_trajectory(
     s2, c2 = torch.sin(2.0 * tt), torch.cos(2.0 * tt)
     cycle = (s2, c2, -s2, -c2)  # sin(2t + j pi/2) for j mod 4
     # normalised coefficient j = derivative j / j! = (delta/2) 2^j sin(2t + j pi/2) / j!
-    scale = torch.tensor(
-        [2.0**j / math.factorial(j) for j in range(order + 1)], dtype=torch.float64
-    )
+    scale = torch.tensor([2.0**j / factorial(j) for j in range(order + 1)], dtype=torch.float64)
     half_delta = 0.5 * torch.tensor(PAPER_DELTA, dtype=torch.float64)
     waves = torch.stack([cycle[j % 4] for j in range(order + 1)], 0)  # (K+1, *T)
     coeffs = (waves * scale.reshape((-1,) + (1,) * tt.ndim)).unsqueeze(-1) * half_delta
@@ -144,7 +152,7 @@ def paper_hyper_state(
         dtype: computation dtype (float32 or float64).
 
     Returns:
-        :class:`~torch_hyper.HyperSE3` of batch shape ``T``; ``phi(j)`` in 1/s^j, ``a(j)`` in
-        mm/s^j.
+        :class:`~torch_hyper.HyperSE3` of batch shape ``T`` on :func:`table1_chain`;
+        ``phi(j)`` in 1/s^j, ``a(j)`` in mm/s^j.
     """
-    return iiwa7_paper().hyper_state(paper_trajectory(t, order, dtype))
+    return table1_chain().hyper_state(paper_trajectory(t, order, dtype))

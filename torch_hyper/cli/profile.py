@@ -1,0 +1,227 @@
+"""``torch-hyper profile``: end-effector velocity, acceleration, jerk and snap of many trajectories.
+
+Parses the options, checks every path before any work, runs :func:`torch_hyper.profile.profile`
+and writes the outputs all or nothing (layouts: :mod:`torch_hyper.profile._io` for the input,
+:mod:`torch_hyper.profile._write` for the outputs). Errors in the input print one line naming
+the file and the problem and exit with status 2; Ctrl-C stops within one tile, prints one line
+and exits with status 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from ._options import UsageError, int_arg
+
+__all__ = ["add_parser", "run"]
+
+#: default samples per tile (documented in --chunk's help)
+_CHUNK_SAMPLES = 32768
+
+
+def add_parser(sub: Any) -> None:
+    """Add the ``profile`` sub-command to argparse sub-parsers."""
+    from ..robots import ROBOTS
+
+    p = sub.add_parser(
+        "profile",
+        help="end-effector velocity/acceleration/jerk/snap peak and RMS of many trajectories",
+        description=(
+            "For every joint trajectory in --input (.npz with q (N,T,n) and dt or qd..qdddd; or "
+            "CSV traj,t,q0..,[qd0..,qdd0..,qddd0..,qdddd0..]), print the peak and RMS norms of "
+            "the velocity, acceleration, jerk and snap of the end link's origin (world frame, "
+            "URDF units m/s^j). Sampled input is fitted by an interpolating B-spline (degree 5, "
+            "not-a-knot); the derivatives are exact for the spline (or the given derivatives)."
+        ),
+    )
+    robot = p.add_mutually_exclusive_group(required=True)
+    robot.add_argument("--urdf", metavar="FILE", help="URDF of the robot (needs --end-link)")
+    robot.add_argument(
+        "--robot",
+        choices=tuple(ROBOTS),
+        help="a robot shipped with torch_hyper: "
+        + "; ".join(f"{k}: {r.description}" for k, r in ROBOTS.items()),
+    )
+    p.add_argument("--end-link", metavar="NAME", help="end link of the serial chain (URDF link)")
+    p.add_argument("--input", required=True, metavar="FILE", help="trajectories, .npz or .csv")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--json", action="store_true", help="print JSON on stdout (default CSV)")
+    out.add_argument(
+        "--output", metavar="FILE", help="write to FILE (.json or .csv by suffix) instead"
+    )
+    p.add_argument("--plot", metavar="FILE.png", help="PNG plot of chosen trajectories' norms")
+    p.add_argument(
+        "--plot-index",
+        type=int,
+        nargs="+",
+        default=[0],
+        metavar="I",
+        help="trajectory indices to plot (default 0)",
+    )
+    p.add_argument(
+        "--chunk",
+        type=int_arg("chunk"),
+        metavar="N",
+        help=f"trajectories per chunk (default about {_CHUNK_SAMPLES} samples per chunk; long "
+        "trajectories are also cut along time, so memory is bounded for any N and T)",
+    )
+    p.add_argument(
+        "--threads", type=int_arg("threads"), default=1, metavar="N", help="worker threads"
+    )
+    p.add_argument(
+        "--spline-degree",
+        type=int,
+        default=5,
+        metavar="P",
+        help="degree of the interpolating spline for sampled input (odd, >= 5; default 5)",
+    )
+    p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    prog = p.add_mutually_exclusive_group()
+    prog.add_argument(
+        "--progress", dest="progress", action="store_true", default=None, help="progress bar"
+    )
+    prog.add_argument(
+        "--no-progress", dest="progress", action="store_false", help="no progress bar"
+    )
+    p.set_defaults(func=run)
+
+
+def _load_robot(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    import torch
+
+    from ..pk import build_serial_chain_from_urdf, screw_chain_from_pk
+    from ..robots import check_urdf_tree, get_robot
+
+    if args.robot is not None:
+        entry = get_robot(args.robot)
+        if args.end_link is not None:
+            raise UsageError(
+                f"--end-link goes with --urdf; --robot {args.robot} ends at {entry.end_link}"
+            )
+        chain, screw = entry.load(torch.float64)
+        end = entry.end_link
+        source = {"robot": args.robot}
+    else:
+        if args.end_link is None:
+            raise UsageError("--urdf needs --end-link NAME")
+        try:
+            text = Path(args.urdf).read_text()
+        except OSError as exc:
+            raise UsageError(f"{args.urdf}: cannot read the URDF ({exc.strerror or exc})") from None
+        except UnicodeDecodeError as exc:
+            raise UsageError(f"{args.urdf}: cannot read the URDF ({exc})") from None
+        try:
+            check_urdf_tree(text)
+        except ValueError as exc:
+            raise UsageError(f"{args.urdf}: {exc}") from None
+        try:
+            chain = build_serial_chain_from_urdf(text, args.end_link, dtype=torch.float64)
+            screw = screw_chain_from_pk(chain)
+        except Exception as exc:  # pk's parser raises many types (XML, KeyError, ...)
+            msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+            raise UsageError(f"{args.urdf}: cannot build a serial chain: {msg}") from None
+        end = args.end_link
+        source = {"urdf": str(args.urdf)}
+    names = list(chain.get_joint_parameter_names())
+    return screw, {**source, "end_link": end, "joints": names}
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    """Every output path, before any work."""
+    from ..profile import check_output_path
+
+    if args.output is not None and Path(args.output).suffix.lower() not in (".json", ".csv"):
+        raise UsageError(f"--output {args.output}: the file name must end in .json or .csv")
+    targets = [(o, t) for o, t in (("--output", args.output), ("--plot", args.plot)) if t]
+    if len(targets) == 2 and Path(args.output).resolve() == Path(args.plot).resolve():
+        raise UsageError(f"--output and --plot name the same file {args.output}")
+    for opt, target in targets:
+        why = check_output_path(target)
+        if why is not None:
+            raise UsageError(f"{opt} {target}: {why}")
+    if args.plot is not None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise UsageError("--plot needs matplotlib (pip install 'torch_hyper[plot]')") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    """``torch-hyper profile``: see the module docstring."""
+    import torch
+
+    from .. import profile as prof
+
+    _check_paths(args)
+    screw, meta = _load_robot(args)
+    try:
+        data = prof.load_input(args.input, screw.dof)
+    except prof.InputError as exc:
+        raise UsageError(str(exc)) from None
+    n_traj, n_t, _ = data.shape
+    if data.derivs is None:
+        try:
+            prof.InterpolatingSpline(n_t, data.dt or 1.0, args.spline_degree)
+        except ValueError as exc:
+            raise UsageError(f"{args.input}: {exc}") from None
+    keep: list[int] = []
+    if args.plot is not None:
+        for i in args.plot_index:
+            if not -n_traj <= i < n_traj:
+                raise UsageError(
+                    f"--plot-index {i} out of range: {args.input} has {n_traj} trajectories"
+                )
+        keep = list(args.plot_index)
+    show = sys.stderr.isatty() if args.progress is None else args.progress
+    bar = None
+    if show:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_traj, unit="traj", file=sys.stderr, desc="profile")
+        except ImportError:  # tqdm is optional (extra "progress")
+            bar = None
+    try:
+        result = prof.profile(
+            screw,
+            data,
+            chunk=args.chunk,
+            threads=args.threads,
+            spline_degree=args.spline_degree,
+            dtype=getattr(torch, args.dtype),
+            keep=keep,
+            progress=bar.update if bar is not None else None,
+        )
+    except ValueError as exc:  # e.g. the spline solve on a degenerate grid
+        raise UsageError(f"{args.input}: {str(exc).splitlines()[0]}") from None
+    finally:
+        if bar is not None:
+            bar.close()
+    try:
+        result.check_finite()
+    except prof.NonFiniteResultError as exc:
+        raise UsageError(f"{args.input}: {exc}") from None
+    meta = {"input": str(args.input), **meta, "dtype": args.dtype}
+    # everything is computed and checked; render every output, then commit them together
+    stdout_text = None
+    with prof.Outputs() as outputs:
+        if args.plot is not None:
+            outputs.add(args.plot, lambda fh: prof.plot(fh, result, data, keep), binary=True)
+        if args.output is not None:
+            if Path(args.output).suffix.lower() == ".json":
+                text = prof.json_text(result, meta)
+            else:
+                text = prof.csv_text(result, meta)
+            outputs.add(args.output, lambda fh: fh.write(text), binary=False)
+        elif args.json:
+            stdout_text = prof.json_text(result, meta) + "\n"
+        else:
+            stdout_text = prof.csv_text(result, meta)
+        outputs.commit()
+    if stdout_text is not None:
+        sys.stdout.write(stdout_text)
+        sys.stdout.flush()
+    return 0

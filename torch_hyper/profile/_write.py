@@ -1,0 +1,180 @@
+"""Outputs of ``torch-hyper profile``: JSON, CSV and a PNG plot, committed all together.
+
+JSON (``--json`` on stdout, or ``--output FILE.json``)::
+
+    {<meta>..., "fit": {..}, "units": {..}, "trajectories": [{"velocity": {"peak": .., "rms": ..},
+     "acceleration": {..}, "jerk": {..}, "snap": {..}}, ...]}
+
+one entry per trajectory in input order (plus one object per extra metric, when there are any);
+strict JSON (a non-finite number is an error, never ``Infinity``/``NaN``). CSV (default on
+stdout, or ``--output FILE.csv``): ``#`` header lines with the robot and the fit, then one row
+per trajectory. Units are the URDF's (metres): m/s, m/s^2, m/s^3, m/s^4. RMS is
+``sqrt(mean_i |d^j r/dt^j (t_i)|^2)`` over the T samples.
+
+Files are rendered into temporary files beside their targets and renamed into place only once
+every one of them has been written (:class:`Outputs`), so a failure leaves no output at all.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from ._compute import QUANTITIES, UNITS, ProfileResult
+from ._io import ProfileInput
+
+__all__ = [
+    "Outputs",
+    "check_output_path",
+    "csv_text",
+    "json_doc",
+    "json_text",
+    "plot",
+    "write_csv",
+]
+
+
+def check_output_path(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` cannot be written, or None: a directory, an existing file without write
+    permission, or a directory in which no file can be created (probed with a temporary file).
+    """
+    target = Path(path)
+    if target.is_dir():
+        return "is a directory"
+    if target.exists() and not os.access(target, os.W_OK):
+        return "exists and is not writable"
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        return f"directory {str(parent)!r} does not exist (or is not a directory), not writable"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+    except OSError as exc:
+        return f"directory {str(parent)!r} is not writable ({exc.strerror or exc})"
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
+
+class Outputs:
+    """Files written all or nothing: :meth:`add` renders each into a temporary file beside its
+    target; :meth:`commit` renames them all into place; leaving the ``with`` block without
+    :meth:`commit` (an exception) deletes them."""
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[str, Path]] = []
+
+    def __enter__(self) -> Outputs:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for tmp, _ in self._pending:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        self._pending.clear()
+
+    def add(self, path: str | os.PathLike[str], write: Callable[[Any], None], binary: bool) -> None:
+        """Render one file through ``write(fh)`` into a temporary file beside ``path``."""
+        target = Path(path)
+        directory = target.parent if str(target.parent) else Path(".")
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+        self._pending.append((tmp, target))
+        with os.fdopen(fd, "wb" if binary else "w", newline=None if binary else "") as fh:
+            write(fh)
+        # mkstemp makes the file private (0600); give it the mode a plain open() would
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+
+    def commit(self) -> None:
+        """Rename every rendered file into place."""
+        for tmp, target in self._pending:
+            os.replace(tmp, target)
+        self._pending.clear()
+
+
+def json_doc(result: ProfileResult, meta: dict[str, Any]) -> dict[str, Any]:
+    """The JSON document (layout in the module docstring)."""
+    trajs = []
+    for i in range(result.peak.shape[0]):
+        entry: dict[str, Any] = {
+            name: {"peak": float(result.peak[i, j]), "rms": float(result.rms[i, j])}
+            for j, name in enumerate(QUANTITIES)
+        }
+        for key, tables in result.extra.items():
+            entry[key] = {
+                "peak": [float(v) for v in tables["peak"][i]],
+                "rms": [float(v) for v in tables["rms"][i]],
+            }
+        trajs.append(entry)
+    return {**meta, "fit": result.fit, "units": dict(UNITS), "trajectories": trajs}
+
+
+def json_text(result: ProfileResult, meta: dict[str, Any]) -> str:
+    """:func:`json_doc` as strict JSON text (``ValueError`` on NaN/inf, never ``Infinity``)."""
+    return json.dumps(json_doc(result, meta), indent=1, allow_nan=False)
+
+
+def write_csv(fh: IO[str], result: ProfileResult, meta: dict[str, Any]) -> None:
+    """The CSV output (header lines, then one row per trajectory)."""
+    fh.write(f"# torch-hyper profile: {json.dumps(meta, allow_nan=False)}\n")
+    fh.write(f"# fit: {json.dumps(result.fit, allow_nan=False)}\n")
+    fh.write("# units: " + ", ".join(f"{k} {v}" for k, v in UNITS.items()) + "\n")
+    w = csv.writer(fh, lineterminator="\n")
+    head = ["index"] + [f"{q}_{s}" for q in QUANTITIES for s in ("peak", "rms")]
+    for key, tables in result.extra.items():
+        head += [f"{key}_{c}_{s}" for c in range(tables["peak"].shape[1]) for s in ("peak", "rms")]
+    w.writerow(head)
+    for i in range(result.peak.shape[0]):
+        row = [str(i)]
+        for j in range(len(QUANTITIES)):
+            row += [repr(float(result.peak[i, j])), repr(float(result.rms[i, j]))]
+        for tables in result.extra.values():
+            for c in range(tables["peak"].shape[1]):
+                row += [repr(float(tables["peak"][i, c])), repr(float(tables["rms"][i, c]))]
+        w.writerow(row)
+
+
+def csv_text(result: ProfileResult, meta: dict[str, Any]) -> str:
+    """:func:`write_csv` into a string."""
+    buf = io.StringIO(newline="")
+    write_csv(buf, result, meta)
+    return buf.getvalue()
+
+
+def plot(fh: IO[bytes], result: ProfileResult, data: ProfileInput, indices: Sequence[int]) -> None:
+    """PNG of the per-sample norms of the trajectories ``indices`` (needs matplotlib)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(QUANTITIES), 1, figsize=(7, 9), sharex=True)
+    try:
+        n_traj = data.shape[0]
+        timed = data.sample_times(0) is not None
+        for i in indices:
+            k = i % n_traj
+            curve = result.curves[k]
+            x = data.sample_times(k)
+            x = np.arange(curve.shape[1]) if x is None else x
+            for j, ax in enumerate(axes):
+                ax.plot(x, curve[j], label=f"trajectory {k}")
+        for j, ax in enumerate(axes):
+            ax.set_ylabel(f"|{QUANTITIES[j]}| [{UNITS[QUANTITIES[j]]}]")
+            ax.grid(True, alpha=0.3)
+        axes[-1].set_xlabel("t [s]" if timed else "sample")
+        axes[0].legend(fontsize="small")
+        fig.suptitle(f"end-link origin, fit: {result.fit['method']}", fontsize="medium")
+        fig.tight_layout()
+        fig.savefig(fh, format="png", dpi=110)
+    finally:
+        plt.close(fig)
