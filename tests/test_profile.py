@@ -379,3 +379,337 @@ def test_load_input_errors_are_value_errors(tmp_path):
     path = _npz(tmp_path / "x.npz", q=np.zeros((1, 8, 7)))
     with pytest.raises(ValueError, match="x.npz"):
         load_input(path, 7)
+
+
+# ------------------------------------------------------------- issue 13: hardened profile CLI
+
+
+def _rrp(tmp_path: Path) -> Path:
+    urdf = tmp_path / "rrp.urdf"
+    urdf.write_text(rrp_urdf())
+    return urdf
+
+
+def _one_line_error(rc: int, out: str, err: str) -> str:
+    assert rc == 2, err
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("torch-hyper profile: error: ")
+    return lines[0]
+
+
+def _csv_q(path: Path, t: np.ndarray, q: np.ndarray) -> Path:
+    """CSV with only q columns: t (T,), q (N, T, n)."""
+    n = q.shape[2]
+    lines = ["traj,t," + ",".join(f"q{i}" for i in range(n))]
+    for k in range(q.shape[0]):
+        for i in range(len(t)):
+            lines.append(",".join(repr(float(v)) for v in [k, t[i], *q[k, i]]))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_epoch_time_stamps_relative_grid_tolerance(tmp_path, capsys):
+    """Finding: with epoch stamps (1.7e9 s) a grid alternating 10 ms and 20 ms steps passed the
+    absolute test (1e-9 max|t|) and was fitted as uniform (velocity peak 2.53 instead of 0.47).
+    Expected: refused, naming the worst step; the same stamps on a uniform 10 ms grid accepted
+    and fitted as the npz with dt = 0.01 is."""
+    urdf = _rrp(tmp_path)
+    params = _sinusoid_params(1, 3, seed=11)
+    steps = np.tile([0.01, 0.02], 30)[:59]
+    t_bad = 1.7e9 + np.r_[0.0, np.cumsum(steps)]
+    q = sinusoid_derivatives(params, t_bad - 1.7e9)[0]
+    bad = _csv_q(tmp_path / "alternating.csv", t_bad, q)
+    base = ["profile", "--urdf", urdf, "--end-link", "tool", "--json"]
+    line = _one_line_error(*_run_main(base + ["--input", bad], capsys))
+    assert "one uniform grid" in line and "the worst step is trajectory 0, samples" in line
+    assert "relative deviation" in line
+    t_ok = np.arange(60) * 0.01
+    q_ok = sinusoid_derivatives(params, t_ok)[0]
+    good = _csv_q(tmp_path / "epoch.csv", 1.7e9 + t_ok, q_ok)
+    rc, out, err = _run_main(base + ["--input", good], capsys)
+    assert rc == 0, err
+    npz = _npz(tmp_path / "epoch.npz", q=q_ok, dt=0.01)
+    rc, out_npz, err = _run_main(base + ["--input", npz], capsys)
+    assert rc == 0, err
+    a, b = _doc_arrays(json.loads(out)), _doc_arrays(json.loads(out_npz))
+    # the stamps carry 2.4e-7 s of rounding at 1.7e9 s: dt differs from 0.01 by ~1e-8
+    # relative, which moves velocity by as much and snap by a few 1e-7
+    np.testing.assert_allclose(a[0][:, :2], b[0][:, :2], rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "arrays,first",
+    [
+        ({"dt": 1e-300}, 0),  # the spline's derivatives overflow (1 / dt^j): every trajectory
+        ({"scale": 1e200}, 1),  # |q| = 1e200 with derivatives: trajectory 1's squares overflow
+    ],
+    ids=["dt=1e-300", "q=1e200"],
+)
+def test_non_finite_results_exit_2_and_write_nothing(tmp_path, capsys, arrays, first):
+    """Finding: dt = 1e-300 or |q| = 1e200 exited 0 with inf/NaN, and --json printed
+    ``Infinity``. Expected: exit 2 naming the first non-finite trajectory; no output at all."""
+    urdf = _rrp(tmp_path)
+    q = np.zeros((3, 40, 3))
+    q[1] = np.sin(np.arange(40) * 0.1)[:, None]
+    if "dt" in arrays:
+        src = _npz(tmp_path / "x.npz", q=q, dt=arrays["dt"])
+    else:
+        big = q * arrays["scale"]
+        src = _npz(tmp_path / "x.npz", q=big, qd=big, qdd=big, qddd=big, qdddd=big)
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    base = ["profile", "--urdf", urdf, "--end-link", "tool", "--input", src]
+    line = _one_line_error(*_run_main(base + ["--json"], capsys))
+    assert f"x.npz: trajectory {first}:" in line and "not finite" in line
+    args = base + ["--output", out_dir / "r.json", "--plot", out_dir / "p.png"]
+    line = _one_line_error(*_run_main(args, capsys))
+    assert f"trajectory {first}:" in line
+    assert os.listdir(out_dir) == []  # the PNG used to be written before the failure
+
+
+def test_json_output_is_strict():
+    """Whatever reaches the writer, it never prints ``Infinity``/``NaN`` (not JSON)."""
+    from torch_hyper.profile import ProfileResult, json_text
+
+    result = ProfileResult(np.full((1, 4), np.inf), np.ones((1, 4)), {"method": "x"})
+    with pytest.raises(ValueError):
+        json_text(result, {})
+    with pytest.raises(ValueError, match="trajectory 0: velocity peak is inf"):
+        result.check_finite()
+
+
+def test_npy_saved_under_npz_name_is_one_line(tmp_path, capsys):
+    """Finding: a ``.npy`` saved under a ``.npz`` name gave a traceback."""
+    path = tmp_path / "q.npz"
+    with open(path, "wb") as fh:
+        np.save(fh, np.zeros((2, 8, 7)))
+    line = _one_line_error(*_run_main(["profile", "--robot", "iiwa7", "--input", path], capsys))
+    assert str(path) in line and "is a .npy file" in line and "numpy.savez" in line
+
+
+def test_output_paths_are_checked_before_any_work(tmp_path, capsys):
+    """Finding: --output / --plot naming a directory or an unwritable place failed only after the
+    whole run (traceback). Expected: exit 2 up front, before even the input is read (here the
+    input does not exist, and the error is about the output)."""
+    missing_input = tmp_path / "does-not-exist.npz"
+    a_dir = tmp_path / "a_dir.json"
+    a_dir.mkdir()
+    cases = [
+        (["--output", a_dir], "is a directory"),
+        (["--plot", tmp_path], "is a directory"),
+        (["--plot", "/proc/self/plot.png"], "is not writable"),
+        (["--output", tmp_path / "f.json", "--plot", tmp_path / "f.json"], "the same file"),
+    ]
+    for extra, message in cases:
+        args = ["profile", "--robot", "iiwa7", "--input", missing_input, *extra]
+        line = _one_line_error(*_run_main(args, capsys))
+        assert message in line and "does-not-exist" not in line, line
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write any file")
+def test_read_only_output_file_is_refused_up_front(tmp_path, capsys):
+    target = tmp_path / "ro.json"
+    target.write_text("keep")
+    target.chmod(0o444)
+    args = ["profile", "--robot", "iiwa7", "--input", tmp_path / "nope.npz", "--output", target]
+    line = _one_line_error(*_run_main(args, capsys))
+    assert "not writable" in line
+    assert target.read_text() == "keep"
+
+
+def test_urdf_link_with_two_parent_joints_is_refused(tmp_path, capsys):
+    """Finding: a link that is the child of two joints was accepted (pk keeps one parent: the
+    geometry then differed from the file's by 0.7 m)."""
+    text = rrp_urdf().replace(
+        "</robot>",
+        '  <joint name="extra" type="fixed"><parent link="base"/><child link="link2"/>'
+        '<origin xyz="0.7 0 0"/></joint>\n</robot>',
+    )
+    urdf = tmp_path / "two_parents.urdf"
+    urdf.write_text(text)
+    src = _npz(tmp_path / "ok.npz", q=np.zeros((1, 8, 3)), dt=0.1)
+    args = ["profile", "--urdf", urdf, "--end-link", "tool", "--input", src]
+    line = _one_line_error(*_run_main(args, capsys))
+    assert str(urdf) in line
+    assert "link 'link2' is the child of 2 joints ('j2', 'extra')" in line
+
+
+def test_robot_registry_feeds_the_robot_option(tmp_path, capsys, monkeypatch):
+    """A robot = one registry entry: --robot NAME then gives what --urdf/--end-link give."""
+    from torch_hyper.robots import ROBOTS, Limits, Robot
+
+    assert ROBOTS["iiwa7"].urdf == IIWA7_URDF_PATH and ROBOTS["iiwa7"].end_link == "iiwa_link_ee"
+    urdf = _rrp(tmp_path)
+    entry = Robot(urdf, "tool", Limits((3.0,) * 3, (1.0,) * 3, (1.0,) * 3), "test RRP")
+    monkeypatch.setitem(ROBOTS, "rrp", entry)
+    params = _sinusoid_params(2, 3, seed=12)
+    q = sinusoid_derivatives(params, np.arange(30) * 0.02)[0]
+    src = _npz(tmp_path / "s.npz", q=q, dt=0.02)
+    rc, out_robot, err = _run_main(["profile", "--robot", "rrp", "--input", src, "--json"], capsys)
+    assert rc == 0, err
+    rc, out_urdf, err = _run_main(
+        ["profile", "--urdf", urdf, "--end-link", "tool", "--input", src, "--json"], capsys
+    )
+    assert rc == 0, err
+    assert json.loads(out_robot)["trajectories"] == json.loads(out_urdf)["trajectories"]
+    assert json.loads(out_robot)["robot"] == "rrp"
+
+
+def test_windows_along_time_equal_the_whole_trajectory_fit():
+    """Chunking along T: windowed spline fits (plus margin) equal scipy's fit of all samples."""
+    rng = np.random.default_rng(5)
+    n, dt = 3000, 0.004
+    y = np.cumsum(rng.standard_normal((n, 4)), 0)  # a rough signal: the slowest decay case
+    spline = InterpolatingSpline(n, dt, 5)
+    ref = make_interp_spline(np.arange(n) * dt, y, k=5)
+    for s0, s1 in [(0, 300), (300, 700), (1500, 1800), (2700, 3000)]:
+        w0, w1 = spline.window(s0, s1)
+        assert w1 - w0 < n  # a real window, not the whole trajectory
+        got = spline.window_derivatives(y[w0:w1], w0, s0, s1, ORDER)
+        for j in range(ORDER + 1):
+            want = ref(np.arange(s0, s1) * dt, nu=j)
+            assert np.abs(got[j] - want).max() <= 1e-9 * np.abs(want).max(), (s0, j)
+
+
+def test_profile_tiles_along_time_give_the_same_numbers(tmp_path):
+    """profile() with small windows along T (and several threads) equals one tile per
+    trajectory, and both equal the closed-form reference."""
+    from torch_hyper.profile import ProfileInput, profile
+
+    urdf = rrp_urdf()
+    screw = screw_chain_from_pk(build_serial_chain_from_urdf(urdf, "tool"))
+    params = _sinusoid_params(3, 3, seed=13)
+    t = np.arange(1000) * 0.002
+    dq = sinusoid_derivatives(params, t)
+    ref_peak, ref_rms = _peak_rms(_autograd_derivatives(rrp_position, params, t))
+    given = ProfileInput("x", dq[0], dq[1:], None)
+    whole = profile(screw, given, chunk=3, window=1000)
+    tiled = profile(screw, given, chunk=2, window=97, threads=2)
+    np.testing.assert_allclose(tiled.peak, whole.peak, rtol=1e-14)
+    np.testing.assert_allclose(tiled.rms, whole.rms, rtol=1e-12)
+    assert _rel_err(tiled.peak, ref_peak) <= 1e-10 and _rel_err(tiled.rms, ref_rms) <= 1e-10
+    sampled = ProfileInput("x", dq[0], None, 0.002)
+    a = profile(screw, sampled, chunk=3, window=1000)
+    b = profile(screw, sampled, chunk=1, window=150, threads=2, keep=[1])
+    np.testing.assert_allclose(b.peak, a.peak, rtol=1e-9)
+    np.testing.assert_allclose(b.rms, a.rms, rtol=1e-9)
+    assert b.curves[1].shape == (4, 1000) and np.isclose(b.curves[1].max(1), b.peak[1]).all()
+
+
+def test_streamed_inputs_equal_in_memory_arrays(tmp_path, capsys):
+    """CSV read in blocks (rows across block boundaries) and a compressed .npz (copied to a
+    temporary file) give the numbers of the plain .npz."""
+    urdf = _rrp(tmp_path)
+    params = _sinusoid_params(2, 3, seed=14)
+    t = np.arange(5000) * 0.002
+    q = sinusoid_derivatives(params, t)[0]
+    plain = _npz(tmp_path / "plain.npz", q=q, dt=0.002)
+    packed = tmp_path / "packed.npz"
+    np.savez_compressed(packed, q=q, dt=0.002)
+    csv_path = _csv_q(tmp_path / "rows.csv", t, q)
+    docs = []
+    for src in (plain, packed, csv_path):
+        args = ["profile", "--urdf", urdf, "--end-link", "tool", "--input", src, "--json"]
+        rc, out, err = _run_main(args, capsys)
+        assert rc == 0, err
+        docs.append(_doc_arrays(json.loads(out)))
+    np.testing.assert_array_equal(docs[1][0], docs[0][0])
+    np.testing.assert_allclose(docs[2][0], docs[0][0], rtol=1e-6)  # dt from stamps: ~1e-15
+    np.testing.assert_allclose(docs[2][1], docs[0][1], rtol=1e-6)
+
+
+_RSS_CHILD = """
+import sys
+import matplotlib, numpy, scipy.interpolate, torch  # noqa: F401  (imports are not the run)
+from torch_hyper import cli
+import torch_hyper.profile  # noqa: F401
+
+
+def status(key):
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(key):
+                return int(line.split()[1]) / 1024
+
+
+with open("/proc/self/clear_refs", "w") as fh:
+    fh.write("5")  # reset the peak-RSS mark
+base = status("VmRSS:")
+rc = cli.main(sys.argv[1:])
+print("GROWTH", rc, status("VmHWM:") - base)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/clear_refs").exists(), reason="needs Linux /proc")
+def test_profile_peak_memory_is_bounded_in_T(tmp_path):
+    """Finding: memory grew with T (one trajectory of T = 1e6 took 2.1 GB, --chunk could not
+    help). Expected: bounded by the tile size. Two trajectories of T = 2e5 with --chunk 1 take
+    about 140 MB here (the old code needed ~0.8 GB for this); asserted: < 400 MB growth."""
+    t = np.arange(200_000) * 1e-3
+    q = 0.3 * np.sin(t[None, :, None] * np.linspace(0.5, 2.0, 7)) * np.ones((2, 1, 1))
+    src = _npz(tmp_path / "long.npz", q=q, dt=1e-3)
+    del q, t
+    r = subprocess.run(
+        [sys.executable, "-c", _RSS_CHILD, "profile", "--robot", "iiwa7", "--input", str(src)]
+        + ["--chunk", "1", "--output", str(tmp_path / "r.json")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    _, rc, growth = r.stdout.strip().splitlines()[-1].split()
+    assert rc == "0"
+    assert float(growth) < 400.0, growth
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert len(doc["trajectories"]) == 2 and doc["fit"]["samples"] == 200_000
+
+
+def test_ctrl_c_stops_within_a_tile_exit_130_one_line(tmp_path):
+    """Finding: with --threads >= 2 Ctrl-C waited for every chunk and printed a 20-line
+    traceback. Expected: the pending tiles are cancelled, one line, exit 130, nothing written."""
+    pytest.importorskip("tqdm")
+    import signal
+    import threading
+
+    n = 40_000  # ~100 s of tiles at --chunk 1 here; stopped after the first ones
+    q = 0.3 * np.sin(np.arange(16)[None, :, None] * 0.1 + np.arange(n)[:, None, None])
+    src = _npz(tmp_path / "many.npz", q=q * np.ones((1, 1, 7)), dt=0.01)
+    target = tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "torch_hyper", "profile", "--robot", "iiwa7", "--input", str(src)]
+        + ["--chunk", "1", "--threads", "2", "--progress", "--output", str(target)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+    )
+    started = threading.Event()
+    chunks: list[bytes] = []
+
+    def read_stderr() -> None:
+        assert proc.stderr is not None
+        while data := proc.stderr.read1(4096):  # type: ignore[attr-defined]
+            chunks.append(data)
+            if b"traj" in b"".join(chunks):  # the progress bar: the tiles are running
+                started.set()
+        started.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
+    assert started.wait(120), "the profile never started"
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=60)  # generous; a tile takes milliseconds
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reader.join(10)
+    err = b"".join(chunks).decode()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert err.rstrip().splitlines()[-1].split("\r")[-1] == (
+        "torch-hyper profile: interrupted; nothing written"
+    )
+    done = [int(m) for m in __import__("re").findall(rf"(\d+)/{n}", err)]
+    assert done and max(done) < n  # stopped early, not after every tile
+    assert not target.exists() and not list(tmp_path.glob("*.tmp"))
