@@ -158,3 +158,64 @@ def test_parse_number_accepts(text, value):
 def test_parse_number_rejects(text):
     with pytest.raises(ValueError):
         parse_number(text)
+
+
+def test_order_upper_bound_is_one_line():
+    r = _run("table1", "--order", "65")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "torch-hyper table1: error: argument --order: order must be <= 64, got 65"
+    ]
+
+
+def test_shared_checks_one_wording_for_library_and_cli():
+    """Positive ints, choices and dims are checked in one place (torch_hyper._checks)."""
+    import numpy as np
+
+    from torch_hyper._checks import check_choice, check_dims, check_positive_int
+    from torch_hyper.profile import ProfileInput, profile
+    from torch_hyper.robots import iiwa7
+
+    for bad in (0, -1, True, 1.5, "2"):
+        with pytest.raises(ValueError, match="chunk must be a positive integer"):
+            check_positive_int("chunk", bad)
+    assert check_positive_int("chunk", 3) == 3
+    data = ProfileInput("x", np.zeros((1, 8, 7)), None, 0.1)
+    for kw in ({"chunk": 0}, {"threads": 0}, {"window": -2}):
+        name = next(iter(kw))
+        with pytest.raises(ValueError, match=f"{name} must be a positive integer"):
+            profile(iiwa7().screw_chain, data, **kw)
+    with pytest.raises(ValueError, match="dtype must be one of 'float64', 'float32'"):
+        check_choice("dtype", "float16", ("float64", "float32"))
+    with pytest.raises(ValueError, match=r"q must have shape \(N, T, n\), got \(8, 7\)"):
+        check_dims("q", (8, 7), 3, "(N, T, n)")
+
+
+def test_library_modules_never_import_the_command_line():
+    """No cycle: cli imports the libraries (profile, table1, robots), never the reverse."""
+    import ast
+    from pathlib import Path
+
+    import torch_hyper
+
+    root = Path(torch_hyper.__file__).parent
+    files = [*sorted((root / "profile").glob("*.py")), *sorted((root / "robots").glob("*.py"))]
+    files.append(root / "table1.py")
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                module = ("." * node.level) + (node.module or "")
+                names = [a.name for a in node.names]
+                assert "cli" not in module.split(".") and "cli" not in names, (path, module)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys, torch_hyper.profile, torch_hyper.table1; "
+            "print('torch_hyper.cli' in sys.modules)",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.stdout.strip() == "False", r.stderr

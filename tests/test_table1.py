@@ -97,3 +97,63 @@ def test_batched_times_contain_table_instant():
 def test_docstring_states_the_geometry_honestly():
     doc = iiwa7_paper.__doc__ or ""
     assert "not" in doc and "datasheet" in doc and "Schunk LWA 4D" in doc
+
+
+def test_table1_chain_is_the_truthful_name_and_iiwa7_paper_its_alias():
+    assert th.robots.iiwa7_paper is th.robots.table1_chain
+    assert iiwa7_paper is th.robots.table1_chain
+
+
+# the two routes agree to 1e-14 relative up to order 30; rounding grows with the order
+# (coefficients ~1e5 from cancelling terms): 2.5e-7 relative observed at order 64
+@pytest.mark.parametrize("order,rtol", [(21, 1e-12), (30, 1e-12), (64, 1e-5)])
+def test_table1_any_order_no_overflow(order, rtol):
+    """Finding: ``torch-hyper table1 --order 21..64`` printed an ``OverflowError`` traceback
+    (``math.factorial(j) * tensor`` past int64). Expected: values for every order; orders 1-4
+    still the paper's; the top order equals j! times the coefficient of the product-of-
+    exponentials route (HyperTensor arithmetic, not Theorem 2)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "torch_hyper", "table1", "--order", str(order), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    doc = __import__("json").loads(r.stdout)
+    assert sorted(doc["orders"], key=int) == [str(j) for j in range(1, order + 1)]
+    phi4 = torch.tensor(doc["orders"]["4"]["Phi"])
+    assert (phi4 - torch.tensor(PAPER[4][0])).abs().max() <= 5e-5
+    poe = iiwa7_paper().hyper_state(paper_trajectory(0.7 * math.pi, order), method="poe")
+    top = poe.coeffs[order] * float(math.prod(range(1, order + 1)))  # exact j!, one rounding
+    got_a = torch.tensor(doc["orders"][str(order)]["a"])
+    got_phi = torch.tensor(doc["orders"][str(order)]["Phi"])
+    scale = top.abs().max()
+    assert (got_a - top[:, 3]).abs().max() <= rtol * scale
+    assert (got_phi - top[:, :3]).abs().max() <= rtol * scale
+
+
+def test_table1_text_at_order_21_prints_the_table():
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "torch_hyper", "table1", "--order", "21"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert any(line.lstrip().startswith("21 ") for line in r.stdout.splitlines())
+    assert "all printed entries reproduced: yes" in r.stdout
+
+
+def test_table1_library_module_formats_without_the_cli():
+    from torch_hyper.table1 import format_table1, paper_values_at, table1_values
+
+    values = table1_values(0.7 * math.pi, 4)
+    text = format_table1(values, paper_values_at(0.7 * math.pi), 0.7 * math.pi, 4, "float64")
+    assert "all printed entries reproduced: yes" in text
+    assert paper_values_at(1.0) == {}
