@@ -15,10 +15,11 @@ from typing import Any
 
 import torch
 
+from ._checks import check_choice
 from ._series import scale_to_derivatives
 from .robots._paper import PAPER_T, TABLE1, paper_hyper_state
 
-__all__ = ["format_table1", "paper_values_at", "table1_doc", "table1_values"]
+__all__ = ["DTYPES", "format_table1", "paper_values_at", "table1_doc", "table1_values"]
 
 #: dtype names accepted by :func:`table1_values`
 DTYPES = ("float64", "float32")
@@ -39,6 +40,7 @@ def table1_values(t: float, order: int, dtype: str = "float64") -> dict[int, dic
     Returns:
         ``{j: {"Phi": [[...], [...], [...]], "a": [...]}}`` in table units.
     """
+    check_choice("dtype", dtype, DTYPES)
     state = paper_hyper_state(t, order, getattr(torch, dtype))
     d = scale_to_derivatives(state.coeffs.to(torch.float64))  # (K+1, 3, 4)
     return {j: {"Phi": d[j, :, :3].tolist(), "a": d[j, :, 3].tolist()} for j in range(1, order + 1)}

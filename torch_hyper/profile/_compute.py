@@ -7,11 +7,14 @@ product (eq. (48)) and the origin's hyper position (eq. (45)), and then per-samp
 are folded into running peaks and sums of squares. Tiles run in order (or on worker threads,
 results folded in order), so the numbers do not depend on ``threads``.
 
-Peak memory of :func:`profile`, beyond the input's own arrays when they are in memory:
-``threads x 2`` tiles in flight, each about ``chunk x (window + 2 margin) x 1.5 kB`` in float64
-(``window`` = about 32768 samples / ``chunk``, at least 256; ``margin`` = 60 samples for the
-quintic fit), plus 80 bytes per trajectory for the results and 32 bytes per sample for each
-trajectory kept for a plot. None of it grows with T.
+Peak memory of :func:`profile`, beyond the input's own arrays when they are in memory (file
+input is read tile by tile): about 50 MB of one-time initialisation, plus for each of
+``threads`` workers one tile of about ``chunk x (window + 2 margin) x 2.5 kB`` (``window`` =
+about 32768 samples / ``chunk``, at least 256; ``margin`` = 60 samples for the quintic fit, 0
+with given derivatives), so about 80 MB per thread at the default ``chunk``; plus 80 bytes per
+trajectory for the results and 32 bytes per sample for each trajectory kept for a plot. Only
+the plotted curves grow with T. Measured: two trajectories of T = 2e5 with ``--chunk 1``,
+123 MB peak RSS growth (``tests/test_profile.py`` asserts < 400 MB).
 """
 
 from __future__ import annotations

@@ -38,6 +38,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from .._checks import check_dims
+
 __all__ = ["DERIV_NAMES", "FileArray", "InputError", "ProfileInput", "blocks", "load_input"]
 
 #: names of the joint derivative arrays / CSV column groups, orders 1..4
@@ -189,8 +191,10 @@ def _check_finite(path: str, name: str, a: Any) -> None:
 def _check_array(path: str, name: str, a: Any, shape: tuple[int, ...] | None) -> Any:
     if a.dtype.kind not in "fiu":
         raise _fail(path, f"array {name!r} must be numeric, got dtype {a.dtype}")
-    if a.ndim != 3:
-        raise _fail(path, f"array {name!r} must have shape (N, T, n), got {tuple(a.shape)}")
+    try:
+        check_dims(f"array {name!r}", a.shape, 3, "(N, T, n)")
+    except ValueError as exc:
+        raise _fail(path, str(exc)) from None
     if shape is not None and tuple(a.shape) != shape:
         raise _fail(path, f"array {name!r} has shape {tuple(a.shape)}, but 'q' has shape {shape}")
     _check_finite(path, name, a)
