@@ -707,9 +707,9 @@ def test_ctrl_c_stops_within_a_tile_exit_130_one_line(tmp_path):
     err = b"".join(chunks).decode()
     assert proc.returncode == 130, err
     assert "Traceback" not in err
-    assert err.rstrip().splitlines()[-1].split("\r")[-1] == (
-        "torch-hyper profile: interrupted; nothing written"
-    )
+    lines = [ln.split("\r")[-1] for ln in err.splitlines() if ln.strip()]
+    assert lines[-1] == "torch-hyper profile: interrupted; nothing written", err
+    assert "interrupted" not in "".join(lines[:-1])  # the progress bar ended its own line
     done = [int(m) for m in __import__("re").findall(rf"(\d+)/{n}", err)]
     assert done and max(done) < n  # stopped early, not after every tile
     assert not target.exists() and not list(tmp_path.glob("*.tmp"))

@@ -177,14 +177,14 @@ def run(args: argparse.Namespace) -> int:
         keep = list(args.plot_index)
     show = sys.stderr.isatty() if args.progress is None else args.progress
     bar = None
-    if show:
-        try:
-            from tqdm import tqdm
-
-            bar = tqdm(total=n_traj, unit="traj", file=sys.stderr, desc="profile")
-        except ImportError:  # tqdm is optional (extra "progress")
-            bar = None
     try:
+        if show:
+            try:
+                from tqdm import tqdm
+
+                bar = tqdm(total=n_traj, unit="traj", file=sys.stderr, desc="profile")
+            except ImportError:  # tqdm is optional (extra "progress")
+                show = False
         result = prof.profile(
             screw,
             data,
@@ -197,6 +197,13 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:  # e.g. the spline solve on a degenerate grid
         raise UsageError(f"{args.input}: {str(exc).splitlines()[0]}") from None
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()  # ends its line
+        elif show:
+            sys.stderr.write("\n")  # interrupted while the bar was being set up
+        bar = None
+        raise
     finally:
         if bar is not None:
             bar.close()
