@@ -10,7 +10,8 @@ joint motion given: the joint series at every sample goes through the Theorem-2 
 
 Modules, in data-flow order:
 
-* :mod:`._io`: input files (.npz / .csv), validated and read in bounded slices;
+* :mod:`._io`: input files (layouts; :func:`load_input`), read by :mod:`._npz` and
+  :mod:`._csv` into the bounded-slice arrays of :mod:`._arrays`;
 * :mod:`._fit`: joint derivatives from samples (interpolating spline, scipy);
 * :mod:`._compute`: tiles -> end-link derivatives -> peak / RMS (and extra metrics);
 * :mod:`._write`: JSON / CSV / PNG, written all or nothing.
