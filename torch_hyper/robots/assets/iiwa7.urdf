@@ -22,14 +22,74 @@
   Not the iiwa 14 R820 (360/420/400/126 mm).
 -->
 <robot name="iiwa7">
-  <link name="iiwa_link_0"/>
-  <link name="iiwa_link_1"/>
-  <link name="iiwa_link_2"/>
-  <link name="iiwa_link_3"/>
-  <link name="iiwa_link_4"/>
-  <link name="iiwa_link_5"/>
-  <link name="iiwa_link_6"/>
-  <link name="iiwa_link_7"/>
+  <!--
+    Inertial parameters (<inertial> elements only): from IFL-CAMP/iiwa_stack,
+    iiwa_description/urdf/iiwa7.xacro (commit 44f9d13c1b444d5dc9fd3e43ba60b7d3b2ea2bbb,
+    BSD 2-Clause licence, (c) 2016-2019 S. Virga, M. Esposito, TU Muenchen; (c) 2015 R. Krug,
+    T. Stoyanov, Orebro University). That file rotates each link frame so that its joint turns
+    about local z and places some frames elsewhere on the axis; its centres of mass and inertia
+    tensors were therefore re-expressed in the link frames here (parallel to the base at zero
+    configuration): c = R c_src + p_src - p, I = R I_src R^T, with (R, p_src) the source link
+    frame's pose at zero configuration and p this file's link origin. Its kinematics agree with
+    the datasheet geometry above (axes 2, 4, 6 at 0.34, 0.74, 1.14 m; flange at 1.266 m).
+    Masses [kg], centres of mass [m] in the link frame, inertia about the centre of mass [kg m^2].
+  -->
+  <link name="iiwa_link_0">
+    <inertial>
+      <origin xyz="-0.1 0 0.07" rpy="0 0 0"/>
+      <mass value="5"/>
+      <inertia ixx="0.05" ixy="0" ixz="0" iyy="0.06" iyz="0" izz="0.03"/>
+    </inertial>
+  </link>
+  <link name="iiwa_link_1">
+    <inertial>
+      <origin xyz="0 -0.03 0.1" rpy="0 0 0"/>
+      <mass value="3.4525"/>
+      <inertia ixx="0.02183" ixy="0" ixz="0" iyy="0.007703" iyz="-0.003887" izz="0.02083"/>
+    </inertial>
+  </link>
+  <link name="iiwa_link_2">
+    <inertial>
+      <origin xyz="-0.0003 0.042 0.059" rpy="0 0 0"/>
+      <mass value="3.4821"/>
+      <inertia ixx="0.02076" ixy="0.003626" ixz="0" iyy="0.00779" iyz="0" izz="0.02179"/>
+    </inertial>
+  </link>
+  <link name="iiwa_link_3">
+    <inertial>
+      <origin xyz="0 0.03 0.14" rpy="0 0 0"/>
+      <mass value="4.05623"/>
+      <inertia ixx="0.03204" ixy="0" ixz="0" iyy="0.00972" iyz="0.006227" izz="0.03042"/>
+    </inertial>
+  </link>
+  <link name="iiwa_link_4">
+    <inertial>
+      <origin xyz="0 -0.034 0.067" rpy="0 0 0"/>
+      <mass value="3.4822"/>
+      <inertia ixx="0.02178" ixy="0" ixz="0" iyy="0.007785" iyz="0.003625" izz="0.02075"/>
+    </inertial>
+  </link>
+  <link name="iiwa_link_5">
+    <inertial>
+      <origin xyz="-0.0001 -0.021 0.086" rpy="0 0 0"/>
+      <mass value="2.1633"/>
+      <inertia ixx="0.01287" ixy="0" ixz="0" iyy="0.005708" iyz="0.003946" izz="0.01112"/>
+    </inertial>
+  </link>
+  <link name="iiwa_link_6">
+    <inertial>
+      <origin xyz="0 -0.0603 0.0006" rpy="0 0 0"/>
+      <mass value="2.3466"/>
+      <inertia ixx="0.006509" ixy="0" ixz="0" iyy="0.004527" iyz="0.00031891" izz="0.006259"/>
+    </inertial>
+  </link>
+  <link name="iiwa_link_7">
+    <inertial>
+      <origin xyz="0 0 0.038" rpy="0 0 0"/>
+      <mass value="3.129"/>
+      <inertia ixx="0.01464" ixy="0.0005912" ixz="0" iyy="0.01465" iyz="0" izz="0.002872"/>
+    </inertial>
+  </link>
   <link name="iiwa_link_ee"/>
   <joint name="iiwa_joint_1" type="revolute">
     <parent link="iiwa_link_0"/>
