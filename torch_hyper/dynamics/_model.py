@@ -1,0 +1,270 @@
+"""Rigid-body models from URDF, and their inverse dynamics along hyper joint trajectories."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+from .._tensor import HyperTensor
+from ._rnea import RneaConsts, rnea_coeffs
+from ._urdf import BodyTree, parse_urdf
+
+__all__ = ["RigidBodyModel", "from_urdf"]
+
+
+def _check_dtype(dtype: torch.dtype) -> None:
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise TypeError(f"dtype must be a floating-point torch.dtype, got {dtype!r}")
+
+
+class RigidBodyModel:
+    """A fixed-base rigid-body tree with inverse dynamics on plain and hyper joint values.
+
+    Build one with :func:`from_urdf`. Units are SI: metres, kilograms, seconds; torques in N m
+    for revolute joints and forces in N for prismatic ones.
+
+    Attributes:
+        joint_names: names of the movable joints, the order of the last axis of ``q`` (the
+            order of pytorch-kinematics' ``get_joint_parameter_names()`` for the same URDF).
+        link_names: the link each joint moves (its child link).
+        parents: parent joint index of each joint (-1: attached to the fixed base).
+        dof: number of movable joints n.
+        dtype: dtype of the model; ``q`` must have it.
+        gravity: (3,) gravity vector in the base frame [m/s^2].
+        masses: (n,) mass of each moving body (fixed-jointed links merged) [kg].
+        damping: (n,) viscous friction coefficients used (zeros unless ``damping=True``).
+        armature: (n,) rotor inertias added to the diagonal [kg m^2] (zeros unless given).
+    """
+
+    def __init__(
+        self,
+        tree: BodyTree,
+        *,
+        dtype: torch.dtype = torch.float64,
+        gravity: Sequence[float] = (0.0, 0.0, -9.81),
+        damping: bool = False,
+        armature: Sequence[float] | Tensor | None = None,
+    ) -> None:
+        _check_dtype(dtype)
+        n = len(tree.joint_names)
+        g = torch.as_tensor(gravity, dtype=torch.float64).detach().flatten()
+        if g.shape != (3,) or not bool(torch.isfinite(g).all()):
+            raise ValueError(f"gravity must be 3 finite numbers, got {gravity!r}")
+        arm = torch.zeros(n, dtype=torch.float64)
+        if armature is not None:
+            arm = torch.as_tensor(armature, dtype=torch.float64).detach()
+            if arm.ndim == 0:
+                arm = arm.expand(n).clone()
+            if arm.shape != (n,) or not bool(torch.isfinite(arm).all()) or bool((arm < 0).any()):
+                raise ValueError(f"armature must be a number or {n} non-negative numbers")
+        damp = torch.tensor(tree.damping, dtype=torch.float64) if damping else torch.zeros(n)
+        self._tree = tree
+        self.joint_names: tuple[str, ...] = tuple(tree.joint_names)
+        self.link_names: tuple[str, ...] = tuple(tree.link_names)
+        self.parents: tuple[int, ...] = tuple(tree.parent)
+        self.dof = n
+        self.dtype = dtype
+        self.gravity = g.to(dtype)
+        self.masses = torch.tensor(tree.mass, dtype=dtype)
+        self.damping = damp.to(dtype)
+        self.armature = arm.to(dtype)
+        self._g64 = g
+        self._damp64 = damp.to(torch.float64)
+        self._arm64 = arm
+        self._cache: dict[torch.device, RneaConsts] = {}
+
+    def __repr__(self) -> str:
+        kinds = "".join("R" if r else "P" for r in self._tree.revolute)
+        return (
+            f"RigidBodyModel(dof={self.dof}, joints={kinds!r}, base={self._tree.base_link!r}, "
+            f"dtype={self.dtype})"
+        )
+
+    def _consts(self, device: torch.device) -> RneaConsts:
+        if device not in self._cache:
+            t = self._tree
+
+            def ten(x: object) -> Tensor:
+                return torch.tensor(x, dtype=torch.float64)
+
+            axis = ten(t.axis)
+            skew = torch.zeros(self.dof, 3, 3, dtype=torch.float64)
+            skew[:, 0, 1], skew[:, 0, 2] = -axis[:, 2], axis[:, 1]
+            skew[:, 1, 0], skew[:, 1, 2] = axis[:, 2], -axis[:, 0]
+            skew[:, 2, 0], skew[:, 2, 1] = -axis[:, 1], axis[:, 0]
+            rot = ten(t.rot_tree)
+            c64 = {
+                "rot_tree": rot,
+                "pos_tree": ten(t.pos_tree),
+                "axis": axis,
+                "rot_axis": rot @ skew,
+                "rot_axis2": rot @ skew @ skew,
+                "mass": ten(t.mass),
+                "first_moment": ten(t.first_moment),
+                "inertia": ten(t.inertia),
+                "gravity": self._g64,
+                "damping": self._damp64,
+                "armature": self._arm64,
+            }
+            self._cache[device] = RneaConsts(
+                parent=tuple(t.parent),
+                revolute=tuple(t.revolute),
+                use_damping=bool((self._damp64 != 0).any()),
+                use_armature=bool((self._arm64 != 0).any()),
+                **{k: v.to(dtype=self.dtype, device=device) for k, v in c64.items()},
+            )
+        return self._cache[device]
+
+    def _check(self, x: Tensor, name: str) -> None:
+        if x.ndim < 1 or x.shape[-1] != self.dof:
+            got = x.shape[-1] if x.ndim else "no"
+            raise ValueError(
+                f"{name} has {got} joint values in its last axis, but the model has {self.dof} "
+                f"joints ({', '.join(self.joint_names)})"
+            )
+        if x.dtype != self.dtype:
+            raise TypeError(
+                f"{name} has dtype {x.dtype} but the model is {self.dtype}; build the model "
+                f"with from_urdf(..., dtype={x.dtype})"
+            )
+
+    # ------------------------------------------------------------------ inverse dynamics
+    def inverse_dynamics_coeffs(self, qc: Tensor, *, gravity: bool = True) -> Tensor:
+        """Torque series from a plain coefficient stack (the kernel behind the hyper API).
+
+        Args:
+            qc: (K+1, ..., n) normalised Taylor coefficients of the joint trajectory, K >= 2
+                (slot j is ``q^(j)/j!``, paper eq. (32)).
+            gravity: include gravity.
+
+        Returns:
+            (K-1, ..., n) normalised Taylor coefficients of the joint torques: slot j is
+            ``tau^(j)/j!`` [N m/s^j].
+        """
+        if isinstance(qc, HyperTensor):
+            raise TypeError("inverse_dynamics_coeffs takes a plain stack; pass q.coeffs")
+        qc = torch.as_tensor(qc)
+        if qc.ndim < 2:
+            raise ValueError(f"qc must have shape (K+1, ..., {self.dof}), got {tuple(qc.shape)}")
+        self._check(qc, "q")
+        order = qc.shape[0] - 1
+        if order < 2:
+            raise ValueError(
+                f"q has order {order}; inverse dynamics needs order K >= 2 (positions, "
+                "velocities and accelerations)"
+            )
+        batch = qc.shape[1:-1]
+        out = rnea_coeffs(
+            qc.reshape(order + 1, -1, self.dof), self._consts(qc.device), gravity=gravity
+        )
+        return out.reshape((order - 1,) + batch + (self.dof,))
+
+    def inverse_dynamics(
+        self, q: Tensor, qd: Tensor | None = None, qdd: Tensor | None = None
+    ) -> Tensor:
+        """Joint torques (and their time derivatives) by the recursive Newton-Euler algorithm.
+
+        Two forms:
+
+        * ``inverse_dynamics(q)`` with ``q`` a HyperTensor (..., n) of order K >= 2 (joint
+          trajectory coefficients, e.g. ``trajectory.sample(times, K)``): a HyperTensor
+          (..., n) of order K - 2 whose ``derivative(j)`` is ``d^j tau / dt^j`` [N m/s^j]
+          (``coeff(j)`` is that divided by j!). For K = 2 the series has order 0, which a
+          HyperTensor cannot hold: the plain torques (..., n) are returned instead.
+        * ``inverse_dynamics(q, qd, qdd)`` with plain (..., n) tensors (broadcast): the plain
+          torques ``tau = M(q) qdd + C(q, qd) qd + g(q)`` (..., n) [N m].
+
+        Torques include viscous friction ``damping * qd`` and ``armature * qdd`` when the
+        model was built with them. Vectorised over the batch; differentiable by autograd.
+
+        Raises:
+            ValueError: order K < 2, a last axis that is not n, mismatched plain shapes.
+            TypeError: wrong dtype, mixing a HyperTensor with qd / qdd.
+        """
+        if isinstance(q, HyperTensor):
+            if qd is not None or qdd is not None:
+                raise TypeError(
+                    "a HyperTensor q carries its own velocities and accelerations; "
+                    "do not pass qd / qdd"
+                )
+            self._check(q, "q")
+            out = self.inverse_dynamics_coeffs(q.coeffs)
+            return out[0] if out.shape[0] == 1 else HyperTensor(out)
+        if qd is None or qdd is None:
+            raise TypeError(
+                "plain joint values need inverse_dynamics(q, qd, qdd); for trajectories pass "
+                "one HyperTensor q of order >= 2"
+            )
+        for name, x in (("q", q), ("qd", qd), ("qdd", qdd)):
+            if isinstance(x, HyperTensor):
+                raise TypeError(f"{name} is a HyperTensor; pass plain q, qd, qdd, or one hyper q")
+            self._check(torch.as_tensor(x), name)
+        q, qd, qdd = torch.broadcast_tensors(torch.as_tensor(q), qd, qdd)
+        return self.inverse_dynamics_coeffs(torch.stack([q, qd, 0.5 * qdd], 0))[0]
+
+    def gravity_torques(self, q: Tensor) -> Tensor:
+        """Torques holding the arm still at ``q``: ``g(q)`` (..., n) [N m]."""
+        z = torch.zeros_like(torch.as_tensor(q))
+        return self.inverse_dynamics(q, z, z)
+
+    def mass_matrix(self, q: Tensor) -> Tensor:
+        """Joint-space mass matrix ``M(q)`` (..., n, n) [kg m^2], armature on the diagonal.
+
+        Column j is the torque for unit acceleration of joint j at rest without gravity
+        (n inverse-dynamics evaluations, batched).
+
+        Args:
+            q: (..., n) plain joint values.
+        """
+        if isinstance(q, HyperTensor):
+            raise TypeError("mass_matrix takes plain joint values (use q.primal)")
+        q = torch.as_tensor(q)
+        self._check(q, "q")
+        n = self.dof
+        batch = q.shape[:-1]
+        qf = q.reshape(-1, 1, n).expand(-1, n, n)
+        eye = torch.eye(n, dtype=q.dtype, device=q.device).expand_as(qf)
+        qc = torch.stack([qf, torch.zeros_like(qf), 0.5 * eye], 0)  # (3, B, n cols, n)
+        cols = self.inverse_dynamics_coeffs(qc, gravity=False)[0]  # (B, col, row)
+        return cols.mT.reshape(batch + (n, n))
+
+
+def from_urdf(
+    data: str | bytes | os.PathLike[str],
+    dtype: torch.dtype = torch.float64,
+    gravity: Sequence[float] = (0.0, 0.0, -9.81),
+    *,
+    damping: bool = False,
+    armature: Sequence[float] | Tensor | None = None,
+) -> RigidBodyModel:
+    """Rigid-body model of a URDF for :meth:`RigidBodyModel.inverse_dynamics`.
+
+    Reads every link's ``<inertial>`` (mass, centre of mass ``<origin xyz rpy>``, the full
+    inertia tensor about the centre of mass) and revolute, continuous, prismatic and fixed
+    joints of any tree (fixed joints merged into the moving body above them). The root link
+    is the fixed base. All geometry is computed in float64 and rounded once to ``dtype``.
+
+    Args:
+        data: URDF text (with or without an XML declaration), bytes, or a file path.
+        dtype: floating dtype of the model (``q`` must match).
+        gravity: (3,) gravity in the base frame [m/s^2].
+        damping: add the viscous friction ``<dynamics damping>`` of each joint,
+            ``damping * qd``, to the torques (default off: rigid-body torques, as Pinocchio's
+            ``rnea``).
+        armature: optional (n,) or scalar rotor inertias, ``armature * qdd`` added.
+
+    Returns:
+        :class:`RigidBodyModel`.
+
+    Raises:
+        ValueError: bad XML, unsupported joints, a joint that moves no link with an
+            ``<inertial>`` (see :func:`torch_hyper.dynamics._urdf.parse_urdf`).
+        TypeError: ``dtype`` is not a floating dtype, ``data`` of another type.
+    """
+    _check_dtype(dtype)
+    return RigidBodyModel(
+        parse_urdf(data), dtype=dtype, gravity=gravity, damping=damping, armature=armature
+    )
