@@ -21,7 +21,8 @@ Formulation (body coordinates, Featherstone's spatial notation split into 3-vect
    ``h = m c`` and rotational inertia ``I_o`` about the body origin,
    ``L = I_o w + h x v`` (angular, about the origin), ``P = m v - h x w`` (linear).
 4. Net force, order K-2. In body coordinates the derivative of the spatial velocity's
-   coordinates *is* the spatial acceleration, so Newton-Euler reads ``f = D(momentum) + v x* momentum``::
+   coordinates *is* the spatial acceleration, and Newton-Euler reads
+   ``f = D(momentum) + v x* momentum``::
 
        n_i = D(L) + w x L + v x P - h x g_i,      f_i = D(P) + w x P - m g_i
 

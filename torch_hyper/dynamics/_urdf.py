@@ -186,7 +186,9 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
             if ln not in links:
                 raise ValueError(f"joint {jname!r} refers to an unknown link {ln!r}")
         if child in child_of:
-            raise ValueError(f"link {child!r} is the child of joints {child_of[child]!r} and {jname!r}")
+            raise ValueError(
+                f"link {child!r} is the child of joints {child_of[child]!r} and {jname!r}"
+            )
         child_of[child] = jname
         children.setdefault(parent, []).append(j)
     roots = [ln for ln in links if ln not in child_of]
@@ -222,9 +224,11 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
         for j in children.get(link_name, []):
             jname = j.get("name", "?")
             jtype = j.get("type")
-            child = j.find("child").get("link")  # type: ignore[union-attr]
+            child = str(j.find("child").get("link"))  # type: ignore[union-attr]
             if j.find("mimic") is not None:
-                raise ValueError(f"joint {jname!r} is a mimic joint, which dynamics does not support")
+                raise ValueError(
+                    f"joint {jname!r} is a mimic joint, which dynamics does not support"
+                )
             rot_o, pos_o = _origin(j, f"joint {jname!r} <origin>")
             rot_j = _mm(rot_l, rot_o)
             pos_j = [pos_l[k] + v for k, v in enumerate(_mv(rot_l, pos_o))]
