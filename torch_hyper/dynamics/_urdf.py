@@ -172,6 +172,7 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
         if not name:
             raise ValueError("a <link> has no name")
         links[name] = el
+    inertials = {name: _link_inertial(el) for name, el in links.items()}  # all validated
     joints = root.findall("joint")
     children: dict[str, list[ET.Element]] = {}
     child_of: dict[str, str] = {}
@@ -200,8 +201,8 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
     has_inertial: list[bool] = []
     moved_by: list[list[int]] = []  # bodies whose joint moves each body (ancestors + itself)
 
-    def add_inertia(body: int, link: ET.Element, rot: Mat3, pos: Vec3) -> None:
-        inert = _link_inertial(link)
+    def add_inertia(body: int, link: str, rot: Mat3, pos: Vec3) -> None:
+        inert = inertials[link]
         if inert is None or body < 0:
             return
         m, com, ic = inert
@@ -268,7 +269,7 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
                     "continuous, prismatic and fixed joints"
                 )
             b, r, p = place[child]
-            add_inertia(b, links[child], r, p)
+            add_inertia(b, child, r, p)
             walk(child)
 
     walk(roots[0])
