@@ -1,0 +1,34 @@
+"""examples/optimize_torque_rate.py runs end to end in its quick mode and meets the limit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "optimize_torque_rate.py"
+
+
+def test_optimize_torque_rate_quick(tmp_path):
+    r = subprocess.run(
+        [sys.executable, str(EXAMPLE), "--quick", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-4000:]
+    last = r.stdout.strip().splitlines()[-1]
+    assert last.startswith("RESULT ")
+    doc = json.loads(last[len("RESULT ") :])
+    assert doc == json.loads((tmp_path / "results.json").read_text())
+    limit = doc["rate_limit"]
+    # the straight start violates the torque-rate limit; the optimised motion respects it
+    # (peaks measured on a dense grid, finer than the one the loss sees)
+    assert doc["before"]["rate_peak"] > limit
+    assert doc["after"]["rate_peak"] < limit
+    assert doc["after"]["rate_rms"] < doc["before"]["rate_rms"]
+    assert doc["after"]["torque_peak_over_limit"] < 1.0
+    assert doc["after"]["speed_peak_over_limit"] < 1.02  # a soft hinge: within 2 %
+    for name in doc["plots"]:
+        assert (tmp_path / name).stat().st_size > 1000
