@@ -9,7 +9,7 @@ import torch
 from torch import Tensor
 
 from .._tensor import HyperTensor
-from ._rnea import RneaConsts, rnea_coeffs
+from ._rnea import RneaConsts, derived_constants, rnea_coeffs
 from ._urdf import BodyTree, parse_urdf
 
 __all__ = ["RigidBodyModel", "from_urdf"]
@@ -90,21 +90,17 @@ class RigidBodyModel:
             def ten(x: object) -> Tensor:
                 return torch.tensor(x, dtype=torch.float64)
 
-            axis = ten(t.axis)
-            skew = torch.zeros(self.dof, 3, 3, dtype=torch.float64)
-            skew[:, 0, 1], skew[:, 0, 2] = -axis[:, 2], axis[:, 1]
-            skew[:, 1, 0], skew[:, 1, 2] = axis[:, 2], -axis[:, 0]
-            skew[:, 2, 0], skew[:, 2, 1] = -axis[:, 1], axis[:, 0]
-            rot = ten(t.rot_tree)
-            c64 = {
-                "rot_tree": rot,
+            base = {
+                "rot_tree": ten(t.rot_tree),
                 "pos_tree": ten(t.pos_tree),
-                "axis": axis,
-                "rot_axis": rot @ skew,
-                "rot_axis2": rot @ skew @ skew,
+                "axis": ten(t.axis),
                 "mass": ten(t.mass),
                 "first_moment": ten(t.first_moment),
                 "inertia": ten(t.inertia),
+            }
+            c64 = {
+                **base,
+                **derived_constants(**base),
                 "gravity": self._g64,
                 "damping": self._damp64,
                 "armature": self._arm64,

@@ -38,6 +38,7 @@ products of two series go through the Cauchy kernel.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -72,6 +73,14 @@ class RneaConsts:
         armature: (n,) rotor inertia [kg m^2 or kg] (zeros if not used).
         use_damping: whether damping is non-zero anywhere.
         use_armature: whether armature is non-zero anywhere.
+        fwd: (n, 9, 3) ``[R_tree^T; A R_tree^T; A^2 R_tree^T]``: ``R^T x = y - sin(q) u +
+            (1 - cos q) u2`` with ``(y, u, u2) = fwd @ x`` (``A^T = -A`` for a unit axis).
+        bwd_axis: (n, 6, 3) ``[A; A^2]``: ``R_J x = x + sin(q) A x + (1 - cos q) A^2 x``.
+        bwd_tree: (n, 6, 3) ``[R_tree; [r]x R_tree]``: the parent's force and the moment of
+            ``r x (R f)``.
+        neg_skew_r: (n, 3, 3) ``-[r]x``: ``w x r = -[r]x w``.
+        spatial: (n, 6, 6) spatial inertia ``[[I_o, [h]x], [-[h]x, m I]]`` acting on ``[w; v]``.
+        gravity_wrench: (n, 6, 3) ``[[h]x; m I]``: the wrench of gravity is ``-gravity_wrench g``.
     """
 
     parent: tuple[int, ...]
@@ -89,60 +98,114 @@ class RneaConsts:
     armature: Tensor
     use_damping: bool
     use_armature: bool
+    fwd: Tensor
+    bwd_axis: Tensor
+    bwd_tree: Tensor
+    neg_skew_r: Tensor
+    spatial: Tensor
+    gravity_wrench: Tensor
+
+
+def skew(v: Tensor) -> Tensor:
+    """(..., 3) vectors -> (..., 3, 3) cross-product matrices ``[v]x``."""
+    z = torch.zeros_like(v[..., 0])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return torch.stack(
+        [torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1), torch.stack([-y, x, z], -1)],
+        -2,
+    )
+
+
+def derived_constants(
+    rot_tree: Tensor,
+    pos_tree: Tensor,
+    axis: Tensor,
+    mass: Tensor,
+    first_moment: Tensor,
+    inertia: Tensor,
+) -> dict[str, Tensor]:
+    """The constant matrices of :class:`RneaConsts` (``fwd`` ... ``gravity_wrench``)."""
+    a = skew(axis)
+    a2 = a @ a
+    rt = rot_tree.mT
+    sr = skew(pos_tree)
+    sh = skew(first_moment)
+    eye = torch.eye(3, dtype=rot_tree.dtype).expand_as(a)
+    m_eye = mass[:, None, None] * eye
+    return {
+        "rot_axis": rot_tree @ a,
+        "rot_axis2": rot_tree @ a2,
+        "fwd": torch.cat([rt, a @ rt, a2 @ rt], 1),
+        "bwd_axis": torch.cat([a, a2], 1),
+        "bwd_tree": torch.cat([rot_tree, sr @ rot_tree], 1),
+        "neg_skew_r": -sr,
+        "spatial": torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1),
+        "gravity_wrench": torch.cat([sh, m_eye], 1),
+    }
 
 
 # ---------------------------------------------------------------------------- small kernels
-# Every vector is (..., 3, B) and every matrix (..., 3, 3, B) (batch last); the leading "..." is
-# the series axis, or the pair axis inside a Cauchy product.
+# Vectors are (..., 3, B) (batch last). Constant matrices act by ``torch.matmul``: a (r, 3)
+# constant times (..., 3, B) is one small-by-long GEMM per leading index, which BLAS runs at
+# full speed. Only products of two series go through the Cauchy kernel ``S.mul``.
+
+# cyclic index shifts: a x b = a[1,2,0] * b[2,0,1] - a[2,0,1] * b[1,2,0]
+_YZX = (1, 2, 0)
+_ZXY = (2, 0, 1)
 
 
-def _mtv(r: Tensor, x: Tensor) -> Tensor:
-    """``R^T x``: r (..., 3, 3, B), x (..., 3, B) -> (..., 3, B)."""
-    return (r * x.unsqueeze(-2)).sum(-3)
+def _pair_dot(dim: int) -> Callable[[Tensor, Tensor], Tensor]:
+    """Bilinear ``x_0 y_0 + x_1 y_1`` over a length-2 axis ``dim`` (negative: counted from the
+    end, so that it holds with and without the pair axis that ``S.bilinear`` may prepend)."""
+
+    def f(x: Tensor, y: Tensor) -> Tensor:
+        return torch.addcmul(
+            x.select(dim, 0) * y.select(dim, 0), x.select(dim, 1), y.select(dim, 1)
+        )
+
+    return f
 
 
-def _mv(r: Tensor, x: Tensor) -> Tensor:
-    """``R x``: r (..., 3, 3, B), x (..., 3, B) -> (..., 3, B)."""
-    return (r * x.unsqueeze(-3)).sum(-2)
+def _cross_series(a: Tensor, b: Tensor) -> Tensor:
+    """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series."""
+    i1 = torch.tensor(_YZX, device=a.device)
+    i2 = torch.tensor(_ZXY, device=a.device)
+    d = a.ndim - 2
+    ab = torch.stack([a.index_select(d, i1), a.index_select(d, i2)], 1)
+    ba = torch.stack([b.index_select(d, i2), -b.index_select(d, i1)], 1)
+    return S.bilinear(_pair_dot(1 - ab.ndim), ab, ba)
 
 
-def _mtm(r: Tensor, x: Tensor) -> Tensor:
-    """``R^T X`` column by column: r (..., 3, 3, B), x (..., 3, k, B) -> (..., 3, k, B)."""
-    return (r.unsqueeze(-2) * x.unsqueeze(-3)).sum(-4)
-
-
-def _mm(r: Tensor, x: Tensor) -> Tensor:
-    """``R X``: r (..., 3, 3, B), x (..., 3, k, B) -> (..., 3, k, B)."""
-    return (r.unsqueeze(-2) * x.unsqueeze(-4)).sum(-3)
-
-
-def _cross(a: Tensor, b: Tensor) -> Tensor:
-    """Cross product over axis -2 (the 3-vector axis of the batch-last layout)."""
-    return torch.linalg.cross(a, b, dim=-2)
-
-
-def _cmv(m: Tensor, x: Tensor) -> Tensor:
-    """Constant matrix times series of vectors: m (3, 3), x (K+1, 3, B) -> (K+1, 3, B)."""
-    return (m.unsqueeze(-1) * x.unsqueeze(-3)).sum(-2)
-
-
-def _ccross(c: Tensor, x: Tensor) -> Tensor:
-    """Constant vector cross series: c (3,), x (..., 3, B) -> (..., 3, B)."""
-    return _cross(torch.broadcast_to(c.unsqueeze(-1), x.shape), x)
-
-
-def _joint_rotation(qk: Tensor, cst: RneaConsts, i: int) -> Tensor:
-    """Series of ``R = R_tree R_J(q)``: qk (L+1, B) joint series -> (L+1, 3, 3, B)."""
-    if not cst.revolute[i]:
-        out = torch.zeros((qk.shape[0], 3, 3, qk.shape[1]), dtype=qk.dtype, device=qk.device)
-        out[0] = cst.rot_tree[i].unsqueeze(-1)
-        return out
+def _sin_omc(qk: Tensor) -> Tensor:
+    """(L+1, B) joint series -> (L+1, 2, B): the series of ``-sin q`` and ``1 - cos q``."""
     s, c = S.sin_cos(qk)
-    omc = -c
-    omc = torch.cat([(1.0 - c[:1]), omc[1:]], 0)
-    r = s[:, None, None, :] * cst.rot_axis[i][None, :, :, None]
-    r = r + omc[:, None, None, :] * cst.rot_axis2[i][None, :, :, None]
-    return torch.cat([r[:1] + cst.rot_tree[i][None, :, :, None], r[1:]], 0)
+    omc = torch.cat([1.0 - c[:1], -c[1:]], 0)
+    return torch.stack([-s, omc], 1)
+
+
+def _rot_t_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> Tensor:
+    """Series of ``R^T x`` for the joint of body i: x (L+1, m, 3, B) -> (L+1, m, 3, B).
+
+    ``trig``: the (L+1, 2, B) series of ``_sin_omc`` (revolute), None for prismatic joints.
+    """
+    if trig is None:
+        return torch.matmul(cst.fwd[i, :3], x)
+    yuu = torch.matmul(cst.fwd[i], x)  # (L+1, m, 9, B)
+    y, uu = yuu[..., :3, :], yuu[..., 3:, :].unflatten(-2, (2, 3)).movedim(-3, 1)
+    # y - sin(q) u + (1 - cos q) u2, as one Cauchy product summed over the (u, u2) pair
+    return y + S.bilinear(_pair_dot(1 - uu.ndim), trig[:, :, None, None, :], uu)
+
+
+def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple[Tensor, Tensor]:
+    """``(R x_f, R x_n + r x R x_f)`` for x (M+1, 2, 3, B) = [f; n] (revolute r constant)."""
+    if trig is not None:
+        # R_J x = x + sin(q) A x + (1 - cos q) A^2 x  (trig holds -sin q)
+        uu = torch.matmul(cst.bwd_axis[i], x).unflatten(-2, (2, 3)).movedim(-3, 1)
+        sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)[None, :, None, None, None]
+        x = x + S.bilinear(_pair_dot(1 - uu.ndim), trig[:, :, None, None, :] * sign, uu)
+    tf = torch.matmul(cst.bwd_tree[i], x[:, 0])  # (M+1, 6, B): R f and [r]x R f
+    rn = torch.matmul(cst.bwd_tree[i, :3], x[:, 1])
+    return tf[:, :3], rn + tf[:, 3:]
 
 
 # ---------------------------------------------------------------------------------- kernel
@@ -156,18 +219,19 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     qd = S.derivative_series(qc)  # (K, n, B): order K-1
     qpos = qc[:order]  # position series to order K-1
     zeros3 = torch.zeros((lo + 1, 3, b), dtype=dtype, device=device)
+    g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
+    g_const = S.constant(g_base[:, None].expand(3, b), lo)
 
-    rots: list[Tensor] = []
+    trigs: list[Tensor | None] = []
     poss: list[Tensor | None] = []  # series of r for prismatic joints, None for revolute
     ws: list[Tensor] = []
     vs: list[Tensor] = []
     gs: list[Tensor] = []
-    nf: list[list[Tensor]] = []  # [n_i, f_i] accumulators, order K-2
-    g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
+    nf: list[Tensor] = []  # stacked [f_i; n_i] (M+1, 2, 3, B), accumulated in the backward pass
     for i in range(n):
         p = cst.parent[i]
-        rot = _joint_rotation(qpos[:, i], cst, i)
         a = cst.axis[i]
+        trig = _sin_omc(qpos[:, i]) if cst.revolute[i] else None
         if cst.revolute[i]:
             r_series = None
         else:
@@ -175,50 +239,47 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
             r_series = qpos[:, i, None, :] * shift[None, :, None]
             r_series = torch.cat([r_series[:1] + cst.pos_tree[i][None, :, None], r_series[1:]], 0)
         if p < 0:
-            # the fixed base: no motion, gravity constant
+            # the fixed base: no motion, constant gravity
             w = zeros3
             v = zeros3
-            g = _mtv(rot, g_base[:, None])  # constant g: R_j^T g for every coefficient j
+            g = _rot_t_apply(g_const[:, None], trig, cst, i)[:, 0]
         else:
             wp, vp, gp = ws[p], vs[p], gs[p]
             if r_series is None:
-                vr = vp + _ccross(-cst.pos_tree[i], wp)  # v_p + w_p x r
+                vr = vp + torch.matmul(cst.neg_skew_r[i], wp)  # v_p + w_p x r
             else:
-                vr = vp + S.bilinear(_cross, wp, r_series)
-            x = S.bilinear(_mtm, rot, torch.stack([wp, vr, gp], -2))
-            w, v, g = x[..., 0, :], x[..., 1, :], x[..., 2, :]
+                vr = vp + _cross_series(wp, r_series)
+            x = _rot_t_apply(torch.stack([wp, vr, gp], 1), trig, cst, i)
+            w, v, g = x[:, 0], x[:, 1], x[:, 2]
         axis_qd = a[None, :, None] * qd[:, i, None, :]
         if cst.revolute[i]:
             w = w + axis_qd
         else:
             v = v + axis_qd
-        rots.append(rot)
+        trigs.append(trig)
         poss.append(r_series)
         ws.append(w)
         vs.append(v)
         gs.append(g)
-        # momentum (order K-1) and net force (order K-2)
-        m, h, inertia = cst.mass[i], cst.first_moment[i], cst.inertia[i]
-        ang = _cmv(inertia, w) + _ccross(h, v)
-        lin = m * v - _ccross(h, w)
+        # spatial momentum [L; P] (order K-1), then the net wrench (order K-2)
+        mom = torch.matmul(cst.spatial[i], torch.cat([w, v], 1))
+        ang, lin = mom[:, :3], mom[:, 3:]
         tr = slice(0, fo + 1)
-        prods = S.bilinear(
-            _cross,
-            torch.stack([w[tr], v[tr], w[tr]], 1),
-            torch.stack([ang[tr], lin[tr], lin[tr]], 1),
+        wt, vt = w[tr], v[tr]
+        prods = _cross_series(
+            torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1)
         )
-        n_i = S.derivative_series(ang) + prods[:, 0] + prods[:, 1] - _ccross(h, g[tr])
-        f_i = S.derivative_series(lin) + prods[:, 2] - m * g[tr]
-        nf.append([n_i, f_i])
+        dmom = S.derivative_series(mom) - torch.matmul(cst.gravity_wrench[i], g[tr])
+        n_i = dmom[:, :3] + prods[:, 0] + prods[:, 1]
+        f_i = dmom[:, 3:] + prods[:, 2]
+        nf.append(torch.stack([f_i, n_i], 1))
 
     taus: list[Tensor] = [zeros3[: fo + 1, 0]] * n
     for i in range(n - 1, -1, -1):
-        n_i, f_i = nf[i]
+        fn = nf[i]
         a = cst.axis[i]
-        if cst.revolute[i]:
-            tau = (n_i * a[None, :, None]).sum(1)
-        else:
-            tau = (f_i * a[None, :, None]).sum(1)
+        sel = fn[:, 1] if cst.revolute[i] else fn[:, 0]
+        tau = (sel * a[None, :, None]).sum(1)
         if cst.use_damping:
             tau = tau + cst.damping[i] * qd[: fo + 1, i]
         if cst.use_armature:
@@ -227,16 +288,14 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
         p = cst.parent[i]
         if p < 0:
             continue
-        rot = rots[i][: fo + 1]
-        rr = S.bilinear(_mm, rot, torch.stack([f_i, n_i], -2))
-        rf, rn = rr[..., 0, :], rr[..., 1, :]
+        trig = trigs[i]
+        rf, rn = _rot_apply(fn, None if trig is None else trig[: fo + 1], cst, i)
         r_series = poss[i]
-        if r_series is None:
-            rn = rn + _ccross(cst.pos_tree[i], rf)
-        else:
-            rn = rn + S.bilinear(_cross, r_series[: fo + 1], rf)
-        nf[p][0] = nf[p][0] + rn
-        nf[p][1] = nf[p][1] + rf
+        if r_series is not None:
+            # prismatic: bwd_tree's moment used the constant r_tree; add the moving part
+            moving = qpos[: fo + 1, i, None, :] * (cst.rot_tree[i] @ cst.axis[i])[None, :, None]
+            rn = rn + _cross_series(moving, rf)
+        nf[p] = nf[p] + torch.stack([rf, rn], 1)
     return torch.stack(taus, 1)
 
 
