@@ -15,7 +15,8 @@ Methods (all in this process, interleaved, minimum of the rounds, ``--threads 1`
   accelerations) along the Taylor polynomial of each sample, differentiated by nested
   ``torch.func.jvp`` (1 level for tau', 2 for tau'');
 * ``kin4``: the order-4 kinematic hyper-state of the same arm,
-  ``iiwa7().screw_chain.hyper_state(q)`` (Theorem 2), the reference for the target ratio.
+  ``iiwa7().screw_chain.hyper_state(q)`` (Theorem 2), the reference for the target ratio
+  (timed in the same interleaved rounds as the others, so the ratio sees the same load).
 
 The agreement of every method with ``hyper`` (max relative error) is printed. The results go to
 ``benchmarks/results/dynamics.json`` (README table).
@@ -167,12 +168,12 @@ def main(argv: list[str] | None = None) -> None:
     for b in args.sizes:
         qc = torch.randn(5, b, 7, generator=gen, dtype=torch.float64)
         hq = th.HyperTensor(qc)
-        kin = interleaved_min({"kin4": lambda: chain.hyper_state(hq)}, args.rounds, args.budget)
         for order, name in QUANTITIES.items():
             qk = qc[: order + 1]
             fns = {
                 "hyper": lambda qk=qk: model.inverse_dynamics_coeffs(qk),
                 "jvp": lambda qk=qk, o=order: jvp_method(cst, qk, o),
+                "kin4": lambda: chain.hyper_state(hq),  # timed beside hyper: same load
             }
             if pin is not None and order <= 3:
                 fns["pinocchio"] = lambda qk=qk, o=order: pin_method(pin, pm, pd, qk, o)
@@ -193,8 +194,8 @@ def main(argv: list[str] | None = None) -> None:
                 "pin_ratio": (
                     f"{best['pinocchio'] / best['hyper']:.1f}x" if "pinocchio" in best else "n/a"
                 ),
-                "kin4": fmt_time(kin["kin4"]),
-                "vs_kin4": f"{best['hyper'] / kin['kin4']:.1f}x",
+                "kin4": fmt_time(best["kin4"]),
+                "vs_kin4": f"{best['hyper'] / best['kin4']:.1f}x",
                 "max_rel_err": {k: f"{v:.1e}" for k, v in errs.items()},
             }
             rows.append(row)

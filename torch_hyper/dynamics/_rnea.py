@@ -31,9 +31,12 @@ Formulation (body coordinates, Featherstone's spatial notation split into 3-vect
    ``f_p += R f_i``, ``n_p += R n_i + r x (R f_i)``.
 
 Layout: "batch last", every stack ``(order+1, ..., B)`` with the sample axis innermost (long
-contiguous rows for the elementwise kernels; the 3-vectors and 3x3 blocks are far too small for
-BLAS). Constant operands (tree transforms, inertias) multiply every coefficient alike, so only
-products of two series go through the Cauchy kernel.
+contiguous rows for the elementwise kernels). Constant operands (tree transforms, inertias, the
+axis products ``A``, ``A^2``) act on every coefficient alike by one small-by-long GEMM, so only
+products of two series go through the Cauchy kernel: the rotation enters as the scalar series
+``sin q`` and ``1 - cos q`` times constant-matrix images (``R^T x = R_J^T R_tree^T x`` with
+``R_J^T = I - sin(q) A + (1 - cos q) A^2``), and the cross products ``w x L``, ``v x P``,
+``w x P`` (and ``w_p x r``, ``r x R f`` for prismatic joints).
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ class RneaConsts:
         rot_tree: (n, 3, 3) rotation of each joint frame in its parent body frame.
         pos_tree: (n, 3) position of each joint frame in its parent body frame.
         axis: (n, 3) unit joint axes in the body (child) frame.
-        rot_axis: (n, 3, 3) ``R_tree A`` with ``A = [axis]x``.
+        rot_axis: (n, 3, 3) ``R_tree A`` with ``A = [axis]x`` (for plain-tensor baselines).
         rot_axis2: (n, 3, 3) ``R_tree A^2``.
         mass: (n,) body masses [kg].
         first_moment: (n, 3) ``m c`` [kg m] in the body frame.
@@ -147,7 +150,7 @@ def derived_constants(
 # ---------------------------------------------------------------------------- small kernels
 # Vectors are (..., 3, B) (batch last). Constant matrices act by ``torch.matmul``: a (r, 3)
 # constant times (..., 3, B) is one small-by-long GEMM per leading index, which BLAS runs at
-# full speed. Only products of two series go through the Cauchy kernel ``S.mul``.
+# full speed. Only products of two series go through the Cauchy kernel ``S.bilinear``.
 
 # cyclic index shifts: a x b = a[1,2,0] * b[2,0,1] - a[2,0,1] * b[1,2,0]
 _YZX = (1, 2, 0)
