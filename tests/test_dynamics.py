@@ -663,3 +663,28 @@ def test_other_bad_input():
             D.from_urdf(text.replace(old, new, 1))
     with pytest.raises(ValueError, match="negative"):
         D.from_urdf(re.sub(r'<mass value="', '<mass value="-', text, count=1))
+
+
+def test_hyper_mass_matrix_matches_nested_autograd():
+    desc = random_tree(15)
+    model = D.from_urdf(tree_urdf(desc), armature=0.25)
+    n, order = model.dof, 3
+    rng = np.random.default_rng(16)
+    c = torch.tensor(rng.normal(scale=0.7, size=(order + 1, n)))  # q(t) = sum_j c_j t^j
+    zero = torch.zeros(n, dtype=torch.float64)
+
+    def mass_of_t(t):
+        q = sum(c[j] * t**j for j in range(order + 1))
+        cols = [
+            plain_spatial_rnea(desc, model.joint_names, q, zero, torch.eye(n)[k], (0, 0, 0))
+            for k in range(n)
+        ]
+        return torch.stack(cols, -1) + 0.25 * torch.eye(n)
+
+    ref = nested_derivatives(mass_of_t, 0.0, order)
+    hyper = model.mass_matrix(th.HyperTensor(c))
+    assert isinstance(hyper, th.HyperTensor) and hyper.shape == (n, n) and hyper.order == order
+    for j in range(order + 1):
+        np.testing.assert_allclose(
+            hyper.derivative(j).numpy(), ref[j].numpy(), atol=1e-11 * ref[j].abs().max().item()
+        )

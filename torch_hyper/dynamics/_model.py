@@ -9,7 +9,7 @@ import torch
 from torch import Tensor
 
 from .._tensor import HyperTensor
-from ._rnea import RneaConsts, derived_constants, rnea_coeffs
+from ._rnea import RneaConsts, derived_constants, mass_matrix_coeffs, rnea_coeffs
 from ._urdf import BodyTree, parse_urdf
 
 __all__ = ["RigidBodyModel", "from_urdf"]
@@ -207,25 +207,28 @@ class RigidBodyModel:
         return self.inverse_dynamics(q, z, z)
 
     def mass_matrix(self, q: Tensor) -> Tensor:
-        """Joint-space mass matrix ``M(q)`` (..., n, n) [kg m^2], armature on the diagonal.
+        """Joint-space mass matrix ``M(q)`` [kg m^2], armature on the diagonal.
 
-        Column j is the torque for unit acceleration of joint j at rest without gravity
-        (n inverse-dynamics evaluations, batched).
+        Column j is the joint force for a unit acceleration of joint j at rest without gravity
+        (the RNEA with zero velocities, all columns batched).
 
         Args:
-            q: (..., n) plain joint values.
+            q: (..., n) plain joint values, or a HyperTensor (..., n) of order K (a joint
+                trajectory): then ``M(q(t))`` as a HyperTensor (..., n, n) of order K whose
+                ``derivative(j)`` is ``d^j M / dt^j``.
+
+        Returns:
+            (..., n, n) plain tensor, or HyperTensor for a hyper ``q``.
         """
-        if isinstance(q, HyperTensor):
-            raise TypeError("mass_matrix takes plain joint values (use q.primal)")
-        q = torch.as_tensor(q)
-        self._check(q, "q")
+        hyper = isinstance(q, HyperTensor)
+        qc = q.coeffs if isinstance(q, HyperTensor) else torch.as_tensor(q)[None]
+        self._check(qc, "q")
+        order = qc.shape[0] - 1
+        batch = qc.shape[1:-1]
         n = self.dof
-        batch = q.shape[:-1]
-        qf = q.reshape(-1, 1, n).expand(-1, n, n)
-        eye = torch.eye(n, dtype=q.dtype, device=q.device).expand_as(qf)
-        qc = torch.stack([qf, torch.zeros_like(qf), 0.5 * eye], 0)  # (3, B, n cols, n)
-        cols = self.inverse_dynamics_coeffs(qc, gravity=False)[0]  # (B, col, row)
-        return cols.mT.reshape(batch + (n, n))
+        out = mass_matrix_coeffs(qc.reshape(order + 1, -1, n), self._consts(qc.device))
+        out = out.reshape((order + 1,) + batch + (n, n))
+        return HyperTensor(out) if hyper else out[0]
 
 
 def from_urdf(

@@ -49,7 +49,7 @@ from torch import Tensor
 
 from .. import _series as S
 
-__all__ = ["RneaConsts", "rnea_coeffs"]
+__all__ = ["RneaConsts", "rnea_coeffs", "mass_matrix_coeffs"]
 
 # Samples per chunk: long enough that eager torch's per-op cost (~ 5-10 us, about 1100 ops for
 # the iiwa 7 at K = 4) is amortised, short enough that a chunk's series stay in cache.
@@ -186,29 +186,34 @@ def _sin_omc(qk: Tensor) -> Tensor:
     return torch.stack([-s, omc], 1)
 
 
+def _trig_view(trig: Tensor, ndim: int) -> Tensor:
+    """(L+1, 2, B) -> (L+1, 2, 1, ..., 1, B) with ``ndim`` axes (broadcasts against uu)."""
+    return trig.reshape((trig.shape[0], 2) + (1,) * (ndim - 3) + (trig.shape[-1],))
+
+
 def _rot_t_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> Tensor:
-    """Series of ``R^T x`` for the joint of body i: x (L+1, m, 3, B) -> (L+1, m, 3, B).
+    """Series of ``R^T x`` for the joint of body i: x (L+1, ..., 3, B) -> (L+1, ..., 3, B).
 
     ``trig``: the (L+1, 2, B) series of ``_sin_omc`` (revolute), None for prismatic joints.
     """
     if trig is None:
         return torch.matmul(cst.fwd[i, :3], x)
-    yuu = torch.matmul(cst.fwd[i], x)  # (L+1, m, 9, B)
+    yuu = torch.matmul(cst.fwd[i], x)  # (L+1, ..., 9, B)
     y, uu = yuu[..., :3, :], yuu[..., 3:, :].unflatten(-2, (2, 3)).movedim(-3, 1)
     # y - sin(q) u + (1 - cos q) u2, as one Cauchy product summed over the (u, u2) pair
-    return y + S.bilinear(_pair_dot(1 - uu.ndim), trig[:, :, None, None, :], uu)
+    return y + S.bilinear(_pair_dot(1 - uu.ndim), _trig_view(trig, uu.ndim), uu)
 
 
 def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple[Tensor, Tensor]:
-    """``(R x_f, R x_n + r x R x_f)`` for x (M+1, 2, 3, B) = [f; n] (revolute r constant)."""
+    """``(R x_f, R x_n + r x R x_f)`` for x (M+1, 2, ..., 3, B) = [f; n] (r: ``pos_tree``)."""
     if trig is not None:
         # R_J x = x + sin(q) A x + (1 - cos q) A^2 x  (trig holds -sin q)
         uu = torch.matmul(cst.bwd_axis[i], x).unflatten(-2, (2, 3)).movedim(-3, 1)
-        sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)[None, :, None, None, None]
-        x = x + S.bilinear(_pair_dot(1 - uu.ndim), trig[:, :, None, None, :] * sign, uu)
-    tf = torch.matmul(cst.bwd_tree[i], x[:, 0])  # (M+1, 6, B): R f and [r]x R f
+        sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)[None, :, None]
+        x = x + S.bilinear(_pair_dot(1 - uu.ndim), _trig_view(trig * sign, uu.ndim), uu)
+    tf = torch.matmul(cst.bwd_tree[i], x[:, 0])  # (M+1, ..., 6, B): R f and [r]x R f
     rn = torch.matmul(cst.bwd_tree[i, :3], x[:, 1])
-    return tf[:, :3], rn + tf[:, 3:]
+    return tf[..., :3, :], rn + tf[..., 3:, :]
 
 
 # ---------------------------------------------------------------------------------- kernel
@@ -323,3 +328,90 @@ def rnea_coeffs(qc: Tensor, cst: RneaConsts, *, gravity: bool = True) -> Tensor:
         outs.append(_rnea_chunk(chunk, cst, gravity))
     out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
     return out.permute(0, 2, 1)
+
+
+def _mass_chunk(qc: Tensor, cst: RneaConsts) -> Tensor:
+    """Mass-matrix series on one chunk: qc (K+1, n, B) -> (K+1, n rows, n cols, B).
+
+    Column j is the joint force for a unit acceleration of joint j at rest without gravity,
+    ``M(q) e_j``: the RNEA with zero velocities, so only accelerations propagate (no derivative
+    of the series is taken: every quantity keeps the order K of ``q``). All n columns run
+    together on an extra axis.
+    """
+    order = qc.shape[0] - 1
+    n, b = qc.shape[1], qc.shape[2]
+    zeros = torch.zeros((order + 1, n, 3, b), dtype=qc.dtype, device=qc.device)
+    trigs: list[Tensor | None] = []
+    moving: list[Tensor | None] = []
+    alphas: list[Tensor] = []  # angular accelerations (K+1, n cols, 3, B)
+    accs: list[Tensor] = []  # linear accelerations of the body origins
+    wrenches: list[Tensor] = []  # stacked [f; n] (K+1, 2, n cols, 3, B)
+    for i in range(n):
+        p = cst.parent[i]
+        a = cst.axis[i]
+        trig = _sin_omc(qc[:, i]) if cst.revolute[i] else None
+        shift = None
+        if not cst.revolute[i]:
+            shift = qc[:, i, None, :] * (cst.rot_tree[i] @ a)[None, :, None]  # r - r_tree
+        if p < 0:
+            alpha, acc = zeros, zeros
+        else:
+            lin = accs[p] + torch.matmul(cst.neg_skew_r[i], alphas[p])  # a_p + alpha_p x r
+            if shift is not None:
+                lin = lin + _cross_series(alphas[p], shift[:, None].expand_as(alphas[p]))
+            x = _rot_t_apply(torch.stack([alphas[p], lin], 1), trig, cst, i)
+            alpha, acc = x[:, 0], x[:, 1]
+        unit = torch.zeros((order + 1, n, 3, 1), dtype=qc.dtype, device=qc.device)
+        unit[0, i] = a[:, None]  # the unit acceleration of column i, a constant series
+        if cst.revolute[i]:
+            alpha = alpha + unit
+        else:
+            acc = acc + unit
+        trigs.append(trig)
+        moving.append(shift)
+        alphas.append(alpha)
+        accs.append(acc)
+        wr = torch.matmul(cst.spatial[i], torch.cat([alpha, acc], -2))  # [n; f]
+        wrenches.append(torch.stack([wr[..., 3:, :], wr[..., :3, :]], 1))
+    rows: list[Tensor] = [zeros[:, :, 0]] * n
+    for i in range(n - 1, -1, -1):
+        fn = wrenches[i]
+        sel = fn[:, 1] if cst.revolute[i] else fn[:, 0]
+        rows[i] = (sel * cst.axis[i][:, None]).sum(-2)  # (K+1, n cols, B)
+        if cst.use_armature:
+            rows[i] = (
+                rows[i]
+                + cst.armature[i]
+                * (torch.arange(n) == i).to(qc)[:, None]
+                * (torch.arange(order + 1) == 0).to(qc)[:, None, None]
+            )
+        p = cst.parent[i]
+        if p < 0:
+            continue
+        rf, rn = _rot_apply(fn, trigs[i], cst, i)
+        shift = moving[i]
+        if shift is not None:
+            rn = rn + _cross_series(shift[:, None].expand_as(rf), rf)
+        wrenches[p] = wrenches[p] + torch.stack([rf, rn], 1)
+    return torch.stack(rows, 1)
+
+
+def mass_matrix_coeffs(qc: Tensor, cst: RneaConsts) -> Tensor:
+    """Series of the joint-space mass matrix ``M(q)`` along a joint trajectory.
+
+    Args:
+        qc: (K+1, B, n) normalised Taylor coefficients of the joint values, K >= 0.
+        cst: model constants in ``qc``'s dtype and device.
+
+    Returns:
+        (K+1, B, n, n) normalised Taylor coefficients of ``M(q(t))`` [kg m^2 / s^j],
+        armature on the diagonal.
+    """
+    bsz = qc.shape[1]
+    x = qc.permute(0, 2, 1)
+    step = max(1, CHUNK // max(qc.shape[2], 1))  # the n columns multiply the work per sample
+    outs = [
+        _mass_chunk(x[:, :, s : s + step].contiguous(), cst) for s in range(0, max(bsz, 1), step)
+    ]
+    out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
+    return out.permute(0, 3, 1, 2)
