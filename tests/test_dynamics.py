@@ -688,3 +688,34 @@ def test_hyper_mass_matrix_matches_nested_autograd():
         np.testing.assert_allclose(
             hyper.derivative(j).numpy(), ref[j].numpy(), atol=1e-11 * ref[j].abs().max().item()
         )
+
+
+def test_payload_matches_pinocchio_with_the_payload_in_the_urdf():
+    ine = _rand_inertia(np.random.default_rng(17)).tolist()  # Python floats for the XML
+    com = (0.01, -0.02, 0.05)
+    model = D.from_urdf(IIWA).with_payload("iiwa_link_ee", 1.5, com, ine)
+    extra = (
+        f'<link name="payload"><inertial><origin xyz="{_v(com)}"/><mass value="1.5"/>'
+        f'<inertia ixx="{ine[0][0]!r}" ixy="{ine[0][1]!r}" ixz="{ine[0][2]!r}" '
+        f'iyy="{ine[1][1]!r}" iyz="{ine[1][2]!r}" izz="{ine[2][2]!r}"/></inertial></link>'
+        '<joint name="tool" type="fixed"><parent link="iiwa_link_ee"/><child link="payload"/>'
+        "</joint></robot>"
+    )
+    text = open(IIWA).read().replace("</robot>", extra)
+    ref = PinModel(text, model.joint_names)
+    rng = np.random.default_rng(18)
+    q, v, a, j = _states(rng, 3, 7)
+    out = model.inverse_dynamics(_hyper(q, v, a, j))
+    for b in range(3):
+        np.testing.assert_allclose(
+            out.derivative(0)[b].numpy(), ref.rnea(q[b], v[b], a[b]), atol=1e-11
+        )
+        np.testing.assert_allclose(
+            out.derivative(1)[b].numpy(), ref.rate(q[b], v[b], a[b], j[b]), atol=1e-10
+        )
+    base = D.from_urdf(IIWA)
+    assert not torch.equal(base.masses, model.masses)  # the original model is unchanged
+    with pytest.raises(ValueError, match="unknown link 'nope'"):
+        base.with_payload("nope", 1.0)
+    with pytest.raises(ValueError, match="fixed to the base"):
+        base.with_payload("iiwa_link_0", 1.0)

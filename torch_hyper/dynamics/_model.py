@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 from collections.abc import Sequence
 
@@ -10,7 +11,7 @@ from torch import Tensor
 
 from .._tensor import HyperTensor
 from ._rnea import RneaConsts, derived_constants, mass_matrix_coeffs, rnea_coeffs
-from ._urdf import BodyTree, parse_urdf
+from ._urdf import BodyTree, add_rigid_inertia, parse_urdf
 
 __all__ = ["RigidBodyModel", "from_urdf"]
 
@@ -126,6 +127,54 @@ class RigidBodyModel:
                 f"{name} has dtype {x.dtype} but the model is {self.dtype}; build the model "
                 f"with from_urdf(..., dtype={x.dtype})"
             )
+
+    def with_payload(
+        self,
+        link: str,
+        mass: float,
+        com: Sequence[float] = (0.0, 0.0, 0.0),
+        inertia: Sequence[Sequence[float]] | None = None,
+    ) -> RigidBodyModel:
+        """A copy of the model with a rigid payload fixed to ``link`` (a tool, a grasped part).
+
+        Args:
+            link: name of the link carrying the payload (e.g. the flange ``"iiwa_link_ee"``).
+            mass: payload mass [kg] (>= 0).
+            com: (3,) payload centre of mass in the link frame [m].
+            inertia: (3, 3) payload inertia about its centre of mass, link-frame axes
+                [kg m^2] (default zero: a point mass).
+
+        Returns:
+            A new :class:`RigidBodyModel` (this one is unchanged).
+
+        Raises:
+            ValueError: unknown link, a link fixed to the base, bad numbers.
+        """
+        place = self._tree.link_place
+        if link not in place:
+            raise ValueError(f"unknown link {link!r}; links: {', '.join(place)}")
+        body, rot, pos = place[link]
+        if body < 0:
+            raise ValueError(f"link {link!r} is fixed to the base; a payload there moves nothing")
+        c = torch.as_tensor(com, dtype=torch.float64).flatten()
+        ic = (
+            torch.zeros(3, 3, dtype=torch.float64)
+            if inertia is None
+            else torch.as_tensor(inertia, dtype=torch.float64)
+        )
+        if c.shape != (3,) or ic.shape != (3, 3):
+            raise ValueError("com must have 3 entries and inertia shape (3, 3)")
+        if not (float(mass) >= 0.0 and bool(torch.isfinite(c).all() & torch.isfinite(ic).all())):
+            raise ValueError("payload mass must be >= 0 and com / inertia finite")
+        tree = copy.deepcopy(self._tree)
+        add_rigid_inertia(tree, body, float(mass), rot, pos, c.tolist(), ic.tolist())
+        return RigidBodyModel(
+            tree,
+            dtype=self.dtype,
+            gravity=self._g64.tolist(),
+            damping=bool((self._damp64 != 0).any()),
+            armature=self._arm64,
+        )
 
     # ------------------------------------------------------------------ inverse dynamics
     def inverse_dynamics_coeffs(self, qc: Tensor, *, gravity: bool = True) -> Tensor:

@@ -43,6 +43,7 @@ class BodyTree:
             the body origin [kg m^2], all links rigidly attached to the body included.
         damping: ``<dynamics damping>`` of each joint (0 when absent).
         base_link: the root link's name.
+        link_place: every link's body (-1: the base) and the pose of the link frame in it.
     """
 
     joint_names: list[str] = field(default_factory=list)
@@ -57,6 +58,7 @@ class BodyTree:
     inertia: list[Mat3] = field(default_factory=list)
     damping: list[float] = field(default_factory=list)
     base_link: str = ""
+    link_place: dict[str, tuple[int, Mat3, Vec3]] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------ 3x3 helpers
@@ -86,6 +88,21 @@ def _mt(a: Mat3) -> Mat3:
 
 def _eye() -> Mat3:
     return [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
+
+
+def add_rigid_inertia(
+    tree: BodyTree, body: int, mass: float, rot: Mat3, pos: Vec3, com: Vec3, ic: Mat3
+) -> None:
+    """Add a rigid mass to a body: ``com`` and ``ic`` (about the centre of mass) are given in a
+    frame whose pose in the body frame is ``(rot, pos)``; parallel-axis theorem to the origin."""
+    c = [pos[k] + v for k, v in enumerate(_mv(rot, com))]
+    ib = _mm(_mm(rot, ic), _mt(rot))
+    cc = sum(x * x for x in c)
+    for r in range(3):
+        tree.first_moment[body][r] += mass * c[r]
+        for s in range(3):
+            tree.inertia[body][r][s] += ib[r][s] + mass * ((cc if r == s else 0.0) - c[r] * c[s])
+    tree.mass[body] += mass
 
 
 # ----------------------------------------------------------------------------------- parsing
@@ -206,14 +223,7 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
         if inert is None or body < 0:
             return
         m, com, ic = inert
-        c = [pos[k] + v for k, v in enumerate(_mv(rot, com))]
-        ib = _mm(_mm(rot, ic), _mt(rot))
-        cc = sum(x * x for x in c)
-        for r in range(3):
-            tree.first_moment[body][r] += m * c[r]
-            for s in range(3):
-                tree.inertia[body][r][s] += ib[r][s] + m * ((cc if r == s else 0.0) - c[r] * c[s])
-        tree.mass[body] += m
+        add_rigid_inertia(tree, body, m, rot, pos, com, ic)
         for b in moved_by[body]:
             has_inertial[b] = True
 
@@ -273,6 +283,7 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
             walk(child)
 
     walk(roots[0])
+    tree.link_place = place
     detached = sorted(set(links) - visited)
     if detached:
         raise ValueError(f"links {detached} are not connected to the root (a cycle of joints)")
