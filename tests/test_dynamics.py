@@ -500,7 +500,6 @@ def test_planar_hyper_series_match_closed_form_in_hyper_arithmetic():
 
 
 def test_damping_and_armature_terms():
-    model = _planar_model(damping=True, armature=[0.2, 0.3])
     text = planar_urdf(**P).replace(
         '<axis xyz="0 0 1"/><limit', '<axis xyz="0 0 1"/><dynamics damping="0.7"/><limit', 1
     )
