@@ -1,0 +1,417 @@
+"""Recursive Newton-Euler inverse dynamics on truncated Taylor series (plain coefficient stacks).
+
+Given the normalised Taylor coefficients of a joint trajectory, ``q(t0 + e) = sum_j q_j e^j``
+(order K), the joint torques along it are the series ``tau(t0 + e)`` of order K-2: coefficient j
+is ``tau^(j)(t0) / j!``. Every quantity of the usual RNEA becomes a series and every product a
+Cauchy product (:func:`torch_hyper._series.bilinear`); nothing is differentiated numerically.
+
+Formulation (body coordinates, Featherstone's spatial notation split into 3-vectors):
+
+1. Joint series: ``qd = D(q)`` (order K-1, ``D(x)_m = (m+1) x_(m+1)``); the joint rotation
+   ``R_J = I + sin(q) A + (1 - cos q) A^2`` (``A = [a]x``) from the sine/cosine series of ``q``
+   truncated to order K-1.
+2. Forward pass, order K-1: body i with parent p, ``X = (R, r)`` the pose of body i in body p::
+
+       w_i = R^T w_p + a qd          (revolute; prismatic: R^T w_p)
+       v_i = R^T (v_p + w_p x r)     (prismatic: + a qd, and r = r_tree + R_tree a q)
+       g_i = R^T g_p                 (gravity in body coordinates, g_base = the gravity vector)
+
+   ``v_i`` is the velocity of the body frame's origin, in body coordinates.
+3. Momentum, order K-1 (constant inertia in body coordinates): with mass ``m``, first moment
+   ``h = m c`` and rotational inertia ``I_o`` about the body origin,
+   ``L = I_o w + h x v`` (angular, about the origin), ``P = m v - h x w`` (linear).
+4. Net force, order K-2. In body coordinates the derivative of the spatial velocity's
+   coordinates *is* the spatial acceleration, and Newton-Euler reads
+   ``f = D(momentum) + v x* momentum``::
+
+       n_i = D(L) + w x L + v x P - h x g_i,      f_i = D(P) + w x P - m g_i
+
+   (gravity enters as the base accelerating upwards, ``-g``).
+5. Backward pass, order K-2: ``tau_i = a . n_i`` (revolute) or ``a . f_i`` (prismatic), then
+   ``f_p += R f_i``, ``n_p += R n_i + r x (R f_i)``.
+
+Layout: "batch last", every stack ``(order+1, ..., B)`` with the sample axis innermost (long
+contiguous rows for the elementwise kernels). Constant operands (tree transforms, inertias, the
+axis products ``A``, ``A^2``) act on every coefficient alike by one small-by-long GEMM, so only
+products of two series go through the Cauchy kernel: the rotation enters as the scalar series
+``sin q`` and ``1 - cos q`` times constant-matrix images (``R^T x = R_J^T R_tree^T x`` with
+``R_J^T = I - sin(q) A + (1 - cos q) A^2``), and the cross products ``w x L``, ``v x P``,
+``w x P`` (and ``w_p x r``, ``r x R f`` for prismatic joints).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from .. import _series as S
+
+__all__ = ["RneaConsts", "rnea_coeffs", "mass_matrix_coeffs"]
+
+# Samples per chunk: long enough that eager torch's per-op cost (~ 5-10 us, about 1100 ops for
+# the iiwa 7 at K = 4) is amortised, short enough that a chunk's series stay in cache.
+CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class RneaConsts:
+    """Model constants in one dtype / device (built by the model, see ``_model.py``).
+
+    Attributes:
+        parent: parent body of each body (-1: the fixed base), parents before children.
+        revolute: joint type of each body's joint (False: prismatic).
+        rot_tree: (n, 3, 3) rotation of each joint frame in its parent body frame.
+        pos_tree: (n, 3) position of each joint frame in its parent body frame.
+        axis: (n, 3) unit joint axes in the body (child) frame.
+        rot_axis: (n, 3, 3) ``R_tree A`` with ``A = [axis]x`` (for plain-tensor baselines).
+        rot_axis2: (n, 3, 3) ``R_tree A^2``.
+        mass: (n,) body masses [kg].
+        first_moment: (n, 3) ``m c`` [kg m] in the body frame.
+        inertia: (n, 3, 3) rotational inertia about the body origin [kg m^2].
+        gravity: (3,) gravity in the base frame [m/s^2].
+        damping: (n,) viscous friction [N m s/rad or N s/m] (zeros if not used).
+        armature: (n,) rotor inertia [kg m^2 or kg] (zeros if not used).
+        use_damping: whether damping is non-zero anywhere.
+        use_armature: whether armature is non-zero anywhere.
+        fwd: (n, 9, 3) ``[R_tree^T; A R_tree^T; A^2 R_tree^T]``: ``R^T x = y - sin(q) u +
+            (1 - cos q) u2`` with ``(y, u, u2) = fwd @ x`` (``A^T = -A`` for a unit axis).
+        bwd_axis: (n, 6, 3) ``[A; A^2]``: ``R_J x = x + sin(q) A x + (1 - cos q) A^2 x``.
+        bwd_tree: (n, 6, 3) ``[R_tree; [r]x R_tree]``: the parent's force and the moment of
+            ``r x (R f)``.
+        neg_skew_r: (n, 3, 3) ``-[r]x``: ``w x r = -[r]x w``.
+        spatial: (n, 6, 6) spatial inertia ``[[I_o, [h]x], [-[h]x, m I]]`` acting on ``[w; v]``.
+        gravity_wrench: (n, 6, 3) ``[[h]x; m I]``: the wrench of gravity is ``-gravity_wrench g``.
+    """
+
+    parent: tuple[int, ...]
+    revolute: tuple[bool, ...]
+    rot_tree: Tensor
+    pos_tree: Tensor
+    axis: Tensor
+    rot_axis: Tensor
+    rot_axis2: Tensor
+    mass: Tensor
+    first_moment: Tensor
+    inertia: Tensor
+    gravity: Tensor
+    damping: Tensor
+    armature: Tensor
+    use_damping: bool
+    use_armature: bool
+    fwd: Tensor
+    bwd_axis: Tensor
+    bwd_tree: Tensor
+    neg_skew_r: Tensor
+    spatial: Tensor
+    gravity_wrench: Tensor
+
+
+def skew(v: Tensor) -> Tensor:
+    """(..., 3) vectors -> (..., 3, 3) cross-product matrices ``[v]x``."""
+    z = torch.zeros_like(v[..., 0])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return torch.stack(
+        [torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1), torch.stack([-y, x, z], -1)],
+        -2,
+    )
+
+
+def derived_constants(
+    rot_tree: Tensor,
+    pos_tree: Tensor,
+    axis: Tensor,
+    mass: Tensor,
+    first_moment: Tensor,
+    inertia: Tensor,
+) -> dict[str, Tensor]:
+    """The constant matrices of :class:`RneaConsts` (``fwd`` ... ``gravity_wrench``)."""
+    a = skew(axis)
+    a2 = a @ a
+    rt = rot_tree.mT
+    sr = skew(pos_tree)
+    sh = skew(first_moment)
+    eye = torch.eye(3, dtype=rot_tree.dtype).expand_as(a)
+    m_eye = mass[:, None, None] * eye
+    return {
+        "rot_axis": rot_tree @ a,
+        "rot_axis2": rot_tree @ a2,
+        "fwd": torch.cat([rt, a @ rt, a2 @ rt], 1),
+        "bwd_axis": torch.cat([a, a2], 1),
+        "bwd_tree": torch.cat([rot_tree, sr @ rot_tree], 1),
+        "neg_skew_r": -sr,
+        "spatial": torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1),
+        "gravity_wrench": torch.cat([sh, m_eye], 1),
+    }
+
+
+# ---------------------------------------------------------------------------- small kernels
+# Vectors are (..., 3, B) (batch last). Constant matrices act by ``torch.matmul``: a (r, 3)
+# constant times (..., 3, B) is one small-by-long GEMM per leading index, which BLAS runs at
+# full speed. Only products of two series go through the Cauchy kernel ``S.bilinear``.
+
+# cyclic index shifts: a x b = a[1,2,0] * b[2,0,1] - a[2,0,1] * b[1,2,0]
+_YZX = (1, 2, 0)
+_ZXY = (2, 0, 1)
+
+
+def _pair_dot(dim: int) -> Callable[[Tensor, Tensor], Tensor]:
+    """Bilinear ``x_0 y_0 + x_1 y_1`` over a length-2 axis ``dim`` (negative: counted from the
+    end, so that it holds with and without the pair axis that ``S.bilinear`` may prepend)."""
+
+    def f(x: Tensor, y: Tensor) -> Tensor:
+        return torch.addcmul(
+            x.select(dim, 0) * y.select(dim, 0), x.select(dim, 1), y.select(dim, 1)
+        )
+
+    return f
+
+
+def _cross_series(a: Tensor, b: Tensor) -> Tensor:
+    """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series."""
+    i1 = torch.tensor(_YZX, device=a.device)
+    i2 = torch.tensor(_ZXY, device=a.device)
+    d = a.ndim - 2
+    ab = torch.stack([a.index_select(d, i1), a.index_select(d, i2)], 1)
+    ba = torch.stack([b.index_select(d, i2), -b.index_select(d, i1)], 1)
+    return S.bilinear(_pair_dot(1 - ab.ndim), ab, ba)
+
+
+def _sin_omc(qk: Tensor) -> Tensor:
+    """(L+1, B) joint series -> (L+1, 2, B): the series of ``-sin q`` and ``1 - cos q``."""
+    s, c = S.sin_cos(qk)
+    omc = torch.cat([1.0 - c[:1], -c[1:]], 0)
+    return torch.stack([-s, omc], 1)
+
+
+def _trig_view(trig: Tensor, ndim: int) -> Tensor:
+    """(L+1, 2, B) -> (L+1, 2, 1, ..., 1, B) with ``ndim`` axes (broadcasts against uu)."""
+    return trig.reshape((trig.shape[0], 2) + (1,) * (ndim - 3) + (trig.shape[-1],))
+
+
+def _rot_t_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> Tensor:
+    """Series of ``R^T x`` for the joint of body i: x (L+1, ..., 3, B) -> (L+1, ..., 3, B).
+
+    ``trig``: the (L+1, 2, B) series of ``_sin_omc`` (revolute), None for prismatic joints.
+    """
+    if trig is None:
+        return torch.matmul(cst.fwd[i, :3], x)
+    yuu = torch.matmul(cst.fwd[i], x)  # (L+1, ..., 9, B)
+    y, uu = yuu[..., :3, :], yuu[..., 3:, :].unflatten(-2, (2, 3)).movedim(-3, 1)
+    # y - sin(q) u + (1 - cos q) u2, as one Cauchy product summed over the (u, u2) pair
+    return y + S.bilinear(_pair_dot(1 - uu.ndim), _trig_view(trig, uu.ndim), uu)
+
+
+def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple[Tensor, Tensor]:
+    """``(R x_f, R x_n + r x R x_f)`` for x (M+1, 2, ..., 3, B) = [f; n] (r: ``pos_tree``)."""
+    if trig is not None:
+        # R_J x = x + sin(q) A x + (1 - cos q) A^2 x  (trig holds -sin q)
+        uu = torch.matmul(cst.bwd_axis[i], x).unflatten(-2, (2, 3)).movedim(-3, 1)
+        sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)[None, :, None]
+        x = x + S.bilinear(_pair_dot(1 - uu.ndim), _trig_view(trig * sign, uu.ndim), uu)
+    tf = torch.matmul(cst.bwd_tree[i], x[:, 0])  # (M+1, ..., 6, B): R f and [r]x R f
+    rn = torch.matmul(cst.bwd_tree[i, :3], x[:, 1])
+    return tf[..., :3, :], rn + tf[..., 3:, :]
+
+
+# ---------------------------------------------------------------------------------- kernel
+def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
+    """RNEA on one chunk: qc (K+1, n, B) -> (K-1, n, B) torque coefficients."""
+    order = qc.shape[0] - 1
+    lo = order - 1  # order of velocities
+    fo = order - 2  # order of forces and torques
+    n, b = qc.shape[1], qc.shape[2]
+    dtype, device = qc.dtype, qc.device
+    qd = S.derivative_series(qc)  # (K, n, B): order K-1
+    qpos = qc[:order]  # position series to order K-1
+    zeros3 = torch.zeros((lo + 1, 3, b), dtype=dtype, device=device)
+    g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
+    g_const = S.constant(g_base[:, None].expand(3, b), lo)
+
+    trigs: list[Tensor | None] = []
+    poss: list[Tensor | None] = []  # series of r for prismatic joints, None for revolute
+    ws: list[Tensor] = []
+    vs: list[Tensor] = []
+    gs: list[Tensor] = []
+    nf: list[Tensor] = []  # stacked [f_i; n_i] (M+1, 2, 3, B), accumulated in the backward pass
+    for i in range(n):
+        p = cst.parent[i]
+        a = cst.axis[i]
+        trig = _sin_omc(qpos[:, i]) if cst.revolute[i] else None
+        if cst.revolute[i]:
+            r_series = None
+        else:
+            shift = cst.rot_tree[i] @ a
+            r_series = qpos[:, i, None, :] * shift[None, :, None]
+            r_series = torch.cat([r_series[:1] + cst.pos_tree[i][None, :, None], r_series[1:]], 0)
+        if p < 0:
+            # the fixed base: no motion, constant gravity
+            w = zeros3
+            v = zeros3
+            g = _rot_t_apply(g_const[:, None], trig, cst, i)[:, 0]
+        else:
+            wp, vp, gp = ws[p], vs[p], gs[p]
+            if r_series is None:
+                vr = vp + torch.matmul(cst.neg_skew_r[i], wp)  # v_p + w_p x r
+            else:
+                vr = vp + _cross_series(wp, r_series)
+            x = _rot_t_apply(torch.stack([wp, vr, gp], 1), trig, cst, i)
+            w, v, g = x[:, 0], x[:, 1], x[:, 2]
+        axis_qd = a[None, :, None] * qd[:, i, None, :]
+        if cst.revolute[i]:
+            w = w + axis_qd
+        else:
+            v = v + axis_qd
+        trigs.append(trig)
+        poss.append(r_series)
+        ws.append(w)
+        vs.append(v)
+        gs.append(g)
+        # spatial momentum [L; P] (order K-1), then the net wrench (order K-2)
+        mom = torch.matmul(cst.spatial[i], torch.cat([w, v], 1))
+        ang, lin = mom[:, :3], mom[:, 3:]
+        tr = slice(0, fo + 1)
+        wt, vt = w[tr], v[tr]
+        prods = _cross_series(
+            torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1)
+        )
+        dmom = S.derivative_series(mom) - torch.matmul(cst.gravity_wrench[i], g[tr])
+        n_i = dmom[:, :3] + prods[:, 0] + prods[:, 1]
+        f_i = dmom[:, 3:] + prods[:, 2]
+        nf.append(torch.stack([f_i, n_i], 1))
+
+    taus: list[Tensor] = [zeros3[: fo + 1, 0]] * n
+    for i in range(n - 1, -1, -1):
+        fn = nf[i]
+        a = cst.axis[i]
+        sel = fn[:, 1] if cst.revolute[i] else fn[:, 0]
+        tau = (sel * a[None, :, None]).sum(1)
+        if cst.use_damping:
+            tau = tau + cst.damping[i] * qd[: fo + 1, i]
+        if cst.use_armature:
+            tau = tau + cst.armature[i] * S.derivative_series(qd[: fo + 2, i])
+        taus[i] = tau
+        p = cst.parent[i]
+        if p < 0:
+            continue
+        trig = trigs[i]
+        rf, rn = _rot_apply(fn, None if trig is None else trig[: fo + 1], cst, i)
+        r_series = poss[i]
+        if r_series is not None:
+            # prismatic: bwd_tree's moment used the constant r_tree; add the moving part
+            moving = qpos[: fo + 1, i, None, :] * (cst.rot_tree[i] @ cst.axis[i])[None, :, None]
+            rn = rn + _cross_series(moving, rf)
+        nf[p] = nf[p] + torch.stack([rf, rn], 1)
+    return torch.stack(taus, 1)
+
+
+def rnea_coeffs(qc: Tensor, cst: RneaConsts, *, gravity: bool = True) -> Tensor:
+    """Joint torque series from joint trajectory coefficients (the module docstring's steps).
+
+    Args:
+        qc: (K+1, B, n) normalised Taylor coefficients of the joint values, K >= 2
+            (coefficient j is ``q^(j)/j!``, eq. (32)).
+        cst: model constants in ``qc``'s dtype and device.
+        gravity: include the gravity vector (False: e.g. for mass-matrix columns).
+
+    Returns:
+        (K-1, B, n) normalised Taylor coefficients of the joint torques: slot j is
+        ``tau^(j)/j!`` [N m / s^j for revolute joints, N / s^j for prismatic ones].
+    """
+    bsz = qc.shape[1]
+    x = qc.permute(0, 2, 1)  # (K+1, n, B): batch last
+    outs = []
+    for start in range(0, max(bsz, 1), CHUNK):
+        chunk = x[:, :, start : start + CHUNK].contiguous()
+        outs.append(_rnea_chunk(chunk, cst, gravity))
+    out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
+    return out.permute(0, 2, 1)
+
+
+def _mass_chunk(qc: Tensor, cst: RneaConsts) -> Tensor:
+    """Mass-matrix series on one chunk: qc (K+1, n, B) -> (K+1, n rows, n cols, B).
+
+    Column j is the joint force for a unit acceleration of joint j at rest without gravity,
+    ``M(q) e_j``: the RNEA with zero velocities, so only accelerations propagate (no derivative
+    of the series is taken: every quantity keeps the order K of ``q``). All n columns run
+    together on an extra axis.
+    """
+    order = qc.shape[0] - 1
+    n, b = qc.shape[1], qc.shape[2]
+    zeros = torch.zeros((order + 1, n, 3, b), dtype=qc.dtype, device=qc.device)
+    trigs: list[Tensor | None] = []
+    moving: list[Tensor | None] = []
+    alphas: list[Tensor] = []  # angular accelerations (K+1, n cols, 3, B)
+    accs: list[Tensor] = []  # linear accelerations of the body origins
+    wrenches: list[Tensor] = []  # stacked [f; n] (K+1, 2, n cols, 3, B)
+    for i in range(n):
+        p = cst.parent[i]
+        a = cst.axis[i]
+        trig = _sin_omc(qc[:, i]) if cst.revolute[i] else None
+        shift = None
+        if not cst.revolute[i]:
+            shift = qc[:, i, None, :] * (cst.rot_tree[i] @ a)[None, :, None]  # r - r_tree
+        if p < 0:
+            alpha, acc = zeros, zeros
+        else:
+            lin = accs[p] + torch.matmul(cst.neg_skew_r[i], alphas[p])  # a_p + alpha_p x r
+            if shift is not None:
+                lin = lin + _cross_series(alphas[p], shift[:, None].expand_as(alphas[p]))
+            x = _rot_t_apply(torch.stack([alphas[p], lin], 1), trig, cst, i)
+            alpha, acc = x[:, 0], x[:, 1]
+        unit = torch.zeros((order + 1, n, 3, 1), dtype=qc.dtype, device=qc.device)
+        unit[0, i] = a[:, None]  # the unit acceleration of column i, a constant series
+        if cst.revolute[i]:
+            alpha = alpha + unit
+        else:
+            acc = acc + unit
+        trigs.append(trig)
+        moving.append(shift)
+        alphas.append(alpha)
+        accs.append(acc)
+        wr = torch.matmul(cst.spatial[i], torch.cat([alpha, acc], -2))  # [n; f]
+        wrenches.append(torch.stack([wr[..., 3:, :], wr[..., :3, :]], 1))
+    rows: list[Tensor] = [zeros[:, :, 0]] * n
+    for i in range(n - 1, -1, -1):
+        fn = wrenches[i]
+        sel = fn[:, 1] if cst.revolute[i] else fn[:, 0]
+        rows[i] = (sel * cst.axis[i][:, None]).sum(-2)  # (K+1, n cols, B)
+        if cst.use_armature:
+            rows[i] = (
+                rows[i]
+                + cst.armature[i]
+                * (torch.arange(n) == i).to(qc)[:, None]
+                * (torch.arange(order + 1) == 0).to(qc)[:, None, None]
+            )
+        p = cst.parent[i]
+        if p < 0:
+            continue
+        rf, rn = _rot_apply(fn, trigs[i], cst, i)
+        shift = moving[i]
+        if shift is not None:
+            rn = rn + _cross_series(shift[:, None].expand_as(rf), rf)
+        wrenches[p] = wrenches[p] + torch.stack([rf, rn], 1)
+    return torch.stack(rows, 1)
+
+
+def mass_matrix_coeffs(qc: Tensor, cst: RneaConsts) -> Tensor:
+    """Series of the joint-space mass matrix ``M(q)`` along a joint trajectory.
+
+    Args:
+        qc: (K+1, B, n) normalised Taylor coefficients of the joint values, K >= 0.
+        cst: model constants in ``qc``'s dtype and device.
+
+    Returns:
+        (K+1, B, n, n) normalised Taylor coefficients of ``M(q(t))`` [kg m^2 / s^j],
+        armature on the diagonal.
+    """
+    bsz = qc.shape[1]
+    x = qc.permute(0, 2, 1)
+    step = max(1, CHUNK // max(qc.shape[2], 1))  # the n columns multiply the work per sample
+    outs = [
+        _mass_chunk(x[:, :, s : s + step].contiguous(), cst) for s in range(0, max(bsz, 1), step)
+    ]
+    out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
+    return out.permute(0, 3, 1, 2)
