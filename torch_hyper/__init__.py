@@ -6,6 +6,7 @@ Coefficients are normalised Taylor coefficients (``x_j = x^(j)/j!``); ``derivati
 ``j!`` times ``coeff(j)``.
 """
 
+from . import dynamics as dynamics
 from . import losses as losses
 from . import pk as pk
 from . import robots as robots
@@ -22,6 +23,7 @@ from ._tensor import variable as variable
 __version__ = "0.1.0"
 
 __all__ = [
+    "dynamics",
     "HyperSE3",
     "HyperTensor",
     "LiftMode",
