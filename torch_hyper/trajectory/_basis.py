@@ -1,0 +1,131 @@
+"""Cache of trajectory bases: the fixed linear map from a family's parameters to its values.
+
+Every family in :mod:`torch_hyper.trajectory` is linear in its parameters: at a fixed (hyper or
+plain) time ``t``, ``q(t) = B(t) @ P`` with ``P`` the ``(p, n)`` parameter matrix (control
+points, polynomial or Fourier coefficients, ...) and ``B(t)`` the ``(K+1, *T, p)`` coefficient
+stack of the family evaluated for unit parameters (``P = I``). :class:`BasisCache` keeps
+``B(t)`` per family structure and per time, so that an optimiser that re-evaluates a trajectory
+on the same time grid pays one matrix product (and its transpose in the backward pass) instead
+of the hyper-arithmetic evaluation.
+
+Keys are safe: an entry matches only a family of the same structure (type, sizes, duration,
+policies, parameter dtype and device) and a time of the same kind (hyper or plain), shape,
+dtype, device and *values* (every coefficient compared exactly with :func:`torch.equal`), so
+changing the times, in place or not, builds a new basis.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Hashable
+
+import torch
+import torch.autograd.forward_ad as fwAD
+from torch import Tensor
+
+__all__ = ["BasisCache", "BASIS_CACHE", "cache_blocker", "differentiated_reason"]
+
+#: largest basis kept (elements; 16 MiB in float64); larger ones take the hyper-arithmetic route
+MAX_ENTRY_ELEMENTS = 1 << 21
+#: total elements kept over all entries (64 MiB in float64)
+MAX_TOTAL_ELEMENTS = 1 << 23
+#: entries kept (least recently used dropped first)
+MAX_ENTRIES = 32
+
+
+def differentiated_reason(t: Tensor) -> str | None:
+    """Why a derivative with respect to the time coefficients ``t`` may be taken, or None.
+
+    The basis is a non-linear function of ``t``: contracting a constant basis would drop the
+    derivative with respect to ``t``, so such times take the hyper-arithmetic route.
+    """
+    if torch.is_grad_enabled() and t.requires_grad:
+        return "the time requires grad"
+    if torch._C._functorch.is_functorch_wrapped_tensor(t):
+        return "the time is transformed by torch.func"
+    if fwAD.unpack_dual(t).tangent is not None:
+        return "the time carries a forward-mode tangent"
+    return None
+
+
+def cache_blocker() -> str | None:
+    """Why no basis can be looked up or stored now, or None."""
+    if torch.compiler.is_compiling():
+        return "inside torch.compile (the cache compares tensor values)"
+    if torch.is_inference_mode_enabled():
+        return "in inference mode (a basis built there cannot be reused under autograd)"
+    return None
+
+
+class BasisCache:
+    """A small least-recently-used store of bases, keyed by structure and time values.
+
+    Args:
+        max_entries: entries kept.
+        max_entry_elements: a basis larger than this is not stored.
+        max_total_elements: elements kept over all entries.
+    """
+
+    def __init__(
+        self,
+        max_entries: int = MAX_ENTRIES,
+        max_entry_elements: int = MAX_ENTRY_ELEMENTS,
+        max_total_elements: int = MAX_TOTAL_ELEMENTS,
+    ) -> None:
+        self.max_entries = max_entries
+        self.max_entry_elements = max_entry_elements
+        self.max_total_elements = max_total_elements
+        self._entries: list[tuple[Hashable, Tensor, Tensor]] = []  # oldest first
+        self._total = 0
+        self._lock = threading.Lock()
+        self.hits = 0
+        self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def clear(self) -> None:
+        """Drop every entry."""
+        with self._lock:
+            self._entries.clear()
+            self._total = 0
+
+    def get(self, key: Hashable, t: Tensor, build: Callable[[], Tensor]) -> Tensor:
+        """The basis stored for ``(key, t)``, else ``build()`` (stored when small enough).
+
+        Args:
+            key: the family's structure (hashable, compared with ``==``).
+            t: (K+1, *T) hyper-time coefficients or (*T) plain times; not differentiated
+                (see :func:`differentiated_reason`).
+            build: computes the basis for ``t``; an exception propagates and stores nothing.
+
+        Returns:
+            The basis (do not modify it in place: it is shared).
+        """
+        full_key = (key, tuple(t.shape), t.dtype, t.device)
+        with self._lock:
+            for i in range(len(self._entries) - 1, -1, -1):
+                k, stored, basis = self._entries[i]
+                if k == full_key and torch.equal(stored, t):
+                    if i != len(self._entries) - 1:
+                        self._entries.append(self._entries.pop(i))
+                    self.hits += 1
+                    return basis
+            self.misses += 1
+        with torch.no_grad():
+            basis = build().detach()
+        size = basis.numel() + t.numel()
+        if size <= self.max_entry_elements:
+            with self._lock:
+                self._entries.append((full_key, t.detach().clone(), basis))
+                self._total += size
+                while self._entries and (
+                    len(self._entries) > self.max_entries or self._total > self.max_total_elements
+                ):
+                    _, old_t, old_b = self._entries.pop(0)
+                    self._total -= old_t.numel() + old_b.numel()
+        return basis
+
+
+#: the cache the trajectory families share
+BASIS_CACHE = BasisCache()
