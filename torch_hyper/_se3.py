@@ -13,11 +13,10 @@ a coefficient stack, plus the plain pose ``g``.
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import Tensor
 
+from . import _series as S
 from ._tensor import HyperTensor
 
 __all__ = ["HyperSE3", "vect"]
@@ -186,7 +185,7 @@ class HyperSE3:
             (..., 3, 3).
         """
         self._check_j(j)
-        return math.factorial(j) * self._c[j, ..., :3]
+        return self._c[j, ..., :3] * S.factorial(j)
 
     def a(self, j: int) -> Tensor:
         """Invariant vector ``a_j = r^(j) - Phi_j r`` (eqs. (4), (44)): a derivative.
@@ -198,7 +197,7 @@ class HyperSE3:
             (..., 3).
         """
         self._check_j(j)
-        return math.factorial(j) * self._c[j, ..., 3]
+        return self._c[j, ..., 3] * S.factorial(j)
 
     def invariants(self) -> tuple[Tensor, Tensor]:
         """All invariants at once (derivatives).
@@ -206,12 +205,7 @@ class HyperSE3:
         Returns:
             ``(Phi, a)``: (K, ..., 3, 3) and (K, ..., 3), entry ``j-1`` is order ``j``.
         """
-        scale = torch.tensor(
-            [math.factorial(j) for j in range(1, self.order + 1)],
-            dtype=self._c.dtype,
-            device=self._c.device,
-        ).reshape((self.order,) + (1,) * (self._c.ndim - 1))
-        d = self._c[1:] * scale
+        d = S.scale_to_derivatives(self._c)[1:]
         return d[..., :3], d[..., 3]
 
     @property
@@ -248,24 +242,51 @@ class HyperSE3:
         Returns:
             HyperTensor (..., 3), primal ``r``.
         """
+        c, r1 = self._aligned(r)
+        return HyperTensor.from_coeffs((c * r1.unsqueeze(-2)).sum(-1))
+
+    def point_derivative(self, r: Tensor, j: int) -> Tensor:
+        """The j-th derivative of a body point's position alone: ``a_j + Phi_j r`` (eq. (2)).
+
+        Equal to ``point(r).derivative(j)``, without the other orders.
+
+        Args:
+            r: (..., 3) current world position of the body point (plain), as in :meth:`point`.
+            j: 1 <= j <= K.
+
+        Returns:
+            (..., 3) [units of the pose / s^j].
+        """
+        self._check_j(j)
+        c, r1 = self._aligned(r)
+        return (c[j] * r1.unsqueeze(-2)).sum(-1) * S.factorial(j)
+
+    def _aligned(self, r: Tensor) -> tuple[Tensor, Tensor]:
+        """``(coeffs, [r; 1])``, the batch axes of ``coeffs`` padded to broadcast with ``r``.
+
+        ``h [r; 1]`` is then ``(coeffs * [r; 1][..., None, :]).sum(-1)``: an elementwise product
+        and a sum, cheaper than batched 3x4 matrix-vector products, forward and backward.
+        """
         if isinstance(r, HyperTensor):
             raise TypeError("point(r) takes the plain current position r of the body point")
-        r = torch.as_tensor(r, dtype=self._c.dtype, device=self._c.device)
+        if not isinstance(r, Tensor) or r.dtype != self._c.dtype or r.device != self._c.device:
+            r = torch.as_tensor(r, dtype=self._c.dtype, device=self._c.device)
         if r.ndim < 1 or r.shape[-1] != 3:
             raise ValueError(f"r must have shape (..., 3), got {tuple(r.shape)}")
+        r1 = torch.nn.functional.pad(r, (0, 1), value=1.0)
+        shape = self.shape
+        if r.shape[:-1] == shape:
+            return self._c, r1
         try:
-            batch = torch.broadcast_shapes(self.shape, r.shape[:-1])
+            batch = torch.broadcast_shapes(shape, r.shape[:-1])
         except RuntimeError:
             raise ValueError(
                 f"r of shape {tuple(r.shape)} does not broadcast against the batch shape "
-                f"{tuple(self.shape)}"
+                f"{tuple(shape)}"
             ) from None
         # pad the batch axes of h so that extra leading axes of r never meet the coefficient axis
-        c = self._c.reshape(
-            self._c.shape[:1] + (1,) * (len(batch) - len(self.shape)) + self._c.shape[1:]
-        )
-        out = (c[..., :3] @ r.unsqueeze(-1)).squeeze(-1) + c[..., 3]
-        return HyperTensor.from_coeffs(out)
+        pad = len(batch) - len(shape)
+        return self._c.reshape(self._c.shape[:1] + (1,) * pad + self._c.shape[1:]), r1
 
     def __repr__(self) -> str:
         return f"HyperSE3(shape={tuple(self.shape)}, order={self.order}, dtype={self.dtype})"

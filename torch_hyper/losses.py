@@ -34,6 +34,7 @@ Rotational part (``rotation=``), weighted separately from the translational part
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -121,13 +122,25 @@ def time_integral(
                 raise ValueError("Simpson's rule here needs a uniform grid; use 'trapezoid'")
         else:
             h = float(dt)  # type: ignore[arg-type]
-        w = values.new_ones(n)
-        w[1:-1:2] = 4.0
-        w[2:-1:2] = 2.0
-        shape = [1] * values.ndim
-        shape[dim] = n
-        return (values * w.reshape(shape)).sum(dim) * (h / 3.0)
+        w = _simpson_weights(n, values.dtype, values.device)
+        along = values if values.ndim == 1 else values.movedim(dim, -1)
+        return torch.matmul(along, w) * (h / 3.0)
     raise ValueError(f"rule must be 'trapezoid' or 'simpson', got {rule!r}")
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_simpson_weights(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+    w = torch.ones(n, dtype=dtype, device=device)
+    w[1:-1:2] = 4.0
+    w[2:-1:2] = 2.0
+    return w
+
+
+def _simpson_weights(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+    """``[1, 4, 2, 4, ..., 2, 4, 1]`` (n,); cached (read-only use) outside compile/inference."""
+    if torch.compiler.is_compiling() or torch.is_inference_mode_enabled():
+        return _cached_simpson_weights.__wrapped__(n, dtype, device)
+    return _cached_simpson_weights(n, dtype, device)
 
 
 def _reduce(
@@ -144,7 +157,8 @@ def _reduce(
         raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
     if per_sample.ndim == 0:
         raise ValueError(f"reduction {reduction!r} needs samples with a time axis")
-    return time_integral(per_sample, times, dt=dt, dim=time_dim, rule=reduction).mean()
+    integral = time_integral(per_sample, times, dt=dt, dim=time_dim, rule=reduction)
+    return integral if integral.ndim == 0 else integral.mean()
 
 
 def _check_hyper(x: Any, name: str, order: int) -> HyperTensor:
@@ -196,11 +210,28 @@ def derivative_penalty(
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")
     x = _check_hyper(x, "x", j)
-    sq = x.derivative(j) ** 2
-    w = _weights(weights, x.shape[-1], sq, "weights")
+    return _squared_penalty(_derivative(x, j), weights, reduction, times, dt, time_dim)
+
+
+def _derivative(x: HyperTensor, j: int) -> Tensor:
+    """(...) derivative j of a hyper quantity, on its plain coefficient stack (eq. (32))."""
+    return x.coeffs[j] * S.factorial(j)
+
+
+def _squared_penalty(
+    d: Tensor,
+    weights: Tensor | None,
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+) -> Tensor:
+    """``reduce(sum_k w_k d_k^2)`` for plain derivatives d (..., k)."""
+    sq = d * d
+    w = _weights(weights, d.shape[-1], sq, "weights")
     if w is not None:
         sq = sq * w
-    return _reduce(sq.sum(-1), reduction, times, dt, _batch_dim(time_dim, x.ndim - 1))
+    return _reduce(sq.sum(-1), reduction, times, dt, _batch_dim(time_dim, d.ndim - 1))
 
 
 def _batch_dim(time_dim: int, batch_ndim: int) -> int:
@@ -226,12 +257,21 @@ def angular_velocity(state: HyperSE3) -> HyperTensor:
     if state.order < 2:
         raise ValueError("angular_velocity needs a hyper-state of order K >= 2")
     c = state.coeffs[..., :3]  # (K+1, ..., 3, 3) series of Phi^
-    dphi = HyperTensor(S.derivative_series(c))
-    phi = HyperTensor(c[:-1])
-    w = vect(torch.matmul(dphi, phi.mT))
-    if not isinstance(w, HyperTensor):
-        raise TypeError("internal: angular velocity series lost its hyper type")
-    return w
+    return HyperTensor(vect(S.matmul(S.derivative_series(c), c[:-1].mT)))
+
+
+def _angular_derivative(state: HyperSE3, m: int) -> Tensor:
+    """(..., 3) derivative m of ``w`` alone: ``m! vect(sum_p (p+1) Phi^_(p+1) Phi^_(m-p)^T)``.
+
+    Coefficient m of the series of :func:`angular_velocity` (a truncated Cauchy product), without
+    the other orders.
+    """
+    c = state.coeffs[..., :3]
+    scale = torch.arange(1, m + 2, dtype=c.dtype, device=c.device).reshape(
+        (m + 1,) + (1,) * (c.ndim - 1)
+    )
+    terms = (c[1 : m + 2] * scale) @ c[: m + 1].flip(0).mT  # p = 0..m
+    return vect(terms.sum(0)) * S.factorial(m)
 
 
 def motion_penalty(
@@ -279,7 +319,7 @@ def motion_penalty(
             raise ValueError("a hyper point has no rotation; pass the HyperSE3 for rotation_weight")
         if x.shape[-1] != 3:
             raise ValueError(f"a hyper point must have shape (..., 3), got {tuple(x.shape)}")
-        return translation_weight * derivative_penalty(x, j, **kw)
+        return translation_weight * derivative_penalty(x, j, **kw)  # type: ignore[arg-type]
     if not isinstance(x, HyperSE3):
         raise TypeError(f"x must be a HyperSE3 or a HyperTensor point, got {type(x).__name__}")
     if x.order < j:
@@ -287,17 +327,21 @@ def motion_penalty(
     total: Tensor | None = None
     if translation_weight != 0.0:
         r = x.translation if point is None else point
-        total = translation_weight * derivative_penalty(x.point(r), j, **kw)
+        # derivative j of the body point alone, on the plain stack (eq. (2))
+        total = _squared_penalty(x.point_derivative(r, j), None, **kw)
+        if translation_weight != 1.0:
+            total = translation_weight * total
     if rotation_weight != 0.0:
         if rotation == "angular":
             if j < 2:
-                rot = x.phi(1)
-                sq = vect(rot) ** 2  # j = 1: the angular velocity itself
-                per = sq.sum(-1)
+                w1 = vect(x.phi(1))  # j = 1: the angular velocity itself
+                per = (w1 * w1).sum(-1)
             else:
-                per = (angular_velocity(x).derivative(j - 1) ** 2).sum(-1)
+                wj = _angular_derivative(x, j - 1)
+                per = (wj * wj).sum(-1)
         else:
-            per = (x.phi(j) ** 2).sum((-2, -1))
+            phi_j = x.phi(j)
+            per = (phi_j * phi_j).sum((-2, -1))
         rot_term = rotation_weight * _reduce(
             per, reduction, times, dt, _batch_dim(time_dim, len(x.shape))
         )
@@ -381,7 +425,7 @@ def limit_penalty(
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")
     q = _check_hyper(q, "q", j)
-    d = q.derivative(j)
+    d = _derivative(q, j)
     lim = _weights(limit, q.shape[-1], d, "limit")
     if lim is None or not bool((lim > 0).all()):
         raise ValueError("limits must be positive")
