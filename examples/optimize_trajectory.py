@@ -28,26 +28,35 @@ Every result is then scored with the TRUE flange jerk and snap (exact, torch_hyp
 grid): peak and RMS. Writes ``ee_jerk_snap.png``, ``joints.png`` and ``results.json`` to
 ``--out`` and prints the table; the last line is ``RESULT <json>``.
 
+The spline is linear in its control points, so on the fixed grid it is one matrix product with
+a cached basis (``BSpline.basis``) for every method; the methods differ in how they get the snap.
+
 Usage::
 
     python examples/optimize_trajectory.py --out out/          # about a minute or two
     python examples/optimize_trajectory.py --quick --out out/  # CI: well under a minute
+
+Plots need matplotlib and the progress bar tqdm (``pip install -e '.[examples]'``); without
+them the script still runs and says what it skipped.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import Tensor
 
 from torch_hyper import losses
+from torch_hyper.baselines import nested_jvp_derivatives
 from torch_hyper.robots import iiwa7
 from torch_hyper.trajectory import BSpline
 
@@ -86,7 +95,7 @@ def build_problem(args: argparse.Namespace) -> dict:
     # spline hit the waypoint configurations at t_i (the usual "IK + spline" starting point)
     s = torch.linspace(0.0, 1.0, n_free + 2, dtype=DTYPE)[1:-1, None]
     lin = q_start + s * (q_end - q_start)
-    basis = BSpline(torch.eye(m, dtype=DTYPE), DEGREE, T)(t_way)  # (n_way, m)
+    basis = BSpline(full(lin), DEGREE, T).basis(t_way)  # (n_way, m)
     resid = q_way - basis @ full(lin)
     b_free = basis[:, PINNED : m - PINNED]
     free0 = lin + torch.linalg.pinv(b_free) @ resid
@@ -129,16 +138,18 @@ def joint_snap(pb: dict, spline: BSpline, times: Tensor) -> Tensor:
 
 
 def nested_jvp_snap(pb: dict, spline: BSpline, times: Tensor) -> Tensor:
-    """The exact penalty again, snap by four nested ``torch.func.jvp`` through plain FK."""
+    """The exact penalty again, snap by nested ``torch.func.jvp`` through plain FK.
+
+    :func:`torch_hyper.baselines.nested_jvp_derivatives` returns every order 0..4 (as the
+    hyper-state does); the snap is the last.
+    """
     chain = pb["chain"]
 
     def pos(t: Tensor) -> Tensor:
+        # under torch.func.jvp the time is differentiated: the spline takes the hyper route
         return chain.forward_kinematics(spline(t))[:, :3, 3]
 
-    f: Callable[[Tensor], Tensor] = pos
-    for _ in range(4):
-        f = (lambda g: lambda t: torch.func.jvp(g, (t,), (torch.ones_like(t),))[1])(f)
-    snap = f(times)
+    snap = nested_jvp_derivatives(pos, times, 4)[4]
     return losses.time_integral((snap**2).sum(-1), times, rule="simpson")
 
 
@@ -238,6 +249,31 @@ def true_metrics(pb: dict, free: Tensor, n_eval: int) -> dict:
     }
 
 
+class _NoProgress:
+    """Stands in for a tqdm bar when tqdm is not installed."""
+
+    def __enter__(self) -> _NoProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_postfix(self, **kw: Any) -> None:
+        pass
+
+
+def progress_bar(total: int, desc: str) -> Any:
+    """A tqdm bar on stderr, or a silent stand-in without tqdm (the ``examples`` extra)."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _NoProgress()
+    return tqdm(total=total, file=sys.stderr, desc=desc, leave=False)
+
+
 def plot(results: dict, t_way: Tensor, out: Path) -> list[str]:
     import matplotlib
 
@@ -324,8 +360,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
-    from tqdm import tqdm
-
+    skipped = {"tqdm": "no progress bar", "matplotlib": "no plots"}
+    missing = [m for m in skipped if importlib.util.find_spec(m) is None]
+    if missing:
+        print(
+            f"note: {', '.join(missing)} not installed ({'; '.join(skipped[m] for m in missing)}); "
+            "pip install -e '.[examples]' adds them",
+            file=sys.stderr,
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     pb = build_problem(args)
     n_eval = 801 if not args.quick else 401
@@ -333,7 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     timing: dict[str, tuple[float, int]] = {}
     methods = ["exact", "fd", "joint"]
     total = len(methods) * (args.adam + args.lbfgs)
-    with tqdm(total=total, file=sys.stderr, desc="optimising", leave=False) as bar:
+    with progress_bar(total, "optimising") as bar:
         for name in methods:
             free, per_eval, evals = optimise(
                 pb, args, name, adam=args.adam, lbfgs=args.lbfgs, progress=bar
@@ -342,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
             timing[name] = (per_eval, evals)
     # nested jvp: a few Adam steps only (it is much slower); check it computes the same value
     n_jvp = 2 if args.quick else 5
-    with tqdm(total=n_jvp, file=sys.stderr, desc="nested jvp", leave=False) as bar:
+    with progress_bar(n_jvp, "nested jvp") as bar:
         _, per_eval, evals = optimise(pb, args, "nested-jvp", adam=n_jvp, lbfgs=0, progress=bar)
     timing["nested-jvp"] = (per_eval, evals)
     times = torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE)
@@ -385,7 +427,8 @@ def main(argv: list[str] | None = None) -> int:
         if name in timing:
             rows[name]["ms_per_iter"] = timing[name][0] * 1e3
             rows[name]["evals"] = timing[name][1]
-    files = [] if args.no_plots else plot(results, pb["t_way"], args.out)
+    no_plots = args.no_plots or importlib.util.find_spec("matplotlib") is None
+    files = [] if no_plots else plot(results, pb["t_way"], args.out)
     doc = {
         "quick": args.quick,
         "results": rows,

@@ -19,6 +19,7 @@ from torch import Tensor
 from .._chain import ScrewChain
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, check_order
+from ..trajectory import Sinusoid
 
 __all__ = ["iiwa7_paper", "paper_trajectory", "paper_hyper_state", "PAPER_DELTA", "PAPER_T"]
 
@@ -106,8 +107,9 @@ def paper_trajectory(
 ) -> HyperTensor:
     """Hyper joint values of ``q_k(t) = delta_k sin t cos t`` (Section VI), eq. (51).
 
-    Uses the closed form ``q_k = (delta_k / 2) sin 2t``, whose j-th derivative is
-    ``(delta_k / 2) 2^j sin(2t + j pi / 2)``: only ``sin 2t`` and ``cos 2t`` are evaluated.
+    The motion is :class:`torch_hyper.trajectory.Sinusoid` with amplitudes :data:`PAPER_DELTA`
+    (``q_k = (delta_k / 2) sin 2t``, whose j-th derivative is
+    ``(delta_k / 2) 2^j sin(2t + j pi / 2)``), evaluated in float64 and then cast.
 
     Args:
         t: (*T) time samples [s] (a number for one sample).
@@ -121,16 +123,8 @@ def paper_trajectory(
     if not dtype.is_floating_point:
         raise TypeError(f"dtype must be floating point, got {dtype}")
     tt = torch.as_tensor(t, dtype=torch.float64)
-    s2, c2 = torch.sin(2.0 * tt), torch.cos(2.0 * tt)
-    cycle = (s2, c2, -s2, -c2)  # sin(2t + j pi/2) for j mod 4
-    # normalised coefficient j = derivative j / j! = (delta/2) 2^j sin(2t + j pi/2) / j!
-    scale = torch.tensor(
-        [2.0**j / math.factorial(j) for j in range(order + 1)], dtype=torch.float64
-    )
-    half_delta = 0.5 * torch.tensor(PAPER_DELTA, dtype=torch.float64)
-    waves = torch.stack([cycle[j % 4] for j in range(order + 1)], 0)  # (K+1, *T)
-    coeffs = (waves * scale.reshape((-1,) + (1,) * tt.ndim)).unsqueeze(-1) * half_delta
-    return HyperTensor.from_coeffs(coeffs.to(dtype))
+    q = Sinusoid(torch.tensor(PAPER_DELTA, dtype=torch.float64)).sample(tt, order)
+    return HyperTensor.from_coeffs(q.coeffs.to(dtype))
 
 
 def paper_hyper_state(
