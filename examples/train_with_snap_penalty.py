@@ -12,8 +12,9 @@ configuration). Loss per goal::
 spline is evaluated on hyper time ``t + e`` (order 4, :class:`torch_hyper.trajectory.BSpline`),
 the flange hyper-state comes from Theorem 2 (``ScrewChain.hyper_state_coeffs``, eq. (48)) and
 :func:`torch_hyper.losses.snap_penalty` takes its snap (eq. (46)). Because the sample times are
-fixed, the joint Taylor coefficients are a fixed linear map of the control points (the spline
-evaluated on hyper time for unit control points, computed once), so :func:`snap_penalty_of`
+fixed, the joint Taylor coefficients are a fixed linear map of the control points
+(:meth:`BSpline.basis <torch_hyper.trajectory.Trajectory.basis>`: the spline evaluated on hyper
+time for unit control points, computed once), so :func:`snap_penalty_of`
 is a function of plain tensors: it runs under ``torch.compile`` and ``torch.func.vmap``.
 
 Two networks are trained on the same goals, with ``w = 0`` and ``w > 0``; on held-out goals
@@ -47,7 +48,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor, nn
 
-from torch_hyper import losses
+from torch_hyper import losses, variable
 from torch_hyper.robots import iiwa7
 from torch_hyper.trajectory import BSpline
 
@@ -102,10 +103,10 @@ def spline_basis(n_ctrl: int, duration: float, times: Tensor) -> Tensor:
 
     Returns:
         (5, S, m): the spline with control points ``P`` (m, n) has Taylor coefficients
-        ``einsum("ksm,mn->ksn", basis, P)``; exact, since :class:`BSpline` is linear in ``P``.
+        ``einsum("ksm,mn->ksn", basis, P)`` (what ``BSpline(P, ...)(t)`` computes).
     """
-    eye = torch.eye(n_ctrl, dtype=times.dtype)
-    return BSpline(eye, DEGREE, duration).sample(times, 4).coeffs
+    spline = BSpline(torch.zeros(n_ctrl, 1, dtype=times.dtype), DEGREE, duration)
+    return spline.basis(variable(times, 4))
 
 
 def make_problem(

@@ -7,6 +7,7 @@ import pytest
 import scipy.integrate
 import torch
 
+from torch_hyper import HyperSE3
 from torch_hyper import losses as L
 from torch_hyper.robots import iiwa7
 from torch_hyper.trajectory import BSpline
@@ -306,3 +307,73 @@ GRAD_CASES = {
 def test_gradient_wrt_control_points_matches_central_differences(name):
     cp = 0.8 * torch.randn(9, 7, generator=torch.Generator().manual_seed(13))
     _fd_check(GRAD_CASES[name], cp)
+
+
+# ------------------------------------------------------ plain-stack paths, high orders, torch.func
+@pytest.mark.parametrize("j", [4, 21, 25])
+def test_derivative_penalties_at_any_order_closed_form(j):
+    """x = exp(2t) in closed form: x^(j) = 2^j exp(2t); no OverflowError for j >= 21."""
+    from torch_hyper import variable
+
+    t0 = torch.tensor([0.1, 0.4, 0.7])
+    x = torch.exp(2.0 * variable(t0, 25)).unsqueeze(-1)  # (3, 1)
+    want = 2.0**j * torch.exp(2.0 * t0)
+    torch.testing.assert_close(L.derivative_penalty(x, j), (want**2).mean(), rtol=1e-12, atol=0)
+    lim = 0.5 * float(want.min())
+    torch.testing.assert_close(
+        L.limit_penalty(x, j, lim), ((want / lim - 1.0) ** 2).mean(), rtol=1e-12, atol=0
+    )
+
+
+def test_penalty_gradients_wrt_state_and_point_match_central_differences():
+    """The plain-stack penalty path (point_derivative, angular series, Simpson weights) w.r.t.
+    every input it reads: hyper-state coefficients, pose and the body point, central FD."""
+    g = torch.Generator().manual_seed(21)
+    times = torch.linspace(0.0, T, 7)
+    q = BSpline(0.8 * torch.randn(9, 7, generator=g), 7, T).sample(times, 4)
+    base = CHAIN.hyper_state(torch.stack([q, q * 0.5]))  # (2, 7) batch, time along dim 1
+    c0, p0 = base.coeffs.detach(), base.pose.detach()
+    r0 = p0[..., :3, 3] + 0.1 * torch.randn(2, 7, 3, generator=g)
+    sizes = (c0.numel(), p0.numel(), r0.numel())
+
+    def loss_of(flat):
+        c, p, r = torch.split(flat, sizes)
+        state = HyperSE3(c.reshape(c0.shape), p.reshape(p0.shape))
+        kw = {"reduction": "simpson", "times": times, "time_dim": 1}
+        return L.snap_penalty(state, point=r.reshape(r0.shape), rotation_weight=0.3, **kw) + (
+            L.jerk_penalty(state, rotation_weight=0.2, rotation="phi", **kw)
+        )
+
+    flat = torch.cat([c0.reshape(-1), p0.reshape(-1), r0.reshape(-1)]).requires_grad_(True)
+    (grad,) = torch.autograd.grad(loss_of(flat), flat)
+    pick = torch.randperm(flat.numel(), generator=g)[:40].tolist()
+    pick += [sizes[0] + 3, sizes[0] + sizes[1] + 1]  # a pose entry and a point entry for sure
+    h = 1e-6
+    scale = float(grad.abs().max())
+    with torch.no_grad():
+        for i in pick:
+            e = torch.zeros_like(flat)
+            e[i] = h
+            fd = (loss_of(flat + e) - loss_of(flat - e)) / (2 * h)
+            assert abs(float(fd) - float(grad[i])) <= 1e-6 * scale, (i, float(fd), float(grad[i]))
+    assert scale > 0
+
+
+def test_readme_loss_under_torch_func_grad_and_vmap():
+    """torch.func.grad of the snap loss w.r.t. control points equals autograd; vmap(grad) of a
+    batch equals a loop (spline by the cached basis, penalty on plain stacks)."""
+    times = torch.linspace(0.0, T, 9)
+
+    def loss(cp):
+        state = CHAIN.hyper_state(BSpline(cp, 7, T).sample(times, 4))
+        return L.snap_penalty(state, reduction="simpson", dt=float(times[1] - times[0]))
+
+    cps = 0.5 * torch.randn(2, 9, 7, generator=torch.Generator().manual_seed(22))
+    leaves = [c.clone().requires_grad_(True) for c in cps]
+    want = [torch.autograd.grad(loss(c), c)[0] for c in leaves]
+    # joint 7 turns the flange about its own axis: its gradient is rounding noise, hence an
+    # absolute tolerance relative to the largest entry
+    atol = 1e-11 * float(torch.stack(want).abs().max())
+    torch.testing.assert_close(torch.func.grad(loss)(cps[0]), want[0], rtol=1e-9, atol=atol)
+    batched = torch.func.vmap(torch.func.grad(loss))(cps)
+    torch.testing.assert_close(batched, torch.stack(want), rtol=1e-9, atol=atol)

@@ -216,3 +216,62 @@ def test_validation():
     _, _, first = _case((), 1, seed=0)
     with pytest.raises(ValueError):
         _ = first.angular_acceleration
+
+
+@pytest.mark.parametrize("shape", BATCH_SHAPES)
+def test_point_derivative_is_the_derivative_of_a_body_point(shape):
+    """point_derivative(r, j) (one order, eq. (2)) against nested jvp of the body point path."""
+    order = 4
+    t0, params, state = _case(shape, order, seed=15)
+    g0 = _motion(t0, params)
+    r_now = torch.randn(shape + (3,), generator=torch.Generator().manual_seed(4))
+    body = (g0[..., :3, :3].mT @ (r_now - g0[..., :3, 3]).unsqueeze(-1)).squeeze(-1)
+
+    def path(t):
+        g = _motion(t, params)
+        return (g[..., :3, :3] @ body.unsqueeze(-1)).squeeze(-1) + g[..., :3, 3]
+
+    d = nested_jvp_derivatives(path, t0, order)
+    for j in range(1, order + 1):
+        got = state.point_derivative(r_now, j)
+        assert got.shape == shape + (3,)
+        assert torch.allclose(got, d[j], rtol=1e-12, atol=1e-11)
+    # more leading axes in r than in the state broadcast as in point()
+    pts = torch.randn((2,) + shape + (3,), generator=torch.Generator().manual_seed(5))
+    assert torch.allclose(state.point_derivative(pts, 2), state.point(pts).derivative(2))
+    with pytest.raises(ValueError):
+        state.point_derivative(r_now, order + 1)
+
+
+@pytest.mark.parametrize("order", [21, 25, 40])
+def test_invariants_at_orders_past_twenty(order):
+    """phi(j), a(j), invariants() for j >= 21 (no OverflowError), against the closed form.
+
+    Rotation about z through the origin at unit rate, R = Rz(t): R^(j) = Rz(t + j pi/2) on the
+    xy block (zero z entry for j >= 1), so Phi_j = R^(j) R^T; the axis passes through the
+    origin, so a_j = r^(j) - Phi_j r = 0 for the point at (1, 2, 3).
+    """
+    t0 = 0.3
+    c = torch.zeros(order + 1, 4, 4)
+    for j in range(order + 1):
+        a = t0 + j * math.pi / 2
+        f = math.factorial(j)
+        c[j, 0, 0], c[j, 0, 1] = math.cos(a) / f, -math.sin(a) / f
+        c[j, 1, 0], c[j, 1, 1] = math.sin(a) / f, math.cos(a) / f
+    rz = c[0, :3, :3].clone()
+    c[0, 2, 2] = c[0, 3, 3] = 1.0
+    # a point at (1, 2, 3) rotating with the body: r(t) = Rz(t) r_body
+    r_now = torch.tensor([1.0, 2.0, 3.0])
+    c[:, :3, 3] = (c[:, :3, :3] @ (rz.mT @ r_now))
+    c[0, 2, 3] = 3.0
+    state = HyperSE3.from_transform(th.HyperTensor.from_coeffs(c))
+    for j in (1, 2, 21, order):
+        a = j * math.pi / 2
+        want = torch.tensor(
+            [[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 0.0]]
+        )
+        assert torch.allclose(state.phi(j), want, rtol=0, atol=1e-10)
+        assert torch.allclose(state.a(j), torch.zeros(3), rtol=0, atol=1e-9)
+        assert torch.allclose(state.point_derivative(r_now, j), want @ r_now, atol=1e-9)
+    phi, a = state.invariants()
+    assert torch.isfinite(phi).all() and torch.allclose(phi[20], state.phi(21))

@@ -26,7 +26,7 @@ import torch
 from torch import Tensor
 
 from .._tensor import HyperTensor, variable
-from ._basis import BASIS_CACHE, cache_blocker, differentiated_reason
+from ._basis import BASIS_CACHE, cache_blocker, differentiated_reason, plain_value
 
 __all__ = ["Trajectory"]
 
@@ -49,9 +49,19 @@ def as_param(x: Any, name: str, ndim: int | None = None) -> Tensor:
     if ndim is not None and t.ndim != ndim:
         raise ValueError(f"{name} must be {ndim}-d, got shape {tuple(t.shape)}")
     # under torch.func.vmap the values are not inspectable; a NaN then propagates visibly
-    if not torch._C._functorch.is_batchedtensor(t) and not bool(torch.isfinite(t.detach()).all()):
+    if not _vmapped(t) and not bool(torch.isfinite(t.detach()).all()):
         raise ValueError(f"{name} must be finite")
     return t
+
+
+def _vmapped(t: Tensor) -> bool:
+    """True for a tensor batched by ``torch.func.vmap`` at any level of functorch wrapping."""
+    f = torch._C._functorch
+    while f.is_functorch_wrapped_tensor(t):
+        if f.is_batchedtensor(t):
+            return True
+        t = f.get_unwrapped(t)
+    return False
 
 
 def check_duration(duration: Any) -> float:
@@ -214,12 +224,16 @@ class Trajectory:
             if required:
                 raise ValueError(f"the basis route needs a constant time: {why}")
             return None  # the hyper route also differentiates with respect to t
+        # a constant time: build from its plain value, so that neither the stored time nor the
+        # basis holds a torch.func wrapper past the transform
+        tc = plain_value(tc)
+        tp = HyperTensor.from_coeffs(tc) if isinstance(t, HyperTensor) else tc
         if cache_blocker() is not None:
-            return self._build_basis(t) if required else None
+            return self._build_basis(tp) if required else None
         if width and tc.numel() * width > BASIS_CACHE.max_entry_elements:
-            return self._build_basis(t) if required else None
+            return self._build_basis(tp) if required else None
         key = (type(self), self.dtype, self.device, self.outside, self._structure())
-        return BASIS_CACHE.get(key, tc, lambda: self._build_basis(t))
+        return BASIS_CACHE.get(key, tc, lambda: self._build_basis(tp))
 
     def _via_basis(self, t: Tensor, required: bool) -> Tensor | None:
         if not required and type(self)._unit is Trajectory._unit:

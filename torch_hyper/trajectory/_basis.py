@@ -23,7 +23,7 @@ import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
-__all__ = ["BasisCache", "BASIS_CACHE", "cache_blocker", "differentiated_reason"]
+__all__ = ["BasisCache", "BASIS_CACHE", "cache_blocker", "differentiated_reason", "plain_value"]
 
 #: largest basis kept (elements; 16 MiB in float64); larger ones take the hyper-arithmetic route
 MAX_ENTRY_ELEMENTS = 1 << 21
@@ -37,15 +37,31 @@ def differentiated_reason(t: Tensor) -> str | None:
     """Why a derivative with respect to the time coefficients ``t`` may be taken, or None.
 
     The basis is a non-linear function of ``t``: contracting a constant basis would drop the
-    derivative with respect to ``t``, so such times take the hyper-arithmetic route.
+    derivative with respect to ``t``, so such times take the hyper-arithmetic route. Every level
+    of ``torch.func`` wrapping is inspected (a time created inside ``torch.func.grad`` is wrapped
+    without being differentiated; one batched by ``vmap`` has no single value to cache).
     """
-    if torch.is_grad_enabled() and t.requires_grad:
-        return "the time requires grad"
-    if torch._C._functorch.is_functorch_wrapped_tensor(t):
-        return "the time is transformed by torch.func"
-    if fwAD.unpack_dual(t).tangent is not None:
-        return "the time carries a forward-mode tangent"
-    return None
+    f = torch._C._functorch
+    x = t
+    while True:
+        if f.is_batchedtensor(x):
+            return "the time is batched by torch.func.vmap"
+        if x.requires_grad and (torch.is_grad_enabled() or f.is_functorch_wrapped_tensor(x)):
+            return "the time requires grad"
+        if fwAD.unpack_dual(x).tangent is not None:
+            return "the time carries a forward-mode tangent"
+        if not f.is_functorch_wrapped_tensor(x):
+            return None
+        x = f.get_unwrapped(x)
+
+
+def plain_value(t: Tensor) -> Tensor:
+    """The plain tensor under any ``torch.func`` wrappers (for a time that is not differentiated,
+    see :func:`differentiated_reason`): safe to keep after the transform has returned."""
+    f = torch._C._functorch
+    while f.is_functorch_wrapped_tensor(t):
+        t = f.get_unwrapped(t)
+    return t
 
 
 def cache_blocker() -> str | None:
@@ -113,11 +129,12 @@ class BasisCache:
                     return basis
             self.misses += 1
         with torch.no_grad():
-            basis = build().detach()
+            # inside torch.func.grad even constants come back wrapped: keep the plain value
+            basis = plain_value(build().detach())
         size = basis.numel() + t.numel()
         if size <= self.max_entry_elements:
             with self._lock:
-                self._entries.append((full_key, t.detach().clone(), basis))
+                self._entries.append((full_key, plain_value(t).detach().clone(), basis))
                 self._total += size
                 while self._entries and (
                     len(self._entries) > self.max_entries or self._total > self.max_total_elements
