@@ -262,7 +262,7 @@ def test_invariants_at_orders_past_twenty(order):
     c[0, 2, 2] = c[0, 3, 3] = 1.0
     # a point at (1, 2, 3) rotating with the body: r(t) = Rz(t) r_body
     r_now = torch.tensor([1.0, 2.0, 3.0])
-    c[:, :3, 3] = (c[:, :3, :3] @ (rz.mT @ r_now))
+    c[:, :3, 3] = c[:, :3, :3] @ (rz.mT @ r_now)
     c[0, 2, 3] = 3.0
     state = HyperSE3.from_transform(th.HyperTensor.from_coeffs(c))
     for j in (1, 2, 21, order):

@@ -330,3 +330,253 @@ def test_validation_errors():
         Fourier(torch.zeros(2), torch.zeros(3, 2), torch.zeros(2, 2), 1.0)
     with pytest.raises(ValueError, match="2-d"):
         Polynomial(torch.zeros(3))
+
+
+# ------------------------------------------------------- basis contraction vs hyper arithmetic
+def _families(seed, dtype=torch.float64):
+    """One trajectory of every linear family, all policies that change the basis."""
+    g = _gen(seed)
+
+    def r(*s):
+        return torch.randn(*s, generator=g, dtype=dtype)
+
+    T = 1.7
+    return {
+        "polynomial": Polynomial(r(6, 3), t_ref=0.3),
+        "bspline3": BSpline(r(9, 3), 3, T),
+        "bspline7_left": BSpline(r(12, 3), 7, T, side="left"),
+        "bspline5_extrapolate": BSpline(r(10, 3), 5, T, outside="extrapolate"),
+        "bspline7_hold": BSpline(r(11, 3), 7, T, outside="hold"),
+        "sinusoid": Sinusoid(r(3)),
+        "fourier": Fourier(r(3), r(4, 3), r(4, 3), 2.3),
+        "minimum_jerk_hold": MinimumJerk(r(3), r(3), T, outside="hold"),
+        "minimum_snap": MinimumSnap(r(3), r(3), T, outside="extrapolate"),
+    }
+
+
+def _grid(traj, n=23):
+    """Times inside [0, T] including knots and both ends, plus outside ones where allowed."""
+    T = traj.duration or 2.0
+    t = torch.linspace(0.0, T, n)
+    if isinstance(traj, BSpline):
+        t = torch.cat([t, traj.knots])
+    if traj.duration is None or traj.outside != "raise":
+        t = torch.cat([t, torch.tensor([-0.4, T + 0.3])])
+    return t
+
+
+@pytest.mark.parametrize("order", [1, 2, 4, 6, 9])
+@pytest.mark.parametrize("name", list(_families(0)))
+def test_basis_route_equals_hyper_arithmetic(name, order):
+    traj = _families(1)[name]
+    times = _grid(traj)
+    t = th.variable(times, order)
+    fast = traj(t, method="basis")
+    ref = traj(t, method="hyper")
+    assert isinstance(fast, th.HyperTensor) and fast.order == order
+    scale = 1.0 + ref.coeffs.abs().amax(dim=(1, 2), keepdim=True)
+    torch.testing.assert_close(fast.coeffs / scale, ref.coeffs / scale, rtol=0, atol=1e-13)
+    torch.testing.assert_close(traj(t).coeffs, fast.coeffs, rtol=0, atol=0)  # "auto": basis
+    # plain time, any batch shape
+    tb = times[:12].reshape(3, 1, 4)
+    torch.testing.assert_close(
+        traj(tb, method="basis"), traj(tb, method="hyper"), rtol=1e-12, atol=1e-12
+    )
+    # basis(t) @ parameter_matrix() is the trajectory
+    torch.testing.assert_close(traj.basis(t) @ traj.parameter_matrix(), fast.coeffs, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("order", [1, 4, 8])
+@pytest.mark.parametrize("degree", [1, 3, 5, 7, 9])
+def test_basis_route_bspline_matches_scipy(order, degree):
+    g = _gen(200 + degree)
+    cp, T = torch.randn(14, 2, generator=g), 3.1
+    spl = BSpline(cp, degree, T)
+    ref = SciBSpline(spl.knots.numpy(), cp.numpy(), degree)
+    times = torch.cat([torch.rand(25, generator=g) * T, spl.knots])
+    for method in ("basis", "hyper"):
+        q = spl(th.variable(times, order), method=method)
+        for j in range(order + 1):
+            want = ref.derivative(j)(times.numpy()) if j <= degree else np.zeros((len(times), 2))
+            scale = max(1.0, float(np.abs(want).max()))
+            np.testing.assert_allclose(
+                q.derivative(j).numpy(), want, rtol=1e-11, atol=1e-12 * scale
+            )
+
+
+def test_basis_route_gradients_equal_the_hyper_route():
+    g = _gen(210)
+    times = torch.linspace(0.0, 1.7, 17)
+    w = torch.randn(5, 17, 3, generator=g)
+    for name, traj in _families(211).items():
+        params = {k: v for k, v in vars(traj).items() if isinstance(v, torch.Tensor)}
+        leaves = {k: v.clone().requires_grad_(True) for k, v in params.items()}
+        for k, v in leaves.items():
+            setattr(traj, k, v)
+        grads = {}
+        for method in ("basis", "hyper"):
+            q = traj(th.variable(times, 4), method=method)
+            grads[method] = torch.autograd.grad((q.coeffs * w).sum(), list(leaves.values()))
+        for a, b in zip(grads["basis"], grads["hyper"]):
+            torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-11, msg=name)
+            assert a.abs().max() > 0
+
+
+def test_basis_cache_keys_on_time_values_order_and_structure():
+    from torch_hyper.trajectory import BASIS_CACHE
+
+    BASIS_CACHE.clear()
+    g = _gen(220)
+    cp = torch.randn(10, 2, generator=g)
+    times = torch.linspace(0.0, 1.0, 11)
+    spl = BSpline(cp, 5, 1.0)
+    a = spl(th.variable(times, 4))
+    n0, m0 = len(BASIS_CACHE), BASIS_CACHE.misses
+    spl(th.variable(times.clone(), 4))  # equal values, another tensor: a hit
+    assert (len(BASIS_CACHE), BASIS_CACHE.misses) == (n0, m0)
+    # new times: a new basis, and the right values (against scipy)
+    ref = SciBSpline(spl.knots.numpy(), cp.numpy(), 5)
+    other = torch.linspace(0.05, 0.95, 11)
+    b = spl(th.variable(other, 4))
+    np.testing.assert_allclose(
+        b.derivative(3).numpy(), ref.derivative(3)(other.numpy()), rtol=1e-10
+    )
+    assert BASIS_CACHE.misses == m0 + 1
+    # times changed in place: the stored copy does not follow, the new values are used
+    t = th.variable(times.clone(), 4)
+    t.coeffs[0, 3] = 0.123
+    c = spl(t)
+    np.testing.assert_allclose(c.primal[3].numpy(), ref(0.123), rtol=1e-12)
+    torch.testing.assert_close(c.primal[4:], a.primal[4:])
+    # another order, dtype, structure: each its own basis, each correct
+    torch.testing.assert_close(spl(th.variable(times, 2)).coeffs, a.coeffs[:3])
+    a32 = BSpline(cp.float(), 5, 1.0)(th.variable(times.float(), 4))
+    torch.testing.assert_close(a32.coeffs, a.coeffs.float(), rtol=1e-5, atol=1e-5)
+    assert a32.dtype == torch.float32
+    for changed in (BSpline(cp, 5, 1.5), BSpline(cp, 4, 1.0), BSpline(cp[:9], 5, 1.0),
+                    BSpline(cp, 5, 1.0, side="left")):  # fmt: skip
+        want = changed(th.variable(times, 4), method="hyper")
+        got = changed(th.variable(times, 4)).coeffs
+        torch.testing.assert_close(got, want.coeffs, rtol=1e-12, atol=1e-12)
+    # plain and hyper times with the same values do not share an entry
+    torch.testing.assert_close(spl(times), a.primal, rtol=1e-14, atol=1e-14)
+
+
+def test_basis_cache_is_bounded():
+    from torch_hyper.trajectory._basis import BasisCache
+
+    cache = BasisCache(max_entries=3, max_entry_elements=100, max_total_elements=150)
+    built = []
+
+    def build(n):
+        def f():
+            built.append(n)
+            return torch.zeros(n)
+
+        return f
+
+    for i in range(5):
+        cache.get("k", torch.tensor([float(i)]), build(10))
+    assert len(cache) == 3
+    cache.get("k", torch.tensor([0.0]), build(10))  # evicted: rebuilt
+    assert built == [10] * 6
+    cache.get("k", torch.tensor([9.0]), build(200))  # too large to keep
+    assert len(cache) == 3
+    for i in range(3):
+        cache.get("k", torch.tensor([10.0 + i]), build(60))  # total bound: 2 x 61 elements
+    assert len(cache) == 2
+
+
+def test_time_that_is_differentiated_takes_the_hyper_route():
+    """d q / d t0 through hyper time: the basis depends on t, so it must not be a constant."""
+    g = _gen(230)
+    cp, T = torch.randn(10, 2, generator=g), 2.0
+    spl = BSpline(cp, 5, T)
+    t0 = torch.tensor([0.3, 1.1, 1.7], requires_grad=True)
+    q = spl(th.variable(t0, 3))
+    (d,) = torch.autograd.grad(q.derivative(2).sum(), t0)
+    ref = SciBSpline(spl.knots.numpy(), cp.numpy(), 5).derivative(3)(t0.detach().numpy())
+    np.testing.assert_allclose(d.numpy(), ref.sum(-1), rtol=1e-10)
+    with pytest.raises(ValueError, match="constant time"):
+        spl(th.variable(t0, 3), method="basis")
+    # torch.func on the time: nested jvp of the plain curve equals scipy's derivative
+    tt = t0.detach()
+    f = torch.func.jvp(spl, (tt,), (torch.ones_like(tt),))[1]
+    np.testing.assert_allclose(
+        f.numpy(), SciBSpline(spl.knots.numpy(), cp.numpy(), 5).derivative(1)(tt.numpy())
+    )
+
+
+def test_basis_route_under_torch_func_grad_vmap_and_inference_mode():
+    times = torch.linspace(0.0, 2.0, 9)
+    cps = torch.randn(3, 10, 2, generator=_gen(240))
+    w = torch.randn(5, 9, 2, generator=_gen(241))
+
+    def loss(cp):
+        return (BSpline(cp, 7, 2.0).sample(times, 4).coeffs * w).sum()
+
+    loop = []
+    for c in cps:
+        leaf = c.clone().requires_grad_(True)
+        loop.append(torch.autograd.grad(loss(leaf), leaf)[0])
+    # the gradient of a contraction is the transposed basis, independent of the control points
+    basis = BSpline(cps[0], 7, 2.0).basis(th.variable(times, 4))
+    torch.testing.assert_close(loop[0], torch.einsum("ktm,ktn->mn", basis, w))
+    torch.testing.assert_close(torch.func.grad(loss)(cps[1]), loop[1])
+    torch.testing.assert_close(torch.func.vmap(torch.func.grad(loss))(cps), torch.stack(loop))
+    values = torch.func.vmap(lambda c: BSpline(c, 7, 2.0).sample(times, 4).coeffs)(cps)
+    torch.testing.assert_close(values[2], BSpline(cps[2], 7, 2.0).sample(times, 4).coeffs)
+    with torch.inference_mode():
+        q = BSpline(cps[0], 7, 2.0).sample(times, 4)
+    torch.testing.assert_close(q.coeffs, BSpline(cps[0], 7, 2.0).sample(times, 4).coeffs)
+
+
+def test_basis_route_under_torch_compile_matches_eager():
+    """The cache lookup runs eagerly (graph break); the contraction and the loss compile."""
+    times = torch.linspace(0.0, 2.0, 9)
+    cp = torch.randn(10, 2, generator=_gen(250))
+    w = torch.randn(5, 9, 2, generator=_gen(251))
+
+    def f(c):
+        return (BSpline(c, 7, 2.0).sample(times, 4).coeffs * w).square().sum()
+
+    compiled = torch.compile(f, backend="aot_eager")
+    torch.testing.assert_close(compiled(cp), f(cp), rtol=1e-13, atol=0)
+    leaf = cp.clone().requires_grad_(True)
+    (g_c,) = torch.autograd.grad(compiled(leaf), leaf)
+    (g_e,) = torch.autograd.grad(f(leaf), leaf)
+    torch.testing.assert_close(g_c, g_e, rtol=1e-13, atol=0)
+
+
+def test_trajectory_without_a_basis_uses_hyper_arithmetic():
+    class Cubic(th.trajectory.Trajectory):
+        dof, dtype, device = 1, torch.float64, torch.device("cpu")
+
+        def _evaluate(self, t):
+            return (t**3).unsqueeze(-1)
+
+    q = Cubic()(th.variable(torch.tensor([0.5]), 3))
+    torch.testing.assert_close(q.derivatives()[:, 0, 0], torch.tensor([0.125, 0.75, 3.0, 6.0]))
+    with pytest.raises(NotImplementedError, match="method='hyper'"):
+        Cubic()(th.variable(torch.tensor([0.5]), 3), method="basis")
+    with pytest.raises(ValueError, match="method"):
+        Cubic()(0.5, method="fast")
+
+
+def test_parameters_follow_inputs_not_the_default_dtype():
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float32)
+    try:
+        # Python numbers carry float64 precision: they stay float64 whatever the default
+        assert Sinusoid([0.5, 1.0]).dtype == torch.float64
+        assert BSpline([[0.0], [1.0], [2.0], [3.0]], 3, 1.0).dtype == torch.float64
+        spl = BSpline(torch.zeros(5, 2, dtype=torch.float32), 3, 1.0)
+        assert spl(0.5).dtype == torch.float32 and spl.knots.dtype == torch.float32
+        mj = MinimumJerk(
+            torch.zeros(2, dtype=torch.float32), torch.ones(2, dtype=torch.float64), 1.0
+        )
+        assert mj(th.variable(torch.tensor([0.5], dtype=torch.float64), 2)).dtype == torch.float64
+        q = Fourier(torch.zeros(2), torch.ones(1, 2), torch.ones(1, 2), 1.0).sample([0.1], 2)
+        assert q.dtype == torch.float32
+    finally:
+        torch.set_default_dtype(previous)

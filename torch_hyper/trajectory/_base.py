@@ -236,7 +236,9 @@ class Trajectory:
         return BASIS_CACHE.get(key, tc, lambda: self._build_basis(tp))
 
     def _via_basis(self, t: Tensor, required: bool) -> Tensor | None:
-        if not required and type(self)._unit is Trajectory._unit:
+        if type(self)._unit is Trajectory._unit:
+            if required:
+                self._basis_at(t, width=0, required=True)  # raises, naming the family
             return None
         p = self.parameter_matrix()
         b = self._basis_at(t, width=p.shape[0], required=required)

@@ -66,8 +66,6 @@ def plain_value(t: Tensor) -> Tensor:
 
 def cache_blocker() -> str | None:
     """Why no basis can be looked up or stored now, or None."""
-    if torch.compiler.is_compiling():
-        return "inside torch.compile (the cache compares tensor values)"
     if torch.is_inference_mode_enabled():
         return "in inference mode (a basis built there cannot be reused under autograd)"
     return None
@@ -106,6 +104,8 @@ class BasisCache:
             self._entries.clear()
             self._total = 0
 
+    # under torch.compile the lookup runs eagerly (a graph break): it compares tensor values
+    @torch.compiler.disable
     def get(self, key: Hashable, t: Tensor, build: Callable[[], Tensor]) -> Tensor:
         """The basis stored for ``(key, t)``, else ``build()`` (stored when small enough).
 
