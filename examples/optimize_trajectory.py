@@ -43,7 +43,7 @@ them the script still runs and says what it skipped.
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import importlib
 import json
 import math
 import sys
@@ -249,6 +249,14 @@ def true_metrics(pb: dict, free: Tensor, n_eval: int) -> dict:
     }
 
 
+def _importable(name: str) -> bool:
+    try:
+        importlib.import_module(name)
+    except ImportError:
+        return False
+    return True
+
+
 class _NoProgress:
     """Stands in for a tqdm bar when tqdm is not installed."""
 
@@ -361,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
     skipped = {"tqdm": "no progress bar", "matplotlib": "no plots"}
-    missing = [m for m in skipped if importlib.util.find_spec(m) is None]
+    missing = [m for m in skipped if not _importable(m)]
     if missing:
         print(
             f"note: {', '.join(missing)} not installed ({'; '.join(skipped[m] for m in missing)}); "
@@ -427,7 +435,7 @@ def main(argv: list[str] | None = None) -> int:
         if name in timing:
             rows[name]["ms_per_iter"] = timing[name][0] * 1e3
             rows[name]["evals"] = timing[name][1]
-    no_plots = args.no_plots or importlib.util.find_spec("matplotlib") is None
+    no_plots = args.no_plots or "matplotlib" in missing
     files = [] if no_plots else plot(results, pb["t_way"], args.out)
     doc = {
         "quick": args.quick,

@@ -40,3 +40,24 @@ def test_optimize_trajectory_quick(tmp_path):
     for name in doc["plots"]:
         assert (tmp_path / name).stat().st_size > 1000
     assert set(res) == {"start", "exact", "fd", "joint", "nested-jvp"}
+
+
+def test_optimize_trajectory_runs_without_the_examples_extra(tmp_path):
+    """After a plain install (no tqdm) the example runs, says what it skips and names the extra.
+
+    (matplotlib cannot be hidden here: pytorch_kinematics, a core dependency, imports it.)
+    """
+    script = EXAMPLES / "optimize_trajectory.py"
+    code = (
+        "import runpy, sys\n"
+        "sys.modules['tqdm'] = None\n"  # None in sys.modules: 'import tqdm' raises ImportError
+        f"sys.argv = [{str(script)!r}, '--quick', '--adam', '2', '--lbfgs', '2', '--out', "
+        f"{str(tmp_path)!r}]\n"
+        f"runpy.run_path({str(script)!r}, run_name='__main__')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-4000:]
+    assert "tqdm not installed (no progress bar)" in r.stderr
+    assert "pip install -e '.[examples]'" in r.stderr
+    doc = json.loads(r.stdout.strip().splitlines()[-1][len("RESULT ") :])
+    assert doc == json.loads((tmp_path / "results.json").read_text())
