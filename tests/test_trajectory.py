@@ -458,8 +458,25 @@ def test_basis_cache_keys_on_time_values_order_and_structure():
         want = changed(th.variable(times, 4), method="hyper")
         got = changed(th.variable(times, 4)).coeffs
         torch.testing.assert_close(got, want.coeffs, rtol=1e-12, atol=1e-12)
-    # plain and hyper times with the same values do not share an entry
-    torch.testing.assert_close(spl(times), a.primal, rtol=1e-14, atol=1e-14)
+    # plain and hyper times with the same values do not share an entry: a plain (5, 11) grid
+    # holding exactly the coefficients of the hyper time above
+    tc = th.variable(times, 4).coeffs.clamp(0.0, 1.0)
+    plain = spl(tc)
+    np.testing.assert_allclose(plain.numpy(), ref(tc.numpy()), rtol=1e-12, atol=1e-12)
+    assert plain.shape == (5, 11, 2)
+
+
+def test_overriding_the_evaluation_drops_the_basis():
+    class Doubled(BSpline):
+        def _evaluate(self, t):
+            return 2.0 * super()._evaluate(t)
+
+    cp = torch.randn(9, 2, generator=_gen(225))
+    t = th.variable(torch.linspace(0.0, 1.0, 5), 3)
+    got = Doubled(cp, 5, 1.0)(t)
+    torch.testing.assert_close(got.coeffs, 2.0 * BSpline(cp, 5, 1.0)(t).coeffs)
+    with pytest.raises(NotImplementedError, match="method='hyper'"):
+        Doubled(cp, 5, 1.0)(t, method="basis")
 
 
 def test_basis_cache_is_bounded():

@@ -98,6 +98,28 @@ def horner(coeffs: Tensor, u: Tensor) -> Tensor:
     return acc
 
 
+_HAS_BASIS: dict[type, bool] = {}
+
+
+def _has_basis(cls: type) -> bool:
+    """Whether ``cls`` evaluates exactly as the family that defines its ``_unit``.
+
+    A subclass that overrides the evaluation of a linear family is no longer known to be linear
+    (nor to match the unit family's basis): it takes the hyper-arithmetic route.
+    """
+    known = _HAS_BASIS.get(cls)
+    if known is not None:
+        return known
+    owner = next((k for k in cls.__mro__ if "_unit" in k.__dict__), Trajectory)
+    names = ("_evaluate", "_endpoints", "parameter_matrix", "_structure", "_hyper", "__call__")
+    ok = owner is not Trajectory and all(
+        getattr(cls, n) is getattr(owner if n not in ("_hyper", "__call__") else Trajectory, n)
+        for n in names
+    )
+    _HAS_BASIS[cls] = ok
+    return ok
+
+
 class Trajectory:
     """Base class: ``traj(t)`` for hyper or plain time, :meth:`sample` on a time grid.
 
@@ -212,11 +234,11 @@ class Trajectory:
             required: raise instead of returning None.
         """
         tc = t.coeffs if isinstance(t, HyperTensor) else t
-        if type(self)._unit is Trajectory._unit:
+        if not _has_basis(type(self)):
             if required:
                 raise NotImplementedError(
-                    f"{type(self).__name__} defines no basis (no _unit: not marked linear in "
-                    "its parameters); use method='hyper'"
+                    f"{type(self).__name__} defines no basis (no _unit, or an evaluation of its "
+                    "own: not known to be linear in its parameters); use method='hyper'"
                 )
             return None
         why = differentiated_reason(tc)
@@ -227,16 +249,20 @@ class Trajectory:
         # a constant time: build from its plain value, so that neither the stored time nor the
         # basis holds a torch.func wrapper past the transform
         tc = plain_value(tc)
-        tp = HyperTensor.from_coeffs(tc) if isinstance(t, HyperTensor) else tc
+        hyper = isinstance(t, HyperTensor)
+
+        def build() -> Tensor:
+            return self._build_basis(HyperTensor.from_coeffs(tc) if hyper else tc)
+
         if cache_blocker() is not None:
-            return self._build_basis(tp) if required else None
+            return build() if required else None
         if width and tc.numel() * width > BASIS_CACHE.max_entry_elements:
-            return self._build_basis(tp) if required else None
-        key = (type(self), self.dtype, self.device, self.outside, self._structure())
-        return BASIS_CACHE.get(key, tc, lambda: self._build_basis(tp))
+            return build() if required else None
+        key = (type(self), hyper, self.dtype, self.device, self.outside, self._structure())
+        return BASIS_CACHE.get(key, tc, build)
 
     def _via_basis(self, t: Tensor, required: bool) -> Tensor | None:
-        if type(self)._unit is Trajectory._unit:
+        if not _has_basis(type(self)):
             if required:
                 self._basis_at(t, width=0, required=True)  # raises, naming the family
             return None
