@@ -19,7 +19,10 @@ traj.parameter_matrix()``. When ``t`` is not itself differentiated, ``traj(t)`` 
 the basis (the family evaluated in hyper arithmetic for unit parameters) is cached per family
 structure and time values, and each call is one matrix product, whose backward pass is one more.
 ``traj(t, method="hyper")`` forces the hyper-arithmetic evaluation (the reference; equal up to
-rounding), ``method="basis"`` the contraction.
+rounding), ``method="basis"`` the contraction. The cache (:data:`BASIS_CACHE`, shared by all
+families, ``BASIS_CACHE.clear()`` empties it) holds at most 32 bases and 2^23 elements (64 MiB in
+float64); a basis of more than 2^21 elements is not kept, and ``"auto"`` then evaluates in hyper
+arithmetic. Under ``torch.compile`` the cache lookup is a graph break.
 
 Time outside ``[0, duration]`` (families with a duration): ``outside="raise"`` (default) raises
 ``ValueError``; ``"extrapolate"`` continues the first/last polynomial piece (what
