@@ -319,7 +319,7 @@ def motion_penalty(
             raise ValueError("a hyper point has no rotation; pass the HyperSE3 for rotation_weight")
         if x.shape[-1] != 3:
             raise ValueError(f"a hyper point must have shape (..., 3), got {tuple(x.shape)}")
-        return translation_weight * derivative_penalty(x, j, **kw)  # type: ignore[arg-type]
+        return translation_weight * derivative_penalty(x, j, **kw)
     if not isinstance(x, HyperSE3):
         raise TypeError(f"x must be a HyperSE3 or a HyperTensor point, got {type(x).__name__}")
     if x.order < j:
