@@ -106,7 +106,7 @@ def test_unmodified_pk_calls_under_lift(name: str) -> None:
     chain = _chain(name)
     traj = Trajectory.random(chain.n_joints, seed=11)
     q = HyperTensor.from_coeffs(traj.coeffs(TIMES, 4))
-    bridge = thpk.forward_kinematics(chain, q)
+    bridge = thpk.forward_kinematics(chain, q, method="lift")
     with torch_hyper.lift(4):
         tfs = _pk_fk_all(chain, q)
         stacked = chain.forward_kinematics_tensor(q, analytical_grad=False)
@@ -127,7 +127,7 @@ def test_serial_chain_forward_kinematics_under_lift() -> None:
     robot = iiwa7()
     traj = Trajectory.random(7, seed=5)
     q = HyperTensor.from_coeffs(traj.coeffs(TIMES, 4))
-    bridge = thpk.forward_kinematics(robot.chain, q)
+    bridge = thpk.forward_kinematics(robot.chain, q, method="lift")
     with torch_hyper.lift(4):
         end = robot.chain.forward_kinematics(q)
         every = robot.chain.forward_kinematics(q, end_only=False)
@@ -335,15 +335,31 @@ def test_bridge_input_errors() -> None:
         thpk.forward_kinematics(chain, torch.zeros(2, 7, dtype=torch.float64))
     with pytest.raises(ValueError, match=r"shape \(\.\.\., 7\)"):
         thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.rand(3, 2, 6).double()))
-    with pytest.raises(TypeError, match="dtype"):
-        thpk.forward_kinematics(
-            chain, HyperTensor.from_coeffs(torch.rand(3, 2, 7, dtype=torch.float32))
-        )
+    with pytest.raises(TypeError, match="floating point"):
+        thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.ones(3, 2, 7).long()))
+    with pytest.raises(ValueError, match="unknown method 'jet'"):
+        thpk.forward_kinematics(chain, q, method="jet")
+    with pytest.raises(ValueError, match="frames or frame_names, not both"):
+        thpk.forward_kinematics(chain, q, frames="iiwa_link_1", frame_names="iiwa_link_1")
     with pytest.raises(ValueError, match="frame 'nope' is not in the chain"):
         thpk.forward_kinematics(chain, q, frames=["nope"])
     with pytest.raises(TypeError, match="pytorch_kinematics Chain"):
         thpk.forward_kinematics(object(), q)
     assert math.isfinite(float(thpk.forward_kinematics(chain, q)["iiwa_link_ee"].primal.sum()))
+
+
+def test_joint_values_are_cast_to_the_chain_dtype() -> None:
+    # issue 10: a float32 q on a float64 chain is computed in float64 (documented), by both routes
+    chain = _chain("iiwa7")
+    q32 = torch.rand(3, 2, 7, dtype=torch.float32)
+    for method in ("tree", "lift"):
+        got = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q32), method=method)
+        ref = thpk.forward_kinematics(
+            chain, HyperTensor.from_coeffs(q32.double()), method="lift"
+        )
+        for k in ref:
+            assert got[k].dtype == torch.float64
+            _assert_close(got[k].coeffs, ref[k].coeffs, f"{method} {k}")
 
 
 def test_screwchain_from_pk_classmethod() -> None:

@@ -1,8 +1,12 @@
 """Hyper-states of pytorch-kinematics chains: pk's own FK on HyperTensors, and its screws.
 
-Two routes from a pk ``Chain``/``SerialChain`` to exact higher-order kinematics:
+Routes from a pk ``Chain``/``SerialChain`` to exact higher-order kinematics:
 
-* :func:`forward_kinematics` runs pk's own batched FK (``Chain.forward_kinematics_tensor``) on
+* :func:`forward_kinematics` (default ``method="tree"``) runs the frame-tree kernel of
+  :mod:`torch_hyper.pk._tree`: Theorem 2 (eq. (48)) along the tree, every frame in one pass,
+  sharing path prefixes, level by level. Anything it does not cover falls back to the lift route
+  below with a one-line warning naming the reason.
+* :func:`forward_kinematics` with ``method="lift"`` (the reference) runs pk's own batched FK (``Chain.forward_kinematics_tensor``) on
   hyper joint values under :func:`torch_hyper.lift`, so that the buffers pk allocates with
   ``torch.zeros``/``eye``/``empty`` are hyper and every frame of the tree comes out as a hyper
   transform in one pass, following pk's conventions exactly (URDF, SDF and MJCF chains alike).
@@ -41,6 +45,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import cast
 
+import warnings
+
 import pytorch_kinematics as pk
 import torch
 from pytorch_kinematics.transforms import Transform3d
@@ -49,6 +55,7 @@ from torch import Tensor
 from .._chain import ScrewChain
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, lift
+from ._tree import tree_kernel, tree_transforms
 
 __all__ = ["forward_kinematics", "forward_kinematics_tensor", "hyper_states", "screw_chain_from_pk"]
 
@@ -74,14 +81,38 @@ def _check_q(chain: pk.Chain, q: object) -> HyperTensor:
             f"q must have shape (..., {chain.n_joints}) for the joints {names}, "
             f"got {tuple(q.shape)}"
         )
-    if q.dtype != chain.dtype:
-        raise TypeError(
-            f"q has dtype {q.dtype} but the chain is {chain.dtype}; convert one of them "
-            "(chain.to(dtype=...) or q.to(...)) so that pk's offsets and q share a dtype"
-        )
     if q.device != torch.device(chain.device):
         raise ValueError(f"q is on {q.device} but the chain is on {chain.device}")
+    if not q.dtype.is_floating_point:
+        raise TypeError(f"q must be floating point, got {q.dtype}")
+    if q.dtype != chain.dtype:
+        # documented: joint values are cast to the chain's dtype (pk's own FK fails otherwise)
+        q = HyperTensor.from_coeffs(q.coeffs.to(chain.dtype))
     return q
+
+
+_METHODS = ("tree", "lift")
+
+
+def _check_method(method: str) -> None:
+    if method not in _METHODS:
+        raise ValueError(f"unknown method {method!r}; expected 'tree' or 'lift'")
+
+
+def _tree_route(chain: pk.Chain, q: HyperTensor, idx: list[int]) -> list[Tensor] | None:
+    """Frame coefficient stacks (K+1, ..., 4, 4) by the tree kernel, or None to fall back."""
+    try:
+        kern = tree_kernel(chain)
+    except ValueError as err:
+        warnings.warn(
+            f"torch_hyper.pk: tree kernel not used ({err}); using the slower lift route",
+            stacklevel=3,
+        )
+        return None
+    batch = tuple(q.shape[:-1])
+    qc = q.coeffs.reshape(q.order + 1, -1, chain.n_joints)
+    out = tree_transforms(kern, qc, idx)
+    return [t.reshape((q.order + 1,) + batch + (4, 4)) for t in out]
 
 
 def _frame_indices(chain: pk.Chain, frames: Sequence[str] | None) -> list[int]:
@@ -100,14 +131,18 @@ def _frame_indices(chain: pk.Chain, frames: Sequence[str] | None) -> list[int]:
     return out
 
 
-def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
-    """Hyper transforms of all frames, stacked, by pk's own batched FK.
+def forward_kinematics_tensor(
+    chain: pk.Chain, q: HyperTensor, method: str = "tree"
+) -> HyperTensor:
+    """Hyper transforms of all frames, stacked (same layout as pk's own batched FK).
 
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` (any tree; revolute, prismatic
             and fixed joints), of the same dtype as ``q``.
         q: HyperTensor (..., n) hyper joint values of order K, joints in the order of
-            ``chain.get_joint_parameter_names()``.
+            ``chain.get_joint_parameter_names()``; cast to the chain's dtype.
+        method: ``"tree"`` (default, the frame-tree kernel) or ``"lift"`` (pk's own FK on
+            HyperTensors, the reference).
 
     Returns:
         HyperTensor (num_frames, ..., 4, 4): the world (chain root) transform of every frame, in
@@ -115,11 +150,20 @@ def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
         coefficient of the frame's pose.
 
     Raises:
-        TypeError: ``chain`` is not a pk chain, ``q`` is not a HyperTensor, or dtypes differ.
+        TypeError: ``chain`` is not a pk chain or ``q`` is not a floating HyperTensor.
         ValueError: ``q`` has the wrong number of joints or is on another device.
     """
     chain = _check_chain(chain)
     q = _check_q(chain, q)
+    _check_method(method)
+    if method == "tree":
+        frames = _tree_route(chain, q, list(range(chain._num_frames)))
+        if frames is not None:
+            return HyperTensor.from_coeffs(torch.stack(frames, 1))
+    return _lift_tensor(chain, q)
+
+
+def _lift_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
     batch = tuple(q.shape[:-1])
     # pk's kernel wants (B, n); flatten any batch shape (a 0-d batch becomes B = 1).
     flat = q.reshape(-1, chain.n_joints)
@@ -137,31 +181,63 @@ def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
 
 
 def forward_kinematics(
-    chain: pk.Chain, q: HyperTensor, frames: Sequence[str] | str | None = None
+    chain: pk.Chain,
+    q: HyperTensor,
+    frames: Sequence[str] | str | None = None,
+    *,
+    frame_names: Sequence[str] | str | None = None,
+    method: str = "tree",
 ) -> dict[str, HyperTensor]:
-    """Hyper transforms of the frames of a pk chain, computed by pk's own FK code.
+    """Hyper transforms of the frames of a pk chain, one pass over the frame tree.
+
+    The default ``method="tree"`` runs Theorem 2 (eq. (48)) along pk's frame tree (see
+    :mod:`torch_hyper.pk._tree`): ``g~_f = h_f T_f`` with ``h_f = h_parent exp(J_f dq_f)``. It
+    covers every pk chain (revolute, prismatic, fixed joints, any branching); a chain it cannot
+    take (a moving joint whose axis is not of unit length) runs the lift route instead, with a
+    one-line ``UserWarning`` naming the joint. ``method="lift"`` runs pk's own FK on
+    HyperTensors (the reference; same numbers to rounding).
 
     Args:
-        chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` of q's dtype.
+        chain: a pytorch-kinematics ``Chain`` or ``SerialChain``.
         q: HyperTensor (..., n) hyper joint values (order K), joints in the order of
-            ``chain.get_joint_parameter_names()``.
+            ``chain.get_joint_parameter_names()``. Cast to the chain's dtype (a float32 q on a
+            float64 chain is computed in float64).
         frames: frame names to return; None (default) for every frame of the chain, like pk.
+        frame_names: the same as ``frames`` (keyword spelling); give one of the two.
+        method: ``"tree"`` (default) or ``"lift"``.
 
     Returns:
         dict frame name -> HyperTensor (..., 4, 4) world transform of that frame; coefficient j
         is the j-th normalised Taylor coefficient (``derivative(j)`` the j-th time derivative).
+        With the tree kernel the coefficient stacks are views with the sample axis innermost.
 
     Raises:
-        TypeError: ``chain`` is not a pk chain, ``q`` is not a HyperTensor, or dtypes differ.
-        ValueError: wrong joint count, unknown frame name, or devices differ.
+        TypeError: ``chain`` is not a pk chain or ``q`` is not a floating HyperTensor.
+        ValueError: wrong joint count, unknown frame name, devices differ, both ``frames`` and
+            ``frame_names`` given, or an unknown method.
     """
-    idx = _frame_indices(_check_chain(chain), frames)
-    t = forward_kinematics_tensor(chain, q)
+    if frames is not None and frame_names is not None:
+        raise ValueError("give frames or frame_names, not both")
+    chain = _check_chain(chain)
+    idx = _frame_indices(chain, frame_names if frames is None else frames)
+    q = _check_q(chain, q)
+    _check_method(method)
+    if method == "tree":
+        out = _tree_route(chain, q, idx)
+        if out is not None:
+            return {
+                chain.idx_to_frame[i]: HyperTensor.from_coeffs(c) for i, c in zip(idx, out)
+            }
+    t = _lift_tensor(chain, q)
     return {chain.idx_to_frame[i]: cast(HyperTensor, t[i]) for i in idx}
 
 
 def hyper_states(
-    chain: pk.Chain, q: HyperTensor, frames: Sequence[str] | str | None = None
+    chain: pk.Chain,
+    q: HyperTensor,
+    frames: Sequence[str] | str | None = None,
+    *,
+    method: str = "tree",
 ) -> dict[str, HyperSE3]:
     """Hyper-states ``h = g~ g^-1`` (eqs. (39)-(40)) of the frames of a pk chain, one FK pass.
 
@@ -171,6 +247,7 @@ def hyper_states(
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` of q's dtype.
         q: HyperTensor (..., n) hyper joint values of order K.
         frames: frame names; None for every frame.
+        method: ``"tree"`` (default) or ``"lift"``, as in :func:`forward_kinematics`.
 
     Returns:
         dict frame name -> :class:`torch_hyper.HyperSE3` with batch shape ``q.shape[:-1]``
@@ -180,7 +257,7 @@ def hyper_states(
         TypeError, ValueError: as :func:`forward_kinematics`.
     """
     idx = _frame_indices(_check_chain(chain), frames)
-    t = forward_kinematics_tensor(chain, q)
+    t = forward_kinematics_tensor(chain, q, method=method)
     # Normalise all frames in one batched call, then hand out per-frame views.
     all_states = HyperSE3.from_transform(cast(HyperTensor, t[idx]))
     c, pose = all_states.coeffs, all_states.pose

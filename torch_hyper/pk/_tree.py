@@ -1,0 +1,622 @@
+"""Theorem 2 on a frame tree: hyper transforms of every frame of a pk chain in one pass.
+
+Paper eq. (48) gives the hyper-state of a serial chain as a product of exponentials of the
+*current* screws times the nilpotent increments, ``h = exp(J_1 dq_1) ... exp(J_n dq_n)``. In a
+tree the product along the path to a frame is shared with every frame below it, so
+
+    h_f = h_(parent moving joint of f) exp(J_f dq_f),        T_f = T_(parent) S_f M_f(q_f),
+
+with ``S_f`` pk's static offset of frame f (link offset times joint offset) and ``M_f`` the joint
+motion (rotation about or translation along the joint axis through the frame origin). A fixed
+frame has the ``h`` of its nearest moving ancestor; its pose is that ancestor's pose times a
+constant. The hyper transform of a frame is ``g~_f = h_f T_f`` (eq. (39)).
+
+The kernel therefore runs only over the moving joints, *level by level*: all joints with the
+same number of moving ancestors are processed together (parents gathered by index), so the
+number of torch ops grows with the depth of the tree, not with its number of frames. Fixed
+frames are one gathered product at the end. Layout is batch-last, ``(..., b)``, as in the serial
+kernel; the sample axis is processed in chunks that stay in cache when nothing is
+differentiated, and in one out-of-place block (differentiable by autograd) otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Sequence
+from typing import cast
+
+import pytorch_kinematics as pk
+import torch
+import torch.autograd.forward_ad as fwAD
+from torch import Tensor
+
+__all__ = ["TreeKernel", "tree_kernel", "tree_transforms"]
+
+#: samples per chunk without autograd (the buffers take about (K+1) * frames * 150 bytes per
+#: sample; 2048 keeps a chunk of the iiwa 7 at K = 4 in a few MB).
+CHUNK = 2048
+
+
+def _skew3(a: Tensor) -> Tensor:
+    """(n, 3) -> (n, 3, 3) cross-product matrices."""
+    z = torch.zeros_like(a[:, 0])
+    return torch.stack(
+        [
+            torch.stack([z, -a[:, 2], a[:, 1]], 1),
+            torch.stack([a[:, 2], z, -a[:, 0]], 1),
+            torch.stack([-a[:, 1], a[:, 0], z], 1),
+        ],
+        1,
+    )
+
+
+class TreeKernel:
+    """Constants of a pk chain for the tree kernel (built once per chain, dtype and device).
+
+    Args:
+        chain: a pytorch-kinematics ``Chain`` or ``SerialChain``.
+
+    Raises:
+        ValueError: a moving joint whose axis is not of unit length (pk's own FK then does not
+            describe a rotation; the caller falls back to the lift route and names the joint).
+    """
+
+    def __init__(self, chain: pk.Chain) -> None:
+        dtype, device = chain.dtype, torch.device(chain.device)
+        nf = int(chain._num_frames)
+        parent = [int(v) for v in chain._direct_parent_idx.tolist()]
+        jtype = [int(v) for v in chain.joint_type_indices.tolist()]
+        jidx = [int(v) for v in chain.joint_indices.tolist()]
+        static = chain._static_offsets.detach().to("cpu", torch.float64)
+        axes = chain.axes.detach().to("cpu", torch.float64)
+        self.n_joints = int(chain.n_joints)
+        self.dtype, self.device = dtype, device
+        names = chain.get_joint_parameter_names()
+        # Theorem 2's closed form exp(J dq) = I + sin J + (1 - cos) J^2 needs a unit axis; pk's
+        # own FK uses the axis as stored, so a float32-normalised axis in a float64 chain
+        # (pk's readers) would differ from it by ~1e-8: such chains take the lift route.
+        tol = 8.0 * torch.finfo(dtype).eps
+        for f in range(nf):
+            if jtype[f] != 0:
+                norm = float(torch.linalg.vector_norm(axes[jidx[f]]))
+                if abs(norm - 1.0) > tol:
+                    raise ValueError(
+                        f"joint {names[jidx[f]]!r} has an axis of length 1{norm - 1.0:+.2g}, "
+                        f"not 1 to {dtype} rounding"
+                    )
+        eye = torch.eye(4, dtype=torch.float64)
+        # anchor[f]: the moving frame whose h and pose frame f inherits (-1: the fixed root);
+        # rel[f]: pose of f relative to its anchor (identity for a moving frame)
+        anchor = [-1] * nf
+        rel = [eye] * nf
+        pre = {}  # moving f: C_f = (pose of parent rel. to its anchor) S_f, pre-motion offset
+        level = {}
+        for f in range(nf):  # pk's frames are in breadth-first order: parents come first
+            p = parent[f]
+            pa = anchor[p] if p >= 0 else -1
+            prel = rel[p] if p >= 0 else eye
+            if jtype[f] == 0:
+                anchor[f], rel[f] = pa, prel @ static[f]
+            else:
+                anchor[f], rel[f] = f, eye
+                pre[f] = prel @ static[f]
+                level[f] = (level[pa] if pa >= 0 else 0) + 1
+        moving = sorted(level, key=lambda f: (level[f], f))
+        slot = {f: i + 1 for i, f in enumerate(moving)}  # slot 0: the identity / zero h
+        slot[-1] = 0
+        nm = len(moving)
+        self.nm = nm
+        self.joint_of = torch.tensor([jidx[f] for f in moving], dtype=torch.long, device=device)
+        rev = [jtype[f] == 1 for f in moving]
+        self.any_rev, self.all_rev = any(rev), all(rev)
+        self.rev = torch.tensor(rev, dtype=torch.bool, device=device)
+        # levels: contiguous ranges of the moving list, with their parents' slots
+        self.levels: list[tuple[int, int, Tensor | slice]] = []
+        self.level_parents: list[list[int]] = []
+        i = 0
+        while i < nm:
+            j = i
+            while j < nm and level[moving[j]] == level[moving[i]]:
+                j += 1
+            ps = [slot[anchor[parent[f]] if parent[f] >= 0 else -1] for f in moving[i:j]]
+            if ps == list(range(ps[0], ps[0] + len(ps))):
+                sel: Tensor | slice = slice(ps[0], ps[0] + len(ps))
+            else:
+                sel = torch.tensor(ps, dtype=torch.long, device=device)
+            self.levels.append((i, j, sel))
+            self.level_parents.append(ps)
+            i = j
+        self.depth = len(self.levels)
+        # local factor x_f(q) = C_f M_f(q) = C + sin q X1 + (1 - cos q) X2 + q X3 (top 3x4)
+        x0 = torch.zeros(nm, 3, 4, dtype=torch.float64)
+        x1, x2, x3 = torch.zeros_like(x0), torch.zeros_like(x0), torch.zeros_like(x0)
+        vec = torch.zeros(nm, 4, 2, dtype=torch.float64)  # [C_R a, C_t; 0, 1]
+        for i, f in enumerate(moving):
+            c = pre[f]
+            a = axes[jidx[f]]
+            k = _skew3(a[None])[0]
+            x0[i] = c[:3]
+            if rev[i]:
+                x1[i, :, :3] = c[:3, :3] @ k
+                x2[i, :, :3] = c[:3, :3] @ (k @ k)
+            else:
+                x3[i, :, 3] = c[:3, :3] @ a
+            vec[i, :3, 0] = c[:3, :3] @ a
+            vec[i, :3, 1] = c[:3, 3]
+            vec[i, 3, 1] = 1.0
+
+        def cast(t: Tensor) -> Tensor:
+            return t.to(device=device, dtype=dtype)
+
+        self.x0, self.x1, self.x2, self.x3 = cast(x0), cast(x1), cast(x2), cast(x3)
+        self.vec = cast(vec)
+        self.base = cast(eye[:3])
+        self.eye3 = cast(eye[:3, :3])
+        self.frame_names = [chain.idx_to_frame[f] for f in range(nf)]
+        self.frame_anchor_slot = [slot[anchor[f]] for f in range(nf)]
+        self.frame_rel = cast(torch.stack(rel)[:, :3])  # (nf, 3, 4)
+        self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
+        self._plans: dict[tuple[int, int, tuple[int, ...], int], _Plan] = {}
+
+    def plan(self, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
+        """Cached :class:`_Plan` for (order, chunk, frames) in this thread (a few kept)."""
+        key = (order, b, frames, threading.get_ident())
+        plan = self._plans.pop(key, None)
+        if plan is None:
+            plan = _Plan(self, order, b, frames)
+        self._plans[key] = plan  # most recent last
+        while len(self._plans) > 4:
+            self._plans.pop(next(iter(self._plans)))
+        return plan
+
+    # ---------------------------------------------------------------------------------------
+
+    def run(self, q: Tensor, frames: Sequence[int]) -> Tensor:
+        """Hyper transforms of ``frames`` for one block of samples, out of place.
+
+        The differentiable twin of :class:`_Plan` (autograd, forward AD and torch.func follow
+        it); same algorithm, with per-slot lists instead of preallocated buffers.
+
+        Args:
+            q: (K+1, n, b) normalised Taylor coefficients of the joint values, batch last.
+            frames: pk frame indices to return.
+
+        Returns:
+            (K+1, F, 3, 4, b): coefficients of the top three rows of ``g~_f`` (the bottom row is
+            ``[0, 0, 0, 1]`` in coefficient 0 and zero above).
+        """
+        order = q.shape[0] - 1
+        b = q.shape[-1]
+        nm = self.nm
+        slots_t: list[Tensor] = [self.base[:, :, None].expand(3, 4, b)]
+        slots_h: list[Tensor | None] = [None]
+        if nm:
+            qm = q[:, self.joint_of]  # (K+1, nm, b), the moving frames' joints
+            q0 = qm[0]
+            # A: local plain factors x_f(q_f), all moving frames at once
+            x = self.x0[..., None].expand(nm, 3, 4, b)
+            if self.any_rev:
+                x = x + self.x1[..., None] * torch.sin(q0)[:, None, None, :]
+                x = x + self.x2[..., None] * (1.0 - torch.cos(q0))[:, None, None, :]
+            if not self.all_rev:
+                x = x + self.x3[..., None] * q0[:, None, None, :]
+            # B: poses level by level
+            tps = []
+            for (i, j, _), ps in zip(self.levels, self.level_parents):
+                tp = torch.stack([slots_t[p] for p in ps], 0)
+                slots_t.extend(_compose(tp, x[i:j]).unbind(0))
+                tps.append(tp)
+            if order > 0:
+                a = self._increments(qm, torch.cat(tps, 0), order)  # (K, nm, 3, 4, b)
+                for (i, j, _), ps in zip(self.levels, self.level_parents):
+                    al = a[:, i:j]
+                    hps = [slots_h[p] for p in ps]
+                    if all(h is None for h in hps):
+                        slots_h.extend(al.unbind(1))
+                        continue
+                    zero = al.new_zeros(al[:, 0].shape)
+                    hp = torch.stack([zero if h is None else h for h in hps], 1)
+                    rows = []
+                    for m in range(order):
+                        acc = hp[m] + al[m]
+                        for p in range(m):  # H_(p+1) A_(m-p)
+                            acc = acc + _rot_mul(hp[p], al[m - p - 1])
+                        rows.append(acc)
+                    slots_h.extend(torch.stack(rows, 0).unbind(1))
+        c0, hi = [], []
+        for f in frames:
+            sl = self.frame_anchor_slot[f]
+            t = slots_t[sl]
+            if not self.frame_rel_is_eye[f]:
+                t = _compose(t[None], self.frame_rel[f][None, ..., None])[0]
+            c0.append(t)
+            if order > 0:
+                h = slots_h[sl]
+                if h is None:
+                    hi.append(t.new_zeros((order, 3, 4, b)))
+                else:  # G_j = H_j T (eq. (39): g~ = h g); H's bottom rows are zero
+                    g = _rot_mul(h, t[None])
+                    hi.append(torch.cat([g[:, :, :3], g[:, :, 3:] + h[:, :, 3:]], 2))
+        out = torch.stack(c0, 0)[None]
+        if order == 0:
+            return out
+        return torch.cat([out, torch.stack(hi, 1)], 0)
+
+    def _increments(self, qm: Tensor, tp: Tensor, order: int) -> Tensor:
+        """``A_f = exp(J_f dq_f) - I`` of every moving frame, (K, nm, 3, 4, b) top rows.
+
+        ``J_f`` is the current screw (eqs. (49)-(50)) read from the parent pose ``tp``; for a
+        revolute joint ``exp(J dq) - I = sin(dq) J + (1 - cos dq) J^2``, for a prismatic one
+        ``dq J``.
+        """
+        # current screws from the parent poses: direction w, axis point c, moment v = c x w
+        wc = tp[:, :, 0, None, :] * self.vec[:, None, 0, :, None]
+        for j in range(1, 4):
+            wc = wc + tp[:, :, j, None, :] * self.vec[:, None, j, :, None]
+        w, cp = wc[:, :, 0], wc[:, :, 1]  # (nm, 3, b)
+        v = torch.linalg.cross(cp, w, dim=1)
+        if not self.all_rev:
+            rev = self.rev[:, None, None]
+            v = torch.where(rev, v, w)  # prismatic screw (0, w): J = [0 | w], J^2 = 0
+            w = torch.where(rev, w, 0.0)
+        z = torch.zeros_like(w[:, 0])
+        skew = torch.stack(
+            [
+                torch.stack([z, -w[:, 2], w[:, 1]], 1),
+                torch.stack([w[:, 2], z, -w[:, 0]], 1),
+                torch.stack([-w[:, 1], w[:, 0], z], 1),
+            ],
+            1,
+        )  # (nm, 3, 3, b)
+        jm = torch.cat([skew, v[:, :, None]], 2)  # (nm, 3, 4, b)
+        s, d = _sin_1mcos(qm[1:])
+        if not self.all_rev:
+            s = torch.where(self.rev[None, :, None], s, qm[1:])
+        a = s[:, :, None, None, :] * jm[None]
+        if order > 1 and self.any_rev:
+            ww = w[:, :, None] * w[:, None, :] - self.eye3[None, :, :, None]
+            if not self.all_rev:
+                ww = torch.where(self.rev[:, None, None, None], ww, 0.0)
+            j2 = torch.cat([ww, torch.linalg.cross(w, v, dim=1)[:, :, None]], 2)
+            a = a + d[:, :, None, None, :] * j2[None]
+        return a
+
+
+def _compose(t: Tensor, x: Tensor) -> Tensor:
+    """Affine composition of top rows, (..., 3, 4, b) each: ``[R t][R' t'] = [R R' | R t' + t]``."""
+    out = _rot_mul(t, x)
+    return torch.cat([out[..., :3, :], out[..., 3:, :] + t[..., 3:, :]], -2)
+
+
+def _rot_mul(h: Tensor, x: Tensor) -> Tensor:
+    """``h[:, :3] @ x`` over batch-last (..., 3, 4, b) blocks (the 3x3 part of h times x)."""
+    out = h[..., :, 0, None, :] * x[..., None, 0, :, :]
+    out = out + h[..., :, 1, None, :] * x[..., None, 1, :, :]
+    return out + h[..., :, 2, None, :] * x[..., None, 2, :, :]
+
+
+class _Plan:
+    """Preallocated buffers and a prebuilt op list for one chunk of ``b`` samples (no autograd).
+
+    Eager torch costs about a microsecond per view and per op, as much as a multiply-add over a
+    whole chunk, so every buffer and every view is made once here and :meth:`run` replays a
+    fixed list of ``out=``/in-place calls (the serial kernel's design). Differentiable inputs
+    take :meth:`TreeKernel.run` instead, the out-of-place twin.
+    """
+
+    def __init__(self, kern: TreeKernel, order: int, b: int, frames: tuple[int, ...]) -> None:
+        dt, dev = kern.dtype, kern.device
+        nm, K = kern.nm, order
+        self.order, self.b = order, b
+        ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
+        self.ops = ops
+
+        def op(f: object, *args: object, **kw: object) -> None:
+            ops.append((f, args, kw))
+
+        def buf(*shape: int) -> Tensor:
+            return torch.zeros(shape, dtype=dt, device=dev)
+
+        self.q = buf(K + 1, kern.n_joints, b)
+        nfr = len(frames)
+        self.rel = kern.frame_rel[list(frames)][..., None]  # (F, 3, 4, 1)
+        # runs of frames with consecutive anchor slots (and equal rel-is-identity flags)
+        anchors = [kern.frame_anchor_slot[f] for f in frames]
+        eyes = [kern.frame_rel_is_eye[f] for f in frames]
+        self.rel_eye = eyes
+        self.runs: list[tuple[int, int, int]] = []
+        f0 = 0
+        for f in range(1, nfr + 1):
+            if (
+                f == nfr
+                or eyes[f] != eyes[f0]
+                or (anchors[f0] == 0) != (anchors[f] == 0)
+                or (anchors[f0] != 0 and anchors[f] != anchors[f0] + f - f0)
+            ):
+                self.runs.append((f0, f, anchors[f0]))
+                f0 = f
+        self.single_runs = [(f, f + 1, anchors[f]) for f in range(nfr)]
+        self.t = buf(1, 3, 4, b)
+        self.h = buf(K, 1, 3, 4, b)
+        if nm == 0:
+            return
+        if bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints))):
+            qm = self.q
+        else:
+            qm = buf(K + 1, nm, b)
+            op(torch.index_select, self.q, 1, kern.joint_of, out=qm)
+        q0 = qm[0]
+        revm = kern.rev.to(dt)
+        prism = 1.0 - revm
+        # A: local factors x_f = C + sin q X1 + (1 - cos q) X2 + q X3, all moving frames
+        x = buf(nm, 3, 4, b)
+        op(Tensor.copy_, x, kern.x0[..., None])
+        if kern.any_rev:
+            sin0, omc0 = buf(nm, b), buf(nm, b)
+            op(torch.sin, q0, out=sin0)
+            op(torch.cos, q0, out=omc0)
+            op(Tensor.neg_, omc0)
+            op(Tensor.add_, omc0, 1.0)
+            op(Tensor.addcmul_, x, kern.x1[..., None], sin0[:, None, None, :])
+            op(Tensor.addcmul_, x, kern.x2[..., None], omc0[:, None, None, :])
+        if not kern.all_rev:
+            op(Tensor.addcmul_, x, kern.x3[..., None], q0[:, None, None, :])
+        # B: poses level by level, T[slot] (slot 0: identity); tp[i]: parent pose of joint i
+        t = buf(nm + 1, 3, 4, b)
+        t[0] = kern.base[:, :, None]
+        slots: list[int] = []
+        for _, _, sel in kern.levels:
+            slots += list(range(sel.start, sel.stop)) if isinstance(sel, slice) else sel.tolist()
+        tp_view = slots == list(range(nm))
+        tp_all = t[:nm] if tp_view else buf(nm, 3, 4, b)
+        for i, j, sel in kern.levels:
+            dst, tp, xl = t[i + 1 : j + 1], tp_all[i:j], x[i:j]
+            if not tp_view:
+                if isinstance(sel, slice):
+                    op(Tensor.copy_, tp, t[sel])
+                else:
+                    op(torch.index_select, t, 0, sel, out=tp)
+            op(torch.mul, tp[:, :, 0, None, :], xl[:, None, 0], out=dst)
+            op(Tensor.addcmul_, dst, tp[:, :, 1, None, :], xl[:, None, 1])
+            op(Tensor.addcmul_, dst, tp[:, :, 2, None, :], xl[:, None, 2])
+            op(Tensor.add_, dst[:, :, 3], tp[:, :, 3])
+        self.t = t
+        if K == 0:
+            return
+        self.h = buf(K, nm + 1, 3, 4, b)
+        # C: current screws [J | J^2]: direction w, axis point c, moment v = c x w (eq. (50))
+        vec = kern.vec
+        wc, jj = buf(nm, 3, 2, b), buf(nm, 3, 8, b)
+        op(torch.mul, tp_all[:, :, 0, None, :], vec[:, None, 0, :, None], out=wc)
+        for c in range(1, 4):
+            op(Tensor.addcmul_, wc, tp_all[:, :, c, None, :], vec[:, None, c, :, None])
+        w, cp, v = wc[:, :, 0], wc[:, :, 1], jj[:, :, 3]
+        _cross_ops(op, v, cp, w)
+        if not kern.all_rev:
+            # prismatic screw (0, w): J = [0 | w], J^2 = 0
+            op(Tensor.mul_, v, revm[:, None, None])
+            op(Tensor.addcmul_, v, w, prism[:, None, None])
+            op(Tensor.mul_, w, revm[:, None, None])
+        for (r, c), (k, sign) in _SKEW.items():
+            op(torch.mul, w[:, k], sign, out=jj[:, r, c])
+        ww = jj[:, :, 4:7]
+        op(torch.mul, w[:, :, None, :], w[:, None, :, :], out=ww)
+        op(Tensor.sub_, torch.diagonal(ww, dim1=1, dim2=2), 1.0)
+        if not kern.all_rev:
+            op(Tensor.mul_, ww, revm[:, None, None, None])
+        _cross_ops(op, jj[:, :, 7], w, v)
+        # D: series of sin(dq) and 1 - cos(dq) (eq. (31)); prismatic: dq and 0
+        xq = qm[1:]
+        s, d = buf(K, nm, b), buf(K, nm, b)
+        for m in range(1, K + 1):
+            op(Tensor.copy_, s[m - 1], xq[m - 1])
+            for i in range(1, m - 1):
+                op(Tensor.addcmul_, s[m - 1], xq[i - 1], d[m - i - 1], value=-i / m)
+            if m >= 2:
+                op(torch.mul, xq[0], s[m - 2], out=d[m - 1])
+                op(Tensor.mul_, d[m - 1], 1.0 / m)
+                for i in range(2, m):
+                    op(Tensor.addcmul_, d[m - 1], xq[i - 1], s[m - i - 1], value=i / m)
+        if not kern.all_rev:
+            op(Tensor.mul_, s, revm[:, None])
+            op(Tensor.addcmul_, s, xq, prism[:, None])
+        # E: A = s J + d J^2, then H_f = H_p (I + A_f) level by level (eq. (48)): coefficient
+        # m gains A_m + H_m + sum_(p=1..m-1) H_p A_(m-p); H's bottom rows are zero
+        a, h = buf(K, nm, 3, 4, b), self.h
+        op(torch.mul, s[:, :, None, None, :], jj[None, :, :, :4], out=a)
+        if K > 1:
+            op(Tensor.addcmul_, a, d[:, :, None, None, :], jj[None, :, :, 4:])
+        widest = max(j - i for i, j, _ in kern.levels)
+        hbuf = buf(K, widest, 3, 4, b) if any(
+            not isinstance(sel, slice) for _, _, sel in kern.levels
+        ) else None
+        for i, j, sel in kern.levels:
+            if isinstance(sel, slice):
+                hp = h[:, sel]
+            else:
+                hp = cast(Tensor, hbuf)[:, : j - i]
+                op(torch.index_select, h, 1, sel, out=hp)
+            dst, al = h[:, i + 1 : j + 1], a[:, i:j]
+            op(torch.add, hp, al, out=dst)
+            for p in range(K - 1):
+                for c in range(3):
+                    op(
+                        Tensor.addcmul_,
+                        dst[p + 1 :],
+                        hp[p, :, :, c, None, :],
+                        al[: K - p - 1, :, None, c],
+                    )
+
+    def output_ops(
+        self, dests: Sequence[Tensor]
+    ) -> list[tuple[object, tuple[object, ...], dict[str, object]]]:
+        """Ops writing the frames' hyper transforms into ``dests``.
+
+        ``dests`` is either one (K+1, F, 3, 4, b) tensor (all frames) or F tensors
+        (K+1, 1, 3, 4, b), one per frame.
+
+        Coefficient 0 is the pose ``T_f = T_anchor rel_f``, coefficient j >= 1 is
+        ``G_j = H_j[anchor] T_f`` (``g~ = h g``, eq. (39)). Frames whose anchors are consecutive
+        slots are handled together through views (no gather); frames without a moving ancestor
+        get their constant pose and zero derivatives.
+        """
+        ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
+
+        def op(f: object, *args: object, **kw: object) -> None:
+            ops.append((f, args, kw))
+
+        K = self.order
+        single = len(dests) > 1 or self.rel.shape[0] == 1
+        for f0, f1, s0 in self.single_runs if single else self.runs:
+            dest = dests[f0] if single else dests[0][:, f0:f1]
+            pose, rel = dest[0], self.rel[f0:f1]
+            if s0 == 0:
+                op(Tensor.copy_, pose, rel)
+                if K:
+                    op(Tensor.zero_, dest[1:])
+                continue
+            tf = self.t[s0 : s0 + f1 - f0]
+            if self.rel_eye[f0]:
+                op(Tensor.copy_, pose, tf)
+            else:
+                op(torch.mul, tf[:, :, 0, None, :], rel[:, None, 0], out=pose)
+                op(Tensor.addcmul_, pose, tf[:, :, 1, None, :], rel[:, None, 1])
+                op(Tensor.addcmul_, pose, tf[:, :, 2, None, :], rel[:, None, 2])
+                op(Tensor.add_, pose[:, :, 3], tf[:, :, 3])
+            if K == 0:
+                continue
+            hf, g = self.h[:, s0 : s0 + f1 - f0], dest[1:]
+            op(torch.mul, hf[:, :, :, 0, None, :], pose[None, :, None, 0], out=g)
+            op(Tensor.addcmul_, g, hf[:, :, :, 1, None, :], pose[None, :, None, 1])
+            op(Tensor.addcmul_, g, hf[:, :, :, 2, None, :], pose[None, :, None, 2])
+            op(Tensor.add_, g[:, :, :, 3], hf[:, :, :, 3])
+        return ops
+
+    def run(self, dests: Sequence[Tensor]) -> None:
+        """Compute from ``self.q`` (K+1, n, b) into ``dests`` (see :meth:`output_ops`)."""
+        for f, args, kw in self.ops:
+            f(*args, **kw)  # type: ignore[operator]
+        for f, args, kw in self.output_ops(dests):
+            f(*args, **kw)  # type: ignore[operator]
+
+
+# (row, col) of (w x) -> (component of w, sign)
+_SKEW = {(0, 1): (2, -1.0), (0, 2): (1, 1.0), (1, 0): (2, 1.0), (1, 2): (0, -1.0),
+         (2, 0): (1, -1.0), (2, 1): (0, 1.0)}
+
+
+def _cross_ops(op: Callable[..., None], out: Tensor, a: Tensor, b: Tensor) -> None:
+    """Record ``out = a x b`` over axis 1 of (n, 3, b) tensors."""
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        op(torch.mul, a[:, j], b[:, k], out=out[:, i])
+        op(Tensor.addcmul_, out[:, i], a[:, k], b[:, j], value=-1.0)
+
+
+def _sin_1mcos(x: Tensor) -> tuple[Tensor, Tensor]:
+    """Coefficients 1..K of ``sin x`` and ``1 - cos x`` for a nilpotent ``x`` (eq. (31)).
+
+    From ``s' = c x'`` and ``c' = -s x'`` with ``s_0 = 0``, ``c_0 = 1``; with ``d = 1 - c``::
+
+        m s_m = m x_m - sum_(i=1..m-2) i x_i d_(m-i),    m d_m = sum_(i=1..m-1) i x_i s_(m-i)
+
+    Args:
+        x: (K, ...) coefficients 1..K of the argument.
+    """
+    order = x.shape[0]
+    s: list[Tensor] = []
+    d: list[Tensor] = []
+    for m in range(1, order + 1):
+        acc = x[m - 1]
+        for i in range(1, m - 1):
+            acc = acc - (i / m) * x[i - 1] * d[m - i - 1]
+        s.append(acc)
+        if m == 1:
+            d.append(torch.zeros_like(x[0]))
+        else:
+            acc = x[0] * s[m - 2] * (1.0 / m)
+            for i in range(2, m):
+                acc = acc + (i / m) * x[i - 1] * s[m - i - 1]
+            d.append(acc)
+    return torch.stack(s, 0), torch.stack(d, 0)
+
+
+def _differentiated(t: Tensor) -> bool:
+    """True when ``t`` is tracked by autograd, forward AD or a torch.func transform."""
+    if torch.is_grad_enabled() and t.requires_grad:
+        return True
+    is_wrapped = getattr(torch._C._functorch, "is_functorch_wrapped_tensor", None)
+    if is_wrapped is not None and is_wrapped(t):
+        return True
+    return fwAD.unpack_dual(t).tangent is not None
+
+
+_CACHE_ATTR = "_torch_hyper_tree_kernel"
+
+
+def tree_kernel(chain: pk.Chain) -> TreeKernel:
+    """The (cached) :class:`TreeKernel` of ``chain`` for its current dtype and device.
+
+    The cache lives on the chain object and is keyed by the identity of pk's own tensors, so
+    ``chain.to(...)`` (which replaces them) rebuilds it.
+    """
+    key = (id(chain._static_offsets), id(chain.axes), chain.dtype, str(chain.device))
+    cached = getattr(chain, _CACHE_ATTR, None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    kern = TreeKernel(chain)
+    setattr(chain, _CACHE_ATTR, (key, kern))
+    return kern
+
+
+def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list[Tensor]:
+    """Hyper transforms of ``frames`` for a batch, by the tree kernel.
+
+    Args:
+        kern: the chain's :class:`TreeKernel`.
+        qc: (K+1, B, n) normalised Taylor coefficients of the joint values (chain dtype).
+        frames: pk frame indices.
+
+    Returns:
+        F tensors (K+1, B, 4, 4), in the order of ``frames``: coefficients of the hyper
+        transforms ``g~_f = h_f T_f``; coefficient j is the j-th normalised Taylor coefficient
+        of the frame pose. They are views with the sample axis innermost in memory.
+    """
+    order = qc.shape[0] - 1
+    batch = qc.shape[1]
+    nfr = len(frames)
+    qb = qc.permute(0, 2, 1)  # (K+1, n, B)
+    if _differentiated(qc):
+        top = kern.run(qb, frames)  # (K+1, F, 3, 4, B), differentiable
+        bottom = qc.new_zeros((order + 1, nfr, 1, 4, batch))
+        bottom[0, :, 0, 3] = 1.0
+        full = torch.cat([top, bottom], 2).permute(0, 1, 4, 2, 3)
+        return [full[:, i] for i in range(nfr)]
+    n_chunks = max(1, math.ceil(batch / CHUNK))
+    # equal chunks rounded up to 16 lanes (a single chunk is exact)
+    step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
+    lanes = step * n_chunks
+    # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the kernel
+    # writes its rows straight into it. Large results get one block per frame: a block above
+    # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost
+    # more than the kinematics.
+    per_frame = nfr > 1 and (order + 1) * nfr * 16 * lanes * qc.element_size() > _ONE_BLOCK
+    blocks = [qc.new_empty((order + 1, 1 if per_frame else nfr, 4, 4, lanes))]
+    if per_frame:
+        blocks += [qc.new_empty((order + 1, 1, 4, 4, lanes)) for _ in range(nfr - 1)]
+    for blk in blocks:
+        blk[:, :, 3].zero_()
+        blk[0, :, 3, 3] = 1.0
+    if batch > 0 and nfr > 0:
+        plan = kern.plan(order, step, tuple(frames))
+        for b0 in range(0, batch, step):
+            r = min(step, batch - b0)
+            plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
+            plan.run([blk[:, :, :3, :, b0 : b0 + step] for blk in blocks])
+    views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
+    return [v[:, i] for v in views for i in range(v.shape[1])]
+
+
+#: result size (bytes) above which every frame gets its own block
+_ONE_BLOCK = 8 << 20
