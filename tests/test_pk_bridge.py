@@ -336,7 +336,7 @@ def test_bridge_input_errors() -> None:
     with pytest.raises(ValueError, match=r"shape \(\.\.\., 7\)"):
         thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.rand(3, 2, 6).double()))
     with pytest.raises(TypeError, match="floating point"):
-        thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.ones(3, 2, 7).long()))
+        thpk.forward_kinematics(chain, HyperTensor.from_coeffs(torch.ones(3, 2, 7).cdouble()))
     with pytest.raises(ValueError, match="unknown method 'jet'"):
         thpk.forward_kinematics(chain, q, method="jet")
     with pytest.raises(ValueError, match="frames or frame_names, not both"):
