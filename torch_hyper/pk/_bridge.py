@@ -1,4 +1,4 @@
-"""Hyper-states of pytorch-kinematics chains: pk's own FK on HyperTensors, and its screws.
+"""Hyper-states of pytorch-kinematics chains: the tree kernel, pk's own FK on HyperTensors, screws.
 
 Routes from a pk ``Chain``/``SerialChain`` to exact higher-order kinematics:
 
@@ -6,10 +6,11 @@ Routes from a pk ``Chain``/``SerialChain`` to exact higher-order kinematics:
   :mod:`torch_hyper.pk._tree`: Theorem 2 (eq. (48)) along the tree, every frame in one pass,
   sharing path prefixes, level by level. Anything it does not cover falls back to the lift route
   below with a one-line warning naming the reason.
-* :func:`forward_kinematics` with ``method="lift"`` (the reference) runs pk's own batched FK (``Chain.forward_kinematics_tensor``) on
-  hyper joint values under :func:`torch_hyper.lift`, so that the buffers pk allocates with
-  ``torch.zeros``/``eye``/``empty`` are hyper and every frame of the tree comes out as a hyper
-  transform in one pass, following pk's conventions exactly (URDF, SDF and MJCF chains alike).
+* :func:`forward_kinematics` with ``method="lift"`` (the reference) runs pk's own batched FK
+  (``Chain.forward_kinematics_tensor``) on hyper joint values under :func:`torch_hyper.lift`,
+  so that the buffers pk allocates with ``torch.zeros``/``eye``/``empty`` are hyper and every
+  frame of the tree comes out as a hyper transform in one pass, following pk's conventions
+  exactly (URDF, SDF and MJCF chains alike).
 * :func:`screw_chain_from_pk` reads the spatial screws of a serial chain at its zero
   configuration and returns a :class:`torch_hyper.ScrewChain`, whose Theorem-2 product (paper
   eq. (48)) is much faster than running pk's code on hyper numbers.
@@ -42,10 +43,9 @@ would write hyper values into plain buffers).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import cast
-
-import warnings
 
 import pytorch_kinematics as pk
 import torch
@@ -131,9 +131,7 @@ def _frame_indices(chain: pk.Chain, frames: Sequence[str] | None) -> list[int]:
     return out
 
 
-def forward_kinematics_tensor(
-    chain: pk.Chain, q: HyperTensor, method: str = "tree"
-) -> HyperTensor:
+def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor, method: str = "tree") -> HyperTensor:
     """Hyper transforms of all frames, stacked (same layout as pk's own batched FK).
 
     Args:
@@ -225,9 +223,7 @@ def forward_kinematics(
     if method == "tree":
         out = _tree_route(chain, q, idx)
         if out is not None:
-            return {
-                chain.idx_to_frame[i]: HyperTensor.from_coeffs(c) for i, c in zip(idx, out)
-            }
+            return {chain.idx_to_frame[i]: HyperTensor.from_coeffs(c) for i, c in zip(idx, out)}
     t = _lift_tensor(chain, q)
     return {chain.idx_to_frame[i]: cast(HyperTensor, t[i]) for i in idx}
 

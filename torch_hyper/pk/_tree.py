@@ -428,9 +428,11 @@ class _Plan:
         if K > 1:
             op(Tensor.addcmul_, a, d[:, :, None, None, :], jj[None, :, :, 4:])
         widest = max(j - i for i, j, _ in kern.levels)
-        hbuf = buf(K, widest, 3, 4, b) if any(
-            not isinstance(sel, slice) for _, _, sel in kern.levels
-        ) else None
+        hbuf = (
+            buf(K, widest, 3, 4, b)
+            if any(not isinstance(sel, slice) for _, _, sel in kern.levels)
+            else None
+        )
         for i, j, sel in kern.levels:
             if isinstance(sel, slice):
                 hp = h[:, sel]
@@ -502,8 +504,14 @@ class _Plan:
 
 
 # (row, col) of (w x) -> (component of w, sign)
-_SKEW = {(0, 1): (2, -1.0), (0, 2): (1, 1.0), (1, 0): (2, 1.0), (1, 2): (0, -1.0),
-         (2, 0): (1, -1.0), (2, 1): (0, 1.0)}
+_SKEW = {
+    (0, 1): (2, -1.0),
+    (0, 2): (1, 1.0),
+    (1, 0): (2, 1.0),
+    (1, 2): (0, -1.0),
+    (2, 0): (1, -1.0),
+    (2, 1): (0, 1.0),
+}
 
 
 def _cross_ops(op: Callable[..., None], out: Tensor, a: Tensor, b: Tensor) -> None:

@@ -1,0 +1,281 @@
+"""MJCF models as pk chains that follow MuJoCo's own kinematics exactly.
+
+MuJoCo's ``mj_kinematics`` places a body at ``parent * (body_pos, body_quat)`` and then applies
+the body's joints in order, each in the body's current frame:
+
+* hinge with axis ``a`` and anchor ``p`` (``<joint pos>``): ``Trans(p) Rot(a, q - ref) Trans(-p)``
+  (the body turns about the anchor, its origin moves);
+* slide: ``Trans(a (q - ref))``;
+
+with ``ref`` the joint's reference position (``qpos0``). A pk frame moves by a rotation about its
+own origin and has no offset after its motion, so a body whose joints need it (an anchor off the
+body origin, or several joints) becomes a chain of *virtual frames* ``"<body>/<joint>"``, one per
+joint, followed by the body's own fixed frame; a body with one joint at its origin is a single
+moving frame. Body frames (named after the body) and site frames then coincide with MuJoCo's
+``xpos``/``xmat`` and ``site_xpos``/``site_xmat``. All offsets are MuJoCo's compiled float64
+numbers, rounded once to the chain's dtype.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import pytorch_kinematics as pk
+import torch
+from pytorch_kinematics import frame as pk_frame
+from pytorch_kinematics.transforms import Transform3d
+
+from ._xml import check_dtype, matrix_to_transform, quat_pos_matrix, read_xml, unit_axis
+
+__all__ = ["build_chain_from_mjcf", "build_serial_chain_from_mjcf"]
+
+Mat = list[list[float]]
+
+
+def _eye() -> Mat:
+    return [[1.0 if i == j else 0.0 for j in range(4)] for i in range(4)]
+
+
+def _mm(a: Mat, b: Mat) -> Mat:
+    return [[sum(a[i][k] * b[k][j] for k in range(4)) for j in range(4)] for i in range(4)]
+
+
+def _trans(p: Sequence[float]) -> Mat:
+    m = _eye()
+    for i in range(3):
+        m[i][3] = float(p[i])
+    return m
+
+
+def _rot(a: Sequence[float], angle: float) -> Mat:
+    """Rotation by ``angle`` about the unit axis ``a`` (Rodrigues, float64)."""
+    x, y, z = (float(v) for v in a)
+    c, s = math.cos(angle), math.sin(angle)
+    t = 1.0 - c
+    return [
+        [c + x * x * t, x * y * t - z * s, x * z * t + y * s, 0.0],
+        [y * x * t + z * s, c + y * y * t, y * z * t - x * s, 0.0],
+        [z * x * t - y * s, z * y * t + x * s, c + z * z * t, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+
+
+def _tf(m: Mat | None, dtype: torch.dtype) -> Transform3d | None:
+    return None if m is None else matrix_to_transform(m, dtype)
+
+
+def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: ANN001
+    import mujoco
+
+    hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+    kinds = {int(mujoco.mjtJoint.mjJNT_BALL): "ball", int(mujoco.mjtJoint.mjJNT_FREE): "free"}
+    body_name = [m.body(i).name or f"body{i}" for i in range(m.nbody)]
+    body_name[0] = m.body(0).name or "world"
+    names: dict[str, str] = {}
+
+    def claim(name: str, what: str) -> str:
+        if name in names:
+            raise ValueError(
+                f"frame name {name!r} is used by {names[name]} and by {what}; rename one "
+                "(pk chains need unique frame names)"
+            )
+        names[name] = what
+        return name
+
+    children: dict[int, list[int]] = {}
+    for i in range(1, m.nbody):
+        children.setdefault(int(m.body_parentid[i]), []).append(i)
+    sites: dict[int, list[int]] = {}
+    for i in range(m.nsite):
+        sites.setdefault(int(m.site_bodyid[i]), []).append(i)
+
+    def visuals(bid: int) -> list[pk_frame.Visual]:
+        out = []
+        for gid in range(m.ngeom):
+            if int(m.geom_bodyid[gid]) == bid:
+                off = matrix_to_transform(quat_pos_matrix(m.geom_quat[gid], m.geom_pos[gid]), dtype)
+                out.append(
+                    pk_frame.Visual(
+                        offset=off, geom_type=m.geom_type[gid], geom_param=m.geom_size[gid]
+                    )
+                )
+        return out
+
+    def body_frames(bid: int) -> tuple[pk_frame.Frame, pk_frame.Frame]:
+        """(first frame, body frame) of body ``bid``: its virtual joint frames, then itself."""
+        name = claim(body_name[bid], f"body {bid}")
+        offset = quat_pos_matrix(m.body_quat[bid], m.body_pos[bid])
+        joints = []
+        for k in range(int(m.body_jntnum[bid])):
+            jid = int(m.body_jntadr[bid]) + k
+            jtype = int(m.jnt_type[jid])
+            jname = m.joint(jid).name or f"{name}_joint{k}"
+            if jtype not in (hinge, slide):
+                raise ValueError(
+                    f"joint {jname!r} of body {name!r} is a {kinds.get(jtype, jtype)} joint; "
+                    "only hinge and slide joints are supported"
+                )
+            axis = [float(v) for v in m.jnt_axis[jid]]
+            ref = float(m.qpos0[int(m.jnt_qposadr[jid])])
+            pos = [float(v) for v in m.jnt_pos[jid]] if jtype == hinge else [0.0, 0.0, 0.0]
+            lims = None
+            if bool(m.jnt_limited[jid]):
+                lims = (float(m.jnt_range[jid][0]), float(m.jnt_range[jid][1]))
+            joints.append((jname, jtype == hinge, axis, ref, pos, lims))
+        if not joints:
+            fr = pk_frame.Frame(
+                name=name,
+                link=pk_frame.Link(name, offset=_tf(offset, dtype)),
+                joint=pk_frame.Joint(name + "_fixed_joint", dtype=dtype),
+            )
+            fr.link.visuals = visuals(bid)
+            return fr, fr
+        direct = len(joints) == 1 and all(v == 0.0 for v in joints[0][4])
+        frames: list[pk_frame.Frame] = []
+        prev_pos = [0.0, 0.0, 0.0]
+        for k, (jname, is_hinge, axis, ref, pos, lims) in enumerate(joints):
+            # the reference position: Rot(a, q - ref) = Rot(a, -ref) Rot(a, q), and likewise
+            # for a slide, so ref goes into the constant offset before the motion
+            refm = _rot(axis, -ref) if is_hinge else _trans([-ref * a for a in axis])
+            joff = _mm(_mm(_trans([-v for v in prev_pos]), _trans(pos)), refm)
+            fname = name if direct else claim(f"{name}/{jname}", f"joint {jname!r}")
+            joint = pk_frame.Joint(
+                jname,
+                offset=_tf(joff, dtype),
+                joint_type="revolute" if is_hinge else "prismatic",
+                limits=lims,
+                dtype=dtype,
+            )
+            joint.axis = unit_axis(axis, dtype, what=f"joint {jname!r}")
+            link = pk_frame.Link(fname, offset=_tf(offset if k == 0 else None, dtype))
+            frames.append(pk_frame.Frame(name=fname, link=link, joint=joint))
+            prev_pos = pos
+        if not direct:
+            back = _trans([-v for v in prev_pos])
+            frames.append(
+                pk_frame.Frame(
+                    name=name,
+                    link=pk_frame.Link(name),
+                    joint=pk_frame.Joint(
+                        name + "_fixed_joint", offset=_tf(back, dtype), dtype=dtype
+                    ),
+                )
+            )
+        for a, b in zip(frames[:-1], frames[1:]):
+            a.children = [b]
+        frames[-1].link.visuals = visuals(bid)
+        return frames[0], frames[-1]
+
+    def recurse(fr: pk_frame.Frame, bid: int) -> None:
+        kids = []
+        for cid in children.get(bid, []):
+            first, last = body_frames(cid)
+            recurse(last, cid)
+            kids.append(first)
+        for sid in sites.get(bid, []):
+            sname = claim(m.site(sid).name or f"site{sid}", f"site {sid}")
+            off = quat_pos_matrix(m.site_quat[sid], m.site_pos[sid])
+            kids.append(
+                pk_frame.Frame(
+                    name=sname,
+                    link=pk_frame.Link(sname, offset=_tf(off, dtype)),
+                    joint=pk_frame.Joint(dtype=dtype),
+                )
+            )
+        fr.children = fr.children + kids
+
+    if root_id == 0:
+        root = pk_frame.Frame(
+            claim(body_name[0], "the world body"),
+            link=pk_frame.Link(body_name[0]),
+            joint=pk_frame.Joint(dtype=dtype),
+        )
+        root.link.visuals = visuals(0)
+        recurse(root, 0)
+        return root
+    if int(m.body_jntnum[root_id]) != 0:
+        raise ValueError(
+            f"root body {body_name[root_id]!r} has joints; pick its parent (or the world) as root"
+        )
+    root, last = body_frames(root_id)
+    recurse(last, root_id)
+    return root
+
+
+def _model(data: str | bytes | object, assets: dict[str, bytes] | None):  # noqa: ANN202
+    import mujoco
+
+    text, path = read_xml(data, "MJCF")
+    if path is not None and not assets:
+        return mujoco.MjModel.from_xml_path(str(path))
+    return mujoco.MjModel.from_xml_string(text, assets=assets)
+
+
+def build_chain_from_mjcf(
+    data: str | bytes | object,
+    body: str | int | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: str | torch.device = "cpu",
+    assets: dict[str, bytes] | None = None,
+) -> pk.Chain:
+    """Build a pk ``Chain`` from MJCF that reproduces MuJoCo's ``mj_kinematics`` exactly.
+
+    Bodies and sites are frames named after them (unnamed ones get ``body<id>``,
+    ``site<id>``; the world body is ``world`` unless named); joint values are MuJoCo's ``qpos``
+    for hinge and slide joints (``ref`` and joint ``pos`` are honoured; bodies with an off-origin
+    hinge or several joints get virtual frames ``"<body>/<joint>"``, see the module docstring).
+    A joint that MuJoCo marks unlimited gets no limits (pk would report (0, 0)). Works with
+    mujoco 4.0.1, where pk 0.10.0's own MJCF reader fails on models with joints.
+
+    Args:
+        data: MJCF text (str or bytes, with or without an XML declaration) or a path to a file.
+            Needs the ``mujoco`` package.
+        body: name or id of the root body; None for MuJoCo's world body.
+        dtype: floating dtype of the chain.
+        device: device of the chain.
+        assets: optional MuJoCo assets dict, passed to ``MjModel.from_xml_string``.
+
+    Returns:
+        An ordinary ``pytorch_kinematics.Chain``.
+
+    Raises:
+        TypeError: ``data`` is not text, bytes or a path, or ``dtype`` is not floating.
+        ValueError: a ball or free joint (named), a root body with joints, or two frames with
+            the same name.
+    """
+    check_dtype(dtype)
+    m = _model(data, assets)
+    root_id = 0 if body is None else int(m.body(body).id)
+    root = _mjcf_tree(m, root_id, dtype)
+    return pk.Chain(root, dtype=dtype).to(device=device)
+
+
+def build_serial_chain_from_mjcf(
+    data: str | bytes | object,
+    end_link_name: str,
+    root_link_name: str = "",
+    dtype: torch.dtype = torch.float64,
+    device: str | torch.device = "cpu",
+    assets: dict[str, bytes] | None = None,
+) -> pk.SerialChain:
+    """Build a pk ``SerialChain`` from MJCF (MuJoCo's kinematics, see above).
+
+    Args:
+        data: MJCF text, bytes or path.
+        end_link_name: name of the end frame (a body or site name).
+        root_link_name: name of the root frame; "" for the world body.
+        dtype: floating dtype of the chain.
+        device: device of the chain.
+        assets: optional MuJoCo assets dict.
+
+    Returns:
+        An ordinary ``pytorch_kinematics.SerialChain`` that works in any dtype.
+
+    Raises:
+        ValueError: if either frame name is not in the model.
+    """
+    from ._serial import serial_chain
+
+    chain = build_chain_from_mjcf(data, dtype=dtype, assets=assets)
+    return serial_chain(chain, end_link_name, root_link_name or None).to(device=device)
