@@ -1,0 +1,193 @@
+"""The frame-tree kernel behind torch_hyper.pk.forward_kinematics (issue 10).
+
+References: pk's own FK run on HyperTensors (the lift route), nested ``torch.func.jvp`` through
+pk's real-valued FK, and central differences in float64 for gradients.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+import pytorch_kinematics as pk
+import torch
+
+import torch_hyper.pk as thpk
+from tests.pk_models import (
+    MJCF_MODEL,
+    SDF_MODEL,
+    Trajectory,
+    branched_tree_urdf,
+    random_tree_urdf,
+)
+from torch_hyper import HyperTensor
+from torch_hyper.baselines import nested_jvp_derivatives
+from torch_hyper.pk import _tree
+from torch_hyper.robots import iiwa7
+
+TIMES = torch.tensor([-0.7, 0.05, 0.6], dtype=torch.float64)
+
+
+def _chain(name: str) -> pk.Chain:
+    if name == "iiwa7":
+        return iiwa7().chain
+    if name.startswith("random"):
+        return thpk.build_chain_from_urdf(random_tree_urdf(int(name[-1])))
+    if name == "branched":
+        return thpk.build_chain_from_urdf(branched_tree_urdf(0))
+    if name == "mjcf":
+        return thpk.build_chain_from_mjcf(MJCF_MODEL)
+    if name == "sdf":
+        return thpk.build_chain_from_sdf(SDF_MODEL)
+    if name == "humanoid":
+        return thpk.build_chain_from_mjcf("tests/data/humanoid/humanoid.xml")
+    raise KeyError(name)
+
+
+def _close(got: torch.Tensor, ref: torch.Tensor, rtol: float, what: str) -> None:
+    scale = max(1.0, float(ref.abs().max()))
+    err = float((got - ref).abs().max())
+    assert err <= rtol * scale, f"{what}: error {err:.3e} (scale {scale:.3e})"
+
+
+CHAINS = ["iiwa7", "random0", "random1", "random2", "branched", "mjcf", "sdf", "humanoid"]
+
+
+@pytest.mark.parametrize("name", CHAINS)
+def test_tree_kernel_matches_lift_route_and_nested_jvp(name: str) -> None:
+    chain = _chain(name)
+    traj = Trajectory.random(chain.n_joints, seed=3)
+    order = 5
+    qc = traj.coeffs(TIMES, order)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the kernel covers these chains: no fallback
+        tree = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+    lift = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")
+    assert list(tree) == list(lift) == chain.get_frame_names(exclude_fixed=False)
+    ref = nested_jvp_derivatives(
+        lambda s: chain.forward_kinematics_tensor(traj(s), analytical_grad=False), TIMES, order
+    )
+    for k, g in tree.items():
+        i = chain.frame_to_idx[k]
+        assert g.shape == (len(TIMES), 4, 4) and g.order == order
+        _close(g.coeffs, lift[k].coeffs, 1e-12, f"{name}/{k} vs lift")
+        for j in range(order + 1):  # every order 0..5, against nested jvp
+            _close(g.derivative(j), ref[j][i], 1e-9, f"{name}/{k} derivative {j} vs jvp")
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
+def test_every_order_on_random_trees(order: int) -> None:
+    for seed in range(3):
+        chain = thpk.build_chain_from_urdf(branched_tree_urdf(seed))
+        qc = Trajectory.random(chain.n_joints, seed=seed).coeffs(TIMES, order)
+        tree = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+        lift = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")
+        for k in lift:
+            _close(tree[k].coeffs, lift[k].coeffs, 1e-12, f"seed {seed}/{k}")
+
+
+def test_chunks_batch_shapes_and_frame_subsets(monkeypatch: pytest.MonkeyPatch) -> None:
+    chain = _chain("random0")
+    g = torch.Generator().manual_seed(0)
+    qc = torch.randn(4, 75, chain.n_joints, generator=g, dtype=torch.float64)
+    ref = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")
+    monkeypatch.setattr(_tree, "CHUNK", 32)  # 3 chunks of 32 lanes, the last one short
+    got = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+    for k in ref:
+        _close(got[k].coeffs, ref[k].coeffs, 1e-12, k)
+    sub = thpk.forward_kinematics(
+        chain, HyperTensor.from_coeffs(qc.reshape(4, 3, 25, -1)), frame_names=["tool_b", "base"]
+    )
+    assert list(sub) == ["tool_b", "base"]
+    for k, v in sub.items():
+        assert v.shape == (3, 25, 4, 4)
+        _close(v.coeffs.reshape(4, 75, 4, 4), ref[k].coeffs, 1e-12, k)
+    one = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc[:, 4]), frames="link_6")
+    assert one["link_6"].shape == (4, 4)
+    _close(one["link_6"].coeffs, ref["link_6"].coeffs[:, 4], 1e-12, "0-d batch")
+    stacked = thpk.forward_kinematics_tensor(chain, HyperTensor.from_coeffs(qc))
+    for k in ref:
+        _close(stacked[chain.frame_to_idx[k]].coeffs, ref[k].coeffs, 1e-12, k)
+
+
+def test_hyper_states_by_the_tree_kernel() -> None:
+    chain = _chain("random1")
+    q = HyperTensor.from_coeffs(Trajectory.random(chain.n_joints, seed=1).coeffs(TIMES, 4))
+    a = thpk.hyper_states(chain, q)
+    b = thpk.hyper_states(chain, q, method="lift")
+    for k in b:
+        _close(a[k].coeffs, b[k].coeffs, 1e-11, k)
+
+
+def test_gradients_match_central_differences() -> None:
+    chain = _chain("random0")
+    traj = Trajectory.random(chain.n_joints, seed=4, requires_grad=True)
+    w = torch.linspace(0.5, 1.5, 16, dtype=torch.float64).reshape(4, 4)
+
+    def loss(theta: torch.Tensor, amp: torch.Tensor) -> torch.Tensor:
+        tr = Trajectory(theta, amp, traj.omega, traj.phase)
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(tr.coeffs(TIMES, 4)))
+        return sum((v.coeff(4) * w).sum() + (v.coeff(2) ** 2).sum() for v in out.values())
+
+    val = loss(traj.theta, traj.amp)
+    g_theta, g_amp = torch.autograd.grad(val, (traj.theta, traj.amp))
+    h = 1e-5
+    with torch.no_grad():  # the no-grad calls take the fast preallocated plan
+        for grad, which in ((g_theta, 0), (g_amp, 1)):
+            base = [traj.theta.detach().clone(), traj.amp.detach().clone()]
+            flat = base[which].view(-1)
+            for i in range(0, flat.numel(), 7):
+                old = float(flat[i])
+                flat[i] = old + h
+                up = loss(*base)
+                flat[i] = old - h
+                down = loss(*base)
+                flat[i] = old
+                fd = (up - down) / (2 * h)
+                assert abs(float(grad.reshape(-1)[i]) - float(fd)) <= 1e-6 * max(1.0, abs(fd))
+
+
+def test_forward_mode_ad_through_the_kernel() -> None:
+    chain = _chain("iiwa7")
+    qc = Trajectory.random(7, seed=2).coeffs(TIMES, 3)
+    tangent = torch.randn_like(qc)
+
+    def f(c: torch.Tensor) -> torch.Tensor:
+        return thpk.forward_kinematics(chain, HyperTensor.from_coeffs(c))["iiwa_link_ee"].coeffs
+
+    def f_lift(c: torch.Tensor) -> torch.Tensor:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(c), method="lift")
+        return out["iiwa_link_ee"].coeffs
+
+    _, jt = torch.func.jvp(f, (qc,), (tangent,))
+    _, jl = torch.func.jvp(f_lift, (qc,), (tangent,))
+    _close(jt, jl, 1e-11, "jvp")
+
+
+def test_uncovered_chain_falls_back_with_one_line_warning() -> None:
+    # pk's own SDF reader normalises axes in float32: not unit in a float64 chain, so Theorem 2's
+    # closed form would differ from pk's FK by ~1e-8; the lift route is taken and named
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float32)
+    try:
+        chain = pk.build_chain_from_sdf(SDF_MODEL).to(dtype=torch.float64)
+    finally:
+        torch.set_default_dtype(previous)
+    q = HyperTensor.from_coeffs(Trajectory.random(chain.n_joints, seed=1).coeffs(TIMES, 2))
+    with pytest.warns(UserWarning, match=r"tree kernel not used \(joint 'j1' has an axis") as rec:
+        got = thpk.forward_kinematics(chain, q)
+    assert len(rec) == 1 and "\n" not in str(rec[0].message)
+    ref = thpk.forward_kinematics(chain, q, method="lift")
+    for k in ref:
+        assert torch.equal(got[k].coeffs, ref[k].coeffs)
+
+
+def test_chain_to_rebuilds_the_kernel() -> None:
+    chain = thpk.build_chain_from_urdf(random_tree_urdf(0))
+    qc = Trajectory.random(chain.n_joints, seed=0).coeffs(TIMES, 2)
+    a = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+    chain32 = chain.to(dtype=torch.float32)
+    b = thpk.forward_kinematics(chain32, HyperTensor.from_coeffs(qc))
+    for k in a:
+        assert b[k].dtype == torch.float32
+        _close(b[k].coeffs.double(), a[k].coeffs, 1e-4, k)
