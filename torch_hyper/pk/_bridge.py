@@ -88,7 +88,7 @@ def _check_q(chain: pk.Chain, q: object) -> HyperTensor:
     if q.dtype != chain.dtype:
         # documented: joint values are cast to the chain's dtype (pk's own FK fails otherwise)
         q = HyperTensor.from_coeffs(q.coeffs.to(chain.dtype))
-    return q
+    return cast(HyperTensor, q)
 
 
 _METHODS = ("tree", "lift")

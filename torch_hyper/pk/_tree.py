@@ -90,8 +90,8 @@ class TreeKernel:
         # rel[f]: pose of f relative to its anchor (identity for a moving frame)
         anchor = [-1] * nf
         rel = [eye] * nf
-        pre = {}  # moving f: C_f = (pose of parent rel. to its anchor) S_f, pre-motion offset
-        level = {}
+        pre: dict[int, Tensor] = {}  # moving f: C_f = (pose of parent rel. to its anchor) S_f, pre-motion offset
+        level: dict[int, int] = {}
         for f in range(nf):  # pk's frames are in breadth-first order: parents come first
             p = parent[f]
             pa = anchor[p] if p >= 0 else -1
