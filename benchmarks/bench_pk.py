@@ -1,131 +1,186 @@
-"""Order-4 end-effector hyper-state of the iiwa 7 URDF: pk bridge vs screw path vs nested jvp.
+"""Every frame of a pk chain at order 4: the tree kernel vs the lift route, nested jvp, screws.
 
-For B time samples of the paper's trajectory q_k(t) = delta_k sin t cos t (Section VI), float64,
-CPU, it times
+For B time samples of a smooth joint trajectory (float64, CPU, 1 thread by default) and two
+robots, the iiwa 7 (``torch_hyper.robots.iiwa7()``, 9 frames, 7 joints) and a branched URDF tree
+(``tests/pk_models.branched_tree_urdf``: 29 frames, 24 moving joints, branches at the base and
+mid-arm, revolute/continuous/prismatic/fixed), it times
 
-  (a) ``torch_hyper.pk.hyper_states``: pk's own FK run on HyperTensors (all frames, then the
-      flange is normalised),
-  (b) ``torch_hyper.pk.screw_chain_from_pk(chain).hyper_state(q)``: Theorem 2 (eq. (48)) on the
-      screws read from the same pk chain,
-  (c) nested ``torch.func.jvp`` (four levels) through pk's real-valued FK
-      (``forward_kinematics_tensor(..., analytical_grad=False)``), the exact alternative a pk
-      user has; it yields the flange pose's derivatives 0..4 (the same information as h),
+  tree all / tree end: ``torch_hyper.pk.forward_kinematics`` (the frame-tree kernel), all frames
+      and the end frame only;
+  tree f+b: the same, all frames, forward plus backward of a scalar of all coefficients;
+  lift all: ``forward_kinematics(..., method="lift")``, pk's own FK on HyperTensors;
+  jvp all: nested ``torch.func.jvp`` (4 levels) through pk's real FK, all frames;
+  screw end: ``ScrewChain.hyper_state`` (Theorem 2, serial kernel) of the end frame (iiwa 7) or
+      of the tree's longest serial path; tree path: the tree kernel on that serial path.
 
-and prints best-of-N wall times, ratios and the largest disagreement of (a) and (b) with (c).
+Targets (issue 10): tree all within 2x of screw end (iiwa 7), the tree's all frames within 3x
+of its longest path, f+b within 3x of forward. Times are the minimum of interleaved repeats.
 
-Usage: python benchmarks/bench_pk.py [--sizes 1 100 10000] [--repeats 3] [--threads N]
+Usage: python benchmarks/bench_pk.py [--sizes 1 101 10000] [--threads 1] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import time
+import sys
+from pathlib import Path
 
 import torch
-from _common import describe
+from _common import describe, fmt_time, interleaved_min, set_threads, table, write_results
 
-import torch_hyper.pk as thpk
-from torch_hyper import HyperTensor
-from torch_hyper.robots import iiwa7
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import torch_hyper.pk as thpk  # noqa: E402
+from tests.pk_models import branched_tree_urdf  # noqa: E402
+from torch_hyper import HyperTensor  # noqa: E402
+from torch_hyper.baselines import nested_jvp_derivatives  # noqa: E402
+from torch_hyper.robots import iiwa7  # noqa: E402
 
 ORDER = 4
-DELTA = torch.tensor(
-    [math.pi / 6, math.pi / 4, math.pi, math.pi, math.pi / 3, math.pi / 3, -math.pi / 3],
-    dtype=torch.float64,
-)
 
 
-def trajectory(t: torch.Tensor) -> torch.Tensor:
-    """(B,) -> (B, 7): q = delta sin t cos t = delta/2 sin 2t."""
-    return 0.5 * DELTA * torch.sin(2 * t).unsqueeze(-1)
+def _traj(n: int):  # noqa: ANN202
+    amp = torch.linspace(0.4, 1.1, n, dtype=torch.float64)
+    om = torch.linspace(0.7, 1.9, n, dtype=torch.float64)
+
+    def q(t: torch.Tensor) -> torch.Tensor:
+        return amp * torch.sin(om * t.unsqueeze(-1) + 0.3)
+
+    def coeffs(t: torch.Tensor) -> torch.Tensor:
+        out = []
+        for j in range(ORDER + 1):
+            s = torch.sin(om * t.unsqueeze(-1) + 0.3 + j * math.pi / 2)
+            out.append(amp * om**j * s / math.factorial(j))
+        return torch.stack(out)
+
+    return q, coeffs
 
 
-def trajectory_coeffs(t: torch.Tensor) -> torch.Tensor:
-    """(K+1, B, 7) normalised Taylor coefficients of the trajectory, in closed form."""
-    j = torch.arange(ORDER + 1, dtype=torch.float64).reshape(-1, 1, 1)
-    fact = torch.tensor([math.factorial(k) for k in range(ORDER + 1)], dtype=torch.float64)
-    s = torch.sin(2 * t.reshape(1, -1, 1) + j * math.pi / 2)
-    return 0.5 * DELTA * 2.0**j * s / fact.reshape(-1, 1, 1)
+def _longest_path(chain) -> str:  # noqa: ANN001
+    depth = {n: len(chain.parents_indices[i]) for n, i in chain.frame_to_idx.items()}
+    return max(depth, key=lambda n: (depth[n], n))
 
 
-def nested_jvp_pose_derivatives(chain, t: torch.Tensor, ee: int) -> torch.Tensor:
-    """(K+1, B, 4, 4) derivatives 0..K of the flange pose by nested forward-mode AD."""
-    ones = torch.ones_like(t)
-
-    def level0(s: torch.Tensor) -> torch.Tensor:
-        return chain.forward_kinematics_tensor(trajectory(s), analytical_grad=False)[ee][None]
-
-    f = level0
-    for _ in range(ORDER):
-        # each level returns all derivatives so far plus one more, from a single jvp
-        def nxt(s: torch.Tensor, prev=f) -> torch.Tensor:
-            primal, tangent = torch.func.jvp(prev, (s,), (ones,))
-            return torch.cat([primal, tangent[-1:]], 0)
-
-        f = nxt
-    return f(t)
+def robots() -> dict[str, tuple[object, object, str]]:
+    """name -> (pk chain, serial screw chain of the end / longest path, end frame name)."""
+    r = iiwa7()
+    tree = thpk.build_chain_from_urdf(branched_tree_urdf(0))
+    end = _longest_path(tree)
+    path = thpk.serial_chain(tree, end)
+    return {
+        "iiwa7": (r.chain, r.screw_chain, "iiwa_link_ee"),
+        "tree29": (tree, (thpk.screw_chain_from_pk(path), path), end),
+    }
 
 
-def best_time(fn, repeats: int) -> tuple[float, object]:
-    out = fn()  # warm-up
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # noqa: ANN001
+    qf, cf = _traj(chain.n_joints)
+    t = torch.linspace(0.0, 2 * math.pi, b, dtype=torch.float64)
+    qc = cf(t)
+    q = HyperTensor.from_coeffs(qc)
+    path = None
+    if isinstance(screw, tuple):
+        screw, path = screw
+        idx = [chain.get_joint_parameter_names().index(n) for n in path.get_joint_parameter_names()]
+        qs = HyperTensor.from_coeffs(qc[..., idx])
+    else:
+        qs = q
+    qg = qc.clone().requires_grad_(True)
 
+    def fb() -> None:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg))
+        total = sum(v.coeffs.sum() for v in out.values())
+        total.backward()  # type: ignore[union-attr]
 
-def machine() -> str:
-    return describe()
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 100, 10_000])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
-    args = ap.parse_args()
-    if args.threads > 0:
-        torch.set_num_threads(args.threads)
-
-    robot = iiwa7()
-    chain = robot.chain
-    ee = chain.frame_to_idx["iiwa_link_ee"]
-    screws = thpk.screw_chain_from_pk(chain)
-    print(f"machine: {machine()}")
-    print(f"iiwa 7 R800 URDF, order {ORDER}, float64, best of {args.repeats}\n")
-    head = (
-        f"{'B':>7} {'(a) bridge':>12} {'(b) screws':>12} {'(c) jvp':>12} "
-        f"{'c/a':>8} {'c/b':>8} {'a/b':>8} {'err a':>9} {'err b':>9}"
-    )
-    print(head)
-    for b in args.sizes:
-        t = torch.linspace(0.0, 2 * math.pi, b, dtype=torch.float64)
-        q = HyperTensor.from_coeffs(trajectory_coeffs(t))
-
-        def run_a(q=q):
-            return thpk.hyper_states(chain, q, "iiwa_link_ee")["iiwa_link_ee"]
-
-        def run_b(q=q):
-            return screws.hyper_state(q)
-
-        def run_c(t=t):
-            return nested_jvp_pose_derivatives(chain, t, ee)
-
-        ta, ha = best_time(run_a, args.repeats)
-        tb, hb = best_time(run_b, args.repeats)
-        tc, dc = best_time(run_c, max(1, args.repeats if b < 10_000 else 1))
-        scale = dc.abs().amax(dim=(1, 2, 3), keepdim=True).clamp(min=1.0)
-        err_a = float(((ha.transform.derivatives() - dc).abs() / scale).max())
-        err_b = float(((hb.transform.derivatives() - dc).abs() / scale).max())
-        print(
-            f"{b:>7} {ta * 1e3:>10.2f}ms {tb * 1e3:>10.2f}ms {tc * 1e3:>10.2f}ms "
-            f"{tc / ta:>7.1f}x {tc / tb:>7.1f}x {ta / tb:>7.1f}x {err_a:>9.1e} {err_b:>9.1e}"
+    fns = {
+        "tree_all": lambda: thpk.forward_kinematics(chain, q),
+        "tree_end": lambda: thpk.forward_kinematics(chain, q, frames=[end]),
+        "screw_end": lambda: screw.hyper_state(qs),
+        "tree_fb": fb,
+    }
+    if path is not None:
+        fns["tree_path"] = lambda: thpk.forward_kinematics(path, qs)
+    if not quick or b <= 101:
+        fns["lift_all"] = lambda: thpk.forward_kinematics(chain, q, method="lift")
+        fns["jvp_all"] = lambda: nested_jvp_derivatives(
+            lambda s: chain.forward_kinematics_tensor(qf(s), analytical_grad=False), t, ORDER
         )
-    print("\nerr: max |derivative - nested jvp| / max(1, max |nested jvp|) per order, j = 0..4")
+    best = interleaved_min(fns, rounds=5 if b < 10_000 else 3, budget_s=20.0)
+    row: dict = {"robot": name, "B": b, "frames": chain._num_frames}
+    for k, v in best.items():
+        row[k] = fmt_time(v)
+        row[k + "_s"] = v
+    row["all/screw"] = f"{best['tree_all'] / best['screw_end']:.2f}"
+    if "tree_path" in best:
+        row["all/path"] = f"{best['tree_all'] / best['tree_path']:.2f}"
+    row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
+    if "lift_all" in best:
+        row["lift/tree"] = f"{best['lift_all'] / best['tree_all']:.1f}"
+        row["jvp/tree"] = f"{best['jvp_all'] / best['tree_all']:.1f}"
+    # accuracy: tree vs nested jvp (all frames, orders 0..4), relative to max(1, |ref|)
+    if b <= 101:
+        got = thpk.forward_kinematics(chain, q)
+        ref = nested_jvp_derivatives(
+            lambda s: chain.forward_kinematics_tensor(qf(s), analytical_grad=False), t, ORDER
+        )
+        err = 0.0
+        for k, v in got.items():
+            i = chain.frame_to_idx[k]
+            for j in range(ORDER + 1):
+                scale = max(1.0, float(ref[j][i].abs().max()))
+                err = max(err, float((v.derivative(j) - ref[j][i]).abs().max()) / scale)
+        row["err vs jvp"] = f"{err:.1e}"
+    return row
+
+
+COLUMNS = [
+    ("robot", "robot"),
+    ("B", "B"),
+    ("tree all", "tree_all"),
+    ("tree end", "tree_end"),
+    ("screw end/path", "screw_end"),
+    ("tree on path", "tree_path"),
+    ("tree f+b", "tree_fb"),
+    ("lift all", "lift_all"),
+    ("jvp all", "jvp_all"),
+    ("all/screw", "all/screw"),
+    ("all/path", "all/path"),
+    ("f+b/fwd", "fb/fwd"),
+    ("lift/tree", "lift/tree"),
+    ("jvp/tree", "jvp/tree"),
+    ("err vs jvp", "err vs jvp"),
+]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 101, 10_000])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="skip lift and jvp at B > 101")
+    args = ap.parse_args()
+    set_threads(args.threads)
+    print("bench_pk: all frames at order 4, float64, CPU")
+    print(describe())
+    rows = []
+    for name, (chain, screw, end) in robots().items():
+        for b in args.sizes:
+            rows.append(measure(name, chain, screw, end, b, args.quick))
+            print(
+                f"{name} B={b}: "
+                + ", ".join(f"{h}={rows[-1][k]}" for h, k in COLUMNS[2:] if k in rows[-1])
+            )
+    md = table(rows, COLUMNS)
+    print()
+    print(md)
+    command = "python benchmarks/bench_pk.py " + " ".join(
+        ["--sizes", *map(str, args.sizes), "--threads", str(args.threads)]
+        + (["--quick"] if args.quick else [])
+    )
+    path = write_results("bench_pk", rows, markdown=md, command=command)
+    print(f"\nwritten {path}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -319,6 +319,8 @@ class _Plan:
             return torch.zeros(shape, dtype=dt, device=dev)
 
         self.q = buf(K + 1, kern.n_joints, b)
+        self.own: Tensor | None = None
+        self.own_ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
         nfr = len(frames)
         self.rel = kern.frame_rel[list(frames)][..., None]  # (F, 3, 4, 1)
         # runs of frames with consecutive anchor slots (and equal rel-is-identity flags)
@@ -495,11 +497,22 @@ class _Plan:
             op(Tensor.add_, g[:, :, :, 3], hf[:, :, :, 3])
         return ops
 
-    def run(self, dests: Sequence[Tensor]) -> None:
-        """Compute from ``self.q`` (K+1, n, b) into ``dests`` (see :meth:`output_ops`)."""
+    def run(self, dests: Sequence[Tensor] | None) -> None:
+        """Compute from ``self.q`` (K+1, n, b) into ``dests`` (see :meth:`output_ops`).
+
+        ``dests=None`` writes into the plan's own buffer ``self.own`` (K+1, F, 3, 4, b) with
+        prebuilt ops: for small chunks, building the output views costs more than copying.
+        """
         for f, args, kw in self.ops:
             f(*args, **kw)  # type: ignore[operator]
-        for f, args, kw in self.output_ops(dests):
+        if dests is None:
+            if self.own is None:
+                self.own = self.q.new_zeros((self.order + 1, self.rel.shape[0], 3, 4, self.b))
+                self.own_ops = self.output_ops([self.own])
+            ops = self.own_ops
+        else:
+            ops = self.output_ops(dests)
+        for f, args, kw in ops:
             f(*args, **kw)  # type: ignore[operator]
 
 
@@ -621,10 +634,16 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
-            plan.run([blk[:, :, :3, :, b0 : b0 + step] for blk in blocks])
+            if step <= _OWN_LANES and not per_frame:
+                plan.run(None)
+                blocks[0][:, :, :3, :, b0 : b0 + step].copy_(cast(Tensor, plan.own))
+            else:
+                plan.run([blk[:, :, :3, :, b0 : b0 + step] for blk in blocks])
     views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
     return [v[:, i] for v in views for i in range(v.shape[1])]
 
 
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20
+#: chunks of at most this many samples are computed into the plan's own buffer and copied
+_OWN_LANES = 512
