@@ -191,3 +191,22 @@ def test_chain_to_rebuilds_the_kernel() -> None:
     for k in a:
         assert b[k].dtype == torch.float32
         _close(b[k].coeffs.double(), a[k].coeffs, 1e-4, k)
+
+
+@pytest.mark.parametrize("name", ["iiwa7", "random0", "branched", "mjcf", "sdf"])
+def test_hand_derived_backward_matches_autograd_of_the_twin(name: str) -> None:
+    # the reverse-mode Function (preallocated plan + adjoint) against plain autograd through the
+    # out-of-place formulation (taken for forward AD / torch.func), every order 0..5
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    frames = list(range(chain._num_frames))
+    g = torch.Generator().manual_seed(5)
+    for order in range(6):
+        qc = torch.randn(order + 1, 5, chain.n_joints, generator=g, dtype=torch.float64)
+        qc.requires_grad_(True)
+        w = torch.randn(order + 1, len(frames), 5, 4, 4, generator=g, dtype=torch.float64)
+        out = _tree.tree_transforms(kern, qc, frames)
+        (g_fn,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
+        top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), autograd
+        (g_ref,) = torch.autograd.grad((top * w[..., :3, :].permute(0, 1, 3, 4, 2)).sum(), qc)
+        _close(g_fn, g_ref, 1e-12, f"{name} order {order}")

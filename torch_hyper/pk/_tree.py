@@ -90,7 +90,9 @@ class TreeKernel:
         # rel[f]: pose of f relative to its anchor (identity for a moving frame)
         anchor = [-1] * nf
         rel = [eye] * nf
-        pre: dict[int, Tensor] = {}  # moving f: C_f = (pose of parent rel. to its anchor) S_f, pre-motion offset
+        pre: dict[
+            int, Tensor
+        ] = {}  # moving f: C_f = (pose of parent rel. to its anchor) S_f, pre-motion offset
         level: dict[int, int] = {}
         for f in range(nf):  # pk's frames are in breadth-first order: parents come first
             p = parent[f]
@@ -172,7 +174,7 @@ class TreeKernel:
 
     # ---------------------------------------------------------------------------------------
 
-    def run(self, q: Tensor, frames: Sequence[int]) -> Tensor:
+    def run(self, q: Tensor, frames: Sequence[int], saved: dict | None = None) -> Tensor:
         """Hyper transforms of ``frames`` for one block of samples, out of place.
 
         The differentiable twin of :class:`_Plan` (autograd, forward AD and torch.func follow
@@ -181,6 +183,8 @@ class TreeKernel:
         Args:
             q: (K+1, n, b) normalised Taylor coefficients of the joint values, batch last.
             frames: pk frame indices to return.
+            saved: if given, filled with the intermediates the hand-derived backward of
+                :mod:`torch_hyper.pk._tree_grad` needs.
 
         Returns:
             (K+1, F, 3, 4, b): coefficients of the top three rows of ``g~_f`` (the bottom row is
@@ -207,8 +211,10 @@ class TreeKernel:
                 tp = torch.stack([slots_t[p] for p in ps], 0)
                 slots_t.extend(_compose(tp, x[i:j]).unbind(0))
                 tps.append(tp)
+            if saved is not None:
+                saved.update(qm=qm, x=x, tp=torch.cat(tps, 0))
             if order > 0:
-                a = self._increments(qm, torch.cat(tps, 0), order)  # (K, nm, 3, 4, b)
+                a = self._increments(qm, torch.cat(tps, 0), order, saved)  # (K, nm, 3, 4, b)
                 for (i, j, _), ps in zip(self.levels, self.level_parents):
                     al = a[:, i:j]
                     hps = [slots_h[p] for p in ps]
@@ -239,11 +245,25 @@ class TreeKernel:
                     g = _rot_mul(h, t[None])
                     hi.append(torch.cat([g[:, :, :3], g[:, :, 3:] + h[:, :, 3:]], 2))
         out = torch.stack(c0, 0)[None]
+        if saved is not None:
+            saved.update(
+                t=torch.stack(slots_t, 0),
+                pose=out[0],
+                h=torch.stack(
+                    [
+                        torch.zeros_like(slots_t[0]).expand(order, 3, 4, b) if h is None else h
+                        for h in slots_h
+                    ],
+                    1,
+                )
+                if order > 0
+                else None,
+            )
         if order == 0:
             return out
         return torch.cat([out, torch.stack(hi, 1)], 0)
 
-    def _increments(self, qm: Tensor, tp: Tensor, order: int) -> Tensor:
+    def _increments(self, qm: Tensor, tp: Tensor, order: int, saved: dict | None = None) -> Tensor:
         """``A_f = exp(J_f dq_f) - I`` of every moving frame, (K, nm, 3, 4, b) top rows.
 
         ``J_f`` is the current screw (eqs. (49)-(50)) read from the parent pose ``tp``; for a
@@ -274,12 +294,15 @@ class TreeKernel:
         if not self.all_rev:
             s = torch.where(self.rev[None, :, None], s, qm[1:])
         a = s[:, :, None, None, :] * jm[None]
+        j2 = None
         if order > 1 and self.any_rev:
             ww = w[:, :, None] * w[:, None, :] - self.eye3[None, :, :, None]
             if not self.all_rev:
                 ww = torch.where(self.rev[:, None, None, None], ww, 0.0)
             j2 = torch.cat([ww, torch.linalg.cross(w, v, dim=1)[:, :, None]], 2)
             a = a + d[:, :, None, None, :] * j2[None]
+        if saved is not None:
+            saved.update(w=w, v=v, c=cp, jm=jm, j2=j2, s=s, d=d, a=a)
         return a
 
 
@@ -319,6 +342,7 @@ class _Plan:
             return torch.zeros(shape, dtype=dt, device=dev)
 
         self.q = buf(K + 1, kern.n_joints, b)
+        self.saved: dict[str, Tensor] = {}
         self.own: Tensor | None = None
         self.own_ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
         nfr = len(frames)
@@ -384,6 +408,7 @@ class _Plan:
             op(Tensor.addcmul_, dst, tp[:, :, 2, None, :], xl[:, None, 2])
             op(Tensor.add_, dst[:, :, 3], tp[:, :, 3])
         self.t = t
+        self.saved = dict(qm=qm, x=x, tp=tp_all, t=t)
         if K == 0:
             return
         self.h = buf(K, nm + 1, 3, 4, b)
@@ -451,6 +476,22 @@ class _Plan:
                         hp[p, :, :, c, None, :],
                         al[: K - p - 1, :, None, c],
                     )
+        # what the hand-derived backward (_tree_grad) reads, as views of the buffers
+        self.saved = dict(
+            qm=qm,
+            x=x,
+            tp=tp_all,
+            t=t,
+            h=h,
+            w=w,
+            c=cp,
+            v=v,
+            jm=jj[:, :, :4],
+            j2=jj[:, :, 4:],
+            s=s,
+            d=d,
+            a=a,
+        )
 
     def output_ops(
         self, dests: Sequence[Tensor]
@@ -563,14 +604,20 @@ def _sin_1mcos(x: Tensor) -> tuple[Tensor, Tensor]:
     return torch.stack(s, 0), torch.stack(d, 0)
 
 
-def _differentiated(t: Tensor) -> bool:
-    """True when ``t`` is tracked by autograd, forward AD or a torch.func transform."""
-    if torch.is_grad_enabled() and t.requires_grad:
-        return True
+def _ad_mode(t: Tensor) -> str:
+    """How ``t`` is differentiated: "none", "reverse" (plain autograd only) or "other".
+
+    "other" (forward AD, a torch.func transform) takes the out-of-place twin, which every AD
+    mode follows; "reverse" takes the hand-derived backward of :mod:`._tree_grad`.
+    """
     is_wrapped = getattr(torch._C._functorch, "is_functorch_wrapped_tensor", None)
     if is_wrapped is not None and is_wrapped(t):
-        return True
-    return fwAD.unpack_dual(t).tangent is not None
+        return "other"
+    if fwAD.unpack_dual(t).tangent is not None:
+        return "other"
+    if torch.is_grad_enabled() and t.requires_grad:
+        return "reverse"
+    return "none"
 
 
 _CACHE_ATTR = "_torch_hyper_tree_kernel"
@@ -591,6 +638,14 @@ def tree_kernel(chain: pk.Chain) -> TreeKernel:
     return kern
 
 
+def chunking(batch: int) -> tuple[int, int]:
+    """(samples per chunk, padded lanes): equal chunks of at most :data:`CHUNK` samples,
+    rounded up to 16 lanes (a single chunk is exact)."""
+    n_chunks = max(1, math.ceil(batch / CHUNK))
+    step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
+    return step, step * n_chunks
+
+
 def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list[Tensor]:
     """Hyper transforms of ``frames`` for a batch, by the tree kernel.
 
@@ -608,16 +663,18 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
     batch = qc.shape[1]
     nfr = len(frames)
     qb = qc.permute(0, 2, 1)  # (K+1, n, B)
-    if _differentiated(qc):
+    mode = _ad_mode(qc)
+    if mode != "none":
+        from ._tree_grad import TreeFunction
+
+        if mode == "reverse":
+            return list(TreeFunction.apply(qc, kern, tuple(frames)))
         top = kern.run(qb, frames)  # (K+1, F, 3, 4, B), differentiable
         bottom = qc.new_zeros((order + 1, nfr, 1, 4, batch))
         bottom[0, :, 0, 3] = 1.0
         full = torch.cat([top, bottom], 2).permute(0, 1, 4, 2, 3)
         return [full[:, i] for i in range(nfr)]
-    n_chunks = max(1, math.ceil(batch / CHUNK))
-    # equal chunks rounded up to 16 lanes (a single chunk is exact)
-    step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
-    lanes = step * n_chunks
+    step, lanes = chunking(batch)
     # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the kernel
     # writes its rows straight into it. Large results get one block per frame: a block above
     # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost
