@@ -354,9 +354,7 @@ def test_joint_values_are_cast_to_the_chain_dtype() -> None:
     q32 = torch.rand(3, 2, 7, dtype=torch.float32)
     for method in ("tree", "lift"):
         got = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q32), method=method)
-        ref = thpk.forward_kinematics(
-            chain, HyperTensor.from_coeffs(q32.double()), method="lift"
-        )
+        ref = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q32.double()), method="lift")
         for k in ref:
             assert got[k].dtype == torch.float64
             _assert_close(got[k].coeffs, ref[k].coeffs, f"{method} {k}")

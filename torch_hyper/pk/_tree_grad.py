@@ -96,15 +96,15 @@ def tree_backward(kern: Any, frames: Sequence[int], sv: dict, gtop: Tensor) -> T
         a = sv["a"]
         g_a = torch.zeros_like(a)
         pairs = [(m, p, m - p - 1) for m in range(order) for p in range(m)]
-        pm = pp = pc = None
-        if pairs:
-            pm, pp, pc = (torch.tensor(v, device=dev) for v in zip(*pairs))
+        pm, pp, pc = (
+            torch.tensor(v, dtype=torch.long, device=dev) for v in zip(*pairs or [(0, 0, 0)])
+        )
         for (i, j, _), ps in zip(reversed(kern.levels), reversed(parents)):
             g_hi = g_h[:, i + 1 : j + 1]
             g_a[:, i:j] += g_hi
             hp = h[:, ps]
             g_hp = g_hi.clone()
-            if pm is not None:  # the products H_(p+1) A_(m-p), all pairs at once
+            if pairs:  # the products H_(p+1) A_(m-p), all pairs at once
                 al = a[:, i:j]
                 gy = g_hi[pm]
                 g_hp[:, :, :, :3].index_add_(0, pp, _grad_hr(gy, al[pc]))
