@@ -6,12 +6,13 @@ its MJCF reader wraps MuJoCo's float64 ``pos``/``quat`` in float32 ``Transform3d
 joint axes are normalised in float32. A float64 pk chain therefore carries a relative geometry
 error of about 1e-7, and no derivative computed from it can be more exact than that.
 
-The builders here keep pk's frame tree, names, joint order, limits and conventions, but compute
-every joint offset, link offset and joint axis in float64 from the parsed numbers and round it
-once to the requested dtype, then build an ordinary :class:`pytorch_kinematics.Chain` (or
-``SerialChain``) from that tree. URDF: pk parses and builds the tree, and its offsets and axes are
-replaced. MJCF: the tree is built here from MuJoCo's compiled model with pk's conventions,
-because pk 0.10.0's MJCF reader fails with mujoco 4.0.1 (see :func:`_mjcf_tree`).
+The URDF builders here keep pk's frame tree, names, joint order, limits and conventions, but
+compute every joint offset, link offset and joint axis in float64 from the parsed numbers and
+round it once to the requested dtype, then build an ordinary :class:`pytorch_kinematics.Chain`
+(or ``SerialChain``) from that tree. They take what pk takes: text (str or bytes, with or
+without an ``<?xml ...?>`` declaration) or a path; fixed joints ignore their axis; a link with
+two parent joints is refused by name. MJCF (:mod:`._mjcf`, MuJoCo's own kinematics) and SDF
+(:mod:`._sdf`, the SDFormat specification) build their trees themselves.
 """
 
 from __future__ import annotations
