@@ -106,7 +106,8 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         fns["jvp_all"] = lambda: nested_jvp_derivatives(
             lambda s: chain.forward_kinematics_tensor(qf(s), analytical_grad=False), t, ORDER
         )
-    best = interleaved_min(fns, rounds=5 if b < 10_000 else 3, budget_s=20.0)
+    # many rounds at small B: on a shared machine the minimum needs them to settle
+    best = interleaved_min(fns, rounds=40 if b <= 101 else 3, budget_s=30.0)
     row: dict = {"robot": name, "B": b, "frames": chain._num_frames}
     for k, v in best.items():
         row[k] = fmt_time(v)

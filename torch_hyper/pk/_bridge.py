@@ -112,7 +112,8 @@ def _tree_route(chain: pk.Chain, q: HyperTensor, idx: list[int]) -> list[Tensor]
     batch = tuple(q.shape[:-1])
     qc = q.coeffs.reshape(q.order + 1, -1, chain.n_joints)
     out = tree_transforms(kern, qc, idx)
-    return [t.reshape((q.order + 1,) + batch + (4, 4)) for t in out]
+    shape = (q.order + 1,) + batch + (4, 4)
+    return [t if t.shape == shape else t.reshape(shape) for t in out]
 
 
 def _frame_indices(chain: pk.Chain, frames: Sequence[str] | None) -> list[int]:
