@@ -376,15 +376,24 @@ _CACHE_ATTR = "_torch_hyper_tree_kernel"
 def tree_kernel(chain: pk.Chain) -> TreeKernel:
     """The (cached) :class:`TreeKernel` of ``chain`` for its current dtype and device.
 
-    The cache lives on the chain object and is keyed by the identity of pk's own tensors, so
-    ``chain.to(...)`` (which replaces them) rebuilds it.
+    The cache lives on the chain object and holds pk's own offset and axis tensors, compared by
+    identity (held, so their ids cannot be reused), so ``chain.to(...)``, which replaces them,
+    rebuilds it. Editing those tensors in place is not seen: build a new chain instead.
     """
-    key = (id(chain._static_offsets), id(chain.axes), chain.dtype, str(chain.device))
     cached = getattr(chain, _CACHE_ATTR, None)
-    if cached is not None and cached[0] == key:
-        return cached[1]
+    if (
+        cached is not None
+        and cached[0] is chain._static_offsets
+        and cached[1] is chain.axes
+        and cached[2] == (chain.dtype, str(chain.device))
+    ):
+        return cached[3]
     kern = TreeKernel(chain)
-    setattr(chain, _CACHE_ATTR, (key, kern))
+    setattr(
+        chain,
+        _CACHE_ATTR,
+        (chain._static_offsets, chain.axes, (chain.dtype, str(chain.device)), kern),
+    )
     return kern
 
 
