@@ -35,23 +35,27 @@ __all__ = ["TreeFunction"]
 def _rt_mul(r: Tensor, g: Tensor) -> Tensor:
     """``R^T g`` for (..., 3, 4|3, b) ``r`` (its 3x3 part) and (..., 3, C, b) ``g``."""
     out = r[..., 0, :3, None, :] * g[..., 0, None, :, :]
-    out = out + r[..., 1, :3, None, :] * g[..., 1, None, :, :]
-    return out + r[..., 2, :3, None, :] * g[..., 2, None, :, :]
+    out.addcmul_(r[..., 1, :3, None, :], g[..., 1, None, :, :])
+    return out.addcmul_(r[..., 2, :3, None, :], g[..., 2, None, :, :])
 
 
 def _mul_t(g: Tensor, x: Tensor) -> Tensor:
     """``g X^T`` with ``X`` the 4x4 of top rows ``x``: the adjoint of ``T -> T X`` in ``T``."""
-    rot = g[..., :, 0, None, :] * x[..., None, :, 0, :]
+    shape = torch.broadcast_shapes(g.shape, x.shape)
+    out = g.new_empty(shape)
+    rot = out[..., :3, :]
+    torch.mul(g[..., :, 0, None, :], x[..., None, :, 0, :], out=rot)
     for j in (1, 2, 3):
-        rot = rot + g[..., :, j, None, :] * x[..., None, :, j, :]
-    return torch.cat([rot, g[..., :, 3:, :]], -2)
+        rot.addcmul_(g[..., :, j, None, :], x[..., None, :, j, :])
+    out[..., 3, :] = g[..., :, 3, :]
+    return out
 
 
 def _grad_hr(gy: Tensor, a: Tensor) -> Tensor:
     """``gY A^T`` (3x4 @ 4x3): the adjoint of ``Y = H_r A`` in the 3x3 block ``H_r``."""
     out = gy[..., :, 0, None, :] * a[..., None, :, 0, :]
     for c in (1, 2, 3):
-        out = out + gy[..., :, c, None, :] * a[..., None, :, c, :]
+        out.addcmul_(gy[..., :, c, None, :], a[..., None, :, c, :])
     return out
 
 
