@@ -1,5 +1,8 @@
 """``torch-hyper profile``: end-effector velocity, acceleration, jerk and snap of many trajectories.
 
+With ``--torques`` also the peak and RMS of every joint's torque and torque rate (rigid-body
+inverse dynamics from the URDF's ``<inertial>`` elements, :mod:`torch_hyper.profile._torques`).
+
 Parses the options, checks every path before any work, runs :func:`torch_hyper.profile.profile`
 and writes the outputs all or nothing (layouts: :mod:`torch_hyper.profile._io` for the input,
 :mod:`torch_hyper.profile._write` for the outputs). Errors in the input print one line naming
@@ -20,6 +23,8 @@ __all__ = ["add_parser", "run"]
 
 #: default samples per tile (documented in --chunk's help)
 _CHUNK_SAMPLES = 32768
+#: gravity of --torques, in the URDF's base frame [m/s^2]
+_GRAVITY = (0.0, 0.0, -9.81)
 
 
 def add_parser(sub: Any) -> None:
@@ -79,6 +84,13 @@ def add_parser(sub: Any) -> None:
         help="degree of the interpolating spline for sampled input (odd, >= 5; default 5)",
     )
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    p.add_argument(
+        "--torques",
+        action="store_true",
+        help="also the peak and RMS per joint of the torque tau [N m] and its rate dtau/dt "
+        "[N m/s] (rigid-body inverse dynamics from the URDF's <inertial> elements, gravity "
+        f"{_GRAVITY} m/s^2 along the base frame's z, no friction)",
+    )
     prog = p.add_mutually_exclusive_group()
     prog.add_argument(
         "--progress", dest="progress", action="store_true", default=None, help="progress bar"
@@ -129,6 +141,30 @@ def _load_robot(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     return screw, {**source, "end_link": end, "joints": names}
 
 
+def _torque_model(args: argparse.Namespace, joints: list[str]) -> tuple[Any, dict[str, Any]]:
+    """The rigid-body model of ``--torques`` (joints checked against the serial chain's)."""
+    import torch
+
+    from ..dynamics import from_urdf
+    from ..robots import get_robot
+
+    path = get_robot(args.robot).urdf if args.robot is not None else Path(args.urdf)
+    label = f"--robot {args.robot}" if args.robot is not None else str(args.urdf)
+    try:
+        model = from_urdf(path.read_text(), dtype=getattr(torch, args.dtype), gravity=_GRAVITY)
+    except ValueError as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+        raise UsageError(f"{label}: --torques: {msg}") from None
+    if list(model.joint_names) != joints:
+        off = [j for j in model.joint_names if j not in joints]
+        raise UsageError(
+            f"{label}: --torques needs every moving joint on the serial chain to the end link, "
+            f"in order; the URDF also has {', '.join(off) or 'its joints in another order'}"
+        )
+    info = {"gravity": list(_GRAVITY), "friction": False, "source": "URDF <inertial> elements"}
+    return model, info
+
+
 def _check_paths(args: argparse.Namespace) -> None:
     """Every output path, before any work."""
     from ..profile import check_output_path
@@ -157,6 +193,10 @@ def run(args: argparse.Namespace) -> int:
 
     _check_paths(args)
     screw, meta = _load_robot(args)
+    metrics: tuple[Any, ...] = ()
+    if args.torques:
+        model, meta["torque_model"] = _torque_model(args, meta["joints"])
+        metrics = prof.torque_metrics(model)
     try:
         data = prof.load_input(args.input, screw.dof)
     except prof.InputError as exc:
@@ -194,6 +234,7 @@ def run(args: argparse.Namespace) -> int:
             dtype=getattr(torch, args.dtype),
             keep=keep,
             progress=bar.update if bar is not None else None,
+            metrics=metrics,
         )
     except ValueError as exc:  # e.g. the spline solve on a degenerate grid
         raise UsageError(f"{args.input}: {str(exc).splitlines()[0]}") from None

@@ -14,6 +14,7 @@ Modules, in data-flow order:
   :mod:`._csv` into the bounded-slice arrays of :mod:`._arrays`;
 * :mod:`._fit`: joint derivatives from samples (interpolating spline, scipy);
 * :mod:`._compute`: tiles -> end-link derivatives -> peak / RMS (and extra metrics);
+* :mod:`._torques`: joint torques and torque rates as extra metrics (``--torques``);
 * :mod:`._write`: JSON / CSV / PNG, written all or nothing.
 """
 
@@ -28,6 +29,9 @@ from ._fit import InterpolatingSpline as InterpolatingSpline
 from ._io import InputError as InputError
 from ._io import ProfileInput as ProfileInput
 from ._io import load_input as load_input
+from ._torques import TORQUE_GROUP as TORQUE_GROUP
+from ._torques import TORQUE_UNITS as TORQUE_UNITS
+from ._torques import torque_metrics as torque_metrics
 from ._write import Outputs as Outputs
 from ._write import check_output_path as check_output_path
 from ._write import csv_text as csv_text
@@ -46,6 +50,8 @@ __all__ = [
     "ProfileInput",
     "ProfileResult",
     "SampleMetric",
+    "TORQUE_GROUP",
+    "TORQUE_UNITS",
     "check_output_path",
     "csv_text",
     "end_link_derivatives",
@@ -54,5 +60,6 @@ __all__ = [
     "load_input",
     "plot",
     "profile",
+    "torque_metrics",
     "write_csv",
 ]

@@ -82,18 +82,22 @@ class SampleMetric:
     peak and RMS over the samples like the end link's norms (e.g. joint torques, issue 11).
 
     Attributes:
-        name: key of the metric in the output (one JSON object per trajectory, CSV columns
-            ``<name>_<column>_peak`` / ``_rms``).
+        name: key of the metric in the output (CSV columns ``<name>_<column>_peak`` /
+            ``_rms``; in JSON one object ``{"peak": [..], "rms": [..]}`` per trajectory, or
+            the keys ``<name>_peak`` / ``<name>_rms`` of the object ``group``).
         columns: names of its values at a sample, e.g. joint names.
         unit: unit of the values.
         fn: ``fn(q_derivs, r_derivs) -> (c, W, len(columns))`` from the tile's (K+1, c, W, n)
-            joint derivatives and (K+1, c, W, 3) end-link origin derivatives.
+            joint derivatives and (K+1, c, W, 3) end-link origin derivatives. Metrics are
+            called in order, on the tile's thread.
+        group: JSON key under which metrics of one group are written together, or None.
     """
 
     name: str
     columns: tuple[str, ...]
     unit: str
     fn: Callable[[Tensor, Tensor], Tensor]
+    group: str | None = None
 
 
 @dataclass
@@ -107,6 +111,7 @@ class ProfileResult:
         curves: trajectory index -> (4, T) norms at every sample (for the trajectories asked
             for in ``keep``).
         extra: metric name -> ``{"peak": (N, C), "rms": (N, C)}`` for each :class:`SampleMetric`.
+        metrics: the :class:`SampleMetric` of each ``extra`` entry, in order (columns, units).
     """
 
     peak: np.ndarray
@@ -114,12 +119,14 @@ class ProfileResult:
     fit: dict[str, Any]
     curves: dict[int, np.ndarray] = field(default_factory=dict)
     extra: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    metrics: tuple[SampleMetric, ...] = ()
 
     def check_finite(self) -> None:
         """Raise :class:`NonFiniteResultError` naming the first trajectory with NaN/inf."""
         tables: list[tuple[str, tuple[str, ...] | None, np.ndarray, np.ndarray]]
         tables = [("", QUANTITIES, self.peak, self.rms)]
-        tables += [(f"{k} ", None, v["peak"], v["rms"]) for k, v in self.extra.items()]
+        cols = {m.name: m.columns for m in self.metrics}
+        tables += [(f"{k} ", cols.get(k), v["peak"], v["rms"]) for k, v in self.extra.items()]
         first = None
         for prefix, names, peak, rms in tables:
             for stat, arr in (("peak", peak), ("rms", rms)):
@@ -221,6 +228,10 @@ def profile(
     if window is None:
         window = max(_MIN_WINDOW, CHUNK_SAMPLES // chunk)
     check_positive_int("window", window)
+    names = [m.name for m in metrics]
+    for m in metrics:
+        if names.count(m.name) > 1 or m.name in QUANTITIES:
+            raise ValueError(f"metric name {m.name!r} is used twice (or is an end-link quantity)")
     keep_set = set()
     for i in keep:
         if not -n_traj <= i < n_traj:
@@ -267,6 +278,11 @@ def profile(
             out = [norms.amax(-1).T.numpy(), norms.square().sum(-1).T.numpy(), norms.numpy()]
             for m in metrics:
                 v = m.fn(qd, dr).to(torch.float64)  # (c, W, C)
+                if tuple(v.shape) != (c, w, len(m.columns)):
+                    raise ValueError(
+                        f"metric {m.name!r} returned shape {tuple(v.shape)}, expected "
+                        f"{(c, w, len(m.columns))}"
+                    )
                 out += [v.amax(1).numpy(), v.square().sum(1).numpy()]
         return tuple(out)
 
@@ -299,6 +315,7 @@ def profile(
             fit,
             curves,
             {k: {"peak": p, "rms": np.sqrt(s / n_t)} for k, (p, s) in extra.items()},
+            tuple(metrics),
         )
     return result
 

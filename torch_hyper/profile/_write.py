@@ -5,11 +5,18 @@ JSON (``--json`` on stdout, or ``--output FILE.json``)::
     {<meta>..., "fit": {..}, "units": {..}, "trajectories": [{"velocity": {"peak": .., "rms": ..},
      "acceleration": {..}, "jerk": {..}, "snap": {..}}, ...]}
 
-one entry per trajectory in input order (plus one object per extra metric, when there are any);
-strict JSON (a non-finite number is an error, never ``Infinity``/``NaN``). CSV (default on
-stdout, or ``--output FILE.csv``): ``#`` header lines with the robot and the fit, then one row
-per trajectory. Units are the URDF's (metres): m/s, m/s^2, m/s^3, m/s^4. RMS is
-``sqrt(mean_i |d^j r/dt^j (t_i)|^2)`` over the T samples.
+one entry per trajectory in input order; strict JSON (a non-finite number is an error, never
+``Infinity``/``NaN``). CSV (default on stdout, or ``--output FILE.csv``): ``#`` header lines
+with the robot and the fit, then one row per trajectory. Units are the URDF's (metres): m/s,
+m/s^2, m/s^3, m/s^4. RMS is ``sqrt(mean_i |d^j r/dt^j (t_i)|^2)`` over the T samples.
+
+Extra metrics (:class:`~torch_hyper.profile.SampleMetric`, e.g. ``--torques``), only when
+there are any: in JSON one top-level object per group, ``"<group>": {"columns": [..],
+"units": {"<name>": "<unit>", ..}}``, and in every trajectory ``"<group>": {"<name>_peak":
+[..], "<name>_rms": [..], ..}`` (one value per column, in ``columns`` order); in CSV the
+columns ``<name>_<column>_peak``, ``<name>_<column>_rms`` after the end-link ones and
+``<name> <unit>`` appended to the ``# units:`` line. Without extra metrics the output is
+exactly the layout above.
 
 Files are rendered into temporary files beside their targets and renamed into place only once
 every one of them has been written (:class:`Outputs`), so a failure leaves no output at all.
@@ -101,21 +108,39 @@ class Outputs:
         self._pending.clear()
 
 
+def _extras(result: ProfileResult) -> list[tuple[str, str, list[str], str]]:
+    """(name, group, column names, unit) of every extra metric, in output order."""
+    info = {m.name: m for m in result.metrics}
+    out = []
+    for key, tables in result.extra.items():
+        m = info.get(key)
+        cols = list(m.columns) if m else [str(c) for c in range(tables["peak"].shape[1])]
+        out.append((key, (m.group if m else None) or key, cols, m.unit if m else ""))
+    return out
+
+
 def json_doc(result: ProfileResult, meta: dict[str, Any]) -> dict[str, Any]:
     """The JSON document (layout in the module docstring)."""
+    extras = _extras(result)
+    groups: dict[str, dict[str, Any]] = {}
+    for name, group, cols, unit in extras:
+        g = groups.setdefault(group, {"columns": cols, "units": {}})
+        if g["columns"] != cols:
+            raise ValueError(f"metrics of group {group!r} have different columns")
+        g["units"][name] = unit
     trajs = []
     for i in range(result.peak.shape[0]):
         entry: dict[str, Any] = {
             name: {"peak": float(result.peak[i, j]), "rms": float(result.rms[i, j])}
             for j, name in enumerate(QUANTITIES)
         }
-        for key, tables in result.extra.items():
-            entry[key] = {
-                "peak": [float(v) for v in tables["peak"][i]],
-                "rms": [float(v) for v in tables["rms"][i]],
-            }
+        for name, group, _, _ in extras:
+            tables = result.extra[name]
+            values = entry.setdefault(group, {})
+            values[f"{name}_peak"] = [float(v) for v in tables["peak"][i]]
+            values[f"{name}_rms"] = [float(v) for v in tables["rms"][i]]
         trajs.append(entry)
-    return {**meta, "fit": result.fit, "units": dict(UNITS), "trajectories": trajs}
+    return {**meta, "fit": result.fit, "units": dict(UNITS), **groups, "trajectories": trajs}
 
 
 def json_text(result: ProfileResult, meta: dict[str, Any]) -> str:
@@ -127,11 +152,13 @@ def write_csv(fh: IO[str], result: ProfileResult, meta: dict[str, Any]) -> None:
     """The CSV output (header lines, then one row per trajectory)."""
     fh.write(f"# torch-hyper profile: {json.dumps(meta, allow_nan=False)}\n")
     fh.write(f"# fit: {json.dumps(result.fit, allow_nan=False)}\n")
-    fh.write("# units: " + ", ".join(f"{k} {v}" for k, v in UNITS.items()) + "\n")
+    extras = _extras(result)
+    units = [f"{k} {v}" for k, v in UNITS.items()] + [f"{k} {u}" for k, _, _, u in extras]
+    fh.write("# units: " + ", ".join(units) + "\n")
     w = csv.writer(fh, lineterminator="\n")
     head = ["index"] + [f"{q}_{s}" for q in QUANTITIES for s in ("peak", "rms")]
-    for key, tables in result.extra.items():
-        head += [f"{key}_{c}_{s}" for c in range(tables["peak"].shape[1]) for s in ("peak", "rms")]
+    for key, _, cols, _ in extras:
+        head += [f"{key}_{c}_{s}" for c in cols for s in ("peak", "rms")]
     w.writerow(head)
     for i in range(result.peak.shape[0]):
         row = [str(i)]
