@@ -713,3 +713,150 @@ def test_ctrl_c_stops_within_a_tile_exit_130_one_line(tmp_path):
     done = [int(m) for m in __import__("re").findall(rf"(\d+)/{n}", err)]
     assert done and max(done) < n  # stopped early, not after every tile
     assert not target.exists() and not list(tmp_path.glob("*.tmp"))
+
+
+# ------------------------------------------------------------ issue 11: profile --torques
+
+IIWA_JOINTS = [f"iiwa_joint_{i}" for i in range(1, 8)]
+
+
+def _pin_torques(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray):
+    """(N, T, 7) tau and tau' of the iiwa 7 by Pinocchio: ``rnea``, and the chain rule
+    ``dtau/dq q' + dtau/dv q'' + M q'''`` with ``computeRNEADerivatives`` (whose third output
+    is the mass matrix M, upper triangle)."""
+    pin = pytest.importorskip("pinocchio")
+    model = pin.buildModelFromUrdf(str(IIWA7_URDF_PATH))
+    assert list(model.names)[1:] == IIWA_JOINTS and model.nq == model.nv == 7
+    data = model.createData()
+    tau, rate = np.zeros(q.shape), np.zeros(q.shape)
+    for i in np.ndindex(q.shape[:2]):
+        tau[i] = pin.rnea(model, data, q[i], qd[i], qdd[i])
+        dq, dv, m = pin.computeRNEADerivatives(model, data, q[i], qd[i], qdd[i])
+        m = np.triu(m) + np.triu(m, 1).T
+        rate[i] = dq @ qd[i] + dv @ qdd[i] + m @ qddd[i]
+    return tau, rate
+
+
+def _peak_rms_per_joint(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, T, n) -> (N, n) peak of |x| and RMS over the samples."""
+    return np.abs(x).max(1), np.sqrt((x**2).mean(1))
+
+
+def _close(got, want, rtol: float) -> None:
+    """Per element, relative to the joint's largest reference value over all trajectories."""
+    want = np.asarray(want)
+    scale = np.abs(want).max(0, keepdims=True)
+    assert np.all(np.abs(np.asarray(got) - want) <= rtol * scale), np.abs(got - want).max()
+
+
+def _doc_torques(doc) -> dict[str, np.ndarray]:
+    keys = ("tau_peak", "tau_rms", "tau_rate_peak", "tau_rate_rms")
+    return {k: np.array([t["torques"][k] for t in doc["trajectories"]]) for k in keys}
+
+
+def test_torques_given_derivatives_match_pinocchio_json_and_csv(tmp_path, capsys):
+    """--robot iiwa7 --torques, qd..qdddd given: tau and tau' peak/RMS per joint against
+    Pinocchio on the same samples; the CSV carries the same numbers; the end-link numbers are
+    the ones without --torques, byte for byte."""
+    params = _sinusoid_params(3, 7, seed=21)
+    t = np.linspace(0.0, 2.0, 41)
+    dq = sinusoid_derivatives(params, t)
+    src = _npz(tmp_path / "sin.npz", **dict(zip(("q",) + NAMES_Q, dq)))
+    tau, rate = _pin_torques(*dq[:4])
+    ref = dict(zip(("tau_peak", "tau_rms"), _peak_rms_per_joint(tau)))
+    ref.update(zip(("tau_rate_peak", "tau_rate_rms"), _peak_rms_per_joint(rate)))
+    base = ["profile", "--robot", "iiwa7", "--input", src, "--no-progress"]
+    rc, out, err = _run_main(base + ["--json", "--torques", "--chunk", "2"], capsys)
+    assert rc == 0, err
+    doc = json.loads(out)
+    assert doc["torques"] == {"columns": IIWA_JOINTS, "units": {"tau": "N m", "tau_rate": "N m/s"}}
+    assert doc["torque_model"]["gravity"] == [0.0, 0.0, -9.81]
+    got = _doc_torques(doc)
+    for k in ref:
+        _close(got[k], ref[k], 1e-10)
+    # CSV: named columns, same values
+    rc, out_t, err = _run_main(base + ["--torques"], capsys)
+    assert rc == 0, err
+    lines = out_t.splitlines()
+    assert lines[2] == (
+        "# units: velocity m/s, acceleration m/s^2, jerk m/s^3, snap m/s^4, tau N m, tau_rate N m/s"
+    )
+    head = lines[3].split(",")
+    want_head = [f"{q}_{s}" for q in NAMES for s in ("peak", "rms")]
+    want_head += [
+        f"{m}_{j}_{s}" for m in ("tau", "tau_rate") for j in IIWA_JOINTS for s in ("peak", "rms")
+    ]
+    assert head == ["index"] + want_head
+    vals = np.array([[float(v) for v in r.split(",")[1:]] for r in lines[4:]])
+    for k, m in enumerate(("tau", "tau_rate")):
+        block = vals[:, 8 + 14 * k : 8 + 14 * (k + 1)]
+        np.testing.assert_array_equal(block[:, 0::2], got[f"{m}_peak"])
+        np.testing.assert_array_equal(block[:, 1::2], got[f"{m}_rms"])
+    # without the flag: the end-link part of every row is the same text
+    rc, out_d, err = _run_main(base, capsys)
+    assert rc == 0, err
+    plain = out_d.splitlines()
+    assert len(plain) == len(lines) and plain[2] == lines[2].split(", tau ")[0]
+    for a, b in zip(plain[3:], lines[3:]):
+        assert b.startswith(a + ",")
+
+
+def test_torques_spline_fit_tiles_and_threads_match_pinocchio():
+    """dt input: the quintic fit provides q''' (scipy's global fit as the reference's joint
+    motion); tiles along T (window 37, RMS folded from sums of squares, peaks by max) on two
+    threads give the one-tile numbers and Pinocchio's."""
+    from torch_hyper.dynamics import from_urdf
+    from torch_hyper.profile import ProfileInput, profile, torque_metrics
+
+    params = _sinusoid_params(3, 7, seed=22)
+    dt, n_t = 0.01, 120
+    q = sinusoid_derivatives(params, np.arange(n_t) * dt)[0]
+    fit = make_interp_spline(np.arange(n_t) * dt, q.transpose(1, 0, 2), k=5)
+    dq = [q] + [fit(np.arange(n_t) * dt, nu=j).transpose(1, 0, 2) for j in (1, 2, 3)]
+    tau, rate = _pin_torques(*dq)
+    tau_peak, tau_rms = _peak_rms_per_joint(tau)
+    rate_peak, rate_rms = _peak_rms_per_joint(rate)
+    screw = screw_chain_from_pk(
+        build_serial_chain_from_urdf(IIWA7_URDF_PATH.read_text(), "iiwa_link_ee")
+    )
+    metrics = torque_metrics(from_urdf(IIWA7_URDF_PATH))
+    data = ProfileInput("x", q, None, dt)
+    whole = profile(screw, data, chunk=3, window=n_t, metrics=metrics)
+    tiled = profile(screw, data, chunk=2, window=37, threads=2, metrics=metrics)
+    for res in (whole, tiled):
+        assert [m.name for m in res.metrics] == ["tau", "tau_rate"]
+        _close(res.extra["tau"]["peak"], tau_peak, 1e-9)
+        _close(res.extra["tau"]["rms"], tau_rms, 1e-9)
+        _close(res.extra["tau_rate"]["peak"], rate_peak, 1e-9)
+        _close(res.extra["tau_rate"]["rms"], rate_rms, 1e-9)
+    np.testing.assert_allclose(
+        tiled.extra["tau_rate"]["rms"], whole.extra["tau_rate"]["rms"], 1e-12
+    )
+    np.testing.assert_array_equal(tiled.peak, whole.peak)  # the end-link numbers as before
+
+
+def test_torques_without_inertials_or_off_chain_joints_exit_2_one_line(tmp_path, capsys):
+    """A URDF without <inertial> (the RRP arm) and a tree whose extra moving joint is not on
+    the profiled chain: exit 2, one line naming the problem, nothing written."""
+    src = _npz(tmp_path / "z.npz", q=np.zeros((1, 10, 3)), dt=0.01)
+    out_json = tmp_path / "out.json"
+    args = ["profile", "--urdf", _rrp(tmp_path), "--end-link", "tool", "--input", src]
+    rc, out, err = _run_main(args + ["--torques", "--output", out_json], capsys)
+    line = _one_line_error(rc, out, err)
+    assert "--torques" in line and "<inertial>" in line and "'j1'" in line
+    assert not out_json.exists() and not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    rc, out, err = _run_main(args, capsys)  # the flag is what needs the inertials
+    assert rc == 0 and out.startswith("# torch-hyper profile:")
+    # iiwa 7 plus a moving gripper finger beside the flange: the model has 8 joints
+    finger = (
+        '<link name="finger"><inertial><mass value="0.2"/><inertia ixx="1e-4" ixy="0" ixz="0" '
+        'iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link><joint name="finger_joint" '
+        'type="prismatic"><parent link="iiwa_link_7"/><child link="finger"/><axis xyz="1 0 0"/>'
+        '<limit lower="0" upper="0.04" effort="10" velocity="0.1"/></joint></robot>'
+    )
+    tree = tmp_path / "tree.urdf"
+    tree.write_text(IIWA7_URDF_PATH.read_text().replace("</robot>", finger))
+    src7 = _npz(tmp_path / "z7.npz", q=np.zeros((1, 10, 7)), dt=0.01)
+    args = ["profile", "--urdf", tree, "--end-link", "iiwa_link_ee", "--input", src7]
+    line = _one_line_error(*_run_main(args + ["--torques"], capsys))
+    assert "finger_joint" in line and "serial chain" in line
