@@ -219,3 +219,55 @@ def test_library_modules_never_import_the_command_line():
         timeout=300,
     )
     assert r.stdout.strip() == "False", r.stderr
+
+
+@pytest.mark.parametrize("dtype, rtol", [("float64", 1e-12), ("float32", 1e-5)])
+def test_profile_torques_at_rest_are_pinocchio_gravity_torques(tmp_path, capsys, dtype, rtol):
+    """A robot held still (given derivatives all zero): per joint, peak and RMS of tau are
+    |g(q)| (Pinocchio's computeGeneralizedGravity), and the torque rate is exactly zero."""
+    np = pytest.importorskip("numpy")
+    pin = pytest.importorskip("pinocchio")
+    from torch_hyper.robots import IIWA7_URDF_PATH
+
+    q = np.array([[0.3, -0.7, 0.4, 1.1, -0.2, 0.6, 0.1], [0.0, 0.5, 0.0, -1.2, 0.0, 0.9, 0.0]])
+    qs = np.repeat(q[:, None, :], 5, axis=1)  # (2, 5, 7) samples of a pose held still
+    zeros = np.zeros_like(qs)
+    src = tmp_path / "still.npz"
+    np.savez(src, q=qs, qd=zeros, qdd=zeros, qddd=zeros, qdddd=zeros)
+    rc = main(
+        ["profile", "--robot", "iiwa7", "--input", str(src), "--torques", "--json"]
+        + ["--dtype", dtype, "--no-progress"]
+    )
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    doc = json.loads(out)
+    model = pin.buildModelFromUrdf(str(IIWA7_URDF_PATH))
+    data = model.createData()
+    for k, traj in enumerate(doc["trajectories"]):
+        g = np.abs(pin.computeGeneralizedGravity(model, data, q[k]))
+        tol = rtol * g.max()
+        for key in ("tau_peak", "tau_rms"):
+            assert np.all(np.abs(np.array(traj["torques"][key]) - g) <= tol), (k, key)
+        assert traj["torques"]["tau_rate_peak"] == [0.0] * 7
+        assert traj["torques"]["tau_rate_rms"] == [0.0] * 7
+        assert traj["snap"] == {"peak": 0.0, "rms": 0.0}
+
+
+def test_profile_torques_needs_inertials_subprocess(tmp_path):
+    """--torques on a URDF without <inertial>: exit 2, one line on stderr naming the joint."""
+    np = pytest.importorskip("numpy")
+    urdf = tmp_path / "bare.urdf"
+    urdf.write_text(
+        '<robot name="bare"><link name="base"/><link name="arm"/>'
+        '<joint name="shoulder" type="revolute"><parent link="base"/><child link="arm"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+        "</robot>"
+    )
+    src = tmp_path / "q.npz"
+    np.savez(src, q=np.zeros((1, 8, 1)), dt=0.01)
+    r = _run("profile", "--urdf", str(urdf), "--end-link", "arm", "--input", str(src), "--torques")
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("torch-hyper profile: error: ")
+    assert "--torques" in lines[0] and "'shoulder'" in lines[0] and "<inertial>" in lines[0]
