@@ -7,6 +7,10 @@ order-3 joint series; the recursive Newton-Euler algorithm in truncated Taylor a
 series of order 1: ``tau`` [N m] and ``dtau/dt`` [N m/s], exactly for that joint motion. Both
 come from one RNEA pass per tile and are reduced like the end link's norms: peak of ``|tau_i|``
 and RMS of ``tau_i`` per joint over the samples.
+
+Cost, measured with ``torch-hyper profile --robot iiwa7`` on 50 trajectories x 2000 samples
+(2 shared cores, loaded): ``--torques`` adds about 1 s to 4-7 s and 20 MB to 410-450 MB
+peak RSS.
 """
 
 from __future__ import annotations

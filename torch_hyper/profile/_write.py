@@ -124,6 +124,8 @@ def json_doc(result: ProfileResult, meta: dict[str, Any]) -> dict[str, Any]:
     extras = _extras(result)
     groups: dict[str, dict[str, Any]] = {}
     for name, group, cols, unit in extras:
+        if group in meta or group in ("fit", "units", "trajectories", *QUANTITIES):
+            raise ValueError(f"metric group {group!r} clashes with a key of the document")
         g = groups.setdefault(group, {"columns": cols, "units": {}})
         if g["columns"] != cols:
             raise ValueError(f"metrics of group {group!r} have different columns")
