@@ -10,7 +10,7 @@ from . import losses as losses
 from . import pk as pk
 from . import robots as robots
 from . import trajectory as trajectory
-from ._chain import ScrewChain as ScrewChain
+from .chain import ScrewChain as ScrewChain
 from ._se3 import HyperSE3 as HyperSE3
 from ._tensor import HyperTensor as HyperTensor
 from ._tensor import LiftMode as LiftMode

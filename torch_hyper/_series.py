@@ -40,6 +40,7 @@ __all__ = [
     "compose_derivative",
     "inv",
     "solve",
+    "sin_1mcos_nilpotent",
 ]
 
 
@@ -334,3 +335,41 @@ def solve(a: Tensor, b: Tensor) -> Tensor:
             acc = acc - a[p] @ out[j - p]
         out.append(torch.linalg.lu_solve(lu, piv, acc))
     return torch.stack(torch.broadcast_tensors(*out), 0)
+
+
+def sin_1mcos_nilpotent(x: Tensor) -> tuple[Tensor, Tensor]:
+    """Series of ``sin x`` and ``1 - cos x`` for a nilpotent ``x`` (no e^0 term), eq. (31).
+
+    The chains' increment series (Theorem 2, ``exp(J dq) - I = sin(dq) J + (1 - cos dq) J^2``).
+    With ``x_0 = 0``, ``s' = (1 - d) x'`` and ``s^2 + (1 - d)^2 = 1`` give the recurrence::
+
+        s_m = x_m - sum_(i=1..m-2) (i/m) x_i d_(m-i),    d_m = (1/2) sum_(i+j=m) (s_i s_j + d_i d_j)
+
+    (``s_1 = x_1``, ``s_2 = x_2``, ``d_1 = 0``). The buffered Theorem-2 plan of
+    :mod:`torch_hyper.chain` runs exactly this recurrence as a list of in-place ops.
+
+    Unlike the other kernels this one takes and returns the coefficients 1..K only: slot 0 of a
+    nilpotent number is zero by definition and is not stored.
+
+    Args:
+        x: (K, ...) coefficients 1..K of the argument.
+
+    Returns:
+        ``(s, d)``: (K, ...) coefficients 1..K of ``sin x`` and of ``1 - cos x``.
+    """
+    order = x.shape[0]
+    s: list[Tensor] = []
+    d: list[Tensor] = []
+    for m in range(1, order + 1):
+        sm = x[m - 1]
+        for i in range(1, m - 1):
+            sm = sm - (i / m) * x[i - 1] * d[m - i - 1]
+        s.append(sm)
+        if m == 1:
+            d.append(torch.zeros_like(x[0]))
+            continue
+        dm = _total(s[i - 1] * s[m - i - 1] for i in range(1, m))
+        if m >= 4:
+            dm = dm + _total(d[i - 1] * d[m - i - 1] for i in range(2, m - 1))
+        d.append(0.5 * dm)
+    return torch.stack(s, 0), torch.stack(d, 0)

@@ -46,7 +46,7 @@ import torch
 from pytorch_kinematics.transforms import Transform3d
 from torch import Tensor
 
-from .._chain import ScrewChain
+from ..chain import ScrewChain
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, lift
 

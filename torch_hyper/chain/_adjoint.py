@@ -1,0 +1,238 @@
+"""Hand-derived adjoint (reverse mode) of the buffered Theorem-2 plan, in the same buffer style.
+
+Given the cotangents ``G = dL/dh`` (coefficients 1..K of the top rows of ``h``) and
+``dL/dP_n`` of the plain pose, one chunk of :class:`._plan._Plan` is differentiated stage by
+stage, in reverse (the letters are those of :meth:`._plan._Plan.run`):
+
+E. The truncated ordered product ``H^(k) = H^(k-1) (I + A_k)`` (eq. (48)), whose coefficient m
+   is ``H_m + A_m + sum_p H_p A_(m-p)``: its adjoint is a correlation in the series index,
+   ``dA_(k,r) = G_r + sum_p H^(k-1)_p^T G_(p+r)`` and ``G_p <- G_p + sum_r G_(p+r) A_(k,r)^T``
+   (rotation columns only: the bottom row of every ``A`` is zero). The partial products
+   ``H^(k-1)`` come from the forward's tape.
+D. ``A_(k,r) = s_r J_k + d_r J_k^2`` gives ``ds, dd, dJ, dJ^2``; the series ``s = sin x``,
+   ``d = 1 - cos x`` of the nilpotent increment have the linearisation ``ds = (1 - d) dx``,
+   ``dd = s dx``, so ``dx_i = ds_i + sum_r (s_r dd_(i+r) - d_r ds_(i+r))`` (a correlation
+   again; prismatic joints have ``s = dx``, ``d = 0``).
+C. ``J = [(w x) | c x w]``, ``J^2 = [w w^T - I | w x v]`` with ``[w | c] = P_(k-1) [u, p]``:
+   the adjoints of skew, outer and cross products, then ``dP_(k-1) += [dw | dc] [u, p]^T``.
+B. The plain pose chain ``P_k = P_(k-1) x_k``: the usual reverse sweep.
+A. ``x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3``: ``dq0 = <dx, cos q X1 + sin q X2 + X3>``.
+
+Only the joint coefficients are differentiated; the chain geometry is a constant here.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor
+
+from ._plan import _cross_ops, _run_cross, _run_cross_add
+
+if TYPE_CHECKING:
+    from ._plan import _Plan
+
+_Op = tuple[Tensor, Tensor, Tensor]
+
+
+class _Adjoint:
+    """Backward workspace of one :class:`._plan._Plan` (reads the plan's forward buffers).
+
+    Inputs are written by the caller into ``g_h`` (K, 3, 4, b) and ``g_pose`` (3, 4, b); after
+    :meth:`run` the cotangent of ``plan.q`` is in ``gq`` (K+1, n, b). The plan's buffers must
+    hold the forward of the same chunk, run with ``tape=True``.
+    """
+
+    def __init__(self, plan: _Plan) -> None:
+        self.p = plan
+        order, n, b = plan.order, plan.cst.n, plan.b
+        self.order, self.n = order, n
+        buf = plan._buf
+        self.gq = buf(order + 1, n, b)
+        self.gprev = buf(n + 1, 3, 4, b)
+        self.g_pose = self.gprev[n]
+        self.gx = buf(n, 3, 4, b)
+        self.tmpx = buf(n, 3, 4, b)
+        self.e = [buf(n, b) for _ in range(3)]
+        if order > 0:
+            self.g_h = buf(order, 3, 4, b)
+            self._build_product()
+            self._build_series()
+            self._build_screws()
+        self._build_poses()
+
+    # -- construction --------------------------------------------------------------------------
+
+    def _build_product(self) -> None:
+        """E: ping-pong buffers for ``G`` and the correlation views of every joint."""
+        p, order, n, b = self.p, self.order, self.n, self.p.b
+        buf = p._buf
+        self.g_alt = buf(order, 3, 4, b)
+        self.ga = buf(n, order, 3, 4, b)
+        self.a_all = buf(n, order, 3, 4, b)
+        self.tmp = buf(n, order, 3, 4, b)
+        self.s_t = p.sb.permute(1, 0, 2)  # (n, K, b) views of the series
+        self.d_t = p.cb.permute(1, 0, 2)
+        bufs = (self.g_h, self.g_alt)
+        self.e_steps: list[tuple[Tensor, Tensor, Tensor, list[_Op], list[_Op]]] = []
+        for t, k in enumerate(range(n - 1, 0, -1)):
+            src, dst = bufs[t % 2], bufs[(t + 1) % 2]
+            hk, ak = p.htape[k - 1], self.a_all[k]
+            to_a = [
+                (self.ga[k, : order - q], hk[q - 1, i, None, :, None, :], src[q:, i, None, :, :])
+                for q in range(1, order)
+                for i in range(3)
+            ]
+            to_g = [
+                (dst[: order - r, :, :3], src[r:, :, j, None, :], ak[r - 1, None, None, :, j, :])
+                for r in range(1, order)
+                for j in range(4)
+            ]
+            self.e_steps.append((self.ga[k], src, dst, to_a, to_g))
+        self.g_first = bufs[(n - 1) % 2]
+
+    def _build_series(self) -> None:
+        """D: buffers for ``ds``, ``dd``, ``dJ``, ``dJ^2`` and the correlation of the series."""
+        p, order, n, b = self.p, self.order, self.n, self.p.b
+        buf = p._buf
+        self.gs, self.gd, self.corr = buf(n, order, b), buf(n, order, b), buf(n, order, b)
+        self.g_j, self.g_j2 = buf(n, 3, 4, b), buf(n, 3, 4, b)
+        self.gq_hi = self.gq[1:].permute(1, 0, 2)  # (n, K, b) view of the output
+        s_t, d_t, gs, gd, corr = self.s_t, self.d_t, self.gs, self.gd, self.corr
+        self.corr_ops: list[tuple[Tensor, Tensor, Tensor, float]] = []
+        for r in range(1, order):
+            self.corr_ops.append((corr[:, : order - r], s_t[:, r - 1, None, :], gd[:, r:], 1.0))
+            if r >= 2:  # d_1 = 0
+                self.corr_ops.append(
+                    (corr[:, : order - r], d_t[:, r - 1, None, :], gs[:, r:], -1.0)
+                )
+
+    def _build_screws(self) -> None:
+        """C: adjoints of the skew, outer and cross products of the current screws."""
+        p, n, b = self.p, self.n, self.p.b
+        buf = p._buf
+        gj, gj2 = self.g_j, self.g_j2
+        self.gv, self.gc, self.gwr = buf(n, 3, b), buf(n, 3, b), buf(n, 3, b)
+        self.sym = buf(n, 3, 3, b)
+        gwr = self.gwr
+        # (w x) = [[0, -w2, w1], [w2, 0, -w0], [-w1, w0, 0]]
+        self.skew_ops = [
+            (gwr[:, 0], gj[:, 2, 1], gj[:, 1, 2]),
+            (gwr[:, 1], gj[:, 0, 2], gj[:, 2, 0]),
+            (gwr[:, 2], gj[:, 1, 0], gj[:, 0, 1]),
+        ]
+        wr, v, cp = p.wr, p.v, p.cp
+        self.outer_ops = [(self.sym[:, :, l], wr[:, l, None, :]) for l in range(3)]
+        gu = gj2[:, :, 3]
+        self.cross_gv = _cross_ops(self.gv, gu, wr)  # from w x v
+        self.cross_gw_u = _cross_ops(gwr, v, gu)
+        self.cross_gc = _cross_ops(self.gc, wr, self.gv)  # from v = c x w
+        self.cross_gw_v = _cross_ops(gwr, self.gv, cp)
+        self.gw = gwr if p.cst.all_revolute else buf(n, 3, b)
+
+    def _build_poses(self) -> None:
+        """B: reverse-sweep views of the plain pose chain."""
+        p, n = self.p, self.n
+        self.b_ops = []
+        for k in range(n, 1, -1):
+            g, t, xk, gt = self.gprev[k], p.prev[k - 1], p.x[k - 1], self.gprev[k - 1]
+            to_x = [(t[i, :3, None, :], g[i, None, :, :]) for i in range(3)]
+            to_t = [(g[:, j, None, :], xk[None, :, j, :]) for j in range(4)]
+            self.b_ops.append((self.gx[k - 1], to_x, gt[:, :3], to_t, gt[:, 3], g[:, 3]))
+
+    # -- the backward --------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Cotangent of ``plan.q`` into ``self.gq`` from ``self.g_h`` and ``self.g_pose``."""
+        if self.order > 0:
+            self._run_product()
+            self._run_series()
+            self._run_screws()
+        else:
+            self.gprev[: self.n].zero_()
+        self._run_poses()
+        self._run_local_factors()
+
+    def _run_product(self) -> None:
+        p = self.p
+        jj = p.jj
+        torch.mul(self.s_t[:, :, None, None, :], jj[:, None, :, :4], out=self.a_all)
+        self.a_all.addcmul_(self.d_t[:, :, None, None, :], jj[:, None, :, 4:])
+        for ga_k, src, dst, to_a, to_g in self.e_steps:
+            ga_k.copy_(src)
+            for tgt, x, y in to_a:
+                tgt.addcmul_(x, y)
+            dst.copy_(src)
+            for tgt, x, y in to_g:
+                tgt.addcmul_(x, y)
+        self.ga[0].copy_(self.g_first)
+
+    def _run_series(self) -> None:
+        p, tmp, ga = self.p, self.tmp, self.ga
+        jj = p.jj
+        torch.mul(ga, jj[:, None, :, :4], out=tmp)
+        torch.sum(tmp, dim=(2, 3), out=self.gs)
+        torch.mul(ga, jj[:, None, :, 4:], out=tmp)
+        torch.sum(tmp, dim=(2, 3), out=self.gd)
+        torch.mul(ga, self.s_t[:, :, None, None, :], out=tmp)
+        torch.sum(tmp, dim=1, out=self.g_j)
+        torch.mul(ga, self.d_t[:, :, None, None, :], out=tmp)
+        torch.sum(tmp, dim=1, out=self.g_j2)
+        first = True
+        for tgt, x, y, value in self.corr_ops:
+            if first:  # the first op covers slots 0..K-2; slot K-1 stays zero
+                torch.mul(x, y, out=tgt)
+                first = False
+            else:
+                tgt.addcmul_(x, y, value=value)
+        if not p.cst.all_revolute:
+            self.corr.mul_(p.cst.revf[:, None, None])  # prismatic: dx = ds
+        torch.add(self.gs, self.corr, out=self.gq_hi)
+
+    def _run_screws(self) -> None:
+        p, cst = self.p, self.p.cst
+        for dst, a, b in self.skew_ops:
+            torch.sub(a, b, out=dst)
+        g_ww = self.g_j2[:, :, :3]
+        torch.add(g_ww, g_ww.transpose(1, 2), out=self.sym)
+        for x, y in self.outer_ops:
+            self.gwr.addcmul_(x, y)
+        self.gv.copy_(self.g_j[:, :, 3])
+        _run_cross_add(self.cross_gv)
+        _run_cross_add(self.cross_gw_u)
+        _run_cross(self.cross_gc)
+        _run_cross_add(self.cross_gw_v)
+        if not cst.all_revolute:
+            # wr = w revf and v += w (1 - revf): a prismatic joint's J = [0 | w]
+            torch.mul(self.gwr, cst.revf[:, None, None], out=self.gw)
+            self.gw.addcmul_(self.gv, (1.0 - cst.revf)[:, None, None])
+        vec = cst.vec
+        g_pk = self.gprev[: self.n]
+        torch.mul(self.gw[:, :, None, :], vec[:, None, :, 0, None], out=g_pk)
+        g_pk.addcmul_(self.gc[:, :, None, :], vec[:, None, :, 1, None])
+
+    def _run_poses(self) -> None:
+        for gxk, to_x, gt_rot, to_t, gt3, g3 in self.b_ops:
+            torch.mul(*to_x[0], out=gxk)
+            gxk.addcmul_(*to_x[1])
+            gxk.addcmul_(*to_x[2])
+            for x, y in to_t:
+                gt_rot.addcmul_(x, y)
+            gt3.add_(g3)
+        self.gx[0].copy_(self.gprev[1])
+
+    def _run_local_factors(self) -> None:
+        p, cst, tmpx, gx = self.p, self.p.cst, self.tmpx, self.gx
+        e1, e2, e3 = self.e
+        gq0 = self.gq[0]
+        torch.mul(gx, cst.x1[..., None], out=tmpx)
+        torch.sum(tmpx, dim=(1, 2), out=e1)
+        torch.mul(gx, cst.x2[..., None], out=tmpx)
+        torch.sum(tmpx, dim=(1, 2), out=e2)
+        torch.addcmul(e1, e1, p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
+        gq0.addcmul_(e2, p.sin0)
+        if not cst.all_revolute:
+            torch.mul(gx, cst.x3[..., None], out=tmpx)
+            torch.sum(tmpx, dim=(1, 2), out=e3)
+            gq0.add_(e3)

@@ -1,0 +1,263 @@
+"""Theorem 2 on plain tensors: the chunked fast path, its autograd.Function and the routing.
+
+:func:`theorem2_coeffs` picks one of three routes for the joint coefficient stack ``qc``:
+
+* no AD at all: the preallocated plan (:class:`._plan._Plan`), chunk by chunk;
+* reverse-mode autograd on ``qc`` only (the optimiser / training case): :class:`_Theorem2`,
+  an ``autograd.Function`` whose forward is the same chunked plan and whose backward is the
+  hand-derived adjoint :class:`._adjoint._Adjoint`, also chunked, so memory stays bounded at
+  any batch size. For batches whose tape fits :data:`SAVE_BYTES` the forward keeps the tape
+  (plain poses, current screws, the sin/1-cos series and the partial products); larger
+  batches recompute it chunk by chunk in the backward. Under ``create_graph=True`` (a
+  Hessian-vector product, a gradient penalty) the backward instead differentiates the autograd
+  twin, so double backward is exact too (at the twin's cost);
+* anything else (the chain geometry requiring grad, forward-mode duals, ``torch.func``
+  transforms): the out-of-place autograd twin (:func:`._reference._theorem2_block`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+import torch.autograd.forward_ad as fwAD
+from torch import Tensor
+
+from ._plan import CHUNK, _ChainConsts
+from ._reference import _theorem2_block
+
+__all__ = ["theorem2_coeffs", "plain_poe", "SAVE_BYTES"]
+
+#: largest tape (bytes) the forward keeps for the fast backward; above it the backward
+#: recomputes the forward chunk by chunk (one more forward, memory bounded by one chunk).
+SAVE_BYTES = 64 * 2**20
+
+
+def _functorch_or_dual(*ts: Tensor) -> bool:
+    """True when any input is wrapped by a torch.func transform or carries a forward-AD dual."""
+    is_wrapped = getattr(torch._C._functorch, "is_functorch_wrapped_tensor", None)
+    if is_wrapped is not None and any(is_wrapped(t) for t in ts):
+        return True
+    return any(fwAD.unpack_dual(t).tangent is not None for t in ts)
+
+
+def _lanes(batch: int, chunk: int | None) -> int:
+    """Lanes per plan: equal chunks rounded up to 16 lanes rather than full ones and a tail.
+
+    At B = 1e4 five chunks of 2000 instead of 2048, saving the work on lanes that are dropped.
+    """
+    step = max(1, chunk or CHUNK)
+    n_chunks = -(-batch // step)
+    return min(batch, -(-batch // (16 * n_chunks)) * 16)
+
+
+def _tape_bytes(consts: _ChainConsts, order: int, batch: int, itemsize: int) -> int:
+    n = consts.n
+    per_lane = (n + 1) * 12 + n * 12 + 2 * n
+    if order > 0:
+        per_lane += n * 24 + n * 6 + 2 * order * n + n * 3 + max(n - 1, 0) * order * 9
+    return per_lane * batch * itemsize
+
+
+def _forward_chunks(
+    qc: Tensor, consts: _ChainConsts, lanes: int, save: bool
+) -> tuple[Tensor, Tensor, list[list[Tensor]]]:
+    """The plan over all chunks; with ``save`` also a copy of each chunk's tape."""
+    order, batch = qc.shape[0] - 1, qc.shape[1]
+    hc = torch.empty((order + 1, batch, 3, 4), dtype=qc.dtype, device=qc.device)
+    hc[0] = consts.base
+    pose = torch.empty((batch, 3, 4), dtype=qc.dtype, device=qc.device)
+    tapes: list[list[Tensor]] = []
+    if batch == 0:
+        return hc, pose, tapes
+    plan = consts.plan(order, lanes)
+    for b0 in range(0, batch, plan.b):
+        b1 = min(b0 + plan.b, batch)
+        r = b1 - b0
+        # a short last chunk reuses the full plan: the stale lanes hold finite values of the
+        # previous chunk, every op is lane-wise, and their results are dropped
+        plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
+        plan.run(tape=save)
+        if order > 0:
+            hc[1:, b0:b1] = plan.h[..., :r].permute(0, 3, 1, 2)
+        pose[b0:b1] = plan.prev[-1][..., :r].permute(2, 0, 1)
+        if save:
+            tapes.append([t.clone() for t in plan.tape_tensors()])
+    return hc, pose, tapes
+
+
+def _backward_chunks(
+    qc: Tensor,
+    consts: _ChainConsts,
+    lanes: int,
+    tapes: list[list[Tensor]],
+    g_hc: Tensor,
+    g_pose: Tensor,
+) -> Tensor:
+    """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk."""
+    order, batch = qc.shape[0] - 1, qc.shape[1]
+    gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
+    if batch == 0:
+        return gq
+    plan = consts.plan(order, lanes)
+    adj = plan.adjoint
+    for c, b0 in enumerate(range(0, batch, plan.b)):
+        b1 = min(b0 + plan.b, batch)
+        r = b1 - b0
+        if tapes:
+            for dst, src in zip(plan.tape_tensors(), tapes[c], strict=True):
+                dst.copy_(src)
+        else:
+            plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
+            plan.run(tape=True)
+        if order > 0:
+            adj.g_h[..., :r].copy_(g_hc[1:, b0:b1].permute(0, 2, 3, 1))
+        adj.g_pose[..., :r].copy_(g_pose[b0:b1].permute(1, 2, 0))
+        adj.run()
+        gq[:, b0:b1] = adj.gq[..., :r].permute(0, 2, 1)
+    return gq
+
+
+class _Theorem2(torch.autograd.Function):
+    """``(hc, pose)`` of :func:`theorem2_coeffs` with the hand-derived adjoint as backward.
+
+    Differentiates w.r.t. the joint coefficient stack only (every order, ``q0`` included); the
+    chain geometry is a constant (geometry that requires grad takes the autograd twin).
+    """
+
+    @staticmethod
+    def forward(ctx: Any, qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]:
+        order, batch = qc.shape[0] - 1, qc.shape[1]
+        save = _tape_bytes(consts, order, batch, qc.element_size()) <= SAVE_BYTES
+        hc, pose, tapes = _forward_chunks(qc, consts, lanes, save)
+        ctx.save_for_backward(qc)
+        ctx.consts, ctx.lanes, ctx.tapes = consts, lanes, tapes
+        return hc, pose
+
+    @staticmethod
+    def backward(ctx: Any, g_hc: Tensor, g_pose: Tensor) -> tuple[Tensor | None, None, None]:
+        (qc,) = ctx.saved_tensors
+        consts: _ChainConsts = ctx.consts
+        if torch.is_grad_enabled():
+            # create_graph=True: the gradient itself must be differentiable; the adjoint's
+            # in-place buffers are not, so differentiate the out-of-place twin instead
+            with torch.enable_grad():
+                hc, pose = _twin(qc, consts)
+                (gq,) = torch.autograd.grad(
+                    (hc, pose), qc, (g_hc, g_pose), create_graph=True, allow_unused=True
+                )
+            return gq, None, None
+        gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.tapes, g_hc, g_pose)
+        return gq, None, None
+
+
+def _twin(qc: Tensor, consts: _ChainConsts) -> tuple[Tensor, Tensor]:
+    """Theorem 2 by the out-of-place autograd twin, in one block: ``(hc, pose)``."""
+    batch = qc.shape[1]
+    h, top = _theorem2_block(qc.permute(0, 2, 1), consts)
+    top0 = consts.base.reshape(1, 1, 3, 4).expand(1, batch, 3, 4)
+    hc = torch.cat([top0, h.permute(0, 3, 1, 2)], 0)
+    return hc, top.permute(2, 0, 1)
+
+
+@torch.compiler.disable
+def _fast(qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]:
+    """The buffered plan, through :class:`_Theorem2` when autograd records ``qc``.
+
+    Eager only (a graph break under ``torch.compile``): the plan's ``out=`` ops on
+    preallocated buffers are not traceable, and need not be.
+    """
+    if torch.is_grad_enabled() and qc.requires_grad:
+        hc, pose = _Theorem2.apply(qc, consts, lanes)
+        return hc, pose
+    hc, pose, _ = _forward_chunks(qc, consts, lanes, save=False)
+    return hc, pose
+
+
+def theorem2_coeffs(
+    qc: Tensor,
+    axes: Tensor,
+    points: Tensor,
+    revolute: Sequence[bool],
+    *,
+    chunk: int | None = None,
+    consts: _ChainConsts | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Hyper-state of a product-of-exponentials chain by Theorem 2 (eq. (48)), plain tensors.
+
+    Algorithm:
+
+    1. Split the joint series into primal ``q`` and nilpotent increment ``dq`` (eq. (51)); the
+       series of ``sin dq`` and ``1 - cos dq`` terminate because ``dq`` has no e^0 term.
+    2. Walk the chain with the plain poses ``P_k`` and move every screw to its current place:
+       direction ``w = R u_k``, axis point ``c = R p_k + t``, moment ``v = c x w``
+       (eqs. (49)-(50) with the fixed-frame axis of joint k at the current configuration).
+    3. Build ``exp(J dq) - I = sin(dq) J + (1 - cos dq) J^2`` (revolute: ``J^3 = -J`` for a
+       unit zero-pitch screw) or ``dq J`` (prismatic, ``J^2 = 0``): no matrix exponential.
+    4. Multiply the factors in order (eq. (48)). Only the top 3x4 block is stored (the bottom
+       row of every non-constant coefficient is zero), the e^0 term of every factor is the
+       identity, so coefficient m of a product gains ``A_m + sum_p H_p A_(m-p)`` over
+       p = 1..m-1: a (K+1)-Toeplitz contraction done as 3(K-1) fused multiply-adds over the
+       whole chunk of samples.
+
+    Gradients: reverse mode w.r.t. ``qc`` runs the hand-derived adjoint of these steps, chunked
+    (see the module docstring); ``axes``/``points`` that require grad, forward-mode AD and
+    ``torch.func`` transforms use the out-of-place autograd twin (one block).
+
+    Args:
+        qc: (K+1, B, n) normalised Taylor coefficients of the joint values (coefficient j is
+            q^(j)/j!).
+        axes: (n, 3) unit screw directions at the zero configuration, dtype/device of ``qc``.
+        points: (n, 3) a point on each axis (ignored for prismatic joints).
+        revolute: n flags, True for revolute, False for prismatic.
+        chunk: samples per block (default :data:`CHUNK`); the autograd twin uses one block.
+        consts: precomputed :class:`_ChainConsts` (optional, saves a few small ops).
+
+    Returns:
+        ``(hc, pose)``: ``hc`` (K+1, B, 3, 4) coefficients of the top three rows of ``h``
+        (eq. (40); coefficient 0 is ``[I | 0]``); ``pose`` (B, 3, 4) top rows of the plain
+        pose ``P_n(q)`` (no home pose).
+    """
+    if qc.ndim != 3:
+        raise ValueError(f"qc must have shape (K+1, B, n), got {tuple(qc.shape)}")
+    if consts is None:
+        consts = _ChainConsts(axes, points, revolute)
+    if qc.shape[2] != consts.n:
+        raise ValueError(f"qc has {qc.shape[2]} joints, the chain has {consts.n}")
+    geometry_grad = torch.is_grad_enabled() and (axes.requires_grad or points.requires_grad)
+    if geometry_grad or _functorch_or_dual(qc, axes, points):
+        # geometry ignores consts here: it must stay connected to axes/points
+        cst = _ChainConsts(axes, points, revolute) if geometry_grad else consts
+        return _twin(qc, cst)
+    return _fast(qc, consts, _lanes(qc.shape[1], chunk))
+
+
+def plain_poe(
+    q: Tensor,
+    axes: Tensor,
+    points: Tensor,
+    revolute: Sequence[bool],
+    consts: _ChainConsts | None = None,
+) -> Tensor:
+    """Plain batched product of exponentials ``P_n(q)`` (eq. (47), no home pose).
+
+    Args:
+        q: (..., n) joint values.
+        axes: (n, 3) unit directions. points: (n, 3) points on the axes.
+        revolute: n flags.
+        consts: precomputed :class:`_ChainConsts` of the same chain (optional).
+
+    Returns:
+        (..., 4, 4) pose.
+    """
+    batch_shape = q.shape[:-1]
+    n = q.shape[-1]
+    _, top = theorem2_coeffs(q.reshape(1, -1, n), axes, points, revolute, consts=consts)
+    return _assemble_pose(top, batch_shape)
+
+
+def _assemble_pose(top: Tensor, batch_shape: torch.Size) -> Tensor:
+    """(B, 3, 4) top rows -> (*batch, 4, 4) homogeneous pose."""
+    bottom = top.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(top.shape[0], 1, 4)
+    return torch.cat([top, bottom], 1).reshape(batch_shape + (4, 4))

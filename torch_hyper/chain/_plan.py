@@ -1,0 +1,411 @@
+"""The preallocated Theorem-2 plan: buffers, prebuilt views and the in-place forward (eq. (48)).
+
+Internal layout is "batch last": (..., b) with the sample axis innermost, so every elementwise
+op runs over long contiguous rows. The 3x3 / 3x4 blocks are far too small for BLAS (batched tiny
+GEMMs are slower than broadcasting), so products are written as a few broadcast multiply-adds.
+Samples are processed in chunks of ``b`` lanes that stay in cache.
+
+In eager torch building a view costs a few microseconds, as much as a multiply-add over a whole
+chunk, and a fresh output of more than 128 kB is a fresh mmap (page faults on first touch). So
+every buffer is allocated once per (chain, dtype, order, chunk size), every view the kernel
+needs is made once, and :meth:`_Plan.run` is only a sequence of ``out=``/in-place ops on them
+(about 135 per chunk at K=4, n=7). The hand-derived adjoint (:mod:`._adjoint`) reuses the
+same buffers.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor
+
+if TYPE_CHECKING:
+    from ._adjoint import _Adjoint
+
+#: samples per chunk. Eager torch costs a few microseconds per op and a chunk takes about 135
+#: ops (K=4, n=7), so chunks must be long; the buffers take about 5 kB per sample (10 MB per
+#: plan at 2048), bounding the memory of any batch size. 2048-4096 were fastest on a 2-core
+#: machine with 512 kB L2 per core and 8 MB L3.
+CHUNK = 2048
+
+# flat index of (w x) into [0, w1, w2, w3, -w1, -w2, -w3]
+_SKEW_INDEX = (0, 6, 2, 3, 0, 4, 5, 1, 0)
+
+_SET, _ADD, _SUB = 0, 1, 2
+
+
+def _skew(w: Tensor, dim: int = 0) -> Tensor:
+    """Vector (3 on axis ``dim``) -> matrix ``(w x)`` (3, 3 on axes ``dim``, ``dim+1``)."""
+    pad = torch.cat([torch.zeros_like(w.narrow(dim, 0, 1)), w, -w], dim)
+    idx = torch.tensor(_SKEW_INDEX, device=w.device)
+    out = pad.index_select(dim, idx)
+    return out.unflatten(dim, (3, 3))
+
+
+class _ChainConsts:
+    """Per-dtype constants of a chain, precomputed once (shapes with n joints first)."""
+
+    def __init__(self, axes: Tensor, points: Tensor, revolute: Sequence[bool]) -> None:
+        dtype, device = axes.dtype, axes.device
+        n = axes.shape[0]
+        eye3 = torch.eye(3, dtype=dtype, device=device)
+        rev = torch.tensor(list(revolute), dtype=torch.bool, device=device)
+        self.n = n
+        self.all_revolute = bool(rev.all())
+        self.any_revolute = bool(rev.any())
+        self.rev = rev
+        self.revf = rev.to(dtype)
+        k1 = _skew(axes, 1)  # (n, 3, 3)
+        k2 = axes.unsqueeze(2) * axes.unsqueeze(1) - eye3
+        k1 = k1 * self.revf[:, None, None]
+        k2 = k2 * self.revf[:, None, None]
+        # local factor exp(S_k q) = [I|0] + sin q X1 + (1 - cos q) X2 + q X3 (top 3x4 rows)
+        zero = torch.zeros(n, 3, 1, dtype=dtype, device=device)
+        self.x1 = torch.cat([k1, -(k1 @ points.unsqueeze(2))], 2)
+        self.x2 = torch.cat([k2, -(k2 @ points.unsqueeze(2))], 2)
+        pris = (~rev).to(dtype)[:, None, None]
+        self.x3 = torch.cat([zero.expand(n, 3, 3), axes.unsqueeze(2)], 2) * pris
+        self.base = torch.cat([eye3, zero[0]], 1)  # (3, 4)
+        # [w | c] = P_(k-1) [[u, p], [0, 1]]: current direction and current axis point
+        vec = torch.zeros(n, 4, 2, dtype=dtype, device=device)
+        vec[:, :3, 0] = axes
+        vec[:, :3, 1] = points
+        vec[:, 3, 1] = 1.0
+        self.vec = vec
+        self.eye3 = eye3
+        self.revolute = tuple(bool(r) for r in revolute)
+        self._plans: dict[tuple[int, int, int], _Plan] = {}
+
+    def plan(self, order: int, b: int) -> _Plan:
+        """Cached :class:`_Plan` for (order, chunk size) in this thread (a few kept)."""
+        key = (order, b, threading.get_ident())
+        plan = self._plans.pop(key, None)
+        if plan is None:
+            plan = _Plan(self, order, b)
+        self._plans[key] = plan  # most recent last
+        while len(self._plans) > 4:
+            self._plans.pop(next(iter(self._plans)))
+        return plan
+
+
+class _Plan:
+    """Preallocated buffers and prebuilt views for the fast Theorem-2 product of one chunk.
+
+    Not differentiable by autograd: :mod:`._backward` wraps it in an ``autograd.Function``
+    whose backward is :class:`._adjoint._Adjoint`, and :mod:`._reference` holds the
+    out-of-place autograd twin.
+
+    Buffers (n joints, order K, b lanes): ``q`` (K+1, n, b) input; ``x`` (n, 3, 4, b) local
+    factors; ``prev`` (n+1, 3, 4, b) poses ``P_(k-1)``; ``jj`` (n, 3, 8, b) current screws
+    ``[J_k | J_k^2]``; ``sb``/``cb`` (K, n, b) the series of ``sin dq``/``1 - cos dq``; ``h``
+    (K, 3, 4, b) the result; ``htape`` (n-1, K, 3, 3, b) the rotation blocks of the partial
+    products, written only by ``run(tape=True)`` for the adjoint.
+    """
+
+    def __init__(self, cst: _ChainConsts, order: int, b: int) -> None:
+        self.order, self.b, self.cst = order, b, cst
+        self.dtype, self.device = cst.eye3.dtype, cst.eye3.device
+        self.q = self._buf(order + 1, cst.n, b)
+        self._build_local_factors()
+        self._build_poses()
+        self._adjoint: _Adjoint | None = None
+        if order == 0:
+            return
+        self._build_screws()
+        self._build_series()
+        self._build_product()
+
+    def _buf(self, *shape: int) -> Tensor:
+        return torch.zeros(shape, dtype=self.dtype, device=self.device)
+
+    # -- construction, one stage each --------------------------------------------------------
+
+    def _build_local_factors(self) -> None:
+        """Stage A: local factors ``x_k = exp(S_k q_k)``, top rows (n, 3, 4, b)."""
+        cst, n, b = self.cst, self.cst.n, self.b
+        q0 = self.q[0]
+        self.sin0, self.omc0 = self._buf(n, b), self._buf(n, b)
+        self.x = self._buf(n, 3, 4, b)
+        self.a_ops: list[tuple[Tensor, Tensor]] = []
+        if cst.any_revolute:
+            self.a_ops.append((cst.x1[..., None], self.sin0[:, None, None, :]))
+            self.a_ops.append((cst.x2[..., None], self.omc0[:, None, None, :]))
+        if not cst.all_revolute:
+            self.a_ops.append((cst.x3[..., None], q0[:, None, None, :]))
+        self.x_diag = torch.diagonal(self.x[:, :, :3], dim1=1, dim2=2)
+
+    def _build_poses(self) -> None:
+        """Stage B: poses ``prev[k] = P_(k-1)`` (``prev[0] = I`` is set here once)."""
+        n = self.cst.n
+        self.prev = self._buf(n + 1, 3, 4, self.b)
+        self.prev[0] = self.cst.base[:, :, None]
+        self.b_ops = []
+        for k in range(1, n):
+            t, xk, dst = self.prev[k], self.x[k], self.prev[k + 1]
+            self.b_ops.append((dst, [(t[:, j, None, :], xk[j]) for j in range(3)], dst[:, 3], t[:, 3]))
+
+    def _build_screws(self) -> None:
+        """Stage C: current screws ``[J | J^2]`` (n, 3, 8, b); the zero diagonal of (w x) stays."""
+        cst, n, b = self.cst, self.cst.n, self.b
+        pk = self.prev[:n]
+        self.wc = self._buf(n, 3, 2, b)
+        self.c_ops = [(pk[:, :, j, None, :], cst.vec[:, None, j, :, None]) for j in range(4)]
+        w = self.wc[:, :, 0]
+        self.cp = cp = self.wc[:, :, 1]
+        self.w_all = w
+        self.wr = wr = w if cst.all_revolute else self._buf(n, 3, b)
+        self.jj = jj = self._buf(n, 3, 8, b)
+        # (w x) = [[0, -w2, w1], [w2, 0, -w0], [-w1, w0, 0]]
+        self.skew_ops = [
+            (jj[:, 0, 1], wr[:, 2], -1.0),
+            (jj[:, 0, 2], wr[:, 1], 1.0),
+            (jj[:, 1, 0], wr[:, 2], 1.0),
+            (jj[:, 1, 2], wr[:, 0], -1.0),
+            (jj[:, 2, 0], wr[:, 1], -1.0),
+            (jj[:, 2, 1], wr[:, 0], 1.0),
+        ]
+        self.v = v = jj[:, :, 3]
+        self.cross_v = _cross_ops(v, cp, wr)  # v = c x w: the moment of eq. (50)
+        self.ww = jj[:, :, 4:7]
+        self.ww_args = (wr[:, :, None, :], wr[:, None, :, :])
+        self.ww_diag = torch.diagonal(self.ww, dim1=1, dim2=2)
+        self.cross_wv = _cross_ops(jj[:, :, 7], wr, v)  # J^2 translation: w x v
+
+    def _build_series(self) -> None:
+        """Stage D: ``sin(dq)`` in place over ``dq`` (``sb = q[1:]``), ``1 - cos(dq)`` in ``cb``.
+
+        ``cb[0]`` (order 1 of ``1 - cos``) stays zero.
+        """
+        cst, order, n, b = self.cst, self.order, self.cst.n, self.b
+        self.sb = self.q[1:]
+        self.cb = self._buf(order, n, b)
+        eb = self._buf(order, n, b) if order >= 5 else None
+        self.zero = torch.zeros((), dtype=self.dtype, device=self.device)
+        self.d_ops = _series_ops(self.sb, self.cb, eb)
+        pris = [k for k in range(n) if not cst.revolute[k]]
+        self.pris_dq = self._buf(order, len(pris), b) if pris else None
+        self.pris_idx = torch.tensor(pris, dtype=torch.long, device=self.device)
+
+    def _build_product(self) -> None:
+        """Stage E: the ordered product ``h`` and the factor ``a_k`` of each joint."""
+        cst, order, n, b, jj = self.cst, self.order, self.cst.n, self.b, self.jj
+        self.h = self._buf(order, 3, 4, b)
+        self.ak = self._buf(order, 3, 4, b)
+        self.htape = self._buf(max(n - 1, 0), order, 3, 3, b)
+        self.h_rot = self.h[:, :, :3]
+        # (dst, s_k, J_k, dst[1:], c_k[1:], J_k^2): order 1 of 1 - cos(dq) is zero, skipped
+        self.e_build = [
+            (
+                dst,
+                self.sb[:, k, None, None, :],
+                jj[k, None, :, :4],
+                dst[1:],
+                self.cb[1:, k, None, None, :],
+                jj[k, None, :, 4:],
+            )
+            for k, dst in enumerate([self.h] + [self.ak] * (n - 1))
+        ]
+        self.e_ops = _toeplitz_ops(self.h, self.ak, order, [(j, 0, 3) for j in range(3)])
+        # after the first joint H = A_1 = s S_1 + c S_1^2 with the constant screw S_1 = J_1
+        # (P_0 = I): its rotation block is zero outside the support of S_1 and S_1^2 (e.g. the
+        # third row and column for a z axis, all of it for a prismatic joint), so the product
+        # for the second joint skips those columns and rows
+        rot = (cst.x1[0, :, :3] != 0) | (cst.x2[0, :, :3] != 0)
+        support = []
+        for j in range(3):
+            rows = rot[:, j].nonzero().flatten().tolist()
+            if rows:
+                support.append((j, rows[0], rows[-1] + 1))
+        self.e_ops_second = _toeplitz_ops(self.h, self.ak, order, support)
+
+    # -- the forward ---------------------------------------------------------------------------
+
+    def run(self, tape: bool = False) -> None:
+        """Compute from ``self.q``; results in ``self.h`` (K, 3, 4, b) and ``self.prev[n]``.
+
+        Args:
+            tape: also record the rotation blocks of the partial products in ``self.htape``
+                (what the adjoint needs; n-1 extra copies).
+        """
+        self._run_local_factors()
+        self._run_poses()
+        if self.order == 0:
+            return
+        self._run_screws()
+        self._run_series()
+        self._run_product(tape)
+
+    def _run_local_factors(self) -> None:
+        # A: x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3
+        q0 = self.q[0]
+        torch.sin(q0, out=self.sin0)
+        torch.cos(q0, out=self.omc0)
+        self.omc0.neg_().add_(1.0)
+        mat, fac = self.a_ops[0]
+        torch.mul(mat, fac, out=self.x)
+        for mat, fac in self.a_ops[1:]:
+            self.x.addcmul_(mat, fac)
+        self.x_diag.add_(1.0)
+
+    def _run_poses(self) -> None:
+        # B: P_k = P_(k-1) x_k (affine compose of top rows)
+        self.prev[1].copy_(self.x[0])
+        for dst, terms, dst3, t3 in self.b_ops:
+            torch.mul(terms[0][0], terms[0][1], out=dst)
+            dst.addcmul_(*terms[1])
+            dst.addcmul_(*terms[2])
+            dst3.add_(t3)
+
+    def _run_screws(self) -> None:
+        # C: [w | c] = P_(k-1) [[u, p], [0, 1]], then J = [(w x) | c x w], J^2 = [w w^T - I | w x v]
+        cst = self.cst
+        torch.mul(*self.c_ops[0], out=self.wc)
+        for mat, fac in self.c_ops[1:]:
+            self.wc.addcmul_(mat, fac)
+        if not cst.all_revolute:
+            torch.mul(self.w_all, cst.revf[:, None, None], out=self.wr)
+        for dst, src, sign in self.skew_ops:
+            torch.mul(src, sign, out=dst)
+        _run_cross(self.cross_v)
+        if not cst.all_revolute:
+            # prismatic screw (0, w): J = [0 | w]; its J^2 term has a zero series
+            self.v.addcmul_(self.w_all, (1.0 - cst.revf)[:, None, None])
+        torch.mul(*self.ww_args, out=self.ww)
+        self.ww_diag.sub_(1.0)  # (w x)^2 = w w^T - I for a unit w
+        _run_cross(self.cross_wv)
+
+    def _run_series(self) -> None:
+        # D: sin(dq) in place over dq, and 1 - cos(dq) (see _series_ops)
+        if self.pris_dq is not None:
+            torch.index_select(self.sb, 1, self.pris_idx, out=self.pris_dq)
+        for dst, x, y, value, how in self.d_ops:
+            if how == _SET and value == 1.0:
+                torch.mul(x, y, out=dst)
+            elif how == _SET:  # addcmul from a zero scalar: cheaper than mul then mul_
+                torch.addcmul(self.zero, x, y, value=value, out=dst)
+            elif how == _ADD:
+                dst.addcmul_(x, y, value=value)
+            else:
+                dst.sub_(x)
+        if self.pris_dq is not None:
+            # prismatic: exp(J dq) = I + dq J, J^2 = 0
+            self.sb[:, self.pris_idx] = self.pris_dq
+            self.cb[:, self.pris_idx] = 0.0
+
+    def _run_product(self, tape: bool) -> None:
+        # E: h <- h (I + A_k), A_k = s J_k + c J_k^2 (eq. (48)); coefficient m gains
+        # A_m + sum_(p=1..m-1) H_p A_(m-p). Bottom rows are zero, so H_p A needs only the 3x3
+        # block of H_p; p runs downwards so that H_p is read before it is updated.
+        h, ak, order = self.h, self.ak, self.order
+        for k, (dst, s, jm, dst_hi, c_hi, j2) in enumerate(self.e_build):
+            torch.mul(s, jm, out=dst)
+            if order > 1:
+                dst_hi.addcmul_(c_hi, j2)
+            if k > 0:
+                for tgt, hp, a in self.e_ops if k > 1 else self.e_ops_second:
+                    tgt.addcmul_(hp, a)
+                h.add_(ak)
+            if tape and k < self.cst.n - 1:
+                self.htape[k].copy_(self.h_rot)
+
+    # -- tape for the adjoint ------------------------------------------------------------------
+
+    def tape_tensors(self) -> list[Tensor]:
+        """The buffers the adjoint reads after ``run(tape=True)`` (saved or recomputed)."""
+        if self.order == 0:
+            return [self.x, self.prev, self.sin0, self.omc0]
+        out = [self.x, self.prev, self.sin0, self.omc0, self.jj, self.wc, self.sb, self.cb]
+        if not self.cst.all_revolute:
+            out.append(self.wr)
+        return out + [self.htape]
+
+    @property
+    def adjoint(self) -> _Adjoint:
+        """The backward workspace bound to this plan's buffers (built on first use)."""
+        if self._adjoint is None:
+            from ._adjoint import _Adjoint
+
+            self._adjoint = _Adjoint(self)
+        return self._adjoint
+
+
+def _series_ops(
+    sb: Tensor, cb: Tensor, eb: Tensor | None
+) -> list[tuple[Tensor, Tensor, Tensor, float, int]]:
+    """Op list for ``s = sin x`` (in place over ``x`` in ``sb``) and ``d = 1 - cos x``.
+
+    The buffered form of :func:`torch_hyper._series.sin_1mcos_nilpotent` (same recurrence)::
+
+        s_m = x_m - sum_(i=1..m-2) (i/m) x_i d_(m-i),    d_m = (1/2) sum_(i+j=m) (s_i s_j + d_i d_j)
+
+    so ``s_1 = x_1``, ``s_2 = x_2`` and ``d_1 = 0`` cost nothing, and ``d`` needs no ``x``. Where a
+    later order still reads ``x_i`` (``3 <= i <= K-2``), ``e_i = x_i - s_i`` is kept in ``eb``.
+
+    Args:
+        sb: (K, n, b) holds x; becomes s. cb: (K, n, b) zeros; becomes d. eb: (K, n, b)
+            scratch, needed when K >= 5.
+
+    Returns:
+        ``(dst, x, y, value, how)``: ``dst = value x y`` (_SET), ``dst += value x y`` (_ADD) or
+        ``dst -= x`` (_SUB), in order.
+    """
+    order = sb.shape[0]
+    ops: list[tuple[Tensor, Tensor, Tensor, float, int]] = []
+
+    def xs(i: int) -> list[Tensor]:  # the parts of x_i
+        return [sb[i - 1]] if i <= 2 or eb is None else [sb[i - 1], eb[i - 1]]
+
+    for m in range(2, order + 1):
+        if m >= 3:
+            terms = [(xi, cb[m - i - 1], i / m) for i in range(1, m - 1) for xi in xs(i)]
+            if eb is not None and 3 <= m <= order - 2:
+                e = eb[m - 1]
+                ops.append((e, terms[0][0], terms[0][1], terms[0][2], _SET))
+                ops += [(e, x, y, v, _ADD) for x, y, v in terms[1:]]
+                ops.append((sb[m - 1], e, e, 1.0, _SUB))
+            else:
+                ops += [(sb[m - 1], x, y, -v, _ADD) for x, y, v in terms]
+        pairs = [(sb, i, m - i) for i in range(1, m // 2 + 1)]
+        pairs += [(cb, i, m - i) for i in range(2, m // 2 + 1)]
+        for t, (src, i, j) in enumerate(pairs):
+            v = 1.0 if i < j else 0.5
+            ops.append((cb[m - 1], src[i - 1], src[j - 1], v, _SET if t == 0 else _ADD))
+    return ops
+
+
+def _toeplitz_ops(
+    h: Tensor, ak: Tensor, order: int, support: Sequence[tuple[int, int, int]]
+) -> list[tuple[Tensor, Tensor, Tensor]]:
+    """Views for ``H_m += sum_p H_p A_(m-p)`` over the columns ``j`` of ``H_p`` (rows ``i0:i1``)."""
+    return [
+        (h[p:, i0:i1], h[p - 1, i0:i1, j, None, :], ak[: order - p, j, None])
+        for p in range(order - 1, 0, -1)
+        for j, i0, i1 in support
+    ]
+
+
+def _cross_ops(
+    out: Tensor, a: Tensor, b: Tensor
+) -> list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]:
+    """Views for ``out = a x b`` over axis 1 of (n, 3, b) tensors."""
+    return [
+        (out[:, i], a[:, (i + 1) % 3], b[:, (i + 2) % 3], a[:, (i + 2) % 3], b[:, (i + 1) % 3])
+        for i in range(3)
+    ]
+
+
+def _run_cross(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> None:
+    """``out = a x b`` (set) from :func:`_cross_ops` views."""
+    for dst, a1, b2, a2, b1 in ops:
+        torch.mul(a1, b2, out=dst)
+        dst.addcmul_(a2, b1, value=-1.0)
+
+
+def _run_cross_add(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> None:
+    """``out += a x b`` from :func:`_cross_ops` views."""
+    for dst, a1, b2, a2, b1 in ops:
+        dst.addcmul_(a1, b2)
+        dst.addcmul_(a2, b1, value=-1.0)

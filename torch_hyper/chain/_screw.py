@@ -1,0 +1,284 @@
+"""Serial chains by the product of exponentials, and their hyper-states (paper Section V).
+
+A :class:`ScrewChain` is given by its spatial screw axes at the zero configuration: a unit
+direction ``u_k`` and a point ``p_k`` on each axis, so that the screw is ``(u_k, u0_k)`` with
+``u0_k = p_k x u_k`` (eq. (50)) for a revolute joint and ``(0, u_k)`` for a prismatic one. The
+pose of the last body is the product of exponentials (eq. (47))::
+
+    g(q) = exp(S_1 q_1) exp(S_2 q_2) ... exp(S_n q_n) M
+
+(``M`` is an optional home pose, identity by default; ``h`` does not depend on it).
+
+Two routes give the hyper-state ``h = g~ g^-1`` (eqs. (39)-(40)) for hyper joint values ``q~``:
+
+* ``method="theorem2"`` (default, fast): Theorem 2, eq. (48),
+  ``h = exp(J_1 dq_1) ... exp(J_n dq_n)`` with the *current* spatial screws
+  ``J_k = Ad_{P_(k-1)(q)} S_k`` (``P_(k-1)`` the plain pose of the joints before ``k``) and the
+  nilpotent increments ``dq_k = q~_k - q_k`` (eqs. (51), (54)). Implemented by
+  :func:`~torch_hyper.chain.theorem2_coeffs` on plain coefficient stacks, with a hand-derived
+  fast backward for gradients w.r.t. the joint coefficients.
+* ``method="poe"`` (reference): the ordinary product of exponentials evaluated with
+  :class:`~torch_hyper.HyperTensor` arithmetic on ``q~`` (eq. (52)), then normalised by the plain
+  inverse pose (eq. (39)).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor
+
+from .._se3 import HyperSE3
+from .._tensor import HyperTensor
+from ._backward import _assemble_pose, plain_poe, theorem2_coeffs
+from ._plan import _ChainConsts
+from ._reference import poe_transform
+
+if TYPE_CHECKING:
+    import pytorch_kinematics
+
+__all__ = ["ScrewChain"]
+
+_JOINT_TYPES = ("revolute", "prismatic")
+
+
+class ScrewChain:
+    """Serial chain by product of exponentials of spatial screws (eq. (47)).
+
+    Args:
+        axes: (n, 3) screw directions at the zero configuration, in the base frame. Normalised
+            to unit length; a zero (or non-finite) axis raises ``ValueError``.
+        points: (n, 3) a point on each joint axis (units of length of your choice; all lengths
+            and the ``a_j`` of the hyper-state come out in the same unit). For a prismatic
+            joint the point is not used.
+        joint_types: n strings ``"revolute"`` or ``"prismatic"``; default all revolute.
+        home: optional (4, 4) pose of the end body at ``q = 0`` (the ``M`` of
+            ``g = prod exp(S_k q_k) M``). It changes ``pose`` but not ``h``, ``Phi_j``, ``a_j``.
+
+    Raises:
+        ValueError: wrong shapes, zero or non-finite axes, unknown joint type, bad home pose.
+        TypeError: ``joint_types`` given as a single string.
+    """
+
+    def __init__(
+        self,
+        axes: Tensor | Sequence[Sequence[float]],
+        points: Tensor | Sequence[Sequence[float]],
+        joint_types: Sequence[str] | None = None,
+        *,
+        home: Tensor | Sequence[Sequence[float]] | None = None,
+    ) -> None:
+        ax = torch.as_tensor(axes).detach().to(dtype=torch.float64, device="cpu")
+        pt = torch.as_tensor(points).detach().to(dtype=torch.float64, device="cpu")
+        if ax.ndim != 2 or ax.shape[1] != 3 or ax.shape[0] < 1:
+            raise ValueError(f"axes must have shape (n, 3) with n >= 1, got {tuple(ax.shape)}")
+        if pt.shape != ax.shape:
+            raise ValueError(
+                f"points must have the shape of axes {tuple(ax.shape)}, got {tuple(pt.shape)}"
+            )
+        if not bool(torch.isfinite(ax).all()) or not bool(torch.isfinite(pt).all()):
+            raise ValueError("axes and points must be finite")
+        norms = torch.linalg.vector_norm(ax, dim=1)
+        bad = (norms < 1e-12).nonzero().flatten().tolist()
+        if bad:
+            raise ValueError(f"axis {bad[0]} has zero length; every joint needs a direction")
+        n = ax.shape[0]
+        if joint_types is None:
+            types = ["revolute"] * n
+        else:
+            if isinstance(joint_types, str):
+                raise TypeError(
+                    "joint_types must be a sequence of strings, one per joint, not a string"
+                )
+            types = [str(jt).lower() if isinstance(jt, str) else jt for jt in joint_types]
+            if len(types) != n:
+                raise ValueError(f"joint_types has {len(types)} entries for {n} joints")
+            for i, jt in enumerate(types):
+                if jt not in _JOINT_TYPES:
+                    raise ValueError(
+                        f"joint {i}: unknown joint type {jt!r}; expected 'revolute' or 'prismatic'"
+                    )
+        if home is None:
+            hm = None
+        else:
+            hm = torch.as_tensor(home).detach().to(dtype=torch.float64, device="cpu")
+            if hm.shape != (4, 4):
+                raise ValueError(f"home must be a (4, 4) pose, got {tuple(hm.shape)}")
+            bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)
+            if not torch.equal(hm[3], bottom) or not bool(torch.isfinite(hm).all()):
+                raise ValueError("home must be a finite homogeneous transform, last row 0 0 0 1")
+        self._axes = ax / norms.unsqueeze(1)
+        self._points = pt
+        self._types = tuple(types)
+        self._revolute = tuple(jt == "revolute" for jt in types)
+        self._home = hm
+        self._cache: dict[tuple[torch.dtype, torch.device], tuple[object, ...]] = {}
+
+    @classmethod
+    def from_pk(
+        cls, serial_chain: pytorch_kinematics.Chain, tool: object = None
+    ) -> ScrewChain:
+        """The ScrewChain of a serial pytorch-kinematics chain.
+
+        A thin wrapper of :func:`torch_hyper.pk.screw_chain_from_pk`, imported when called: the
+        chain layer sits below the pk bridge and does not import it (no import cycle).
+
+        Args:
+            serial_chain: a ``pytorch_kinematics`` serial chain.
+            tool: optional tool frame, as in :func:`torch_hyper.pk.screw_chain_from_pk`.
+        """
+        from ..pk import screw_chain_from_pk
+
+        return screw_chain_from_pk(serial_chain, tool)
+
+    # -- description -----------------------------------------------------------------------
+
+    @property
+    def dof(self) -> int:
+        """Number of joints n."""
+        return self._axes.shape[0]
+
+    @property
+    def axes(self) -> Tensor:
+        """(n, 3) unit directions (float64 copy)."""
+        return self._axes.clone()
+
+    @property
+    def points(self) -> Tensor:
+        """(n, 3) points on the axes (float64 copy)."""
+        return self._points.clone()
+
+    @property
+    def joint_types(self) -> tuple[str, ...]:
+        """Joint types, ``"revolute"`` or ``"prismatic"``."""
+        return self._types
+
+    @property
+    def home(self) -> Tensor:
+        """(4, 4) home pose ``M`` (identity unless given)."""
+        if self._home is None:
+            return torch.eye(4, dtype=torch.float64)
+        return self._home.clone()
+
+    def screws(self) -> Tensor:
+        """(n, 6) spatial screws ``[u_k, u0_k]`` at q = 0 (eq. (50); prismatic: ``[0, u_k]``)."""
+        mom = torch.linalg.cross(self._points, self._axes, dim=1)
+        rev = torch.tensor(self._revolute, dtype=torch.bool).unsqueeze(1)
+        return torch.cat([torch.where(rev, self._axes, 0.0), torch.where(rev, mom, self._axes)], 1)
+
+    def __repr__(self) -> str:
+        kinds = "".join("R" if r else "P" for r in self._revolute)
+        return f"ScrewChain(dof={self.dof}, joints={kinds!r})"
+
+    def _params(self, dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
+        return self._consts(dtype, device)[:3]  # type: ignore[return-value]
+
+    def _consts(self, dtype: torch.dtype, device: torch.device) -> tuple[object, ...]:
+        key = (dtype, device)
+        if key not in self._cache:
+            axes = self._axes.to(dtype=dtype, device=device)
+            points = self._points.to(dtype=dtype, device=device)
+            home = self.home.to(dtype=dtype, device=device)
+            self._cache[key] = (axes, points, home, _ChainConsts(axes, points, self._revolute))
+        return self._cache[key]
+
+    def _check_q(self, shape: torch.Size, dtype: torch.dtype) -> None:
+        if len(shape) < 1 or shape[-1] != self.dof:
+            raise ValueError(f"q must have shape (..., {self.dof}), got {tuple(shape)}")
+        if not dtype.is_floating_point:
+            raise TypeError(f"q must be a floating-point tensor, got {dtype}")
+
+    # -- plain kinematics ------------------------------------------------------------------
+
+    def forward_kinematics(self, q: Tensor) -> Tensor:
+        """Plain pose ``g(q)`` (eq. (47)) for plain joint values.
+
+        Args:
+            q: (..., n) joint values (radians / length units).
+
+        Returns:
+            (..., 4, 4) pose of the end body, home pose included.
+        """
+        if isinstance(q, HyperTensor):
+            raise TypeError("forward_kinematics takes plain joint values; use transform(q)")
+        q = torch.as_tensor(q)
+        self._check_q(q.shape, q.dtype)
+        axes, points, home, consts = self._consts(q.dtype, q.device)
+        return plain_poe(q, axes, points, self._revolute, consts) @ home  # type: ignore[arg-type,operator]
+
+    # -- hyper kinematics ------------------------------------------------------------------
+
+    def transform(self, q: HyperTensor) -> HyperTensor:
+        """Hyper pose ``g~`` by the ordinary POE evaluated on hyper joint values (eq. (52)).
+
+        Each factor is ``exp(S q~) = I + sin(q~) S + (1 - cos q~) S^2`` (revolute) or
+        ``I + q~ S`` (prismatic) in 4x4 form, built and multiplied with HyperTensor arithmetic.
+        This is the reference route; :meth:`hyper_state` is much faster.
+
+        Args:
+            q: HyperTensor (..., n) joint values.
+
+        Returns:
+            HyperTensor (..., 4, 4), home pose included.
+        """
+        if not isinstance(q, HyperTensor):
+            raise TypeError(
+                "transform needs a HyperTensor q (e.g. torch_hyper.variable(...)); "
+                "use forward_kinematics for plain joint values"
+            )
+        self._check_q(q.shape, q.dtype)
+        axes, points, home = self._params(q.dtype, q.device)
+        return poe_transform(q, axes, points, self._revolute, home)
+
+    def hyper_state(self, q: HyperTensor, method: str = "theorem2") -> HyperSE3:
+        """Hyper-state of the end body for hyper joint values.
+
+        Args:
+            q: HyperTensor (..., n) hyper joint values of order K (e.g. a trajectory's Taylor
+                expansion at one or many time samples).
+            method: ``"theorem2"`` (eq. (48), fast, default) or ``"poe"`` (ordinary POE on
+                hyper values, then ``h = g~ g^-1``; reference).
+
+        Returns:
+            :class:`HyperSE3` with batch shape ``q.shape[:-1]`` and order K.
+        """
+        if not isinstance(q, HyperTensor):
+            raise TypeError(
+                "hyper_state needs a HyperTensor q (e.g. torch_hyper.variable(q0, order) or "
+                "HyperTensor.from_derivatives(...))"
+            )
+        if method == "poe":
+            return HyperSE3.from_transform(self.transform(q))
+        if method != "theorem2":
+            raise ValueError(f"unknown method {method!r}; expected 'theorem2' or 'poe'")
+        return self.hyper_state_coeffs(q.coeffs)
+
+    def hyper_state_coeffs(self, qc: Tensor) -> HyperSE3:
+        """:meth:`hyper_state` by Theorem 2 from a plain coefficient stack.
+
+        Args:
+            qc: (K+1, ..., n) normalised Taylor coefficients of the joint values.
+
+        Returns:
+            :class:`HyperSE3` with batch shape ``qc.shape[1:-1]``.
+        """
+        qc = torch.as_tensor(qc)
+        if qc.ndim < 2:
+            raise ValueError(f"qc must have shape (K+1, ..., {self.dof}), got {tuple(qc.shape)}")
+        self._check_q(qc.shape[1:], qc.dtype)
+        axes, points, home, consts = self._consts(qc.dtype, qc.device)
+        batch_shape = qc.shape[1:-1]
+        order = qc.shape[0] - 1
+        hc, top = theorem2_coeffs(
+            qc.reshape(order + 1, -1, self.dof),
+            axes,  # type: ignore[arg-type]
+            points,  # type: ignore[arg-type]
+            self._revolute,
+            consts=consts,  # type: ignore[arg-type]
+        )
+        pose = _assemble_pose(top, batch_shape)
+        if self._home is not None:
+            pose = pose @ home  # type: ignore[operator]
+        return HyperSE3(hc.reshape((order + 1,) + batch_shape + (3, 4)), pose)
