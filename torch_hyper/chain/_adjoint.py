@@ -23,7 +23,7 @@ Only the joint coefficients are differentiated; the chain geometry is a constant
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -65,39 +65,71 @@ class _Adjoint:
     # -- construction --------------------------------------------------------------------------
 
     def _build_product(self) -> None:
-        """E: ping-pong buffers for ``G`` and the correlation views of every joint."""
+        """E: ping-pong buffers for ``G`` and the correlation views of every joint.
+
+        Everything of one joint (its factor ``A_k``, ``dA_k`` and the contractions of ``dA_k``
+        with ``[J_k, J_k^2]`` and ``[s_k, d_k]``) is done while its (K, 3, 4, b) blocks are in
+        cache: over all joints at once the same ops ran 2x slower at b = 2048.
+        """
         p, order, n, b = self.p, self.order, self.n, self.p.b
         buf = p._buf
         self.g_alt = buf(order, 3, 4, b)
-        self.ga = buf(n, order, 3, 4, b)
-        self.a_all = buf(n, order, 3, 4, b)
-        self.tmp = buf(n, order, 3, 4, b)
-        self.s_t = p.sb.permute(1, 0, 2)  # (n, K, b) views of the series
-        self.d_t = p.cb.permute(1, 0, 2)
+        self.ga = buf(order, 3, 4, b)
+        self.ak = buf(order, 3, 4, b)
+        self.tmp2 = buf(order, 2, 3, 4, b)
+        # [s | d] of every joint, (n, K, 2, b), and the cotangents [ds | dd], [dJ | dJ^2]
+        self.sd = buf(n, order, 2, b)
+        self.gsd = buf(n, order, 2, b)
+        self.gjj = buf(n, 2, 3, 4, b)
+        self.s_t, self.d_t = self.sd[:, :, 0], self.sd[:, :, 1]
+        self.gs, self.gd = self.gsd[:, :, 0], self.gsd[:, :, 1]
+        self.g_j, self.g_j2 = self.gjj[:, 0], self.gjj[:, 1]
+        self.sd_src = ((self.s_t, p.sb.permute(1, 0, 2)), (self.d_t, p.cb.permute(1, 0, 2)))
         bufs = (self.g_h, self.g_alt)
-        self.e_steps: list[tuple[Tensor, Tensor, Tensor, list[_Op], list[_Op]]] = []
-        for t, k in enumerate(range(n - 1, 0, -1)):
+        ga, ak = self.ga, self.ak
+        # per joint: (src, dst, J_k, J_k^2, s_k, d_k, [J|J^2] as (2, 3, 4, b), [s|d] as
+        # (K, 2, 1, 1, b), the correlation views). The first term of each correlation is
+        # written out of place from ``src`` (no full copy), the slots it misses are copied.
+        self.e_steps: list[tuple[Any, ...]] = []
+        for t, k in enumerate(range(n - 1, -1, -1)):
             src, dst = bufs[t % 2], bufs[(t + 1) % 2]
-            hk, ak = p.htape[k - 1], self.a_all[k]
-            to_a = [
-                (self.ga[k, : order - q], hk[q - 1, i, None, :, None, :], src[q:, i, None, :, :])
-                for q in range(1, order)
-                for i in range(3)
-            ]
-            to_g = [
-                (dst[: order - r, :, :3], src[r:, :, j, None, :], ak[r - 1, None, None, :, j, :])
-                for r in range(1, order)
-                for j in range(4)
-            ]
-            self.e_steps.append((self.ga[k], src, dst, to_a, to_g))
-        self.g_first = bufs[(n - 1) % 2]
+            jk = p.jj[k].unflatten(1, (2, 4)).permute(1, 0, 2, 3)
+            sdk = self.sd[k, :, :, None, None, :]
+            to_a: list[_Op] = []
+            to_g: list[_Op] = []
+            rest: list[tuple[Tensor, Tensor]] = [(ga, src)]
+            if k > 0 and order > 1:
+                hk = p.htape[k - 1]
+                to_a = [
+                    (ga[: order - q], hk[q - 1, i, None, :, None, :], src[q:, i, None, :, :])
+                    for q in range(1, order)
+                    for i in range(3)
+                ]
+                to_g = [
+                    (
+                        dst[: order - r, :, :3],
+                        src[r:, :, j, None, :],
+                        ak[r - 1, None, None, :, j, :],
+                    )
+                    for r in range(1, order)
+                    for j in range(4)
+                ]
+                rest = [
+                    (ga[order - 1], src[order - 1]),
+                    (dst[:, :, 3], src[:, :, 3]),
+                    (dst[order - 1, :, :3], src[order - 1, :, :3]),
+                ]
+            elif k > 0:
+                rest = [(ga, src), (dst, src)]
+            first = (src[: order - 1], src[: order - 1, :, :3])
+            sk, dk = self.sd[k, :, 0, None, None, :], self.sd[k, :, 1, None, None, :]
+            jjk = (p.jj[k, :, :4], p.jj[k, :, 4:])
+            self.e_steps.append((k, dst, jjk, sk, dk, jk, sdk, to_a, to_g, rest, first))
 
     def _build_series(self) -> None:
-        """D: buffers for ``ds``, ``dd``, ``dJ``, ``dJ^2`` and the correlation of the series."""
+        """D: the correlation of the series' linearisation."""
         p, order, n, b = self.p, self.order, self.n, self.p.b
-        buf = p._buf
-        self.gs, self.gd, self.corr = buf(n, order, b), buf(n, order, b), buf(n, order, b)
-        self.g_j, self.g_j2 = buf(n, 3, 4, b), buf(n, 3, 4, b)
+        self.corr = p._buf(n, order, b)
         self.gq_hi = self.gq[1:].permute(1, 0, 2)  # (n, K, b) view of the output
         s_t, d_t, gs, gd, corr = self.s_t, self.d_t, self.gs, self.gd, self.corr
         self.corr_ops: list[tuple[Tensor, Tensor, Tensor, float]] = []
@@ -155,30 +187,34 @@ class _Adjoint:
         self._run_local_factors()
 
     def _run_product(self) -> None:
-        p = self.p
-        jj = p.jj
-        torch.mul(self.s_t[:, :, None, None, :], jj[:, None, :, :4], out=self.a_all)
-        self.a_all.addcmul_(self.d_t[:, :, None, None, :], jj[:, None, :, 4:])
-        for ga_k, src, dst, to_a, to_g in self.e_steps:
-            ga_k.copy_(src)
-            for tgt, x, y in to_a:
-                tgt.addcmul_(x, y)
+        for dst, src in self.sd_src:
             dst.copy_(src)
-            for tgt, x, y in to_g:
-                tgt.addcmul_(x, y)
-        self.ga[0].copy_(self.g_first)
+        ga, ak, tmp2, gjj = self.ga, self.ak, self.tmp2, self.gjj
+        ga1 = ga[:, None]
+        for k, _, (jm, j2), sk, dk, jk, sdk, to_a, to_g, rest, first in self.e_steps:
+            if to_a:
+                tgt, x, y = to_a[0]
+                torch.addcmul(first[0], x, y, out=tgt)
+                for tgt, x, y in to_a[1:]:
+                    tgt.addcmul_(x, y)
+            if to_g:
+                torch.mul(sk, jm, out=ak)  # A_k = s J + d J^2
+                ak.addcmul_(dk, j2)
+                tgt, x, y = to_g[0]
+                torch.addcmul(first[1], x, y, out=tgt)
+                for tgt, x, y in to_g[1:]:
+                    tgt.addcmul_(x, y)
+            for d, src in rest:
+                d.copy_(src)
+            torch.mul(ga1, jk, out=tmp2)  # [ds | dd]_r = <dA_r, [J | J^2]>
+            torch.sum(tmp2, dim=(2, 3), out=self.gsd[k])
+            g = gjj[k]  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
+            torch.mul(sdk[0], ga1[0], out=g)
+            for r in range(1, self.order):
+                g.addcmul_(sdk[r], ga1[r])
 
     def _run_series(self) -> None:
-        p, tmp, ga = self.p, self.tmp, self.ga
-        jj = p.jj
-        torch.mul(ga, jj[:, None, :, :4], out=tmp)
-        torch.sum(tmp, dim=(2, 3), out=self.gs)
-        torch.mul(ga, jj[:, None, :, 4:], out=tmp)
-        torch.sum(tmp, dim=(2, 3), out=self.gd)
-        torch.mul(ga, self.s_t[:, :, None, None, :], out=tmp)
-        torch.sum(tmp, dim=1, out=self.g_j)
-        torch.mul(ga, self.d_t[:, :, None, None, :], out=tmp)
-        torch.sum(tmp, dim=1, out=self.g_j2)
+        p = self.p
         first = True
         for tgt, x, y, value in self.corr_ops:
             if first:  # the first op covers slots 0..K-2; slot K-1 stays zero
@@ -191,7 +227,7 @@ class _Adjoint:
         torch.add(self.gs, self.corr, out=self.gq_hi)
 
     def _run_screws(self) -> None:
-        p, cst = self.p, self.p.cst
+        cst = self.p.cst
         for dst, a, b in self.skew_ops:
             torch.sub(a, b, out=dst)
         g_ww = self.g_j2[:, :, :3]

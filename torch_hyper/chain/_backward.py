@@ -31,7 +31,7 @@ __all__ = ["theorem2_coeffs", "plain_poe", "SAVE_BYTES"]
 
 #: largest tape (bytes) the forward keeps for the fast backward; above it the backward
 #: recomputes the forward chunk by chunk (one more forward, memory bounded by one chunk).
-SAVE_BYTES = 64 * 2**20
+SAVE_BYTES = 16 * 2**20
 
 
 def _functorch_or_dual(*ts: Tensor) -> bool:

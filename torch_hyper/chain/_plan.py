@@ -145,7 +145,9 @@ class _Plan:
         self.b_ops = []
         for k in range(1, n):
             t, xk, dst = self.prev[k], self.x[k], self.prev[k + 1]
-            self.b_ops.append((dst, [(t[:, j, None, :], xk[j]) for j in range(3)], dst[:, 3], t[:, 3]))
+            self.b_ops.append(
+                (dst, [(t[:, j, None, :], xk[j]) for j in range(3)], dst[:, 3], t[:, 3])
+            )
 
     def _build_screws(self) -> None:
         """Stage C: current screws ``[J | J^2]`` (n, 3, 8, b); the zero diagonal of (w x) stays."""

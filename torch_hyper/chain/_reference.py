@@ -104,8 +104,6 @@ def _theorem2_block(q: Tensor, cst: _ChainConsts) -> tuple[Tensor, Tensor]:
     return h, pose
 
 
-
-
 def poe_transform(
     q: HyperTensor, axes: Tensor, points: Tensor, revolute: Sequence[bool], home: Tensor
 ) -> HyperTensor:

@@ -117,9 +117,7 @@ class ScrewChain:
         self._cache: dict[tuple[torch.dtype, torch.device], tuple[object, ...]] = {}
 
     @classmethod
-    def from_pk(
-        cls, serial_chain: pytorch_kinematics.Chain, tool: object = None
-    ) -> ScrewChain:
+    def from_pk(cls, serial_chain: pytorch_kinematics.Chain, tool: object = None) -> ScrewChain:
         """The ScrewChain of a serial pytorch-kinematics chain.
 
         A thin wrapper of :func:`torch_hyper.pk.screw_chain_from_pk`, imported when called: the
