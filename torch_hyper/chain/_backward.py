@@ -47,6 +47,8 @@ def _lanes(batch: int, chunk: int | None) -> int:
 
     At B = 1e4 five chunks of 2000 instead of 2048, saving the work on lanes that are dropped.
     """
+    if batch == 0:
+        return 1
     step = max(1, chunk or CHUNK)
     n_chunks = -(-batch // step)
     return min(batch, -(-batch // (16 * n_chunks)) * 16)
@@ -161,12 +163,11 @@ def _twin(qc: Tensor, consts: _ChainConsts) -> tuple[Tensor, Tensor]:
     return hc, top.permute(2, 0, 1)
 
 
-@torch.compiler.disable
 def _fast(qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]:
     """The buffered plan, through :class:`_Theorem2` when autograd records ``qc``.
 
-    Eager only (a graph break under ``torch.compile``): the plan's ``out=`` ops on
-    preallocated buffers are not traceable, and need not be.
+    Eager only (:func:`_route` is a graph break under ``torch.compile``): the plan's ``out=``
+    ops on preallocated buffers are not traceable, and need not be.
     """
     if torch.is_grad_enabled() and qc.requires_grad:
         hc, pose = _Theorem2.apply(qc, consts, lanes)
@@ -221,6 +222,19 @@ def theorem2_coeffs(
     """
     if qc.ndim != 3:
         raise ValueError(f"qc must have shape (K+1, B, n), got {tuple(qc.shape)}")
+    return _route(qc, axes, points, revolute, chunk, consts)
+
+
+@torch.compiler.disable
+def _route(
+    qc: Tensor,
+    axes: Tensor,
+    points: Tensor,
+    revolute: Sequence[bool],
+    chunk: int | None,
+    consts: _ChainConsts | None,
+) -> tuple[Tensor, Tensor]:
+    """:func:`theorem2_coeffs` after its shape check; eager (a graph break under compile)."""
     if consts is None:
         consts = _ChainConsts(axes, points, revolute)
     if qc.shape[2] != consts.n:
