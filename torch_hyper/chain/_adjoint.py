@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from ._plan import _cross_ops, _run_cross, _run_cross_add
+from ._plan import _cross_ops, _Fma, _run_cross, _run_cross_add
 
 if TYPE_CHECKING:
     from ._plan import _Plan
@@ -124,7 +124,10 @@ class _Adjoint:
             first = (src[: order - 1], src[: order - 1, :, :3])
             sk, dk = self.sd[k, :, 0, None, None, :], self.sd[k, :, 1, None, None, :]
             jjk = (p.jj[k, :, :4], p.jj[k, :, 4:])
-            self.e_steps.append((k, dst, jjk, sk, dk, jk, sdk, to_a, to_g, rest, first))
+            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]))
+            self.e_steps.append(
+                (k, dst, jjk, sk, dk, jk, sdk, to_a[:1], to_g[:1], steps, rest, first)
+            )
 
     def _build_series(self) -> None:
         """D: the correlation of the series' linearisation."""
@@ -171,7 +174,8 @@ class _Adjoint:
             g, t, xk, gt = self.gprev[k], p.prev[k - 1], p.x[k - 1], self.gprev[k - 1]
             to_x = [(t[i, :3, None, :], g[i, None, :, :]) for i in range(3)]
             to_t = [(g[:, j, None, :], xk[None, :, j, :]) for j in range(4)]
-            self.b_ops.append((self.gx[k - 1], to_x, gt[:, :3], to_t, gt[:, 3], g[:, 3]))
+            to_t_fma = _Fma([(gt[:, :3], x, y) for x, y in to_t])
+            self.b_ops.append((self.gx[k - 1], to_x, to_t_fma, gt[:, 3], g[:, 3]))
 
     # -- the backward --------------------------------------------------------------------------
 
@@ -191,19 +195,18 @@ class _Adjoint:
             dst.copy_(src)
         ga, ak, tmp2, gjj = self.ga, self.ak, self.tmp2, self.gjj
         ga1 = ga[:, None]
-        for k, _, (jm, j2), sk, dk, jk, sdk, to_a, to_g, rest, first in self.e_steps:
+        for step in self.e_steps:
+            k, _, (jm, j2), sk, dk, jk, sdk, to_a, to_g, (more_a, more_g), rest, first = step
             if to_a:
                 tgt, x, y = to_a[0]
                 torch.addcmul(first[0], x, y, out=tgt)
-                for tgt, x, y in to_a[1:]:
-                    tgt.addcmul_(x, y)
+                more_a()
             if to_g:
                 torch.mul(sk, jm, out=ak)  # A_k = s J + d J^2
                 ak.addcmul_(dk, j2)
                 tgt, x, y = to_g[0]
                 torch.addcmul(first[1], x, y, out=tgt)
-                for tgt, x, y in to_g[1:]:
-                    tgt.addcmul_(x, y)
+                more_g()
             for d, src in rest:
                 d.copy_(src)
             torch.mul(ga1, jk, out=tmp2)  # [ds | dd]_r = <dA_r, [J | J^2]>
@@ -249,12 +252,11 @@ class _Adjoint:
         g_pk.addcmul_(self.gc[:, :, None, :], vec[:, None, :, 1, None])
 
     def _run_poses(self) -> None:
-        for gxk, to_x, gt_rot, to_t, gt3, g3 in self.b_ops:
+        for gxk, to_x, to_t, gt3, g3 in self.b_ops:
             torch.mul(*to_x[0], out=gxk)
             gxk.addcmul_(*to_x[1])
             gxk.addcmul_(*to_x[2])
-            for x, y in to_t:
-                gt_rot.addcmul_(x, y)
+            to_t()
             gt3.add_(g3)
         self.gx[0].copy_(self.gprev[1])
 

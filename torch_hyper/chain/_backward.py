@@ -27,11 +27,15 @@ from torch import Tensor
 from ._plan import CHUNK, _ChainConsts
 from ._reference import _theorem2_block
 
-__all__ = ["theorem2_coeffs", "plain_poe", "SAVE_BYTES"]
+__all__ = ["FAST_BACKWARD", "SAVE_BYTES", "plain_poe", "theorem2_coeffs"]
 
 #: largest tape (bytes) the forward keeps for the fast backward; above it the backward
 #: recomputes the forward chunk by chunk (one more forward, memory bounded by one chunk).
 SAVE_BYTES = 16 * 2**20
+
+#: ``False`` sends reverse mode on ``qc`` to the autograd twin (the path before the fast
+#: backward existed); for benchmarks and debugging only.
+FAST_BACKWARD = True
 
 
 def _functorch_or_dual(*ts: Tensor) -> bool:
@@ -170,6 +174,8 @@ def _fast(qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]
     ops on preallocated buffers are not traceable, and need not be.
     """
     if torch.is_grad_enabled() and qc.requires_grad:
+        if not FAST_BACKWARD:
+            return _twin(qc, consts)
         hc, pose = _Theorem2.apply(qc, consts, lanes)
         return hc, pose
     hc, pose, _ = _forward_chunks(qc, consts, lanes, save=False)

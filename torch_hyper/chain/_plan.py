@@ -210,7 +210,7 @@ class _Plan:
             )
             for k, dst in enumerate([self.h] + [self.ak] * (n - 1))
         ]
-        self.e_ops = _toeplitz_ops(self.h, self.ak, order, [(j, 0, 3) for j in range(3)])
+        self.e_ops = _Fma(_toeplitz_ops(self.h, self.ak, order, [(j, 0, 3) for j in range(3)]))
         # after the first joint H = A_1 = s S_1 + c S_1^2 with the constant screw S_1 = J_1
         # (P_0 = I): its rotation block is zero outside the support of S_1 and S_1^2 (e.g. the
         # third row and column for a z axis, all of it for a prismatic joint), so the product
@@ -221,7 +221,7 @@ class _Plan:
             rows = rot[:, j].nonzero().flatten().tolist()
             if rows:
                 support.append((j, rows[0], rows[-1] + 1))
-        self.e_ops_second = _toeplitz_ops(self.h, self.ak, order, support)
+        self.e_ops_second = _Fma(_toeplitz_ops(self.h, self.ak, order, support))
 
     # -- the forward ---------------------------------------------------------------------------
 
@@ -307,8 +307,7 @@ class _Plan:
             if order > 1:
                 dst_hi.addcmul_(c_hi, j2)
             if k > 0:
-                for tgt, hp, a in self.e_ops if k > 1 else self.e_ops_second:
-                    tgt.addcmul_(hp, a)
+                (self.e_ops if k > 1 else self.e_ops_second)()
                 h.add_(ak)
             if tape and k < self.cst.n - 1:
                 self.htape[k].copy_(self.h_rot)
@@ -397,6 +396,32 @@ def _cross_ops(
         (out[:, i], a[:, (i + 1) % 3], b[:, (i + 2) % 3], a[:, (i + 2) % 3], b[:, (i + 1) % 3])
         for i in range(3)
     ]
+
+
+class _Fma:
+    """A fixed list of ``dst += x * y`` ops, run in order.
+
+    On the CPU one ``torch._foreach_addcmul_`` call runs them (its CPU kernel is an ordered
+    loop, so accumulating several ops into one buffer is safe) and saves about 0.4 us of
+    Python dispatch per op; elsewhere a Python loop keeps the order.
+    """
+
+    def __init__(self, ops: Sequence[tuple[Tensor, Tensor, Tensor]]) -> None:
+        self.ops = list(ops)
+        self.dst = [o[0] for o in self.ops]
+        self.xs = [o[1] for o in self.ops]
+        self.ys = [o[2] for o in self.ops]
+        self.fused = bool(self.ops) and all(o[0].device.type == "cpu" for o in self.ops)
+
+    def __bool__(self) -> bool:
+        return bool(self.ops)
+
+    def __call__(self) -> None:
+        if self.fused:
+            torch._foreach_addcmul_(self.dst, self.xs, self.ys)
+        else:
+            for dst, x, y in self.ops:
+                dst.addcmul_(x, y)
 
 
 def _run_cross(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> None:
