@@ -16,11 +16,11 @@ Times depend strongly on other load: on a shared 2-core machine run with ``--thr
 (torch's OpenMP threads degrade badly when the cores are oversubscribed) and read the CPU-time
 column; the load average is printed.
 
-Each (method, B) runs in its own subprocess so that peak memory can be read from
-``resource.getrusage(RUSAGE_SELF).ru_maxrss``: reported is the growth of the peak RSS over the
-RSS just before the first call (an upper bound of the method's extra memory). Times are the
-best of several calls after one warm-up call (for calls over 5 s, the warm-up itself).
-JAX is not used; its numbers are quoted from issue 3 as a reference only.
+Each (method, B) runs in its own subprocess (``_common.run_isolated``) so that its peak memory
+is its own (``_common.PeakRSS``: growth of the peak RSS over the RSS before the first call).
+Times are the minimum of repeated calls after one warm-up call (``_common.best_time``; for calls
+over the budget, the warm-up itself). JAX is not used; its numbers are quoted from issue 3 as a
+reference only. Results go to ``benchmarks/results/bench_chain.json`` (``_common.write_results``).
 
 Usage::
 
@@ -34,12 +34,22 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
-import resource
-import subprocess
 import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import (  # noqa: E402
+    PeakRSS,
+    best_time,
+    describe,
+    fmt_time,
+    run_isolated,
+    set_threads,
+    table,
+    write_results,
+)
 
 SIZES = (1, 100, 10_000, 100_000)
 METHODS = ("hyper", "jvp", "fd")
@@ -54,8 +64,7 @@ REFERENCE = {
 def _setup(threads: int | None):
     import torch
 
-    if threads:
-        torch.set_num_threads(threads)
+    set_threads(threads)
     torch.set_default_dtype(torch.float64)
     return torch
 
@@ -165,39 +174,38 @@ def _times(torch, size: int):
     return torch.linspace(0.0, math.pi, size) if size > 1 else torch.tensor([0.7 * math.pi])
 
 
-def _rss_kb() -> int:
-    with open("/proc/self/statm") as f:
-        pages = int(f.read().split()[1])
-    return pages * os.sysconf("SC_PAGE_SIZE") // 1024
-
-
 def worker(name: str, size: int, threads: int | None) -> dict:
     torch = _setup(threads)
     f = make_method(name, torch)
     t = _times(torch, size)
-    before = _rss_kb()
-    t0, c0 = time.perf_counter(), time.process_time()
-    f(t)
-    first, first_cpu = time.perf_counter() - t0, time.process_time() - c0
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kB on Linux
-    runs, cpus = [], []
-    if first < 5.0:
-        budget = time.perf_counter() + max(1.0, 3 * first)
-        while len(runs) < 7 and (len(runs) < 2 or time.perf_counter() < budget):
-            t0, c0 = time.perf_counter(), time.process_time()
-            f(t)
-            runs.append(time.perf_counter() - t0)
-            cpus.append(time.process_time() - c0)
+    with PeakRSS() as rss:
+        t0, c0 = time.perf_counter(), time.process_time()
+        f(t)
+        first, first_cpu = time.perf_counter() - t0, time.process_time() - c0
+    budget = 5.0
+    if first < budget:
+        wall = best_time(lambda: f(t), rounds=7, budget_s=max(1.0, 3 * first))
+        cpu = _best_cpu(lambda: f(t), rounds=3)
+    else:
+        wall, cpu = first, first_cpu
     return {
         "method": name,
         "B": size,
-        "time_s": min(runs) if runs else first,
-        "cpu_s": min(cpus) if cpus else first_cpu,
+        "time_s": wall,
+        "cpu_s": cpu,
         "first_s": first,
-        "runs": len(runs),
-        "peak_mb": max(0, peak - before) / 1024.0,
+        "peak_mb": rss.growth_mb,
         "threads": torch.get_num_threads(),
     }
+
+
+def _best_cpu(fn, rounds: int) -> float:
+    best = math.inf
+    for _ in range(rounds):
+        c0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c0)
+    return best
 
 
 def accuracy(threads: int | None, size: int = 1000) -> dict:
@@ -217,21 +225,6 @@ def accuracy(threads: int | None, size: int = 1000) -> dict:
     return out
 
 
-def _machine(threads: int | None) -> str:
-    import torch
-
-    if threads:
-        torch.set_num_threads(threads)
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    return (
-        f"machine: {platform.platform()}, {platform.machine()}, "
-        f"{platform.processor() or 'cpu'}, cpu_count={os.cpu_count()}\n"
-        f"python {platform.python_version()}, torch {torch.__version__}, "
-        f"torch threads={torch.get_num_threads()}, load average at start="
-        f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
-    )
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
@@ -247,24 +240,24 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(accuracy(args.threads)))
         return 0
 
+    set_threads(args.threads)
     print("bench_chain: order-4 hyper-state of the 7-joint paper chain, float64, CPU")
-    print(_machine(args.threads))
+    print(describe())
     print(
         "time = best wall-clock of repeated calls after a warm-up (warm-up alone if > 5 s); "
         "cpu time = best process CPU time of the same calls (less sensitive to other load); "
-        "peak MB = growth of ru_maxrss over the RSS before the first call, one subprocess per "
-        "row"
+        "peak MB = growth of the peak RSS over the RSS before the first call, one subprocess "
+        "per row"
     )
     results: dict[tuple[str, int], dict] = {}
     extra = ["--threads", str(args.threads)] if args.threads else []
     for size in args.sizes:
         for name in args.methods:
-            cmd = [sys.executable, __file__, "--worker", name, str(size), *extra]
-            r = subprocess.run(cmd, capture_output=True, text=True)
-            if r.returncode != 0:
-                print(f"{name} B={size}: failed: {r.stderr.strip().splitlines()[-1:]}")
-                continue
-            results[(name, size)] = json.loads(r.stdout.strip().splitlines()[-1])
+            try:
+                args_w = ["--worker", name, str(size), *extra]
+                results[(name, size)] = run_isolated(__file__, args_w)
+            except RuntimeError as err:
+                print(f"{name} B={size}: failed: {str(err).strip().splitlines()[-1:]}")
 
     print()
     head = (
@@ -273,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(head)
     print("-" * len(head) + "-" * 40)
+    rows = []
     for size in args.sizes:
         hyper = results.get(("hyper", size))
         for name in args.methods:
@@ -281,9 +275,10 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             tm, cpu = r["time_s"], r["cpu_s"]
             line = (
-                f"{size:>7} {name:<7} {_fmt_time(tm):>10} {_fmt_time(cpu):>10} "
+                f"{size:>7} {name:<7} {fmt_time(tm):>10} {fmt_time(cpu):>10} "
                 f"{size / tm:>11.3g} {r['peak_mb']:>8.1f}  "
             )
+            ratio = ""
             if name == "hyper":
                 parts = []
                 for other in ("jvp", "fd"):
@@ -292,11 +287,21 @@ def main(argv: list[str] | None = None) -> int:
                         parts.append(f"{o['cpu_s'] / cpu:.1f}x faster than {other}")
                 ref = REFERENCE["jax_jet"].get(size)
                 if ref is not None:
-                    parts.append(f"{ref / cpu:.1f}x vs JAX jet reference ({_fmt_time(ref)})")
+                    parts.append(f"{ref / cpu:.1f}x vs JAX jet reference ({fmt_time(ref)})")
                 line += ", ".join(parts)
             elif hyper is not None:
-                line += f"{cpu / hyper['cpu_s']:.1f}x the hyper time"
+                ratio = f"{cpu / hyper['cpu_s']:.1f}x"
+                line += f"{ratio} the hyper time"
             print(line)
+            rows.append(
+                {
+                    **r,
+                    "time": fmt_time(tm),
+                    "cpu": fmt_time(cpu),
+                    "peak": f"{r['peak_mb']:.1f}",
+                    "vs_hyper": ratio or "1.0x",
+                }
+            )
     print()
     print("reference, measured earlier on this machine kind (issue 3), not run here:")
     print(
@@ -304,24 +309,19 @@ def main(argv: list[str] | None = None) -> int:
         "JAX jet (jit) 56 ms @ 1e4, 0.50 s @ 1e5"
     )
 
-    cmd = [sys.executable, __file__, "--accuracy-only", *extra]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode == 0:
-        acc = json.loads(r.stdout.strip().splitlines()[-1])
-        print()
-        print("accuracy on B=1000 samples, max|X - X_jvp| / max|X_jvp| per order (Phi_j, a_j):")
-        for name, errs in acc.items():
-            cells = "  ".join(f"j={j + 1}: {e[0]:.1e}, {e[1]:.1e}" for j, e in enumerate(errs))
-            print(f"  {name:<6} {cells}")
+    acc = run_isolated(__file__, ["--accuracy-only", *extra])
+    print()
+    print("accuracy on B=1000 samples, max|X - X_jvp| / max|X_jvp| per order (Phi_j, a_j):")
+    for name, errs in acc.items():
+        cells = "  ".join(f"j={j + 1}: {e[0]:.1e}, {e[1]:.1e}" for j, e in enumerate(errs))
+        print(f"  {name:<6} {cells}")
+    cols = [("B", "B"), ("method", "method"), ("time", "time"), ("CPU time", "cpu")]
+    cols += [("peak MB", "peak"), ("CPU time / hyper", "vs_hyper")]
+    markdown = table(rows, cols)
+    command = "python benchmarks/bench_chain.py " + " ".join(argv or sys.argv[1:])
+    path = write_results("bench_chain", rows, markdown=markdown, command=command.strip())
+    print(f"\nwrote {path}")
     return 0
-
-
-def _fmt_time(s: float) -> str:
-    if s < 1e-3:
-        return f"{s * 1e6:.0f} us"
-    if s < 1.0:
-        return f"{s * 1e3:.2f} ms"
-    return f"{s:.2f} s"
 
 
 if __name__ == "__main__":
