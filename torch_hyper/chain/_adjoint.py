@@ -87,9 +87,10 @@ class _Adjoint:
         self.sd_src = ((self.s_t, p.sb.permute(1, 0, 2)), (self.d_t, p.cb.permute(1, 0, 2)))
         bufs = (self.g_h, self.g_alt)
         ga, ak = self.ga, self.ak
-        # per joint: (src, dst, J_k, J_k^2, s_k, d_k, [J|J^2] as (2, 3, 4, b), [s|d] as
-        # (K, 2, 1, 1, b), the correlation views). The first term of each correlation is
-        # written out of place from ``src`` (no full copy), the slots it misses are copied.
+        # per joint, last first: (k, dst, (J_k, J_k^2), s_k, d_k, [J|J^2] as (2, 3, 4, b),
+        # [s|d] as (K, 2, 1, 1, b), the first term of each correlation, the other terms, the
+        # slots the first terms miss, the sources of the first terms). The first term is
+        # written out of place from ``src`` (no full copy); the slots it misses are copied.
         self.e_steps: list[tuple[Any, ...]] = []
         for t, k in enumerate(range(n - 1, -1, -1)):
             src, dst = bufs[t % 2], bufs[(t + 1) % 2]

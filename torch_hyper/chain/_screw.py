@@ -233,6 +233,12 @@ class ScrewChain:
     def hyper_state(self, q: HyperTensor, method: str = "theorem2") -> HyperSE3:
         """Hyper-state of the end body for hyper joint values.
 
+        Gradients: reverse mode w.r.t. the joint coefficients (every order, including the
+        plain values) runs the hand-derived adjoint of Theorem 2, chunked, so memory stays
+        bounded at any batch size (:mod:`torch_hyper.chain._backward`); ``torch.func``
+        transforms, forward-mode AD and double backward (``create_graph=True``) use the
+        out-of-place autograd twin. The chain geometry is a constant.
+
         Args:
             q: HyperTensor (..., n) hyper joint values of order K (e.g. a trajectory's Taylor
                 expansion at one or many time samples).
