@@ -10,7 +10,6 @@ from . import losses as losses
 from . import pk as pk
 from . import robots as robots
 from . import trajectory as trajectory
-from .chain import ScrewChain as ScrewChain
 from ._se3 import HyperSE3 as HyperSE3
 from ._tensor import HyperTensor as HyperTensor
 from ._tensor import LiftMode as LiftMode
@@ -18,6 +17,7 @@ from ._tensor import constant as constant
 from ._tensor import jet as jet
 from ._tensor import lift as lift
 from ._tensor import variable as variable
+from .chain import ScrewChain as ScrewChain
 
 __version__ = "0.1.0"
 

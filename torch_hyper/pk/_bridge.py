@@ -46,9 +46,9 @@ import torch
 from pytorch_kinematics.transforms import Transform3d
 from torch import Tensor
 
-from ..chain import ScrewChain
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, lift
+from ..chain import ScrewChain
 
 __all__ = ["forward_kinematics", "forward_kinematics_tensor", "hyper_states", "screw_chain_from_pk"]
 
