@@ -22,7 +22,9 @@ Methods (all compute the same loss and its gradient; each row is one (task, B, d
 
 Times: minimum over interleaved rounds of all methods in one process (``_common.interleaved_min``),
 1 thread by default. Peak RSS: growth of the peak over the RSS before the first call, one fresh
-process per (task, method, B, dtype) (``_common.run_isolated``). Ratios are method / ``fwd``
+process per (task, method, B, dtype) (``_common.run_isolated``), from ``--rss-min`` on (default
+1e4; small batches only show the interpreter's noise). Nested jvp runs up to ``--jvp-max``
+(default 1e4: at 1e5 its forward alone takes seconds and GBs). Ratios are method / ``fwd``
 (for ``hyper``) and method / ``hyper`` (for the others).
 
 Usage::
@@ -367,7 +369,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1, help="torch (and XLA) threads")
     p.add_argument("--quick", action="store_true", help="B = 1, 101; float64; no RSS runs")
     p.add_argument("--no-rss", action="store_true", help="skip the isolated peak-RSS runs")
-    p.add_argument("--budget", type=float, default=6.0, help="timing budget per row [s]")
+    p.add_argument(
+        "--rss-min", type=int, default=10_000, help="measure peak RSS only from this B on"
+    )
+    p.add_argument(
+        "--jvp-max", type=int, default=10_000, help="largest B for nested jvp (slow, GBs)"
+    )
+    p.add_argument("--budget", type=float, default=4.0, help="timing budget per row [s]")
     p.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     p.add_argument("--jax-time", nargs=4, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -394,10 +402,13 @@ def main(argv: list[str] | None = None) -> int:
         sizes = args.sizes if task == "chain" else [SNAP_TASKS[task][1]]
         for dtype_name in args.dtypes:
             for size in sizes:
-                times = time_row(task, size, dtype_name, methods, args.budget, args.threads)
+                row_methods = [m for m in methods if m != "jvp" or size <= args.jvp_max]
+                if len(row_methods) < len(methods):
+                    print(f"  (nested jvp skipped at B = {size} > --jvp-max {args.jvp_max})")
+                times = time_row(task, size, dtype_name, row_methods, args.budget, args.threads)
                 peaks: dict[str, float] = {}
-                if not args.no_rss:
-                    for m in methods:
+                if not args.no_rss and size >= min(args.rss_min, sizes[-1]):
+                    for m in row_methods:
                         extra = ["--threads", str(args.threads)]
                         res = run_isolated(
                             __file__, ["--worker", task, m, str(size), dtype_name, *extra]
@@ -405,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
                         peaks[m] = res["peak_mb"]
                 row = _row(task, size, dtype_name, times, peaks)
                 rows.append(row)
-                print(_line(row, methods), flush=True)
+                print(_line(row, row_methods), flush=True)
     markdown = _markdown(rows)
     print()
     print(markdown)
