@@ -272,3 +272,15 @@ def test_nilpotent_series_kernel_matches_nested_autograd():
     ref_d = nested_derivatives(lambda t: 1 - torch.cos(x_of_t(t)), 0.0, order)[1:] / fact
     assert _rel(s.flatten(), ref_s) < 1e-12
     assert _rel(d.flatten(), ref_d) < 1e-12
+
+
+def test_inference_mode_first_call_does_not_poison_the_caches():
+    """Plans and constants built under inference_mode still serve plain and autograd calls."""
+    chain = _chain(3, seed=6, prismatic=(2,))
+    qc = torch.randn(3, 4, 3, dtype=F64, generator=torch.Generator().manual_seed(1))
+    with torch.inference_mode():
+        first = chain.hyper_state_coeffs(qc).coeffs
+    assert _rel(chain.hyper_state_coeffs(qc).coeffs, first.clone()) == 0.0
+    wh = torch.ones(3, 4, 3, 4, dtype=F64)
+    wp = torch.ones(4, 3, 4, dtype=F64)
+    assert _rel(_grads(chain, qc, wh, wp, "fast"), _grads(chain, qc, wh, wp, "poe")) < 1e-11

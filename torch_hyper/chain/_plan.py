@@ -84,7 +84,8 @@ class _ChainConsts:
         key = (order, b, threading.get_ident())
         plan = self._plans.pop(key, None)
         if plan is None:
-            plan = _Plan(self, order, b)
+            with torch.inference_mode(False):  # buffers outlive an inference_mode block
+                plan = _Plan(self, order, b)
         self._plans[key] = plan  # most recent last
         while len(self._plans) > 4:
             self._plans.pop(next(iter(self._plans)))
@@ -329,7 +330,8 @@ class _Plan:
         if self._adjoint is None:
             from ._adjoint import _Adjoint
 
-            self._adjoint = _Adjoint(self)
+            with torch.inference_mode(False):
+                self._adjoint = _Adjoint(self)
         return self._adjoint
 
 

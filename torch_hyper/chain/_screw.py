@@ -176,10 +176,14 @@ class ScrewChain:
     def _consts(self, dtype: torch.dtype, device: torch.device) -> tuple[object, ...]:
         key = (dtype, device)
         if key not in self._cache:
-            axes = self._axes.to(dtype=dtype, device=device)
-            points = self._points.to(dtype=dtype, device=device)
-            home = self.home.to(dtype=dtype, device=device)
-            self._cache[key] = (axes, points, home, _ChainConsts(axes, points, self._revolute))
+            # cached for later calls: never inference tensors, which later autograd or
+            # in-place use outside inference mode would reject
+            with torch.inference_mode(False):
+                axes = self._axes.to(dtype=dtype, device=device)
+                points = self._points.to(dtype=dtype, device=device)
+                home = self.home.to(dtype=dtype, device=device)
+                consts = _ChainConsts(axes, points, self._revolute)
+            self._cache[key] = (axes, points, home, consts)
         return self._cache[key]
 
     def _check_q(self, shape: torch.Size, dtype: torch.dtype) -> None:
