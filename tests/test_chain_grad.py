@@ -83,14 +83,15 @@ def test_small_chunks_and_joint_mixes(chunk, prismatic):
     assert _rel(_grads(chain, qc, wh, wp, "fast", chunk=chunk), ref) < 1e-11
 
 
-@pytest.mark.parametrize("order", [0, 1, 4])
-def test_float32_backward(order):
+@pytest.mark.parametrize("order", [0, 1, 2, 3, 4, 5, 6])
+@pytest.mark.parametrize("batch", [1, 7, 3000])
+def test_float32_backward(order, batch):
     """float32 adjoint vs the float64 reference (and vs the float32 twin)."""
     chain = _chain(7, seed=1, prismatic=(3,))
     gen = torch.Generator().manual_seed(order)
-    qc = torch.randn(order + 1, 3000, 7, generator=gen, dtype=F64) * 0.5
-    wh = torch.randn(order + 1, 3000, 3, 4, generator=gen, dtype=F64)
-    wp = torch.randn(3000, 3, 4, generator=gen, dtype=F64)
+    qc = torch.randn(order + 1, batch, 7, generator=gen, dtype=F64) * 0.5
+    wh = torch.randn(order + 1, batch, 3, 4, generator=gen, dtype=F64)
+    wp = torch.randn(batch, 3, 4, generator=gen, dtype=F64)
     ref = _grads(chain, qc, wh, wp, "twin")
     f32 = [t.float() for t in (qc, wh, wp)]
     fast = _grads(chain, *f32, "fast")
