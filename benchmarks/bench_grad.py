@@ -5,6 +5,8 @@ Tasks (issue 9):
 * ``chain``: loss = sum_b |a_4|^2 + |Phi_4|^2 on the Table-I chain
   (``torch_hyper.robots.iiwa7_paper()``) along ``q_k(t) = delta_k sin t cos t`` at B time
   samples; gradient w.r.t. the trajectory parameters ``delta`` (7).
+* ``kernel`` (only with ``--tasks kernel``): the chain part alone, ``theorem2_coeffs`` on
+  random order-4 joint coefficients, cotangents on every output; gradient w.r.t. them.
 * ``snap12`` / ``snap16``: the README's "Snap in a loss" pattern: iiwa 7 flange, septic
   clamped B-spline with 12 control points on 81 samples (``snap16``: 16 control points, 101
   samples), ``losses.snap_penalty(reduction="simpson")``; gradient w.r.t. the control points.
@@ -312,13 +314,54 @@ def make_snap_task(task: str, method: str, dtype_name: str) -> Callable[[], obje
     return plain
 
 
+def make_kernel_task(method: str, size: int, dtype_name: str) -> Callable[[], object]:
+    """The chain part alone: ``theorem2_coeffs`` on random order-4 joint coefficients."""
+    import torch
+
+    import torch_hyper as th
+    import torch_hyper.chain._backward as backward
+
+    dtype = getattr(torch, dtype_name)
+    chain = th.robots.iiwa7_paper()
+    axes, points, _, consts = chain._consts(dtype, torch.device("cpu"))
+    gen = torch.Generator().manual_seed(0)
+    qc0 = (0.5 * torch.randn(ORDER + 1, size, 7, generator=gen, dtype=torch.float64)).to(dtype)
+    w = torch.randn(ORDER + 1, size, 3, 4, generator=gen, dtype=torch.float64).to(dtype)
+
+    def run(qc: Any) -> Any:
+        return backward.theorem2_coeffs(qc, axes, points, chain._revolute, consts=consts)
+
+    if method == "fwd":
+
+        def fwd() -> object:
+            with torch.no_grad():
+                return run(qc0)
+
+        return fwd
+
+    def grad() -> object:
+        backward.FAST_BACKWARD = method == "hyper"
+        try:
+            qc = qc0.clone().requires_grad_(True)
+            hc, pose = run(qc)
+            return torch.autograd.grad((hc * w).sum() + pose.sum(), qc)
+        finally:
+            backward.FAST_BACKWARD = True
+
+    return grad
+
+
 def make(task: str, method: str, size: int, dtype_name: str) -> Callable[[], object]:
+    if task == "kernel":
+        return make_kernel_task(method, size, dtype_name)
     if task == "chain":
         return make_chain_task(method, size, dtype_name)
     return make_snap_task(task, method, dtype_name)
 
 
 def methods_for(task: str) -> list[str]:
+    if task == "kernel":
+        return ["fwd", "hyper", "twin"]
     out = [m for m in METHODS if task == "chain" or m != "jax"]
     if "jax" in out and not _jax_available():
         print("bench_grad: jax not importable, skipping the JAX jet baseline")
@@ -399,7 +442,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict[str, Any]] = []
     for task in args.tasks:
         methods = [m for m in methods_for(task) if m in args.methods]
-        sizes = args.sizes if task == "chain" else [SNAP_TASKS[task][1]]
+        sizes = [SNAP_TASKS[task][1]] if task in SNAP_TASKS else args.sizes
         for dtype_name in args.dtypes:
             for size in sizes:
                 row_methods = [m for m in methods if m != "jvp" or size <= args.jvp_max]
@@ -421,7 +464,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(markdown)
     command = "python benchmarks/bench_grad.py " + " ".join(argv or sys.argv[1:])
-    path = write_results("bench_grad", rows, markdown=markdown, command=command.strip())
+    name = "bench_grad_kernel" if args.tasks == ["kernel"] else "bench_grad"
+    path = write_results(name, rows, markdown=markdown, command=command.strip())
     print(f"\nwrote {path}")
     return 0
 
