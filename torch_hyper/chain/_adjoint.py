@@ -125,7 +125,9 @@ class _Adjoint:
             first = (src[: order - 1], src[: order - 1, :, :3])
             sk, dk = self.sd[k, :, 0, None, None, :], self.sd[k, :, 1, None, None, :]
             jjk = (p.jj[k, :, :4], p.jj[k, :, 4:])
-            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]))
+            g = self.gjj[k]  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
+            to_gjj = _Fma([(g, sdk[r], ga[r, None]) for r in range(1, order)])
+            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]), to_gjj)
             self.e_steps.append(
                 (k, dst, jjk, sk, dk, jk, sdk, to_a[:1], to_g[:1], steps, rest, first)
             )
@@ -176,7 +178,8 @@ class _Adjoint:
             to_x = [(t[i, :3, None, :], g[i, None, :, :]) for i in range(3)]
             to_t = [(g[:, j, None, :], xk[None, :, j, :]) for j in range(4)]
             to_t_fma = _Fma([(gt[:, :3], x, y) for x, y in to_t])
-            self.b_ops.append((self.gx[k - 1], to_x, to_t_fma, gt[:, 3], g[:, 3]))
+            to_x_fma = _Fma([(self.gx[k - 1], x, y) for x, y in to_x[1:]])
+            self.b_ops.append((self.gx[k - 1], to_x[0], to_x_fma, to_t_fma, gt[:, 3], g[:, 3]))
 
     # -- the backward --------------------------------------------------------------------------
 
@@ -197,7 +200,8 @@ class _Adjoint:
         ga, ak, tmp2, gjj = self.ga, self.ak, self.tmp2, self.gjj
         ga1 = ga[:, None]
         for step in self.e_steps:
-            k, _, (jm, j2), sk, dk, jk, sdk, to_a, to_g, (more_a, more_g), rest, first = step
+            k, _, (jm, j2), sk, dk, jk, sdk, to_a, to_g, more, rest, first = step
+            more_a, more_g, more_gjj = more
             if to_a:
                 tgt, x, y = to_a[0]
                 torch.addcmul(first[0], x, y, out=tgt)
@@ -212,10 +216,8 @@ class _Adjoint:
                 d.copy_(src)
             torch.mul(ga1, jk, out=tmp2)  # [ds | dd]_r = <dA_r, [J | J^2]>
             torch.sum(tmp2, dim=(2, 3), out=self.gsd[k])
-            g = gjj[k]  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
-            torch.mul(sdk[0], ga1[0], out=g)
-            for r in range(1, self.order):
-                g.addcmul_(sdk[r], ga1[r])
+            torch.mul(sdk[0], ga1[0], out=gjj[k])  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
+            more_gjj()
 
     def _run_series(self) -> None:
         p = self.p
@@ -253,10 +255,9 @@ class _Adjoint:
         g_pk.addcmul_(self.gc[:, :, None, :], vec[:, None, :, 1, None])
 
     def _run_poses(self) -> None:
-        for gxk, to_x, to_t, gt3, g3 in self.b_ops:
-            torch.mul(*to_x[0], out=gxk)
-            gxk.addcmul_(*to_x[1])
-            gxk.addcmul_(*to_x[2])
+        for gxk, to_x0, to_x, to_t, gt3, g3 in self.b_ops:
+            torch.mul(*to_x0, out=gxk)
+            to_x()
             to_t()
             gt3.add_(g3)
         self.gx[0].copy_(self.gprev[1])
