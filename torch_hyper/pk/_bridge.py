@@ -52,9 +52,9 @@ import torch
 from pytorch_kinematics.transforms import Transform3d
 from torch import Tensor
 
-from .._chain import ScrewChain
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, lift
+from ..chain import ScrewChain
 from ._tree import tree_kernel, tree_transforms
 
 __all__ = ["forward_kinematics", "forward_kinematics_tensor", "hyper_states", "screw_chain_from_pk"]

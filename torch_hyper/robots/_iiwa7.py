@@ -9,7 +9,7 @@ import pytorch_kinematics as pk
 import torch
 from torch import Tensor
 
-from .._chain import ScrewChain
+from ..chain import ScrewChain
 from ._registry import ROBOTS
 
 __all__ = ["IIWA7_URDF_PATH", "Iiwa7", "iiwa7"]

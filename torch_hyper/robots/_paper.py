@@ -13,9 +13,9 @@ import math
 import torch
 from torch import Tensor
 
-from .._chain import ScrewChain
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, check_order
+from ..chain import ScrewChain
 from ..trajectory import Sinusoid
 
 __all__ = [

@@ -13,7 +13,7 @@ from typing import Any
 
 import torch
 
-from .._chain import ScrewChain
+from ..chain import ScrewChain
 from ..pk._bridge import screw_chain_from_pk
 from ..pk._loader import build_serial_chain_from_urdf
 from ._urdf import check_urdf_tree
