@@ -17,6 +17,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from .._quadrature import time_integral
 from .._tensor import HyperTensor
 
 __all__ = [
@@ -33,10 +34,6 @@ def _reduce(
 ) -> Tensor:
     if reduction == "mean":
         return per.mean()
-    # deferred: torch_hyper.losses re-exports this module's penalties, so importing it at module
-    # level would be circular
-    from ..losses import time_integral
-
     if reduction not in ("trapezoid", "simpson"):
         raise ValueError(f"reduction must be 'mean', 'trapezoid' or 'simpson', got {reduction!r}")
     if per.ndim == 0:
