@@ -72,7 +72,7 @@ def format_table1(
     lines = [
         f"TABLE I. End-effector hyper-state coefficients at t = {t:.6f} s "
         f"({t / math.pi:.6g} pi), order {order}, {dtype}",
-        "chain: torch_hyper.robots.iiwa7_paper() (reproduces Table I; NOT the iiwa 7 R800 "
+        "chain: torch_hyper.robots.table1_chain() (reproduces Table I; NOT the iiwa 7 R800 "
         "datasheet geometry)",
         "trajectory: q_k(t) = delta_k sin t cos t, "
         "delta = [pi/6, pi/4, pi, pi, pi/3, pi/3, -pi/3] rad",
