@@ -47,3 +47,17 @@ def test_readme_table1_is_the_real_output():
         check=True,
     ).stdout
     assert out.strip() in README.read_text()
+
+
+def test_readme_speed_tables_are_rendered_from_the_benchmark_results():
+    """The README's tables are exactly what the benchmark scripts wrote (no hand-pasted numbers)."""
+    import importlib.util
+
+    path = README.parent / "benchmarks" / "render_readme.py"
+    spec = importlib.util.spec_from_file_location("render_readme", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = README.read_text()
+    assert "<!-- bench:" in text
+    assert mod.render(text) == text, "run python benchmarks/render_readme.py"
