@@ -9,14 +9,15 @@ Coefficients are normalised Taylor coefficients (``x_j = x^(j)/j!``); ``derivati
 from . import losses as losses
 from . import pk as pk
 from . import robots as robots
+from . import rules as rules  # fills the HyperTensor rule table
 from . import trajectory as trajectory
 from ._chain import ScrewChain as ScrewChain
+from ._jet import jet as jet
+from ._lift import LiftMode as LiftMode
+from ._lift import lift as lift
 from ._se3 import HyperSE3 as HyperSE3
 from ._tensor import HyperTensor as HyperTensor
-from ._tensor import LiftMode as LiftMode
 from ._tensor import constant as constant
-from ._tensor import jet as jet
-from ._tensor import lift as lift
 from ._tensor import variable as variable
 
 __version__ = "0.1.0"

@@ -19,6 +19,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "check_order",
     "factorial",
     "factorials",
     "scale_to_derivatives",
@@ -38,6 +39,10 @@ __all__ = [
     "integrate",
     "derivative_series",
     "compose_derivative",
+    "riccati",
+    "tanh",
+    "sigmoid",
+    "pow_tensor",
     "inv",
     "solve",
 ]
@@ -50,6 +55,12 @@ def _total(terms: Iterable[Tensor]) -> Tensor:
     for t in it:
         acc = acc + t
     return acc
+
+
+def check_order(order: object) -> None:
+    """Raise ValueError unless ``order`` is an int >= 1 (a truncation order K)."""
+    if isinstance(order, bool) or not isinstance(order, int) or order < 1:
+        raise ValueError(f"order must be an int >= 1, got {order!r}")
 
 
 def factorial(j: int) -> float:
@@ -295,6 +306,70 @@ def compose_derivative(x: Tensor, f0: Tensor, fprime: Callable[[Tensor], Tensor]
     dx = derivative_series(x)
     g = mul(fprime(x[:order]), dx)
     return integrate(f0, g)
+
+
+def riccati(x: Tensor, y0: Tensor, g: Callable[[Tensor], Tensor]) -> Tensor:
+    """Series ``y = f(x)`` for an ``f`` with ``f' = g(f)``: ``dy/dt = g(y) x'``.
+
+    Used where ``f`` is bounded but the textbook identity overflows (``tanh = sinh / cosh`` is
+    ``inf / inf`` past |x| ~ 710 in float64): the recurrence only sees ``y`` and ``x``.
+    ``j y_j = sum_{p=1..j} p x_p g(y)_(j-p)``; ``g(y)_m`` needs ``y_0..y_m`` only.
+
+    Args:
+        x: (K+1, *shape) argument series.
+        y0: (*shape) ``f(x_0)`` from an accurate real implementation.
+        g: polynomial kernel on coefficient stacks (``1 - y^2`` for tanh).
+    """
+    order = x.shape[0] - 1
+    y0, _ = torch.broadcast_tensors(y0, x[0])
+    ys = [y0]
+    for j in range(1, order + 1):
+        gy = g(torch.stack(ys, 0))
+        ys.append(_total(p * x[p] * gy[j - p] for p in range(1, j + 1)) / j)
+    return torch.stack(ys, 0)
+
+
+def _one_minus_square(y: Tensor) -> Tensor:
+    sq = mul(y, y)
+    return torch.cat([(1 - sq[0]).unsqueeze(0), -sq[1:]], 0)
+
+
+def tanh(x: Tensor) -> Tensor:
+    """``tanh(x)`` from ``y' = (1 - y^2) x'``: finite for every finite primal."""
+    return riccati(x, torch.tanh(x[0]), _one_minus_square)
+
+
+def sigmoid(x: Tensor) -> Tensor:
+    """``sigmoid(x)`` from ``y' = y (1 - y) x'``: no ``exp(-x)`` overflow for very negative x."""
+
+    def g(y: Tensor) -> Tensor:
+        return y - mul(y, y)
+
+    return riccati(x, torch.sigmoid(x[0]), g)
+
+
+def pow_tensor(x: Tensor, r: Tensor) -> Tensor:
+    """``x ** r`` for a plain exponent tensor ``r`` (broadcasting against ``x``'s shape).
+
+    The primal is ``torch.pow`` (so a negative base with an integer exponent is exact and with a
+    non-integer one NaN, as in torch). Higher coefficients come from ``x y' = r x' y`` (valid
+    for any nonzero base); where ``r`` is an integer in [0, 64] they come from repeated squaring
+    instead, which is also exact at a zero base.
+
+    Args:
+        x: (K+1, *shape) base series.
+        r: (*shape_r) real exponents.
+    """
+    order = x.shape[0] - 1
+    out = [torch.pow(x[0], r)]
+    for j in range(1, order + 1):
+        acc = _total((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
+        out.append(acc / (j * x[0]))
+    y = torch.stack(torch.broadcast_tensors(*out), 0)
+    small = (r == torch.round(r)) & (r >= 0) & (r <= 64)
+    for n in torch.unique(r[small]).tolist():
+        y = torch.where(r == n, pow_int(x, int(n)), y)
+    return torch.cat([out[0].expand(y.shape[1:]).unsqueeze(0), y[1:]], 0)
 
 
 def inv(a: Tensor) -> Tensor:

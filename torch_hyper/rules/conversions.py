@@ -1,0 +1,86 @@
+"""dtype/device conversions, autograd flags and factories (``*_like``, ``new_*``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from .. import _series as S
+from .._tensor import HyperTensor, implements
+from ._common import is_hyper, ops, wrap
+
+
+def _floating(c: Tensor, call: str) -> HyperTensor:
+    if not (c.is_floating_point() or c.is_complex()):
+        raise NotImplementedError(
+            f"torch_hyper: {call} to {c.dtype} would truncate the series' coefficients; "
+            "convert x.primal (or x.coeffs) instead"
+        )
+    return wrap(c)
+
+
+@implements(*ops("detach"))
+def detach(a: HyperTensor) -> HyperTensor:
+    return wrap(a._coeffs.detach())
+
+
+@implements(Tensor.to)
+def to(a: HyperTensor, *args: Any, **kwargs: Any) -> HyperTensor:
+    args = tuple(x._coeffs if is_hyper(x) else x for x in args)
+    return _floating(a._coeffs.to(*args, **kwargs), "Tensor.to")
+
+
+@implements(Tensor.type_as)
+def type_as(a: HyperTensor, other: Tensor) -> HyperTensor:
+    return _floating(a._coeffs.to(other.dtype), "Tensor.type_as")
+
+
+for _n in ["double", "float", "half", "bfloat16", "cpu", "cuda"]:
+    implements(getattr(Tensor, _n))(
+        lambda a, *args, _n=_n, **kw: wrap(getattr(a._coeffs, _n)(*args, **kw))
+    )
+
+
+@implements(Tensor.requires_grad.__get__)  # type: ignore[attr-defined]
+def requires_grad(a: HyperTensor) -> bool:
+    return a._coeffs.requires_grad
+
+
+@implements(Tensor.requires_grad_)
+def requires_grad_(a: HyperTensor, requires_grad: bool = True) -> HyperTensor:
+    a._coeffs.requires_grad_(requires_grad)
+    return a
+
+
+def _const_like(a: HyperTensor, value: Tensor) -> Any:
+    if not (value.is_floating_point() or value.is_complex()):
+        return value  # an integer/bool buffer stays plain
+    return wrap(S.constant(value, a.order))
+
+
+def _like(real: Callable[..., Tensor]) -> Callable[..., Any]:
+    def impl(a: HyperTensor, *args: Any, **kwargs: Any) -> Any:
+        return _const_like(a, real(a.primal, *args, **kwargs))
+
+    return impl
+
+
+for _f in [torch.zeros_like, torch.ones_like, torch.empty_like, torch.full_like]:
+    implements(_f)(_like(_f))
+# empty_like's contents are unspecified: zeros keep the higher coefficients defined.
+implements(torch.empty_like)(_like(torch.zeros_like))
+
+
+def _new(kind: str) -> Callable[..., Any]:
+    def impl(a: HyperTensor, *args: Any, **kwargs: Any) -> Any:
+        return _const_like(a, getattr(a.primal, kind)(*args, **kwargs))
+
+    return impl
+
+
+for _n in ["new_zeros", "new_ones", "new_empty", "new_full", "new_tensor"]:
+    implements(getattr(Tensor, _n))(_new(_n))
+implements(Tensor.new_empty)(_new("new_zeros"))

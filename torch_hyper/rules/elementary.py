@@ -1,0 +1,57 @@
+"""Elementary functions with a series kernel in ``_series`` (exp, log, trig, hyperbolic, roots)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+from torch import Tensor
+
+from .. import _series as S
+from .._tensor import implements
+from ._common import ops, wrap
+
+
+def unary(kernel: Callable[[Tensor], Tensor], *names: str) -> None:
+    """Register ``kernel`` (coefficient stack -> stack) for ``torch.name`` and ``Tensor.name``."""
+    funcs = [f for n in names for f in ops(n)]
+    implements(*funcs)(lambda a: wrap(kernel(a._coeffs)))
+
+
+def with_primal(kernel: Callable[[Tensor], Tensor], primal: Callable[[Tensor], Tensor]):
+    """A series kernel whose primal is recomputed by a more accurate real function."""
+
+    def k(c: Tensor) -> Tensor:
+        out = kernel(c)
+        return torch.cat([primal(c[0]).unsqueeze(0), out[1:]], 0)
+
+    return k
+
+
+def one_plus(c: Tensor) -> Tensor:
+    return torch.cat([(c[0] + 1).unsqueeze(0), c[1:]], 0)
+
+
+def _sign_times(c: Tensor) -> Tensor:
+    # |x| = sign(x0) x away from 0; at x0 == 0 torch's sign is 0, so every coefficient is 0
+    # (torch's subgradient convention for abs at 0). A NaN primal stays NaN (sign(nan) = nan).
+    return c * torch.sign(c[0])
+
+
+unary(S.exp, "exp")
+unary(with_primal(S.exp, torch.expm1), "expm1")
+unary(S.log, "log")
+unary(with_primal(lambda c: S.log(one_plus(c)), torch.log1p), "log1p")
+unary(lambda c: S.log(c) / math.log(2.0), "log2")
+unary(lambda c: S.log(c) / math.log(10.0), "log10")
+unary(lambda c: S.sin_cos(c)[0], "sin")
+unary(lambda c: S.sin_cos(c)[1], "cos")
+unary(lambda c: S.div(*S.sin_cos(c)), "tan")
+unary(lambda c: S.sinh_cosh(c)[0], "sinh")
+unary(lambda c: S.sinh_cosh(c)[1], "cosh")
+unary(S.tanh, "tanh")
+unary(lambda c: S.pow_scalar(c, 0.5), "sqrt")
+unary(lambda c: S.pow_scalar(c, -0.5), "rsqrt")
+unary(S.sigmoid, "sigmoid")
+unary(_sign_times, "abs", "absolute")

@@ -1,0 +1,135 @@
+"""Ops decided on the primal: selections (where, max/min, relu, clamp) and comparisons.
+
+A selection picks whole series, so its derivatives are those of the chosen operand. NaN follows
+torch: ``maximum``/``minimum``/``relu``/``clamp`` propagate a NaN primal (the NaN operand is the
+one chosen), ``fmax``/``fmin`` ignore it (the other operand is chosen).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from .._tensor import HyperTensor, implements
+from ._common import align, is_hyper, ops, pair, primal_of, wrap
+
+
+def select(cond: Tensor, a: Any, b: Any) -> HyperTensor:
+    """Series ``where(cond, a, b)`` with a plain boolean ``cond`` (broadcasting)."""
+    ca, cb, _ = pair(a, b)
+    nd = max(ca.ndim - 1, cond.ndim)
+    return wrap(torch.where(cond, align(ca, nd), align(cb, nd)))
+
+
+def _nan(x: Any) -> Tensor:
+    return torch.isnan(torch.as_tensor(primal_of(x)))
+
+
+@implements(*ops("where"))
+def where(condition: Any, input: Any = None, other: Any = None) -> HyperTensor:
+    """``where``: the condition acts on primals (a HyperTensor condition uses its primal)."""
+    if input is None or other is None:
+        raise NotImplementedError(
+            "torch_hyper: torch.where(condition) (the nonzero form) has no hypercomplex rule; "
+            "use torch.where(x.primal) for the indices"
+        )
+    cond = primal_of(condition)
+    if not isinstance(cond, Tensor):
+        cond = torch.as_tensor(cond)
+    return select(cond.to(torch.bool), input, other)
+
+
+@implements(*ops("maximum"))
+def maximum(a: Any, b: Any) -> HyperTensor:
+    pa, pb = primal_of(a), primal_of(b)
+    return select(torch.as_tensor(pa >= pb) | _nan(a), a, b)
+
+
+@implements(*ops("minimum"))
+def minimum(a: Any, b: Any) -> HyperTensor:
+    pa, pb = primal_of(a), primal_of(b)
+    return select(torch.as_tensor(pa <= pb) | _nan(a), a, b)
+
+
+@implements(*ops("fmax"))
+def fmax(a: Any, b: Any) -> HyperTensor:
+    pa, pb = primal_of(a), primal_of(b)
+    return select(torch.as_tensor(pa >= pb) | _nan(b), a, b)
+
+
+@implements(*ops("fmin"))
+def fmin(a: Any, b: Any) -> HyperTensor:
+    pa, pb = primal_of(a), primal_of(b)
+    return select(torch.as_tensor(pa <= pb) | _nan(b), a, b)
+
+
+@implements(*ops("relu"), torch.nn.functional.relu)
+def relu(a: HyperTensor, inplace: bool = False) -> HyperTensor:
+    if inplace:
+        raise NotImplementedError("torch_hyper: relu(inplace=True); use relu(x)")
+    return select((a.primal > 0) | torch.isnan(a.primal), a, 0.0)
+
+
+@implements(*ops("clamp"), *ops("clip"))
+def clamp(a: Any, min: Any = None, max: Any = None) -> HyperTensor:
+    if not is_hyper(a):
+        raise NotImplementedError(
+            "torch_hyper: clamp of a plain tensor with hyper bounds has no rule; "
+            "use torch.maximum/torch.minimum"
+        )
+    if min is None and max is None:
+        raise RuntimeError("torch.clamp: At least one of 'min' or 'max' must not be None")
+    out = a
+    if min is not None:
+        out = maximum(out, min)
+    if max is not None:
+        out = minimum(out, max)
+    return out
+
+
+def _compare(real: Callable[..., Tensor]) -> Callable[..., Tensor]:
+    return lambda a, b: real(primal_of(a), primal_of(b))
+
+
+for _n in ["lt", "le", "gt", "ge", "eq", "ne"]:
+    implements(*ops(_n, dunder=True))(_compare(getattr(torch, _n)))
+for _n, _alias in [
+    ("lt", "less"),
+    ("le", "less_equal"),
+    ("gt", "greater"),
+    ("ge", "greater_equal"),
+    ("ne", "not_equal"),
+]:
+    implements(*ops(_alias))(_compare(getattr(torch, _n)))
+
+
+@implements(Tensor.__bool__)
+def to_bool(a: HyperTensor) -> bool:
+    return bool(a.primal)
+
+
+@implements(*ops("isnan"), *ops("isinf"), *ops("isfinite"))
+def not_defined_elementwise(a: HyperTensor) -> Tensor:
+    raise NotImplementedError(
+        "torch_hyper: isnan/isinf/isfinite on a HyperTensor is ambiguous; apply it to "
+        "x.primal or x.coeffs explicitly"
+    )
+
+
+@implements(
+    Tensor.item,
+    Tensor.tolist,
+    Tensor.numpy,
+    Tensor.__float__,
+    Tensor.__int__,
+    Tensor.__index__,
+    Tensor.__array__,
+)
+def to_python(a: HyperTensor, *args: Any, **kwargs: Any) -> Any:
+    raise NotImplementedError(
+        "torch_hyper: converting a HyperTensor to a Python or NumPy value would drop its "
+        "derivatives; use x.primal, x.coeffs or x.derivatives() explicitly"
+    )
