@@ -26,7 +26,7 @@ def _vec_to_mat(c: Tensor, logical_ndim: int, side: str) -> tuple[Tensor, bool]:
     return c, False
 
 
-@implements(*ops("matmul", dunder=True), Tensor.__rmatmul__)
+@implements(*ops("matmul", dunder=True))
 def matmul(a: Any, b: Any) -> HyperTensor:
     order = common_order(a, b)
     like = a._coeffs if is_hyper(a) else b._coeffs
@@ -51,6 +51,12 @@ def matmul(a: Any, b: Any) -> HyperTensor:
     if sq_right:
         out = out.squeeze(-1)
     return wrap(out)
+
+
+@implements(Tensor.__rmatmul__)
+def rmatmul(a: HyperTensor, b: Any) -> HyperTensor:
+    """``a.__rmatmul__(b)`` is ``b @ a``."""
+    return matmul(b, a)
 
 
 def _checked(real: Callable[..., Tensor], series: Callable[..., HyperTensor]):

@@ -11,6 +11,7 @@ from torch import Tensor
 from .. import _series as S
 from .._tensor import HyperTensor, implements
 from ._common import is_hyper, ops, wrap
+from .structural import per_slice
 
 
 def _floating(c: Tensor, call: str) -> HyperTensor:
@@ -27,21 +28,40 @@ def detach(a: HyperTensor) -> HyperTensor:
     return wrap(a._coeffs.detach())
 
 
+_to_per_slice = per_slice(Tensor.to)
+
+
 @implements(Tensor.to)
-def to(a: HyperTensor, *args: Any, **kwargs: Any) -> HyperTensor:
-    args = tuple(x._coeffs if is_hyper(x) else x for x in args)
+def to(a: Any, *args: Any, **kwargs: Any) -> Any:
+    if not is_hyper(a):  # plain.to(hyper): the hyper operand only gives dtype and device
+        args = tuple(x._coeffs[0] if is_hyper(x) else x for x in args)
+        return a.to(*args, **kwargs)
+    if kwargs.get("memory_format") is not None:
+        return _to_per_slice(a, *args, **kwargs)  # a layout of the logical shape
+    args = tuple(x._coeffs[0] if is_hyper(x) else x for x in args)
     return _floating(a._coeffs.to(*args, **kwargs), "Tensor.to")
 
 
 @implements(Tensor.type_as)
-def type_as(a: HyperTensor, other: Tensor) -> HyperTensor:
+def type_as(a: Any, other: Tensor) -> Any:
+    if not is_hyper(a):  # e.g. pk's `(denom == 0).type_as(denom)`: a plain constant
+        return a.to(other.dtype)
     return _floating(a._coeffs.to(other.dtype), "Tensor.type_as")
 
 
-for _n in ["double", "float", "half", "bfloat16", "cpu", "cuda"]:
-    implements(getattr(Tensor, _n))(
-        lambda a, *args, _n=_n, **kw: wrap(getattr(a._coeffs, _n)(*args, **kw))
-    )
+def _convert(name: str) -> Any:
+    slow = per_slice(getattr(Tensor, name))
+
+    def impl(a: HyperTensor, *args: Any, **kw: Any) -> HyperTensor:
+        if kw.get("memory_format") is not None:
+            return slow(a, *args, **kw)
+        return wrap(getattr(a._coeffs, name)(*args, **kw))
+
+    return impl
+
+
+for _n in ["double", "float", "half", "bfloat16", "cpu"]:
+    implements(getattr(Tensor, _n))(_convert(_n))
 
 
 @implements(Tensor.requires_grad.__get__)  # type: ignore[attr-defined]

@@ -1,28 +1,41 @@
-"""Indexing: ``x[idx]`` (a view of every coefficient) and ``x[idx] = v`` (writes every one)."""
+"""Indexing: ``x[idx]`` (every coefficient indexed alike) and ``x[idx] = v``.
+
+Basic indices (ints, slices, ``...``, ``None``) index the coefficient stack directly behind its
+order axis and give views. Advanced indices (tensors, lists, bools) go slice by slice: torch
+moves the dimensions of separated advanced indices to the front, which would otherwise carry
+the order axis along.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
+import torch
 from torch import Tensor
 
 from .._tensor import HyperTensor, implements
 from ._common import align, common_order, is_hyper, plain, wrap
 
 
-def _index(idx: Any) -> tuple:
+def _index(idx: Any) -> tuple[tuple, bool]:
+    """(index tuple, whether it is basic) for a logical index."""
     idx = idx if isinstance(idx, tuple) else (idx,)
+    basic = True
     for i in idx:
         if is_hyper(i):
             raise TypeError("torch_hyper: a HyperTensor cannot be used as an index")
-    return (slice(None),) + idx
+        if isinstance(i, bool) or not (i is None or i is Ellipsis or isinstance(i, (int, slice))):
+            basic = False
+    return idx, basic
 
 
 @implements(Tensor.__getitem__)
 def getitem(a: HyperTensor, idx: Any) -> HyperTensor:
-    ix = _index(idx)
-    a.primal[ix[1:]]  # torch's index checks, with torch's messages
-    return wrap(a._coeffs[ix])
+    ix, basic = _index(idx)
+    if basic:
+        a.primal[ix]  # torch's index checks, with torch's messages
+        return wrap(a._coeffs[(slice(None),) + ix])
+    return wrap(torch.stack([c[ix] for c in a._coeffs.unbind(0)], 0))
 
 
 @implements(Tensor.__setitem__)
@@ -33,12 +46,21 @@ def setitem(a: Any, idx: Any, value: Any) -> None:
             "would be lost); create the buffer as a HyperTensor, e.g. under "
             "`with torch_hyper.lift(order):`"
         )
-    ix = _index(idx)
+    ix, basic = _index(idx)
+    c = a._coeffs
     if is_hyper(value):
         common_order(a, value)
-        target_ndim = a._coeffs[0][ix[1:]].ndim
-        a._coeffs[ix] = align(value._coeffs, target_ndim)
+        if basic:
+            target_ndim = c[0][ix].ndim
+            c[(slice(None),) + ix] = align(value._coeffs, target_ndim)
+        else:
+            for j in range(c.shape[0]):
+                c[j][ix] = value._coeffs[j]
     else:
-        v = plain(value, a._coeffs)
-        a._coeffs[0][ix[1:]] = v
-        a._coeffs[1:][ix] = 0
+        v = plain(value, c)
+        c[0][ix] = v
+        if basic:
+            c[(slice(1, None),) + ix] = 0
+        else:
+            for j in range(1, c.shape[0]):
+                c[j][ix] = 0

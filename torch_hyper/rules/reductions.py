@@ -47,7 +47,7 @@ def trace(a: HyperTensor) -> HyperTensor:
 
 
 def _two_norm(a: HyperTensor, dim: Any, keepdim: bool, dtype: Any) -> HyperTensor:
-    # sqrt(sum x^2): at a zero primal the series of |x| is not analytic and comes out inf/nan.
+    # sqrt(sum x^2) by the real-power recurrence.
     if dtype is not None:
         a = wrap(a._coeffs.to(dtype))
     c = a._coeffs
@@ -55,7 +55,9 @@ def _two_norm(a: HyperTensor, dim: Any, keepdim: bool, dtype: Any) -> HyperTenso
     sq = S.mul(c, c)
     s = torch.sum(sq, dim=d, keepdim=keepdim) if d else sq
     out = S.pow_scalar(s, 0.5)
-    return wrap(out)
+    # At a zero norm the series of |x| is not analytic; torch's derivative there is 0 (the
+    # subgradient convention of abs at 0), and so are the higher coefficients here.
+    return wrap(torch.where(s[0] == 0, torch.zeros_like(out), out))
 
 
 def _matrix_case(a: HyperTensor, ord: Any, dim: Any) -> bool:

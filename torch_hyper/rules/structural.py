@@ -73,6 +73,7 @@ def reshape_like(func: Callable[..., Any]) -> Callable[..., Any]:
     def one(a: Any, *args: Any, **kwargs: Any) -> Any:
         if not is_hyper(a):
             return func(a, *args, **kwargs)
+        args = tuple(x.primal if is_hyper(x) else x for x in args)
         shape = func(a.primal, *args, **kwargs).shape
         return wrap(a._coeffs.reshape((a.order + 1,) + tuple(shape)))
 
@@ -272,12 +273,13 @@ def cat(tensors: Sequence[Any], dim: int = 0, **kw: Any) -> HyperTensor:
     order = common_order(*tensors)
     like = next(t._coeffs for t in tensors if is_hyper(t))
     torch.cat([t.primal if is_hyper(t) else t for t in tensors], dim)  # torch's checks
+    top = max(t.ndim if isinstance(t, Tensor) else 0 for t in tensors)
     cs = []
     for t in tensors:
+        if isinstance(t, Tensor) and top > 1 and t.ndim == 1 and t.shape[0] == 0:
+            continue  # torch skips legacy empty (0,) pieces
         if is_hyper(t):
             cs.append(t._coeffs)
-        elif isinstance(t, Tensor) and t.ndim == 1 and t.numel() == 0:
-            continue  # torch skips legacy empty (0,) pieces
         else:
             cs.append(S.constant(plain(t, like).to(like.device), order))
     res = torch.cat(cs, dim=dim % (cs[0].ndim - 1) + 1)

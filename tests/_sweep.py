@@ -1,0 +1,278 @@
+"""Machinery of the op sweep (tests/test_rules_sweep.py): samples, hyper inputs, references.
+
+For one torch function ``key`` of the rule table and one sample input (torch's own OpInfo
+samples, ``torch.testing._internal.common_methods_invocations.op_db`` as torch 2.13 ships it,
+or a sample of ours where an op has none), :func:`check` builds hyper inputs (every floating
+tensor of the sample becomes a series whose primal is the sample's value), runs ``key`` on them
+and compares:
+
+* the primal with torch's result on the plain primals (values, shape, dtype, NaN/inf),
+* the derivatives with nested ``torch.func.jvp`` (``torch_hyper.baselines``) through the same
+  call on the polynomial curves ``x(t) = x0 + t x1 + ... + t^K xK`` whose Taylor coefficients
+  are the hyper inputs, or with a 50-digit mpmath reference where torch's nested jvp is wrong
+  (``linalg.solve`` at order >= 2).
+
+It returns ``"match"``, ``"raises"`` (NotImplementedError), ``"torch-rejects"`` (torch raises on
+the plain sample and so does the rule) or raises AssertionError describing the mismatch.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import mpmath
+import torch
+from torch import Tensor
+from torch.utils._pytree import tree_flatten, tree_unflatten
+
+from torch_hyper import HyperTensor
+from torch_hyper.baselines import nested_jvp_derivatives
+
+
+@dataclass
+class Sample:
+    """A call ``fn(input, *args, **kwargs)`` (fields as torch's SampleInput)."""
+
+    input: Any
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    broadcasts_input: bool = False
+
+
+@dataclass(frozen=True)
+class Config:
+    """How the floating tensors of a sample become hyper inputs."""
+
+    dtype: torch.dtype
+    order: int
+    mode: str  # "variable": all series; "mixed": first a series, rest plain; "constant": see below
+
+
+# variable: every floating tensor a random series; mixed: the first a series, the others plain
+# tensors; constant: the first a hyper constant (higher coefficients 0), the others series.
+CONFIGS = (
+    Config(torch.float64, 4, "variable"),
+    Config(torch.float64, 1, "mixed"),
+    Config(torch.float32, 4, "constant"),
+    Config(torch.float32, 1, "variable"),
+)
+
+
+def _is_float(x: Any) -> bool:
+    return isinstance(x, Tensor) and x.is_floating_point()
+
+
+def _seed(*parts: Any) -> int:
+    return zlib.crc32(repr(parts).encode())
+
+
+def _coeffs(leaves: list, cfg: Config, seed: int) -> dict[int, Tensor | None]:
+    """Coefficient stacks for the hyper leaves (None: the leaf stays plain)."""
+    gen = torch.Generator().manual_seed(seed)
+    fl = [i for i, x in enumerate(leaves) if _is_float(x)]
+    out: dict[int, Tensor | None] = {}
+    for n, i in enumerate(fl):
+        x = leaves[i]
+        if cfg.mode == "mixed" and n > 0:
+            out[i] = None
+            continue
+        c = torch.zeros((cfg.order + 1,) + tuple(x.shape), dtype=x.dtype)
+        c[0] = x.detach()
+        if not (cfg.mode == "constant" and n == 0):
+            c[1:] = torch.randn(c[1:].shape, generator=gen, dtype=torch.float64).to(x.dtype)
+        out[i] = c
+    return out
+
+
+def _hyper_args(leaves: list, spec: Any, coeffs: dict) -> tuple[Any, Any, Any]:
+    cur = list(leaves)
+    for i, c in coeffs.items():
+        cur[i] = HyperTensor.from_coeffs(c.clone()) if c is not None else leaves[i].clone()
+    return tree_unflatten(cur, spec)
+
+
+def _plain_args(leaves: list, spec: Any) -> tuple[Any, Any, Any]:
+    cur = [x.clone() if isinstance(x, Tensor) else x for x in leaves]
+    return tree_unflatten(cur, spec)
+
+
+def _float_outputs(y: Any) -> list:
+    return [x for x in tree_flatten(y)[0] if _is_float(x)]
+
+
+def _jvp_reference(fn: Callable, leaves: list, spec: Any, coeffs: dict, order: int) -> Tensor:
+    """(K+1, n) derivatives of the concatenated float outputs by nested torch.func.jvp."""
+
+    def g(t: Tensor) -> Tensor:
+        cur = list(leaves)
+        for i, c in coeffs.items():
+            if c is None:
+                continue
+            acc = c[0] + 0 * t
+            for j in range(1, order + 1):
+                acc = acc + c[j] * t**j
+            cur[i] = acc
+        inp, args, kwargs = tree_unflatten(cur, spec)
+        outs = _float_outputs(fn(inp, *args, **kwargs))
+        return torch.cat([o.reshape(-1) for o in outs])
+
+    dtype = next(c.dtype for c in coeffs.values() if c is not None)
+    return torch.stack(nested_jvp_derivatives(g, torch.zeros((), dtype=dtype), order), 0)
+
+
+def _mp_solve_reference(leaves: list, spec: Any, coeffs: dict, order: int) -> Tensor:
+    """Derivatives of ``linalg.solve(A(t), B(t))`` at 50 digits (Cauchy integral on a circle).
+
+    Taylor coefficient j of X(t) is ``(1/N) sum_k X(t_k) t_k^-j`` for ``t_k = h w^k`` (w an
+    N-th root of unity): exact up to aliasing ``c_(j+N) h^N``, negligible for h = 1e-3, N = 16.
+    """
+    mpmath.mp.dps = 50
+    ia, (ib, *_), _ = tree_unflatten(list(range(len(leaves))), spec)
+
+    def curve(i: int) -> Tensor:
+        c = coeffs.get(i)
+        if c is None:
+            return leaves[i].detach().to(torch.float64).unsqueeze(0)
+        return c.to(torch.float64)
+
+    ca, cb = curve(ia), curve(ib)
+    pa, pb = leaves[ia], leaves[ib]
+    vec = pb.ndim == 1 or (pb.ndim == pa.ndim - 1 and pb.shape == pa.shape[:-1])
+    if vec:
+        cb = cb.unsqueeze(-1)
+    batch = torch.broadcast_shapes(ca.shape[1:-2], cb.shape[1:-2])
+    ka, kb = ca.shape[0], cb.shape[0]
+    nb = math.prod(batch)
+    ca = ca.expand((ka,) + batch + ca.shape[-2:]).reshape(ka, nb, *ca.shape[-2:])
+    cb = cb.expand((kb,) + batch + cb.shape[-2:]).reshape(kb, nb, *cb.shape[-2:])
+    n_pts, h = 16, mpmath.mpf("1e-3")
+    ts = [h * mpmath.exp(2j * mpmath.pi * k / n_pts) for k in range(n_pts)]
+    m, r = ca.shape[-1], cb.shape[-1]
+    out = torch.zeros((order + 1, ca.shape[1], m, r), dtype=torch.float64)
+    for bi in range(ca.shape[1]):
+        sols = []
+        for t in ts:
+            at = mpmath.matrix(m, m)
+            bt = mpmath.matrix(m, r)
+            for u in range(m):
+                for v in range(m):
+                    at[u, v] = sum(mpmath.mpf(float(ca[j, bi, u, v])) * t**j for j in range(ka))
+                for v in range(r):
+                    bt[u, v] = sum(mpmath.mpf(float(cb[j, bi, u, v])) * t**j for j in range(kb))
+            sol = mpmath.matrix(m, r)
+            for v in range(r):
+                col = mpmath.lu_solve(at, bt.column(v))
+                for u in range(m):
+                    sol[u, v] = col[u]
+            sols.append(sol)
+        for j in range(order + 1):
+            fact = mpmath.factorial(j)
+            for u in range(m):
+                for v in range(r):
+                    s = sum(sols[k][u, v] * ts[k] ** (-j) for k in range(n_pts)) / n_pts
+                    out[j, bi, u, v] = float(mpmath.re(s * fact))
+    return out.reshape(order + 1, -1)
+
+
+def _our_derivatives(got: Any, order: int) -> Tensor:
+    parts = []
+    for y in _float_outputs(got):
+        if isinstance(y, HyperTensor):
+            parts.append(y.derivatives().reshape(order + 1, -1))
+        else:
+            z = torch.zeros((order,) + tuple(y.shape), dtype=y.dtype)
+            parts.append(torch.cat([y.unsqueeze(0), z], 0).reshape(order + 1, -1))
+    return torch.cat(parts, 1)
+
+
+def _close(got: Tensor, want: Tensor, cfg: Config, what: str) -> None:
+    low = got.dtype in (torch.float16, torch.bfloat16)
+    got = got.detach().to(torch.float64)
+    want = want.detach().to(torch.float64)
+    if got.shape != want.shape:
+        raise AssertionError(f"{what}: shape {tuple(got.shape)} != {tuple(want.shape)}")
+    bad_want = ~torch.isfinite(want)
+    if (bad_want & torch.isfinite(got)).any():
+        raise AssertionError(f"{what}: finite where the reference is not:\n{got}\n{want}")
+    ok = torch.isfinite(want)
+    rtol = 1e-7 if cfg.dtype == torch.float64 else 2e-3
+    if low:
+        rtol = 2e-2  # half precision: casting the coefficients, or the derivatives, differs
+    for j in range(want.shape[0]):
+        w, g = want[j][ok[j]], got[j][ok[j]]
+        if w.numel() == 0:
+            continue
+        scale = max(1.0, w.abs().max().item())
+        err = (g - w).abs()
+        if not (err <= rtol * (w.abs() + scale)).all():
+            raise AssertionError(
+                f"{what}: derivative {j} differs (max err {err.max().item():.3g}, "
+                f"scale {scale:.3g}):\n got {g}\nwant {w}"
+            )
+
+
+def _same_value(g: Any, w: Any, what: str, values: bool = True) -> None:
+    if isinstance(w, Tensor):
+        if not isinstance(g, Tensor):
+            raise AssertionError(f"{what}: torch gives a tensor, the rule {type(g).__name__}")
+        gp = g.primal if isinstance(g, HyperTensor) else g
+        if not values:  # torch.empty_like & co.: only the metadata is defined
+            if gp.shape != w.shape or gp.dtype != w.dtype:
+                raise AssertionError(f"{what}: {gp.shape}/{gp.dtype} != {w.shape}/{w.dtype}")
+        elif w.is_floating_point() or w.is_complex():
+            torch.testing.assert_close(gp, w, equal_nan=True, msg=lambda m: f"{what}: {m}")
+        else:
+            if isinstance(g, HyperTensor) or gp.dtype != w.dtype or not torch.equal(gp, w):
+                raise AssertionError(f"{what}: {gp!r} != {w!r}")
+    elif g != w and g is not w:
+        raise AssertionError(f"{what}: {g!r} != {w!r}")
+
+
+def check(
+    fn: Callable,
+    sample: Sample,
+    cfg: Config,
+    seed_key: Any,
+    reference: str = "jvp",
+    ref_fn: Callable | None = None,
+    values: bool = True,
+) -> str:
+    """Run one sample in one configuration (see the module docstring for what is compared)."""
+    leaves, spec = tree_flatten((sample.input, sample.args, sample.kwargs))
+    leaves = [x.to(cfg.dtype) if _is_float(x) else x for x in leaves]
+    if not any(_is_float(x) for x in leaves):
+        return "skip"
+    coeffs = _coeffs(leaves, cfg, _seed(seed_key, cfg))
+    try:
+        inp, args, kwargs = _plain_args(leaves, spec)
+        want = fn(inp, *args, **kwargs)
+    except Exception:  # torch rejects the sample: the rule must reject it too
+        try:
+            inp, args, kwargs = _hyper_args(leaves, spec, coeffs)
+            fn(inp, *args, **kwargs)
+        except Exception:
+            return "torch-rejects"
+        raise AssertionError("torch rejects this sample but the rule returns a value") from None
+    inp, args, kwargs = _hyper_args(leaves, spec, coeffs)
+    try:
+        got = fn(inp, *args, **kwargs)
+    except NotImplementedError:
+        return "raises"
+    g_leaves, w_leaves = tree_flatten(got)[0], tree_flatten(want)[0]
+    if len(g_leaves) != len(w_leaves):
+        raise AssertionError(f"output structure differs: {got!r} vs {want!r}")
+    for n, (g, w) in enumerate(zip(g_leaves, w_leaves)):
+        _same_value(g, w, f"output {n} primal", values)
+    if not values or not _float_outputs(want):
+        return "match"
+    ours = _our_derivatives(got, cfg.order)
+    if reference == "mp-solve" and cfg.order >= 2:
+        ref = _mp_solve_reference(leaves, spec, coeffs, cfg.order)
+    else:
+        ref = _jvp_reference(ref_fn or fn, leaves, spec, coeffs, cfg.order)
+    _close(ours, ref, cfg, "derivatives")
+    return "match"

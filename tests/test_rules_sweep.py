@@ -1,0 +1,280 @@
+"""The op sweep: every op in the rule table against torch's own OpInfo samples.
+
+For every torch function registered in ``torch_hyper._tensor._TABLE`` this runs the sample
+inputs of its OpInfo in ``torch.testing._internal.common_methods_invocations.op_db`` (torch
+2.13 as installed; our own samples in ``EXTRA`` where an op has no OpInfo) on hyper inputs in
+four configurations (``tests/_sweep.CONFIGS``: float64 order 4 with every floating input a
+random series; float64 order 1 with the first input a series and the others plain; float32
+order 4 with the first input a hyper constant and the others series; float32 order 1 with all
+series) and checks primal against torch and derivatives against nested ``torch.func.jvp``
+(50-digit mpmath for ``linalg.solve``, where torch's nested jvp is wrong at order >= 2): see
+``tests/_sweep.py``.
+
+Every sample either matches or raises ``NotImplementedError``; a sample torch rejects must be
+rejected too. An op is *confirmed* when at least one sample matched; ops that only raise by
+design (``RAISING``) must raise on every sample. A registered op the sweep cannot confirm fails
+``test_op`` (so adding a rule without a sample fails), which ties the table to this test.
+
+Subsampling (deterministic, to keep the sweep under a minute or two on a small CPU): per op and
+dtype at most ``MAX_SAMPLES`` of the OpInfo's samples, evenly spaced in torch's order (first and
+last included); a table entry that shares its rule and its OpInfo with an earlier entry (an
+alias spelling such as ``Tensor.sin`` after ``torch.sin``) runs its first sample in the first
+two configurations only. The random higher coefficients are seeded from the op's name.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+import torch
+from torch import Tensor
+
+import torch_hyper  # noqa: F401  (fills the table)
+from tests._sweep import CONFIGS, Sample, check
+from torch_hyper._tensor import _TABLE, _name
+
+op_db = pytest.importorskip(
+    "torch.testing._internal.common_methods_invocations", reason="needs expecttest"
+).op_db
+
+MAX_SAMPLES = 4
+# Factories whose values torch leaves undefined: only shape and dtype are compared.
+EMPTY = {"torch.empty_like", "torch.Tensor.new_empty"}
+
+# Entries that exist to raise a clearer NotImplementedError than the generic one.
+RAISING = {
+    "torch.Tensor.item",
+    "torch.Tensor.tolist",
+    "torch.Tensor.numpy",
+    "torch.Tensor.__float__",
+    "torch.Tensor.__int__",
+    "torch.Tensor.__index__",
+    "torch.Tensor.__array__",
+    "torch.isnan",
+    "torch.Tensor.isnan",
+    "torch.isinf",
+    "torch.Tensor.isinf",
+    "torch.isfinite",
+    "torch.Tensor.isfinite",
+}
+
+# Table entries whose OpInfo spells them differently: name -> (OpInfo name, how to call).
+# "op": the OpInfo's own callable (it reaches the entry); "key": the entry itself;
+# "inplace": the entry itself, on samples that do not broadcast the input.
+_DUNDER = {
+    "add": "add",
+    "sub": "sub",
+    "mul": "mul",
+    "matmul": "matmul",
+    "pow": "pow",
+    "truediv": "div",
+    "lt": "lt",
+    "le": "le",
+    "gt": "gt",
+    "ge": "ge",
+    "eq": "eq",
+    "ne": "ne",
+}
+NAME_MAP: dict[str, tuple[str, str]] = {
+    "torch.Tensor.T.__get__": ("T", "op"),
+    "torch.Tensor.mT.__get__": ("mT", "op"),
+    "torch.where": ("where", "op"),
+    "torch.functional.einsum": ("einsum", "op"),
+    "torch.relu": ("nn.functional.relu", "key"),
+    "torch.Tensor.relu": ("nn.functional.relu", "key"),
+}
+for _d, _o in _DUNDER.items():
+    NAME_MAP[f"torch.Tensor.__{_d}__"] = (_o, "key")
+    NAME_MAP[f"torch.Tensor.__i{_d}__"] = (_o, "inplace")
+
+
+def _t(*shape: int, lo: float = -2.0, hi: float = 2.0) -> Tensor:
+    g = torch.Generator().manual_seed(len(shape) * 7 + sum(shape))
+    return torch.rand(shape, generator=g, dtype=torch.float64) * (hi - lo) + lo
+
+
+def _setitem(idx: Any) -> Callable[[Tensor, Any], Tensor]:
+    def f(x: Tensor, v: Any) -> Tensor:
+        x = x.clone()
+        x[idx] = v
+        return x
+
+    return f
+
+
+def _identity(x: Tensor, *a: Any, **k: Any) -> Tensor:
+    return x
+
+
+# Our own samples, for entries without an OpInfo: name -> (call, samples, reference call).
+def _extra() -> dict[str, tuple[Callable, list[Sample], Callable | None]]:
+    vf = torch._C._VariableFunctions
+    ex: dict[str, tuple[Callable, list[Sample], Callable | None]] = {}
+    for n in (1, 2, 3):
+        f = getattr(vf, f"atleast_{n}d")
+        ex[f"_VariableFunctionsClass.atleast_{n}d"] = (
+            lambda xs, f=f: f(xs),
+            [Sample([_t(), _t(3), _t(2, 3), _t(2, 3, 1)])],
+            None,
+        )
+    scalar = [Sample(_t()), Sample(_t(1))]
+    for name in RAISING:
+        if name.startswith("torch.Tensor.") and not name.split(".")[-1].startswith("is"):
+            attr = name.split(".")[-1]
+            ex[name] = (lambda x, attr=attr: getattr(Tensor, attr)(x), scalar, None)
+    ex["torch.Tensor.__bool__"] = (lambda x: bool(x), scalar, None)
+    ex["torch.Tensor.__iter__"] = (lambda x: tuple(x), [Sample(_t(3, 2)), Sample(_t(2))], None)
+    ex["torch.Tensor.cpu"] = (lambda x: x.cpu(), [Sample(_t(2, 3))], None)
+    for name in ("torch.detach", "torch.Tensor.detach"):
+        ex[name] = (lambda x: x.detach(), [Sample(_t(2, 3))], _identity)
+    ex["torch.Tensor.requires_grad_"] = (
+        lambda x: x.requires_grad_(False),
+        [Sample(_t(3))],
+        _identity,
+    )
+    ex["torch.Tensor.requires_grad.__get__"] = (lambda x: x.requires_grad, [Sample(_t(3))], None)
+    ex["torch.Tensor.new_tensor"] = (
+        lambda x: x.new_tensor([1.5, -2.0]),
+        [Sample(_t(3))],
+        None,
+    )
+    ex["torch.Tensor.type_as"] = (
+        lambda x, o: x.type_as(o),
+        [Sample(_t(3), (torch.zeros(2, dtype=torch.float32),))],
+        None,
+    )
+    return ex
+
+
+EXTRA = _extra()
+SETITEM_CASES = [
+    (1, lambda: _t(4)),
+    (slice(1, 3), lambda: _t(2, 4)),
+    ((0, slice(None, None, 2)), lambda: _t(2)),
+    (torch.tensor([2, 0]), lambda: _t(2, 4)),
+    ((Ellipsis, 1), lambda: 0.5),
+    (torch.tensor([True, False, True]), lambda: _t(4)),
+]
+
+
+@functools.cache
+def _index() -> tuple[dict, dict]:
+    by_obj: dict[Any, list] = {}
+    by_name: dict[str, list] = {}
+    for op in op_db:
+        variants = [(op.op, "key"), (op.method_variant, "key"), (op.inplace_variant, "inplace")]
+        names = [op.name]
+        for a in op.aliases:
+            variants += [(a.op, "key"), (a.method_variant, "key"), (a.inplace_variant, "inplace")]
+            names.append(a.name)
+        for obj, how in variants:
+            if obj is not None:
+                by_obj.setdefault(obj, []).append((op, how))
+        for n in names:
+            by_name.setdefault(n, []).append(op)
+    return by_obj, by_name
+
+
+_SAMPLES: dict[tuple[int, torch.dtype], tuple[Sample, ...]] = {}
+
+
+def _opinfo_samples(op: Any, dtype: torch.dtype) -> tuple[Sample, ...]:
+    key = (id(op), dtype)
+    if key not in _SAMPLES:
+        out = []
+        if dtype in op.supported_dtypes("cpu"):
+            for s in op.sample_inputs("cpu", dtype, requires_grad=False):
+                out.append(Sample(s.input, tuple(s.args), dict(s.kwargs), bool(s.broadcasts_input)))
+        _SAMPLES[key] = tuple(out)
+    return _SAMPLES[key]
+
+
+def _spaced(samples: tuple, m: int) -> list:
+    n = len(samples)
+    if n <= m:
+        return list(samples)
+    if m == 1:
+        return [samples[0]]
+    return [samples[round(i * (n - 1) / (m - 1))] for i in range(m)]
+
+
+def _plan(key: Any) -> list[tuple[Callable, list[Sample], Callable | None, str]]:
+    """(call, samples for float64, reference call, reference kind) lists for one entry."""
+    name = _name(key)
+    ref = "mp-solve" if name == "torch.linalg.solve" else "jvp"
+    if name == "torch.Tensor.__setitem__":
+        return [(_setitem(idx), [Sample(_t(3, 4), (v(),))], None, ref) for idx, v in SETITEM_CASES]
+    if name in EXTRA:
+        call, samples, refcall = EXTRA[name]
+        return [(call, samples, refcall, ref)]
+    by_obj, by_name = _index()
+    plans = []
+    if key in by_obj:
+        for op, how in by_obj[key]:
+            plans.append((op, key, how))
+    elif name in NAME_MAP:
+        opname, how = NAME_MAP[name]
+        for op in by_name.get(opname, []):
+            plans.append((op, op.op if how == "op" else key, how))
+    out = []
+    for op, call, how in plans:
+        out.append((call, [op, how], None, ref))  # samples resolved per dtype in _run
+    return out  # type: ignore[return-value]
+
+
+# The first entry of each (rule, OpInfo) pair runs the full subsample; later ones one sample.
+_PRIMARY: dict[tuple[int, str], str] = {}
+for _k, _impl in _TABLE.items():
+    _PRIMARY.setdefault((id(_impl), _name(_k).split(".")[-1]), _name(_k))
+
+KEYS = sorted(_TABLE, key=_name)
+
+
+def _run(key: Any) -> dict[str, int]:
+    name = _name(key)
+    primary = _PRIMARY.get((id(_TABLE[key]), name.split(".")[-1])) == name
+    counts: dict[str, int] = {}
+    for call, spec, refcall, ref in _plan(key):
+        configs = CONFIGS if primary else CONFIGS[:2]
+        for cfg in configs:
+            if isinstance(spec, list) and spec and not isinstance(spec[0], Sample):
+                op, how = spec
+                samples = _opinfo_samples(op, cfg.dtype)
+                if how == "inplace":
+                    samples = tuple(s for s in samples if not s.broadcasts_input)
+                chosen = _spaced(samples, MAX_SAMPLES if primary else 1)
+            else:
+                chosen = spec if primary else spec[:1]
+            for i, s in enumerate(chosen):
+                try:
+                    outcome = check(call, s, cfg, (name, i), ref, refcall, name not in EMPTY)
+                except AssertionError as e:
+                    raise AssertionError(
+                        f"{name}, sample {i} {s.input!r:.200} args={s.args!r:.200} "
+                        f"kwargs={s.kwargs!r:.200}, {cfg}: {e}"
+                    ) from None
+                counts[outcome] = counts.get(outcome, 0) + 1
+    return counts
+
+
+@pytest.mark.parametrize("key", KEYS, ids=[_name(k) for k in KEYS])
+def test_op(key: Any) -> None:
+    name = _name(key)
+    counts = _run(key)
+    if name in RAISING:
+        refused = counts.get("raises", 0) + counts.get("torch-rejects", 0)
+        assert refused > 0 and not counts.get("match"), (name, counts)
+    else:
+        assert counts.get("match", 0) > 0, (
+            f"{name} is in the rule table but the sweep confirms no sample of it ({counts}); "
+            "add a sample (EXTRA / NAME_MAP) or take the op out of the table"
+        )
+
+
+def test_table_has_no_untested_spelling() -> None:
+    """Every entry has a plan (an OpInfo, a NAME_MAP spelling or our own samples)."""
+    missing = [_name(k) for k in KEYS if not _plan(k)]
+    assert not missing, f"rule-table entries with no sweep samples: {missing}"
