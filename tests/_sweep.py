@@ -112,10 +112,10 @@ def _jvp_reference(fn: Callable, leaves: list, spec: Any, coeffs: dict, order: i
         for i, c in coeffs.items():
             if c is None:
                 continue
-            acc = c[0] + 0 * t
-            for j in range(1, order + 1):
-                acc = acc + c[j] * t**j
-            cur[i] = acc
+            acc = c[order] * t  # Horner: x0 + t (x1 + t (x2 + ...)), no powers of t
+            for j in range(order - 1, 0, -1):
+                acc = (acc + c[j]) * t
+            cur[i] = acc + c[0]
         inp, args, kwargs = tree_unflatten(cur, spec)
         outs = _float_outputs(fn(inp, *args, **kwargs))
         return torch.cat([o.reshape(-1) for o in outs])
@@ -153,6 +153,8 @@ def _mp_solve_reference(leaves: list, spec: Any, coeffs: dict, order: int) -> Te
     ts = [h * mpmath.exp(2j * mpmath.pi * k / n_pts) for k in range(n_pts)]
     m, r = ca.shape[-1], cb.shape[-1]
     out = torch.zeros((order + 1, ca.shape[1], m, r), dtype=torch.float64)
+    if m == 0 or r == 0:
+        return out.reshape(order + 1, -1)
     for bi in range(ca.shape[1]):
         sols = []
         for t in ts:

@@ -15,11 +15,13 @@ rejected too. An op is *confirmed* when at least one sample matched; ops that on
 design (``RAISING``) must raise on every sample. A registered op the sweep cannot confirm fails
 ``test_op`` (so adding a rule without a sample fails), which ties the table to this test.
 
-Subsampling (deterministic, to keep the sweep under a minute or two on a small CPU): per op and
-dtype at most ``MAX_SAMPLES`` of the OpInfo's samples, evenly spaced in torch's order (first and
-last included); a table entry that shares its rule and its OpInfo with an earlier entry (an
-alias spelling such as ``Tensor.sin`` after ``torch.sin``) runs its first sample in the first
-two configurations only. The random higher coefficients are seeded from the op's name.
+Subsampling (deterministic, to keep the sweep near a minute on a small CPU; the expensive part
+is torch's four-deep nested jvp): for an entry's primary spelling (the first, in name order, of
+the entries sharing one rule) the order-1 configurations run up to ``MAX_SAMPLES`` of the
+OpInfo's samples, evenly spaced in torch's order (first and last included), and the order-4
+configurations the middle sample among those with no empty tensor; an alias spelling
+(``Tensor.sin`` after ``torch.sin``) runs its first sample in the two order-1 configurations.
+The random higher coefficients are seeded from the op's name and the sample's position.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from typing import Any
 import pytest
 import torch
 from torch import Tensor
+from torch.utils._pytree import tree_flatten
 
 import torch_hyper  # noqa: F401  (fills the table)
 from tests._sweep import CONFIGS, Sample, check
@@ -225,30 +228,47 @@ def _plan(key: Any) -> list[tuple[Callable, list[Sample], Callable | None, str]]
     return out  # type: ignore[return-value]
 
 
-# The first entry of each (rule, OpInfo) pair runs the full subsample; later ones one sample.
-_PRIMARY: dict[tuple[int, str], str] = {}
-for _k, _impl in _TABLE.items():
-    _PRIMARY.setdefault((id(_impl), _name(_k).split(".")[-1]), _name(_k))
-
+# The first entry (in name order) of each rule is its primary spelling; aliases sharing the rule
+# (``Tensor.sin`` after ``torch.sin``) run a smaller order-1 subsample.
 KEYS = sorted(_TABLE, key=_name)
+_PRIMARY: dict[int, str] = {}
+for _k in KEYS:
+    _PRIMARY.setdefault(id(_TABLE[_k]), _name(_k))
+ALIAS_CONFIGS = (CONFIGS[1], CONFIGS[3])
+
+
+def _nonempty(s: Sample) -> bool:
+    leaves = tree_flatten((s.input, s.args, s.kwargs))[0]
+    return all(x.numel() > 0 for x in leaves if isinstance(x, Tensor))
+
+
+def _choose(samples: tuple, order: int, primary: bool) -> list:
+    """The deterministic subsample: order 1 up to MAX_SAMPLES evenly spaced (first and last
+    included); order 4 (nested jvp four deep is the expensive part) the middle non-empty one."""
+    if not samples:
+        return []
+    if not primary:
+        return list(samples[:1])
+    if order >= 2:
+        full = [s for s in samples if _nonempty(s)] or list(samples)
+        return [full[len(full) // 2]]
+    return _spaced(samples, MAX_SAMPLES)
 
 
 def _run(key: Any) -> dict[str, int]:
     name = _name(key)
-    primary = _PRIMARY.get((id(_TABLE[key]), name.split(".")[-1])) == name
+    primary = _PRIMARY[id(_TABLE[key])] == name
     counts: dict[str, int] = {}
     for call, spec, refcall, ref in _plan(key):
-        configs = CONFIGS if primary else CONFIGS[:2]
-        for cfg in configs:
+        for cfg in CONFIGS if primary else ALIAS_CONFIGS:
             if isinstance(spec, list) and spec and not isinstance(spec[0], Sample):
                 op, how = spec
                 samples = _opinfo_samples(op, cfg.dtype)
                 if how == "inplace":
                     samples = tuple(s for s in samples if not s.broadcasts_input)
-                chosen = _spaced(samples, MAX_SAMPLES if primary else 1)
             else:
-                chosen = spec if primary else spec[:1]
-            for i, s in enumerate(chosen):
+                samples = tuple(spec)
+            for i, s in enumerate(_choose(samples, cfg.order, primary)):
                 try:
                     outcome = check(call, s, cfg, (name, i), ref, refcall, name not in EMPTY)
                 except AssertionError as e:

@@ -87,7 +87,7 @@ def _outer(a: Any, b: Any) -> HyperTensor:
     return mul(a.unsqueeze(-1), b)
 
 
-for _real, _series in [
+_CHECKED: list[tuple[Callable[..., Tensor], Callable[..., HyperTensor]]] = [
     (torch.mm, matmul),
     (torch.bmm, matmul),
     (torch.mv, matmul),
@@ -96,7 +96,8 @@ for _real, _series in [
     (torch.inner, _inner),
     (torch.outer, _outer),
     (torch.ger, _outer),
-]:
+]
+for _real, _series in _CHECKED:
     implements(*ops(_real.__name__))(_checked(_real, _series))
 
 

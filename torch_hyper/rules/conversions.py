@@ -88,7 +88,8 @@ def _like(real: Callable[..., Tensor]) -> Callable[..., Any]:
     return impl
 
 
-for _f in [torch.zeros_like, torch.ones_like, torch.empty_like, torch.full_like]:
+_LIKE: list[Callable[..., Tensor]] = [torch.zeros_like, torch.ones_like, torch.full_like]
+for _f in _LIKE:
     implements(_f)(_like(_f))
 # empty_like's contents are unspecified: zeros keep the higher coefficients defined.
 implements(torch.empty_like)(_like(torch.zeros_like))

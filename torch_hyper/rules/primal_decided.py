@@ -28,7 +28,7 @@ def _nan(x: Any) -> Tensor:
     return torch.isnan(torch.as_tensor(primal_of(x)))
 
 
-@implements(*ops("where"))
+@implements(torch.where)
 def where(condition: Any, input: Any = None, other: Any = None) -> HyperTensor:
     """``where``: the condition acts on primals (a HyperTensor condition uses its primal)."""
     if input is None or other is None:
@@ -40,6 +40,12 @@ def where(condition: Any, input: Any = None, other: Any = None) -> HyperTensor:
     if not isinstance(cond, Tensor):
         cond = torch.as_tensor(cond)
     return select(cond.to(torch.bool), input, other)
+
+
+@implements(Tensor.where)
+def where_method(input: Any, condition: Any, other: Any) -> HyperTensor:
+    """``x.where(condition, y)`` is ``torch.where(condition, x, y)``."""
+    return where(condition, input, other)
 
 
 @implements(*ops("maximum"))

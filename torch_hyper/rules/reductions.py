@@ -13,7 +13,9 @@ from ._common import dims, no_out, ops, wrap
 
 
 def _reduce_dims(a: HyperTensor, dim: Any) -> tuple[int, ...]:
-    # torch: dim=None and dim=() both reduce every dimension.
+    # torch: dim=None and dim=() both reduce every dimension; a 0-d tensor has none.
+    if a.ndim == 0:
+        return ()
     if dim is None or (isinstance(dim, (tuple, list)) and len(dim) == 0):
         return tuple(range(1, a.ndim + 1))
     d = dims(dim, a.ndim)

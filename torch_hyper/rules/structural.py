@@ -181,6 +181,8 @@ def _permute(a: HyperTensor, *args: Any, **kwargs: Any) -> HyperTensor:
 
 
 def _transpose(a: HyperTensor, dim0: int, dim1: int) -> HyperTensor:
+    if a.ndim == 0:
+        return a  # torch: a 0-d tensor is its own transpose
     return wrap(a._coeffs.transpose(dim(dim0, a.ndim), dim(dim1, a.ndim)))
 
 
@@ -230,7 +232,7 @@ def _kw(fast: Callable[..., Any], rename: dict[str, str]) -> Callable[..., Any]:
 
 
 _D = {"dim": "dim_"}
-for _names, _fast in [
+_FAST: list[tuple[tuple[str, ...], Callable[..., Any]]] = [
     (("permute",), _permute),
     (("transpose", "swapaxes", "swapdims"), _transpose),
     (("t",), _t),
@@ -241,7 +243,8 @@ for _names, _fast in [
     (("unbind",), _kw(_unbind, _D)),
     (("split",), _kw(_split, _D)),
     (("chunk",), _kw(_chunk, _D)),
-]:
+]
+for _names, _fast in _FAST:
     for _n in _names:
         for _f in ops(_n):
             implements(_f)(_checked_view(_f, _fast))
