@@ -83,9 +83,22 @@ def factorials(order: int, like: Tensor) -> Tensor:
     return f.to(like.dtype)
 
 
+def _overflows(j: int, dtype: torch.dtype) -> bool:
+    """Whether ``j!`` is past the largest finite number of ``dtype`` (float32: j >= 35)."""
+    info = torch.finfo(dtype)
+    return factorial(j) > info.max and dtype != torch.float64
+
+
 def scale_to_derivatives(c: Tensor, dim: int = 0) -> Tensor:
-    """Normalised coefficients -> derivatives: slot ``j`` along ``dim`` times ``j!`` (eq. (32))."""
-    f = factorials(c.shape[dim] - 1, c)
+    """Normalised coefficients -> derivatives: slot ``j`` along ``dim`` times ``j!`` (eq. (32)).
+
+    Where ``j!`` overflows a lower-precision dtype the product is formed in float64 (the
+    derivative itself is often representable although ``j!`` is not).
+    """
+    order = c.shape[dim] - 1
+    if _overflows(order, c.dtype):
+        return scale_to_derivatives(c.to(torch.float64), dim).to(c.dtype)
+    f = factorials(order, c)
     return c * f.reshape((-1,) + (1,) * (c.ndim - 1 - dim % c.ndim))
 
 

@@ -175,7 +175,9 @@ class HyperTensor(Tensor):
         where ``j!`` times the coefficient overflows the dtype.
         """
         c = self._coeffs[self._check_j(j)]
-        return c * S.factorials(j, c)[j]
+        if S._overflows(j, c.dtype):  # e.g. 35! > float32's max: form the product in float64
+            return (c.to(torch.float64) * S.factorial(j)).to(c.dtype)
+        return c * S.factorial(j)
 
     def derivatives(self) -> Tensor:
         """(K+1, *shape) all derivatives: slot j is ``j! * coeff(j)``."""
