@@ -209,6 +209,13 @@ def test_derivative_of_any_order():
         torch.testing.assert_close(
             z.derivatives(), torch.full((order + 1,), e, dtype=dtype), rtol=1e-5, atol=0
         )
+    # float32: 36! overflows the dtype, the derivative 36! * 1e-30 = 3.7e11 does not
+    c = torch.zeros(37, dtype=torch.float32)
+    c[36] = 1e-30
+    want32 = (c[36].double() * float(math.factorial(36))).float()
+    x36 = th.HyperTensor.from_coeffs(c)
+    torch.testing.assert_close(x36.derivative(36), want32)
+    torch.testing.assert_close(x36.derivatives()[36], want32)
 
 
 # ------------------------------------------------------------------------- construction
