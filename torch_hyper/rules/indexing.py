@@ -33,7 +33,6 @@ def _index(idx: Any) -> tuple[tuple, bool]:
 def getitem(a: HyperTensor, idx: Any) -> HyperTensor:
     ix, basic = _index(idx)
     if basic:
-        a.primal[ix]  # torch's index checks, with torch's messages
         return wrap(a._coeffs[(slice(None),) + ix])
     return wrap(torch.stack([c[ix] for c in a._coeffs.unbind(0)], 0))
 

@@ -32,6 +32,8 @@ from .. import _series as S
 from .._tensor import HyperTensor, _name, implements
 from ._common import align, common_order, dim, is_hyper, no_out, ops, plain, wrap
 
+_shift = dim  # (``dim`` is also a parameter name of several rules below)
+
 
 def _stack_out(outs: list[Any], name: str) -> Any:
     first = outs[0]
@@ -136,6 +138,81 @@ for _f in [
 
 for _f in [Tensor.expand, Tensor.expand_as, *ops("broadcast_to")]:
     implements(_f)(expand_like(_f))
+
+
+# ------------------------------------------------ fast paths for the hottest of the above
+# (pytorch-kinematics under lift calls these thousands of times per forward pass; each is
+# exercised by the op sweep like every other entry of the table)
+def _shape_arg(shape: tuple, kwargs: dict) -> tuple:
+    if "shape" in kwargs or "size" in kwargs:
+        s = kwargs.pop("shape", None) or kwargs.pop("size")
+        return tuple(s)
+    if len(shape) == 1 and isinstance(shape[0], (tuple, list, torch.Size)):
+        return tuple(shape[0])
+    return tuple(shape)
+
+
+def _reshape_fast(slow: Callable[..., Any]) -> Callable[..., Any]:
+    def impl(a: Any, *shape: Any, **kwargs: Any) -> Any:
+        if not is_hyper(a) or (len(shape) == 1 and isinstance(shape[0], torch.dtype)):
+            return slow(a, *shape, **kwargs)
+        s = _shape_arg(shape, kwargs)
+        if kwargs or not all(isinstance(n, int) for n in s):
+            return slow(a, *shape, **kwargs)
+        return wrap(a._coeffs.reshape((a.order + 1,) + s))
+
+    return impl
+
+
+for _f in [*ops("reshape"), Tensor.view]:
+    implements(_f)(_reshape_fast(reshape_like(_f)))
+
+
+def _unsqueeze(a: HyperTensor, dim: int) -> HyperTensor:
+    return wrap(a._coeffs.unsqueeze(_shift(dim, a.ndim + 1)))
+
+
+implements(*ops("unsqueeze"))(_unsqueeze)
+
+
+@implements(Tensor.expand)
+def _expand(a: HyperTensor, *sizes: Any, **kwargs: Any) -> HyperTensor:
+    s = _shape_arg(sizes, kwargs)
+    kwargs.pop("implicit", None)
+    new = len(s) - a.ndim
+    if kwargs or new < 0 or any(n == -1 for n in s[:new]):
+        return expand_like(Tensor.expand)(a, *sizes, **kwargs)  # torch's error
+    return wrap(align(a._coeffs, len(s)).expand((a.order + 1,) + s))
+
+
+@implements(torch.stack)
+def _stack(tensors: Sequence[Any], dim: int = 0, **kw: Any) -> HyperTensor:
+    no_out("torch.stack", kw)
+    if kw:
+        raise TypeError(f"stack() got unexpected keyword arguments {sorted(kw)}")
+    tensors = list(tensors)
+    order = common_order(*tensors)
+    like = next(t._coeffs for t in tensors if is_hyper(t))
+    cs = [
+        t._coeffs if is_hyper(t) else S.constant(plain(t, like).to(like.device), order)
+        for t in tensors
+    ]
+    return wrap(torch.stack(cs, dim=_shift(dim, cs[0].ndim)))
+
+
+def _same(method: str) -> Callable[..., Any]:
+    slow = per_slice(getattr(Tensor, method))
+
+    def impl(a: HyperTensor, *args: Any, **kwargs: Any) -> HyperTensor:
+        if args or kwargs:
+            return slow(a, *args, **kwargs)  # memory_format: a layout of the logical shape
+        return wrap(getattr(a._coeffs, method)())
+
+    return impl
+
+
+implements(*ops("clone"))(_same("clone"))
+implements(Tensor.contiguous)(_same("contiguous"))
 
 
 def _atleast(real: Callable[..., Any]) -> Callable[..., Any]:
@@ -244,10 +321,12 @@ _FAST: list[tuple[tuple[str, ...], Callable[..., Any]]] = [
     (("split",), _kw(_split, _D)),
     (("chunk",), _kw(_chunk, _D)),
 ]
+_UNCHECKED = {"permute", "transpose", "swapaxes", "swapdims", "movedim", "moveaxis"}
 for _names, _fast in _FAST:
     for _n in _names:
         for _f in ops(_n):
-            implements(_f)(_checked_view(_f, _fast))
+            # dim() already raises torch's range error for these; the others need torch's checks
+            implements(_f)(_fast if _n in _UNCHECKED else _checked_view(_f, _fast))
 
 implements(Tensor.mT.__get__)(  # type: ignore[attr-defined]
     _checked_view(lambda p: p.mT, lambda a: _transpose(a, -2, -1))
@@ -275,7 +354,6 @@ def cat(tensors: Sequence[Any], dim: int = 0, **kw: Any) -> HyperTensor:
     tensors = list(tensors)
     order = common_order(*tensors)
     like = next(t._coeffs for t in tensors if is_hyper(t))
-    torch.cat([t.primal if is_hyper(t) else t for t in tensors], dim)  # torch's checks
     top = max(t.ndim if isinstance(t, Tensor) else 0 for t in tensors)
     cs = []
     for t in tensors:
