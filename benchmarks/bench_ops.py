@@ -2,7 +2,8 @@
 
 For each op (elementwise multiply of B numbers, matmul of B 4x4 matrices, sin of B numbers,
 tanh of B numbers, indexing + reshape of B numbers) and B in 1, 1e3, 1e5 it times, in this
-process and on this machine (minimum of interleaved repeats, ``_common.interleaved_min``):
+process and on this machine (minimum of interleaved repeats, ``_common.interleaved_min``; the
+fast candidates are timed over 200 (B <= 1e3) or 5 back-to-back calls and divided):
 
 * ``plain``: the real op on the primals (no derivatives at all: the floor),
 * ``hyper``: the HyperTensor op giving value and derivatives 1..4,
@@ -60,7 +61,7 @@ def main() -> None:
         ),
         "sin": (torch.sin, vec),
         "tanh": (torch.tanh, vec),
-        "index+reshape": (lambda x: x[1:].reshape(-1, 1), vec),
+        "index+reshape": (lambda x: x[..., ::2].reshape(-1, 1), vec),
     }
     rows = []
     for name, (op, make) in ops.items():
@@ -75,15 +76,24 @@ def main() -> None:
                 return nested_jvp_derivatives(lambda t: op(*[x(t) for x in curves]), t0, K)
 
             rounds = 3 if args.quick else 7
+            # Fast candidates run `inner` times per timed call (a single ~10 us call right after
+            # a 0.3 s jvp call is dominated by allocator/GC noise); times are per op call.
+            inner = 200 if b <= 1000 else 5
+
+            def repeat(f: Callable[[], object], n: int = inner) -> Callable[[], None]:
+                return lambda: [f() for _ in range(n)] and None
+
             best = interleaved_min(
                 {
-                    "plain": lambda: op(*prim),
-                    "hyper": lambda: op(*hyp),
+                    "plain": repeat(lambda: op(*prim)),
+                    "hyper": repeat(lambda: op(*hyp)),
                     "jvp": jvp4,
                 },
                 rounds=rounds,
                 budget_s=5.0 if args.quick else 20.0,
             )
+            best["plain"] /= inner
+            best["hyper"] /= inner
             want = jvp4()[K]
             got = op(*hyp).derivative(K)
             err = ((got - want).abs().max() / want.abs().max().clamp_min(1e-300)).item()
