@@ -27,6 +27,9 @@ The random higher coefficients are seeded from the op's name and the sample's po
 from __future__ import annotations
 
 import functools
+import sys
+import types
+import unittest
 from collections.abc import Callable
 from typing import Any
 
@@ -39,9 +42,15 @@ import torch_hyper  # noqa: F401  (fills the table)
 from tests._sweep import CONFIGS, Sample, check
 from torch_hyper._tensor import _TABLE, _name
 
-op_db = pytest.importorskip(
-    "torch.testing._internal.common_methods_invocations", reason="needs expecttest"
-).op_db
+try:
+    import expecttest  # noqa: F401  (torch's internal test utilities import it)
+except ImportError:
+    # torch.testing._internal.common_utils imports expecttest only for a TestCase base class
+    # that the sweep never uses; without the package, a stand-in keeps the sweep running.
+    _shim = types.ModuleType("expecttest")
+    _shim.TestCase = unittest.TestCase  # type: ignore[attr-defined]
+    sys.modules["expecttest"] = _shim
+from torch.testing._internal.common_methods_invocations import op_db  # noqa: E402
 
 MAX_SAMPLES = 4
 # Factories whose values torch leaves undefined: only shape and dtype are compared.
