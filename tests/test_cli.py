@@ -158,3 +158,116 @@ def test_parse_number_accepts(text, value):
 def test_parse_number_rejects(text):
     with pytest.raises(ValueError):
         parse_number(text)
+
+
+def test_order_upper_bound_is_one_line():
+    r = _run("table1", "--order", "65")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "torch-hyper table1: error: argument --order: order must be <= 64, got 65"
+    ]
+
+
+def test_shared_checks_one_wording_for_library_and_cli():
+    """Positive ints, choices and dims are checked in one place (torch_hyper._checks)."""
+    import numpy as np
+
+    from torch_hyper._checks import check_choice, check_dims, check_positive_int
+    from torch_hyper.profile import ProfileInput, profile
+    from torch_hyper.robots import iiwa7
+
+    for bad in (0, -1, True, 1.5, "2"):
+        with pytest.raises(ValueError, match="chunk must be a positive integer"):
+            check_positive_int("chunk", bad)
+    assert check_positive_int("chunk", 3) == 3
+    data = ProfileInput("x", np.zeros((1, 8, 7)), None, 0.1)
+    for kw in ({"chunk": 0}, {"threads": 0}, {"window": -2}):
+        name = next(iter(kw))
+        with pytest.raises(ValueError, match=f"{name} must be a positive integer"):
+            profile(iiwa7().screw_chain, data, **kw)
+    with pytest.raises(ValueError, match="dtype must be one of 'float64', 'float32'"):
+        check_choice("dtype", "float16", ("float64", "float32"))
+    with pytest.raises(ValueError, match=r"q must have shape \(N, T, n\), got \(8, 7\)"):
+        check_dims("q", (8, 7), 3, "(N, T, n)")
+
+
+def test_library_modules_never_import_the_command_line():
+    """No cycle: cli imports the libraries (profile, table1, robots), never the reverse."""
+    import ast
+    from pathlib import Path
+
+    import torch_hyper
+
+    root = Path(torch_hyper.__file__).parent
+    files = [*sorted((root / "profile").glob("*.py")), *sorted((root / "robots").glob("*.py"))]
+    files.append(root / "table1.py")
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                module = ("." * node.level) + (node.module or "")
+                names = [a.name for a in node.names]
+                assert "cli" not in module.split(".") and "cli" not in names, (path, module)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys, torch_hyper.profile, torch_hyper.table1; "
+            "print('torch_hyper.cli' in sys.modules)",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.stdout.strip() == "False", r.stderr
+
+
+@pytest.mark.parametrize("dtype, rtol", [("float64", 1e-12), ("float32", 1e-5)])
+def test_profile_torques_at_rest_are_pinocchio_gravity_torques(tmp_path, capsys, dtype, rtol):
+    """A robot held still (given derivatives all zero): per joint, peak and RMS of tau are
+    |g(q)| (Pinocchio's computeGeneralizedGravity), and the torque rate is exactly zero."""
+    np = pytest.importorskip("numpy")
+    pin = pytest.importorskip("pinocchio")
+    from torch_hyper.robots import IIWA7_URDF_PATH
+
+    q = np.array([[0.3, -0.7, 0.4, 1.1, -0.2, 0.6, 0.1], [0.0, 0.5, 0.0, -1.2, 0.0, 0.9, 0.0]])
+    qs = np.repeat(q[:, None, :], 5, axis=1)  # (2, 5, 7) samples of a pose held still
+    zeros = np.zeros_like(qs)
+    src = tmp_path / "still.npz"
+    np.savez(src, q=qs, qd=zeros, qdd=zeros, qddd=zeros, qdddd=zeros)
+    rc = main(
+        ["profile", "--robot", "iiwa7", "--input", str(src), "--torques", "--json"]
+        + ["--dtype", dtype, "--no-progress"]
+    )
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    doc = json.loads(out)
+    model = pin.buildModelFromUrdf(str(IIWA7_URDF_PATH))
+    data = model.createData()
+    for k, traj in enumerate(doc["trajectories"]):
+        g = np.abs(pin.computeGeneralizedGravity(model, data, q[k]))
+        tol = rtol * g.max()
+        for key in ("tau_peak", "tau_rms"):
+            assert np.all(np.abs(np.array(traj["torques"][key]) - g) <= tol), (k, key)
+        assert traj["torques"]["tau_rate_peak"] == [0.0] * 7
+        assert traj["torques"]["tau_rate_rms"] == [0.0] * 7
+        assert traj["snap"] == {"peak": 0.0, "rms": 0.0}
+
+
+def test_profile_torques_needs_inertials_subprocess(tmp_path):
+    """--torques on a URDF without <inertial>: exit 2, one line on stderr naming the joint."""
+    np = pytest.importorskip("numpy")
+    urdf = tmp_path / "bare.urdf"
+    urdf.write_text(
+        '<robot name="bare"><link name="base"/><link name="arm"/>'
+        '<joint name="shoulder" type="revolute"><parent link="base"/><child link="arm"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+        "</robot>"
+    )
+    src = tmp_path / "q.npz"
+    np.savez(src, q=np.zeros((1, 8, 1)), dt=0.01)
+    r = _run("profile", "--urdf", str(urdf), "--end-link", "arm", "--input", str(src), "--torques")
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("torch-hyper profile: error: ")
+    assert "--torques" in lines[0] and "'shoulder'" in lines[0] and "<inertial>" in lines[0]

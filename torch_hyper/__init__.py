@@ -6,12 +6,12 @@ Coefficients are normalised Taylor coefficients (``x_j = x^(j)/j!``); ``derivati
 ``j!`` times ``coeff(j)``.
 """
 
+from . import dynamics as dynamics
 from . import losses as losses
 from . import pk as pk
 from . import robots as robots
 from . import rules as rules  # fills the HyperTensor rule table
 from . import trajectory as trajectory
-from ._chain import ScrewChain as ScrewChain
 from ._jet import jet as jet
 from ._lift import LiftMode as LiftMode
 from ._lift import lift as lift
@@ -19,10 +19,12 @@ from ._se3 import HyperSE3 as HyperSE3
 from ._tensor import HyperTensor as HyperTensor
 from ._tensor import constant as constant
 from ._tensor import variable as variable
+from .chain import ScrewChain as ScrewChain
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "dynamics",
     "HyperSE3",
     "HyperTensor",
     "LiftMode",

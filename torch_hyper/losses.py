@@ -34,15 +34,22 @@ Rotational part (``rotation=``), weighted separately from the translational part
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from . import _series as S
+from ._quadrature import _simpson_weights as _simpson_weights
+from ._quadrature import reduce_samples as _reduce
+from ._quadrature import time_integral as time_integral
 from ._se3 import HyperSE3, vect
 from ._tensor import HyperTensor
+
+# torque penalties live with the dynamics; re-exported so that every loss is found here
+from .dynamics._losses import torque_limit_penalty as torque_limit_penalty
+from .dynamics._losses import torque_rate_limit_penalty as torque_rate_limit_penalty
+from .dynamics._losses import torque_rate_penalty as torque_rate_penalty
 
 __all__ = [
     "time_integral",
@@ -59,92 +66,10 @@ __all__ = [
     "jerk_limit_penalty",
     "position_limit_penalty",
     "joint_limit_penalty",
+    "torque_rate_penalty",
+    "torque_limit_penalty",
+    "torque_rate_limit_penalty",
 ]
-
-_REDUCTIONS = ("mean", "trapezoid", "simpson")
-
-
-# ------------------------------------------------------------------------------ quadrature
-def time_integral(
-    values: Tensor,
-    times: Tensor | None = None,
-    *,
-    dt: float | None = None,
-    dim: int = 0,
-    rule: str = "trapezoid",
-) -> Tensor:
-    """Integral of sampled values over time along one axis.
-
-    Args:
-        values: (..., N, ...) samples, time along ``dim``.
-        times: (N,) sample times (increasing). Give ``times`` or ``dt``.
-        dt: uniform spacing, instead of ``times``.
-        dim: time axis of ``values``.
-        rule: ``"trapezoid"`` (any grid) or ``"simpson"`` (composite Simpson, uniform grid,
-            odd N >= 3).
-
-    Returns:
-        ``values`` with axis ``dim`` integrated out.
-
-    Raises:
-        ValueError: neither or both of ``times``/``dt``, a length mismatch, a non-uniform or
-            even-length grid for Simpson, an unknown rule.
-    """
-    if isinstance(values, HyperTensor):
-        raise TypeError("time_integral takes plain sampled values (e.g. x.derivative(j) ** 2)")
-    if values.ndim == 0:
-        raise ValueError("values must have a time axis")
-    n = values.shape[dim]
-    if (times is None) == (dt is None):
-        raise ValueError("give exactly one of times (N,) or dt (uniform spacing)")
-    if times is not None:
-        times = torch.as_tensor(times, dtype=values.dtype, device=values.device)
-        if times.ndim != 1 or times.shape[0] != n:
-            raise ValueError(f"times must have shape ({n},) to match values along dim {dim}")
-        if n >= 2 and not bool((times[1:] > times[:-1]).all()):
-            raise ValueError("times must be strictly increasing")
-    elif not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a finite positive number, got {dt!r}")
-    if rule == "trapezoid":
-        if n < 2:
-            raise ValueError("the trapezoid rule needs at least 2 samples")
-        if times is not None:
-            return torch.trapezoid(values, times, dim=dim)
-        return torch.trapezoid(values, dx=float(dt), dim=dim)  # type: ignore[arg-type]
-    if rule == "simpson":
-        if n < 3 or n % 2 == 0:
-            raise ValueError(f"Simpson's rule needs an odd number >= 3 of samples, got {n}")
-        if times is not None:
-            steps = times[1:] - times[:-1]
-            h = float(steps.mean())
-            if not bool(torch.allclose(steps, steps.new_full(steps.shape, h), rtol=1e-9)):
-                raise ValueError("Simpson's rule here needs a uniform grid; use 'trapezoid'")
-        else:
-            h = float(dt)  # type: ignore[arg-type]
-        w = values.new_ones(n)
-        w[1:-1:2] = 4.0
-        w[2:-1:2] = 2.0
-        shape = [1] * values.ndim
-        shape[dim] = n
-        return (values * w.reshape(shape)).sum(dim) * (h / 3.0)
-    raise ValueError(f"rule must be 'trapezoid' or 'simpson', got {rule!r}")
-
-
-def _reduce(
-    per_sample: Tensor,
-    reduction: str,
-    times: Tensor | None,
-    dt: float | None,
-    time_dim: int,
-) -> Tensor:
-    """Per-sample values (...) -> scalar: mean, or time integral then mean."""
-    if reduction == "mean":
-        return per_sample.mean()
-    if reduction not in _REDUCTIONS:
-        raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
-    if per_sample.ndim == 0:
-        raise ValueError(f"reduction {reduction!r} needs samples with a time axis")
-    return time_integral(per_sample, times, dt=dt, dim=time_dim, rule=reduction).mean()
 
 
 def _check_hyper(x: Any, name: str, order: int) -> HyperTensor:
@@ -196,11 +121,28 @@ def derivative_penalty(
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")
     x = _check_hyper(x, "x", j)
-    sq = x.derivative(j) ** 2
-    w = _weights(weights, x.shape[-1], sq, "weights")
+    return _squared_penalty(_derivative(x, j), weights, reduction, times, dt, time_dim)
+
+
+def _derivative(x: HyperTensor, j: int) -> Tensor:
+    """(...) derivative j of a hyper quantity, on its plain coefficient stack (eq. (32))."""
+    return x.coeffs[j] * S.factorial(j)
+
+
+def _squared_penalty(
+    d: Tensor,
+    weights: Tensor | None,
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+) -> Tensor:
+    """``reduce(sum_k w_k d_k^2)`` for plain derivatives d (..., k)."""
+    sq = d * d
+    w = _weights(weights, d.shape[-1], sq, "weights")
     if w is not None:
         sq = sq * w
-    return _reduce(sq.sum(-1), reduction, times, dt, _batch_dim(time_dim, x.ndim - 1))
+    return _reduce(sq.sum(-1), reduction, times, dt, _batch_dim(time_dim, d.ndim - 1))
 
 
 def _batch_dim(time_dim: int, batch_ndim: int) -> int:
@@ -226,12 +168,21 @@ def angular_velocity(state: HyperSE3) -> HyperTensor:
     if state.order < 2:
         raise ValueError("angular_velocity needs a hyper-state of order K >= 2")
     c = state.coeffs[..., :3]  # (K+1, ..., 3, 3) series of Phi^
-    dphi = HyperTensor(S.derivative_series(c))
-    phi = HyperTensor(c[:-1])
-    w = vect(torch.matmul(dphi, phi.mT))
-    if not isinstance(w, HyperTensor):
-        raise TypeError("internal: angular velocity series lost its hyper type")
-    return w
+    return HyperTensor(vect(S.matmul(S.derivative_series(c), c[:-1].mT)))
+
+
+def _angular_derivative(state: HyperSE3, m: int) -> Tensor:
+    """(..., 3) derivative m of ``w`` alone: ``m! vect(sum_p (p+1) Phi^_(p+1) Phi^_(m-p)^T)``.
+
+    Coefficient m of the series of :func:`angular_velocity` (a truncated Cauchy product), without
+    the other orders.
+    """
+    c = state.coeffs[..., :3]
+    scale = torch.arange(1, m + 2, dtype=c.dtype, device=c.device).reshape(
+        (m + 1,) + (1,) * (c.ndim - 1)
+    )
+    terms = (c[1 : m + 2] * scale) @ c[: m + 1].flip(0).mT  # p = 0..m
+    return vect(terms.sum(0)) * S.factorial(m)
 
 
 def motion_penalty(
@@ -287,17 +238,21 @@ def motion_penalty(
     total: Tensor | None = None
     if translation_weight != 0.0:
         r = x.translation if point is None else point
-        total = translation_weight * derivative_penalty(x.point(r), j, **kw)
+        # derivative j of the body point alone, on the plain stack (eq. (2))
+        total = _squared_penalty(x.point_derivative(r, j), None, **kw)
+        if translation_weight != 1.0:
+            total = translation_weight * total
     if rotation_weight != 0.0:
         if rotation == "angular":
             if j < 2:
-                rot = x.phi(1)
-                sq = vect(rot) ** 2  # j = 1: the angular velocity itself
-                per = sq.sum(-1)
+                w1 = vect(x.phi(1))  # j = 1: the angular velocity itself
+                per = (w1 * w1).sum(-1)
             else:
-                per = (angular_velocity(x).derivative(j - 1) ** 2).sum(-1)
+                wj = _angular_derivative(x, j - 1)
+                per = (wj * wj).sum(-1)
         else:
-            per = (x.phi(j) ** 2).sum((-2, -1))
+            phi_j = x.phi(j)
+            per = (phi_j * phi_j).sum((-2, -1))
         rot_term = rotation_weight * _reduce(
             per, reduction, times, dt, _batch_dim(time_dim, len(x.shape))
         )
@@ -381,7 +336,7 @@ def limit_penalty(
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")
     q = _check_hyper(q, "q", j)
-    d = q.derivative(j)
+    d = _derivative(q, j)
     lim = _weights(limit, q.shape[-1], d, "limit")
     if lim is None or not bool((lim > 0).all()):
         raise ValueError("limits must be positive")

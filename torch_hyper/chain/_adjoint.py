@@ -1,0 +1,278 @@
+"""Hand-derived adjoint (reverse mode) of the buffered Theorem-2 plan, in the same buffer style.
+
+Given the cotangents ``G = dL/dh`` (coefficients 1..K of the top rows of ``h``) and
+``dL/dP_n`` of the plain pose, one chunk of :class:`._plan._Plan` is differentiated stage by
+stage, in reverse (the letters are those of :meth:`._plan._Plan.run`):
+
+E. The truncated ordered product ``H^(k) = H^(k-1) (I + A_k)`` (eq. (48)), whose coefficient m
+   is ``H_m + A_m + sum_p H_p A_(m-p)``: its adjoint is a correlation in the series index,
+   ``dA_(k,r) = G_r + sum_p H^(k-1)_p^T G_(p+r)`` and ``G_p <- G_p + sum_r G_(p+r) A_(k,r)^T``
+   (rotation columns only: the bottom row of every ``A`` is zero). The partial products
+   ``H^(k-1)`` come from the forward's tape.
+D. ``A_(k,r) = s_r J_k + d_r J_k^2`` gives ``ds, dd, dJ, dJ^2``; the series ``s = sin x``,
+   ``d = 1 - cos x`` of the nilpotent increment have the linearisation ``ds = (1 - d) dx``,
+   ``dd = s dx``, so ``dx_i = ds_i + sum_r (s_r dd_(i+r) - d_r ds_(i+r))`` (a correlation
+   again; prismatic joints have ``s = dx``, ``d = 0``).
+C. ``J = [(w x) | c x w]``, ``J^2 = [w w^T - I | w x v]`` with ``[w | c] = P_(k-1) [u, p]``:
+   the adjoints of skew, outer and cross products, then ``dP_(k-1) += [dw | dc] [u, p]^T``.
+B. The plain pose chain ``P_k = P_(k-1) x_k``: the usual reverse sweep.
+A. ``x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3``: ``dq0 = <dx, cos q X1 + sin q X2 + X3>``.
+
+Only the joint coefficients are differentiated; the chain geometry is a constant here.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import Tensor
+
+from ._plan import _cross_ops, _Fma, _run_cross, _run_cross_add
+
+if TYPE_CHECKING:
+    from ._plan import _Plan
+
+_Op = tuple[Tensor, Tensor, Tensor]
+
+
+class _Adjoint:
+    """Backward workspace of one :class:`._plan._Plan` (reads the plan's forward buffers).
+
+    Inputs are written by the caller into ``g_h`` (K, 3, 4, b) and ``g_pose`` (3, 4, b); after
+    :meth:`run` the cotangent of ``plan.q`` is in ``gq`` (K+1, n, b). The plan's buffers must
+    hold the forward of the same chunk, run with ``tape=True``.
+    """
+
+    def __init__(self, plan: _Plan) -> None:
+        self.p = plan
+        order, n, b = plan.order, plan.cst.n, plan.b
+        self.order, self.n = order, n
+        buf = plan._buf
+        self.gq = buf(order + 1, n, b)
+        self.gprev = buf(n + 1, 3, 4, b)
+        self.g_pose = self.gprev[n]
+        self.gx = buf(n, 3, 4, b)
+        self.tmpx = buf(n, 3, 4, b)
+        self.e = [buf(n, b) for _ in range(3)]
+        if order > 0:
+            self.g_h = buf(order, 3, 4, b)
+            self._build_product()
+            self._build_series()
+            self._build_screws()
+        self._build_poses()
+
+    # -- construction --------------------------------------------------------------------------
+
+    def _build_product(self) -> None:
+        """E: ping-pong buffers for ``G`` and the correlation views of every joint.
+
+        Everything of one joint (its factor ``A_k``, ``dA_k`` and the contractions of ``dA_k``
+        with ``[J_k, J_k^2]`` and ``[s_k, d_k]``) is done while its (K, 3, 4, b) blocks are in
+        cache: over all joints at once the same ops ran 2x slower at b = 2048.
+        """
+        p, order, n, b = self.p, self.order, self.n, self.p.b
+        buf = p._buf
+        self.g_alt = buf(order, 3, 4, b)
+        self.ga = buf(order, 3, 4, b)
+        self.ak = buf(order, 3, 4, b)
+        self.tmp2 = buf(order, 2, 3, 4, b)
+        # [s | d] of every joint, (n, K, 2, b), and the cotangents [ds | dd], [dJ | dJ^2]
+        self.sd = buf(n, order, 2, b)
+        self.gsd = buf(n, order, 2, b)
+        self.gjj = buf(n, 2, 3, 4, b)
+        self.s_t, self.d_t = self.sd[:, :, 0], self.sd[:, :, 1]
+        self.gs, self.gd = self.gsd[:, :, 0], self.gsd[:, :, 1]
+        self.g_j, self.g_j2 = self.gjj[:, 0], self.gjj[:, 1]
+        self.sd_src = ((self.s_t, p.sb.permute(1, 0, 2)), (self.d_t, p.cb.permute(1, 0, 2)))
+        bufs = (self.g_h, self.g_alt)
+        ga, ak = self.ga, self.ak
+        # per joint, last first: (k, dst, (J_k, J_k^2), s_k, d_k, [J|J^2] as (2, 3, 4, b),
+        # [s|d] as (K, 2, 1, 1, b), the first term of each correlation, the other terms, the
+        # slots the first terms miss, the sources of the first terms). The first term is
+        # written out of place from ``src`` (no full copy); the slots it misses are copied.
+        self.e_steps: list[tuple[Any, ...]] = []
+        for t, k in enumerate(range(n - 1, -1, -1)):
+            src, dst = bufs[t % 2], bufs[(t + 1) % 2]
+            jk = p.jj[k].unflatten(1, (2, 4)).permute(1, 0, 2, 3)
+            sdk = self.sd[k, :, :, None, None, :]
+            to_a: list[_Op] = []
+            to_g: list[_Op] = []
+            rest: list[tuple[Tensor, Tensor]] = [(ga, src)]
+            if k > 0 and order > 1:
+                hk = p.htape[k - 1]
+                to_a = [
+                    (ga[: order - q], hk[q - 1, i, None, :, None, :], src[q:, i, None, :, :])
+                    for q in range(1, order)
+                    for i in range(3)
+                ]
+                to_g = [
+                    (
+                        dst[: order - r, :, :3],
+                        src[r:, :, j, None, :],
+                        ak[r - 1, None, None, :, j, :],
+                    )
+                    for r in range(1, order)
+                    for j in range(4)
+                ]
+                rest = [
+                    (ga[order - 1], src[order - 1]),
+                    (dst[:, :, 3], src[:, :, 3]),
+                    (dst[order - 1, :, :3], src[order - 1, :, :3]),
+                ]
+            elif k > 0:
+                rest = [(ga, src), (dst, src)]
+            first = (src[: order - 1], src[: order - 1, :, :3])
+            sk, dk = self.sd[k, :, 0, None, None, :], self.sd[k, :, 1, None, None, :]
+            jjk = (p.jj[k, :, :4], p.jj[k, :, 4:])
+            g = self.gjj[k]  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
+            to_gjj = _Fma([(g, sdk[r], ga[r, None]) for r in range(1, order)])
+            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]), to_gjj)
+            self.e_steps.append(
+                (k, dst, jjk, sk, dk, jk, sdk, to_a[:1], to_g[:1], steps, rest, first)
+            )
+
+    def _build_series(self) -> None:
+        """D: the correlation of the series' linearisation."""
+        p, order, n, b = self.p, self.order, self.n, self.p.b
+        self.corr = p._buf(n, order, b)
+        self.gq_hi = self.gq[1:].permute(1, 0, 2)  # (n, K, b) view of the output
+        s_t, d_t, gs, gd, corr = self.s_t, self.d_t, self.gs, self.gd, self.corr
+        self.corr_ops: list[tuple[Tensor, Tensor, Tensor, float]] = []
+        for r in range(1, order):
+            self.corr_ops.append((corr[:, : order - r], s_t[:, r - 1, None, :], gd[:, r:], 1.0))
+            if r >= 2:  # d_1 = 0
+                self.corr_ops.append(
+                    (corr[:, : order - r], d_t[:, r - 1, None, :], gs[:, r:], -1.0)
+                )
+
+    def _build_screws(self) -> None:
+        """C: adjoints of the skew, outer and cross products of the current screws."""
+        p, n, b = self.p, self.n, self.p.b
+        buf = p._buf
+        gj, gj2 = self.g_j, self.g_j2
+        self.gv, self.gc, self.gwr = buf(n, 3, b), buf(n, 3, b), buf(n, 3, b)
+        self.sym = buf(n, 3, 3, b)
+        gwr = self.gwr
+        # (w x) = [[0, -w2, w1], [w2, 0, -w0], [-w1, w0, 0]]
+        self.skew_ops = [
+            (gwr[:, 0], gj[:, 2, 1], gj[:, 1, 2]),
+            (gwr[:, 1], gj[:, 0, 2], gj[:, 2, 0]),
+            (gwr[:, 2], gj[:, 1, 0], gj[:, 0, 1]),
+        ]
+        wr, v, cp = p.wr, p.v, p.cp
+        self.outer_ops = [(self.sym[:, :, l], wr[:, l, None, :]) for l in range(3)]
+        gu = gj2[:, :, 3]
+        self.cross_gv = _cross_ops(self.gv, gu, wr)  # from w x v
+        self.cross_gw_u = _cross_ops(gwr, v, gu)
+        self.cross_gc = _cross_ops(self.gc, wr, self.gv)  # from v = c x w
+        self.cross_gw_v = _cross_ops(gwr, self.gv, cp)
+        self.gw = gwr if p.cst.all_revolute else buf(n, 3, b)
+
+    def _build_poses(self) -> None:
+        """B: reverse-sweep views of the plain pose chain."""
+        p, n = self.p, self.n
+        self.b_ops = []
+        for k in range(n, 1, -1):
+            g, t, xk, gt = self.gprev[k], p.prev[k - 1], p.x[k - 1], self.gprev[k - 1]
+            to_x = [(t[i, :3, None, :], g[i, None, :, :]) for i in range(3)]
+            to_t = [(g[:, j, None, :], xk[None, :, j, :]) for j in range(4)]
+            to_t_fma = _Fma([(gt[:, :3], x, y) for x, y in to_t])
+            to_x_fma = _Fma([(self.gx[k - 1], x, y) for x, y in to_x[1:]])
+            self.b_ops.append((self.gx[k - 1], to_x[0], to_x_fma, to_t_fma, gt[:, 3], g[:, 3]))
+
+    # -- the backward --------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Cotangent of ``plan.q`` into ``self.gq`` from ``self.g_h`` and ``self.g_pose``."""
+        if self.order > 0:
+            self._run_product()
+            self._run_series()
+            self._run_screws()
+        else:
+            self.gprev[: self.n].zero_()
+        self._run_poses()
+        self._run_local_factors()
+
+    def _run_product(self) -> None:
+        for dst, src in self.sd_src:
+            dst.copy_(src)
+        ga, ak, tmp2, gjj = self.ga, self.ak, self.tmp2, self.gjj
+        ga1 = ga[:, None]
+        for step in self.e_steps:
+            k, _, (jm, j2), sk, dk, jk, sdk, to_a, to_g, more, rest, first = step
+            more_a, more_g, more_gjj = more
+            if to_a:
+                tgt, x, y = to_a[0]
+                torch.addcmul(first[0], x, y, out=tgt)
+                more_a()
+            if to_g:
+                torch.mul(sk, jm, out=ak)  # A_k = s J + d J^2
+                ak.addcmul_(dk, j2)
+                tgt, x, y = to_g[0]
+                torch.addcmul(first[1], x, y, out=tgt)
+                more_g()
+            for d, src in rest:
+                d.copy_(src)
+            torch.mul(ga1, jk, out=tmp2)  # [ds | dd]_r = <dA_r, [J | J^2]>
+            torch.sum(tmp2, dim=(2, 3), out=self.gsd[k])
+            torch.mul(sdk[0], ga1[0], out=gjj[k])  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
+            more_gjj()
+
+    def _run_series(self) -> None:
+        p = self.p
+        first = True
+        for tgt, x, y, value in self.corr_ops:
+            if first:  # the first op covers slots 0..K-2; slot K-1 stays zero
+                torch.mul(x, y, out=tgt)
+                first = False
+            else:
+                tgt.addcmul_(x, y, value=value)
+        if not p.cst.all_revolute:
+            self.corr.mul_(p.cst.revf[:, None, None])  # prismatic: dx = ds
+        torch.add(self.gs, self.corr, out=self.gq_hi)
+
+    def _run_screws(self) -> None:
+        cst = self.p.cst
+        for dst, a, b in self.skew_ops:
+            torch.sub(a, b, out=dst)
+        g_ww = self.g_j2[:, :, :3]
+        torch.add(g_ww, g_ww.transpose(1, 2), out=self.sym)
+        for x, y in self.outer_ops:
+            self.gwr.addcmul_(x, y)
+        self.gv.copy_(self.g_j[:, :, 3])
+        _run_cross_add(self.cross_gv)
+        _run_cross_add(self.cross_gw_u)
+        _run_cross(self.cross_gc)
+        _run_cross_add(self.cross_gw_v)
+        if not cst.all_revolute:
+            # wr = w revf and v += w (1 - revf): a prismatic joint's J = [0 | w]
+            torch.mul(self.gwr, cst.revf[:, None, None], out=self.gw)
+            self.gw.addcmul_(self.gv, (1.0 - cst.revf)[:, None, None])
+        vec = cst.vec
+        g_pk = self.gprev[: self.n]
+        torch.mul(self.gw[:, :, None, :], vec[:, None, :, 0, None], out=g_pk)
+        g_pk.addcmul_(self.gc[:, :, None, :], vec[:, None, :, 1, None])
+
+    def _run_poses(self) -> None:
+        for gxk, to_x0, to_x, to_t, gt3, g3 in self.b_ops:
+            torch.mul(*to_x0, out=gxk)
+            to_x()
+            to_t()
+            gt3.add_(g3)
+        self.gx[0].copy_(self.gprev[1])
+
+    def _run_local_factors(self) -> None:
+        p, cst, tmpx, gx = self.p, self.p.cst, self.tmpx, self.gx
+        e1, e2, e3 = self.e
+        gq0 = self.gq[0]
+        torch.mul(gx, cst.x1[..., None], out=tmpx)
+        torch.sum(tmpx, dim=(1, 2), out=e1)
+        torch.mul(gx, cst.x2[..., None], out=tmpx)
+        torch.sum(tmpx, dim=(1, 2), out=e2)
+        torch.addcmul(e1, e1, p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
+        gq0.addcmul_(e2, p.sin0)
+        if not cst.all_revolute:
+            torch.mul(gx, cst.x3[..., None], out=tmpx)
+            torch.sum(tmpx, dim=(1, 2), out=e3)
+            gq0.add_(e3)

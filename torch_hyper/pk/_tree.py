@@ -1,0 +1,465 @@
+"""Theorem 2 on a frame tree: hyper transforms of every frame of a pk chain in one pass.
+
+Paper eq. (48) gives the hyper-state of a serial chain as a product of exponentials of the
+*current* screws times the nilpotent increments, ``h = exp(J_1 dq_1) ... exp(J_n dq_n)``. In a
+tree the product along the path to a frame is shared with every frame below it, so
+
+    h_f = h_(parent moving joint of f) exp(J_f dq_f),        T_f = T_(parent) S_f M_f(q_f),
+
+with ``S_f`` pk's static offset of frame f (link offset times joint offset) and ``M_f`` the joint
+motion (rotation about or translation along the joint axis through the frame origin). A fixed
+frame has the ``h`` of its nearest moving ancestor; its pose is that ancestor's pose times a
+constant. The hyper transform of a frame is ``g~_f = h_f T_f`` (eq. (39)).
+
+Three implementations of the same algorithm: :class:`torch_hyper.pk._tree_plan._Plan`
+(preallocated buffers, a prebuilt list of ``out=``/in-place ops; no autograd), the out-of-place
+:meth:`TreeKernel.run` (followed by every AD mode; used for forward AD and torch.func), and for
+plain reverse mode the plan plus the hand-derived adjoint of :mod:`torch_hyper.pk._tree_grad`.
+
+The kernel therefore runs only over the moving joints, *level by level*: all joints with the
+same number of moving ancestors are processed together (parents gathered by index), so the
+number of torch ops grows with the depth of the tree, not with its number of frames. Fixed
+frames are one gathered product at the end. Layout is batch-last, ``(..., b)``, as in the serial
+kernel; the sample axis is processed in chunks that stay in cache when nothing is
+differentiated, and in one out-of-place block (differentiable by autograd) otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from typing import cast
+
+import pytorch_kinematics as pk
+import torch
+import torch.autograd.forward_ad as fwAD
+from torch import Tensor
+
+from ._tree_plan import _Plan
+
+__all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
+
+#: samples per chunk without autograd (the buffers take about (K+1) * frames * 150 bytes per
+#: sample; 2048 keeps a chunk of the iiwa 7 at K = 4 in a few MB).
+CHUNK = 2048
+
+
+def _skew3(a: Tensor) -> Tensor:
+    """(n, 3) -> (n, 3, 3) cross-product matrices."""
+    z = torch.zeros_like(a[:, 0])
+    return torch.stack(
+        [
+            torch.stack([z, -a[:, 2], a[:, 1]], 1),
+            torch.stack([a[:, 2], z, -a[:, 0]], 1),
+            torch.stack([-a[:, 1], a[:, 0], z], 1),
+        ],
+        1,
+    )
+
+
+class TreeKernel:
+    """Constants of a pk chain for the tree kernel (built once per chain, dtype and device).
+
+    Args:
+        chain: a pytorch-kinematics ``Chain`` or ``SerialChain``.
+
+    Raises:
+        ValueError: a moving joint whose axis is not of unit length (pk's own FK then does not
+            describe a rotation; the caller falls back to the lift route and names the joint).
+    """
+
+    def __init__(self, chain: pk.Chain) -> None:
+        dtype, device = chain.dtype, torch.device(chain.device)
+        nf = int(chain._num_frames)
+        parent = [int(v) for v in chain._direct_parent_idx.tolist()]
+        jtype = [int(v) for v in chain.joint_type_indices.tolist()]
+        jidx = [int(v) for v in chain.joint_indices.tolist()]
+        static = chain._static_offsets.detach().to("cpu", torch.float64)
+        axes = chain.axes.detach().to("cpu", torch.float64)
+        self.n_joints = int(chain.n_joints)
+        self.dtype, self.device = dtype, device
+        names = chain.get_joint_parameter_names()
+        # Theorem 2's closed form exp(J dq) = I + sin J + (1 - cos) J^2 needs a unit axis; pk's
+        # own FK uses the axis as stored, so a float32-normalised axis in a float64 chain
+        # (pk's readers) would differ from it by ~1e-8: such chains take the lift route.
+        tol = 8.0 * torch.finfo(dtype).eps
+        for f in range(nf):
+            if jtype[f] != 0:
+                norm = float(torch.linalg.vector_norm(axes[jidx[f]]))
+                if abs(norm - 1.0) > tol:
+                    raise ValueError(
+                        f"joint {names[jidx[f]]!r} has an axis of length 1{norm - 1.0:+.2g}, "
+                        f"not 1 to {dtype} rounding"
+                    )
+        eye = torch.eye(4, dtype=torch.float64)
+        # anchor[f]: the moving frame whose h and pose frame f inherits (-1: the fixed root);
+        # rel[f]: pose of f relative to its anchor (identity for a moving frame)
+        anchor = [-1] * nf
+        rel = [eye] * nf
+        pre: dict[
+            int, Tensor
+        ] = {}  # moving f: C_f = (pose of parent rel. to its anchor) S_f, pre-motion offset
+        level: dict[int, int] = {}
+        for f in range(nf):  # pk's frames are in breadth-first order: parents come first
+            p = parent[f]
+            pa = anchor[p] if p >= 0 else -1
+            prel = rel[p] if p >= 0 else eye
+            if jtype[f] == 0:
+                anchor[f], rel[f] = pa, prel @ static[f]
+            else:
+                anchor[f], rel[f] = f, eye
+                pre[f] = prel @ static[f]
+                level[f] = (level[pa] if pa >= 0 else 0) + 1
+        moving = sorted(level, key=lambda f: (level[f], f))
+        slot = {f: i + 1 for i, f in enumerate(moving)}  # slot 0: the identity / zero h
+        slot[-1] = 0
+        nm = len(moving)
+        self.nm = nm
+        self.joint_of = torch.tensor([jidx[f] for f in moving], dtype=torch.long, device=device)
+        rev = [jtype[f] == 1 for f in moving]
+        self.any_rev, self.all_rev = any(rev), all(rev)
+        self.rev = torch.tensor(rev, dtype=torch.bool, device=device)
+        # levels: contiguous ranges of the moving list, with their parents' slots
+        self.levels: list[tuple[int, int, Tensor | slice]] = []
+        self.level_parents: list[list[int]] = []
+        i = 0
+        while i < nm:
+            j = i
+            while j < nm and level[moving[j]] == level[moving[i]]:
+                j += 1
+            ps = [slot[anchor[parent[f]] if parent[f] >= 0 else -1] for f in moving[i:j]]
+            if ps == list(range(ps[0], ps[0] + len(ps))):
+                sel: Tensor | slice = slice(ps[0], ps[0] + len(ps))
+            else:
+                sel = torch.tensor(ps, dtype=torch.long, device=device)
+            self.levels.append((i, j, sel))
+            self.level_parents.append(ps)
+            i = j
+        self.depth = len(self.levels)
+        # local factor x_f(q) = C_f M_f(q) = C + sin q X1 + (1 - cos q) X2 + q X3 (top 3x4)
+        x0 = torch.zeros(nm, 3, 4, dtype=torch.float64)
+        x1, x2, x3 = torch.zeros_like(x0), torch.zeros_like(x0), torch.zeros_like(x0)
+        vec = torch.zeros(nm, 4, 2, dtype=torch.float64)  # [C_R a, C_t; 0, 1]
+        for i, f in enumerate(moving):
+            c = pre[f]
+            a = axes[jidx[f]]
+            k = _skew3(a[None])[0]
+            x0[i] = c[:3]
+            if rev[i]:
+                x1[i, :, :3] = c[:3, :3] @ k
+                x2[i, :, :3] = c[:3, :3] @ (k @ k)
+            else:
+                x3[i, :, 3] = c[:3, :3] @ a
+            vec[i, :3, 0] = c[:3, :3] @ a
+            vec[i, :3, 1] = c[:3, 3]
+            vec[i, 3, 1] = 1.0
+
+        def cast(t: Tensor) -> Tensor:
+            return t.to(device=device, dtype=dtype)
+
+        self.x0, self.x1, self.x2, self.x3 = cast(x0), cast(x1), cast(x2), cast(x3)
+        self.vec = cast(vec)
+        self.base = cast(eye[:3])
+        self.eye3 = cast(eye[:3, :3])
+        self.frame_names = [chain.idx_to_frame[f] for f in range(nf)]
+        self.frame_anchor_slot = [slot[anchor[f]] for f in range(nf)]
+        self.frame_rel = cast(torch.stack(rel)[:, :3])  # (nf, 3, 4)
+        self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
+        self._plans: dict[tuple[int, int, tuple[int, ...], int], _Plan] = {}
+
+    def plan(self, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
+        """Cached :class:`_Plan` for (order, chunk, frames) in this thread (a few kept)."""
+        key = (order, b, frames, threading.get_ident())
+        plan = self._plans.pop(key, None)
+        if plan is None:
+            plan = _Plan(self, order, b, frames)
+        self._plans[key] = plan  # most recent last
+        while len(self._plans) > 4:
+            self._plans.pop(next(iter(self._plans)))
+        return plan
+
+    # ---------------------------------------------------------------------------------------
+
+    def run(self, q: Tensor, frames: Sequence[int], saved: dict | None = None) -> Tensor:
+        """Hyper transforms of ``frames`` for one block of samples, out of place.
+
+        The differentiable twin of :class:`_Plan` (autograd, forward AD and torch.func follow
+        it); same algorithm, with per-slot lists instead of preallocated buffers.
+
+        Args:
+            q: (K+1, n, b) normalised Taylor coefficients of the joint values, batch last.
+            frames: pk frame indices to return.
+            saved: if given, filled with the intermediates the hand-derived backward of
+                :mod:`torch_hyper.pk._tree_grad` needs.
+
+        Returns:
+            (K+1, F, 3, 4, b): coefficients of the top three rows of ``g~_f`` (the bottom row is
+            ``[0, 0, 0, 1]`` in coefficient 0 and zero above).
+        """
+        order = q.shape[0] - 1
+        b = q.shape[-1]
+        nm = self.nm
+        slots_t: list[Tensor] = [self.base[:, :, None].expand(3, 4, b)]
+        slots_h: list[Tensor | None] = [None]
+        if nm:
+            qm = q[:, self.joint_of]  # (K+1, nm, b), the moving frames' joints
+            q0 = qm[0]
+            # A: local plain factors x_f(q_f), all moving frames at once
+            x = self.x0[..., None].expand(nm, 3, 4, b)
+            if self.any_rev:
+                x = x + self.x1[..., None] * torch.sin(q0)[:, None, None, :]
+                x = x + self.x2[..., None] * (1.0 - torch.cos(q0))[:, None, None, :]
+            if not self.all_rev:
+                x = x + self.x3[..., None] * q0[:, None, None, :]
+            # B: poses level by level
+            tps = []
+            for (i, j, _), ps in zip(self.levels, self.level_parents):
+                tp = torch.stack([slots_t[p] for p in ps], 0)
+                slots_t.extend(_compose(tp, x[i:j]).unbind(0))
+                tps.append(tp)
+            if saved is not None:
+                saved.update(qm=qm, x=x, tp=torch.cat(tps, 0))
+            if order > 0:
+                a = self._increments(qm, torch.cat(tps, 0), order, saved)  # (K, nm, 3, 4, b)
+                for (i, j, _), ps in zip(self.levels, self.level_parents):
+                    al = a[:, i:j]
+                    hps = [slots_h[p] for p in ps]
+                    if all(h is None for h in hps):
+                        slots_h.extend(al.unbind(1))
+                        continue
+                    zero = al.new_zeros(al[:, 0].shape)
+                    hp = torch.stack([zero if h is None else h for h in hps], 1)
+                    rows = []
+                    for m in range(order):
+                        acc = hp[m] + al[m]
+                        for p in range(m):  # H_(p+1) A_(m-p)
+                            acc = acc + _rot_mul(hp[p], al[m - p - 1])
+                        rows.append(acc)
+                    slots_h.extend(torch.stack(rows, 0).unbind(1))
+        c0, hi = [], []
+        for f in frames:
+            sl = self.frame_anchor_slot[f]
+            t = slots_t[sl]
+            if not self.frame_rel_is_eye[f]:
+                t = _compose(t[None], self.frame_rel[f][None, ..., None])[0]
+            c0.append(t)
+            if order > 0:
+                h = slots_h[sl]
+                if h is None:
+                    hi.append(t.new_zeros((order, 3, 4, b)))
+                else:  # G_j = H_j T (eq. (39): g~ = h g); H's bottom rows are zero
+                    g = _rot_mul(h, t[None])
+                    hi.append(torch.cat([g[:, :, :3], g[:, :, 3:] + h[:, :, 3:]], 2))
+        out = torch.stack(c0, 0)[None]
+        if saved is not None:
+            saved.update(
+                t=torch.stack(slots_t, 0),
+                pose=out[0],
+                h=torch.stack(
+                    [
+                        torch.zeros_like(slots_t[0]).expand(order, 3, 4, b) if h is None else h
+                        for h in slots_h
+                    ],
+                    1,
+                )
+                if order > 0
+                else None,
+            )
+        if order == 0:
+            return out
+        return torch.cat([out, torch.stack(hi, 1)], 0)
+
+    def _increments(self, qm: Tensor, tp: Tensor, order: int, saved: dict | None = None) -> Tensor:
+        """``A_f = exp(J_f dq_f) - I`` of every moving frame, (K, nm, 3, 4, b) top rows.
+
+        ``J_f`` is the current screw (eqs. (49)-(50)) read from the parent pose ``tp``; for a
+        revolute joint ``exp(J dq) - I = sin(dq) J + (1 - cos dq) J^2``, for a prismatic one
+        ``dq J``.
+        """
+        # current screws from the parent poses: direction w, axis point c, moment v = c x w
+        wc = tp[:, :, 0, None, :] * self.vec[:, None, 0, :, None]
+        for j in range(1, 4):
+            wc = wc + tp[:, :, j, None, :] * self.vec[:, None, j, :, None]
+        w, cp = wc[:, :, 0], wc[:, :, 1]  # (nm, 3, b)
+        v = torch.linalg.cross(cp, w, dim=1)
+        if not self.all_rev:
+            rev = self.rev[:, None, None]
+            v = torch.where(rev, v, w)  # prismatic screw (0, w): J = [0 | w], J^2 = 0
+            w = torch.where(rev, w, 0.0)
+        z = torch.zeros_like(w[:, 0])
+        skew = torch.stack(
+            [
+                torch.stack([z, -w[:, 2], w[:, 1]], 1),
+                torch.stack([w[:, 2], z, -w[:, 0]], 1),
+                torch.stack([-w[:, 1], w[:, 0], z], 1),
+            ],
+            1,
+        )  # (nm, 3, 3, b)
+        jm = torch.cat([skew, v[:, :, None]], 2)  # (nm, 3, 4, b)
+        s, d = _sin_1mcos(qm[1:])
+        if not self.all_rev:
+            s = torch.where(self.rev[None, :, None], s, qm[1:])
+        a = s[:, :, None, None, :] * jm[None]
+        j2 = None
+        if order > 1 and self.any_rev:
+            ww = w[:, :, None] * w[:, None, :] - self.eye3[None, :, :, None]
+            if not self.all_rev:
+                ww = torch.where(self.rev[:, None, None, None], ww, 0.0)
+            j2 = torch.cat([ww, torch.linalg.cross(w, v, dim=1)[:, :, None]], 2)
+            a = a + d[:, :, None, None, :] * j2[None]
+        if saved is not None:
+            saved.update(w=w, v=v, c=cp, jm=jm, j2=j2, s=s, d=d, a=a)
+        return a
+
+
+def _compose(t: Tensor, x: Tensor) -> Tensor:
+    """Affine composition of top rows, (..., 3, 4, b) each: ``[R t][R' t'] = [R R' | R t' + t]``."""
+    out = _rot_mul(t, x)
+    return torch.cat([out[..., :3, :], out[..., 3:, :] + t[..., 3:, :]], -2)
+
+
+def _rot_mul(h: Tensor, x: Tensor) -> Tensor:
+    """``h[:, :3] @ x`` over batch-last (..., 3, 4, b) blocks (the 3x3 part of h times x)."""
+    out = h[..., :, 0, None, :] * x[..., None, 0, :, :]
+    out = out + h[..., :, 1, None, :] * x[..., None, 1, :, :]
+    return out + h[..., :, 2, None, :] * x[..., None, 2, :, :]
+
+
+def _sin_1mcos(x: Tensor) -> tuple[Tensor, Tensor]:
+    """Coefficients 1..K of ``sin x`` and ``1 - cos x`` for a nilpotent ``x`` (eq. (31)).
+
+    From ``s' = c x'`` and ``c' = -s x'`` with ``s_0 = 0``, ``c_0 = 1``; with ``d = 1 - c``::
+
+        m s_m = m x_m - sum_(i=1..m-2) i x_i d_(m-i),    m d_m = sum_(i=1..m-1) i x_i s_(m-i)
+
+    Args:
+        x: (K, ...) coefficients 1..K of the argument.
+    """
+    order = x.shape[0]
+    s: list[Tensor] = []
+    d: list[Tensor] = []
+    for m in range(1, order + 1):
+        acc = x[m - 1]
+        for i in range(1, m - 1):
+            acc = acc - (i / m) * x[i - 1] * d[m - i - 1]
+        s.append(acc)
+        if m == 1:
+            d.append(torch.zeros_like(x[0]))
+        else:
+            acc = x[0] * s[m - 2] * (1.0 / m)
+            for i in range(2, m):
+                acc = acc + (i / m) * x[i - 1] * s[m - i - 1]
+            d.append(acc)
+    return torch.stack(s, 0), torch.stack(d, 0)
+
+
+def _ad_mode(t: Tensor) -> str:
+    """How ``t`` is differentiated: "none", "reverse" (plain autograd only) or "other".
+
+    "other" (forward AD, a torch.func transform) takes the out-of-place twin, which every AD
+    mode follows; "reverse" takes the hand-derived backward of :mod:`._tree_grad`.
+    """
+    is_wrapped = getattr(torch._C._functorch, "is_functorch_wrapped_tensor", None)
+    if is_wrapped is not None and is_wrapped(t):
+        return "other"
+    if fwAD.unpack_dual(t).tangent is not None:
+        return "other"
+    if torch.is_grad_enabled() and t.requires_grad:
+        return "reverse"
+    return "none"
+
+
+_CACHE_ATTR = "_torch_hyper_tree_kernel"
+
+
+def tree_kernel(chain: pk.Chain) -> TreeKernel:
+    """The (cached) :class:`TreeKernel` of ``chain`` for its current dtype and device.
+
+    The cache lives on the chain object and holds pk's own offset and axis tensors, compared by
+    identity (held, so their ids cannot be reused), so ``chain.to(...)``, which replaces them,
+    rebuilds it. Editing those tensors in place is not seen: build a new chain instead.
+    """
+    cached = getattr(chain, _CACHE_ATTR, None)
+    if (
+        cached is not None
+        and cached[0] is chain._static_offsets
+        and cached[1] is chain.axes
+        and cached[2] == (chain.dtype, str(chain.device))
+    ):
+        return cached[3]
+    kern = TreeKernel(chain)
+    setattr(
+        chain,
+        _CACHE_ATTR,
+        (chain._static_offsets, chain.axes, (chain.dtype, str(chain.device)), kern),
+    )
+    return kern
+
+
+def chunking(batch: int) -> tuple[int, int]:
+    """(samples per chunk, padded lanes): equal chunks of at most :data:`CHUNK` samples,
+    rounded up to 16 lanes (a single chunk is exact)."""
+    n_chunks = max(1, math.ceil(batch / CHUNK))
+    step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
+    return step, step * n_chunks
+
+
+def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list[Tensor]:
+    """Hyper transforms of ``frames`` for a batch, by the tree kernel.
+
+    Args:
+        kern: the chain's :class:`TreeKernel`.
+        qc: (K+1, B, n) normalised Taylor coefficients of the joint values (chain dtype).
+        frames: pk frame indices.
+
+    Returns:
+        F tensors (K+1, B, 4, 4), in the order of ``frames``: coefficients of the hyper
+        transforms ``g~_f = h_f T_f``; coefficient j is the j-th normalised Taylor coefficient
+        of the frame pose. They are views with the sample axis innermost in memory.
+    """
+    order = qc.shape[0] - 1
+    batch = qc.shape[1]
+    nfr = len(frames)
+    qb = qc.permute(0, 2, 1)  # (K+1, n, B)
+    mode = _ad_mode(qc)
+    if mode != "none":
+        from ._tree_grad import TreeFunction
+
+        if mode == "reverse":
+            return list(TreeFunction.apply(qc, kern, tuple(frames)))
+        top = kern.run(qb, frames)  # (K+1, F, 3, 4, B), differentiable
+        bottom = qc.new_zeros((order + 1, nfr, 1, 4, batch))
+        bottom[0, :, 0, 3] = 1.0
+        full = torch.cat([top, bottom], 2).permute(0, 1, 4, 2, 3)
+        return [full[:, i] for i in range(nfr)]
+    step, lanes = chunking(batch)
+    # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the kernel
+    # writes its rows straight into it. Large results get one block per frame: a block above
+    # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost
+    # more than the kinematics.
+    per_frame = nfr > 1 and (order + 1) * nfr * 16 * lanes * qc.element_size() > _ONE_BLOCK
+    blocks = [qc.new_empty((order + 1, 1 if per_frame else nfr, 4, 4, lanes))]
+    if per_frame:
+        blocks += [qc.new_empty((order + 1, 1, 4, 4, lanes)) for _ in range(nfr - 1)]
+    for blk in blocks:
+        blk[:, :, 3].zero_()
+        blk[0, :, 3, 3] = 1.0
+    if batch > 0 and nfr > 0:
+        plan = kern.plan(order, step, tuple(frames))
+        for b0 in range(0, batch, step):
+            r = min(step, batch - b0)
+            plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
+            if step <= _OWN_LANES and not per_frame:
+                plan.run(None)
+                blocks[0][:, :, :3, :, b0 : b0 + step].copy_(cast(Tensor, plan.own))
+            else:
+                plan.run([blk[:, :, :3, :, b0 : b0 + step] for blk in blocks])
+    views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
+    return [v[:, i] for v in views for i in range(v.shape[1])]
+
+
+#: result size (bytes) above which every frame gets its own block
+_ONE_BLOCK = 8 << 20
+#: chunks of at most this many samples are computed into the plan's own buffer and copied
+_OWN_LANES = 512
