@@ -12,6 +12,10 @@ and compares:
   are the hyper inputs, or with a 50-digit mpmath reference where torch's nested jvp is wrong
   (``linalg.solve`` at order >= 2).
 
+The end of this file holds what the OpInfo database lacks: ``EXTRA`` (our samples for entries
+without an OpInfo), ``NAME_MAP`` (entries whose OpInfo spells them differently), ``RAISING``
+(entries that exist to raise a clearer error) and ``EMPTY`` (factories with undefined values).
+
 It returns ``"match"``, ``"raises"`` (NotImplementedError), ``"torch-rejects"`` (torch raises on
 the plain sample and so does the rule) or raises AssertionError describing the mismatch.
 """
@@ -278,3 +282,123 @@ def check(
         ref = _jvp_reference(ref_fn or fn, leaves, spec, coeffs, cfg.order)
     _close(ours, ref, cfg, "derivatives")
     return "match"
+
+
+# ----------------------------------------------- our samples and spellings (add yours here)
+# Factories whose values torch leaves undefined: only shape and dtype are compared.
+EMPTY = {"torch.empty_like", "torch.Tensor.new_empty"}
+
+# Entries that exist to raise a clearer NotImplementedError than the generic one.
+RAISING = {
+    "torch.Tensor.item",
+    "torch.Tensor.tolist",
+    "torch.Tensor.numpy",
+    "torch.Tensor.__float__",
+    "torch.Tensor.__int__",
+    "torch.Tensor.__index__",
+    "torch.Tensor.__array__",
+    "torch.isnan",
+    "torch.Tensor.isnan",
+    "torch.isinf",
+    "torch.Tensor.isinf",
+    "torch.isfinite",
+    "torch.Tensor.isfinite",
+}
+
+# Table entries whose OpInfo spells them differently: name -> (OpInfo name, how to call).
+# "op": the OpInfo's own callable (it reaches the entry); "key": the entry itself;
+# "inplace": the entry itself, on samples that do not broadcast the input.
+_DUNDER = {
+    "add": "add",
+    "sub": "sub",
+    "mul": "mul",
+    "matmul": "matmul",
+    "pow": "pow",
+    "truediv": "div",
+    "lt": "lt",
+    "le": "le",
+    "gt": "gt",
+    "ge": "ge",
+    "eq": "eq",
+    "ne": "ne",
+}
+NAME_MAP: dict[str, tuple[str, str]] = {
+    "torch.Tensor.T.__get__": ("T", "op"),
+    "torch.Tensor.mT.__get__": ("mT", "op"),
+    "torch.where": ("where", "op"),
+    "torch.functional.einsum": ("einsum", "op"),
+    "torch.relu": ("nn.functional.relu", "key"),
+    "torch.Tensor.relu": ("nn.functional.relu", "key"),
+}
+for _d, _o in _DUNDER.items():
+    NAME_MAP[f"torch.Tensor.__{_d}__"] = (_o, "key")
+    NAME_MAP[f"torch.Tensor.__i{_d}__"] = (_o, "inplace")
+
+
+def _t(*shape: int, lo: float = -2.0, hi: float = 2.0) -> Tensor:
+    g = torch.Generator().manual_seed(len(shape) * 7 + sum(shape))
+    return torch.rand(shape, generator=g, dtype=torch.float64) * (hi - lo) + lo
+
+
+def _setitem(idx: Any) -> Callable[[Tensor, Any], Tensor]:
+    def f(x: Tensor, v: Any) -> Tensor:
+        x = x.clone()
+        x[idx] = v
+        return x
+
+    return f
+
+
+def _identity(x: Tensor, *a: Any, **k: Any) -> Tensor:
+    return x
+
+
+# Our own samples, for entries without an OpInfo: name -> (call, samples, reference call).
+def _extra() -> dict[str, tuple[Callable, list[Sample], Callable | None]]:
+    vf = torch._C._VariableFunctions
+    ex: dict[str, tuple[Callable, list[Sample], Callable | None]] = {}
+    for n in (1, 2, 3):
+        f = getattr(vf, f"atleast_{n}d")
+        ex[f"_VariableFunctionsClass.atleast_{n}d"] = (
+            lambda xs, f=f: f(xs),
+            [Sample([_t(), _t(3), _t(2, 3), _t(2, 3, 1)])],
+            None,
+        )
+    scalar = [Sample(_t()), Sample(_t(1))]
+    for name in RAISING:
+        if name.startswith("torch.Tensor.") and not name.split(".")[-1].startswith("is"):
+            attr = name.split(".")[-1]
+            ex[name] = (lambda x, attr=attr: getattr(Tensor, attr)(x), scalar, None)
+    ex["torch.Tensor.__bool__"] = (lambda x: bool(x), scalar, None)
+    ex["torch.Tensor.__iter__"] = (lambda x: tuple(x), [Sample(_t(3, 2)), Sample(_t(2))], None)
+    ex["torch.Tensor.cpu"] = (lambda x: x.cpu(), [Sample(_t(2, 3))], None)
+    for name in ("torch.detach", "torch.Tensor.detach"):
+        ex[name] = (lambda x: x.detach(), [Sample(_t(2, 3))], _identity)
+    ex["torch.Tensor.requires_grad_"] = (
+        lambda x: x.requires_grad_(False),
+        [Sample(_t(3))],
+        _identity,
+    )
+    ex["torch.Tensor.requires_grad.__get__"] = (lambda x: x.requires_grad, [Sample(_t(3))], None)
+    ex["torch.Tensor.new_tensor"] = (
+        lambda x: x.new_tensor([1.5, -2.0]),
+        [Sample(_t(3))],
+        None,
+    )
+    ex["torch.Tensor.type_as"] = (
+        lambda x, o: x.type_as(o),
+        [Sample(_t(3), (torch.zeros(2, dtype=torch.float32),))],
+        None,
+    )
+    return ex
+
+
+EXTRA = _extra()
+SETITEM_CASES = [
+    (1, lambda: _t(4)),
+    (slice(1, 3), lambda: _t(2, 4)),
+    ((0, slice(None, None, 2)), lambda: _t(2)),
+    (torch.tensor([2, 0]), lambda: _t(2, 4)),
+    ((Ellipsis, 1), lambda: 0.5),
+    (torch.tensor([True, False, True]), lambda: _t(4)),
+]

@@ -2,7 +2,7 @@
 
 For every torch function registered in ``torch_hyper._tensor._TABLE`` this runs the sample
 inputs of its OpInfo in ``torch.testing._internal.common_methods_invocations.op_db`` (torch
-2.13 as installed; our own samples in ``EXTRA`` where an op has no OpInfo) on hyper inputs in
+2.13 as installed; our own samples in ``tests/_sweep.EXTRA`` where an op has no OpInfo) on hyper inputs in
 four configurations (``tests/_sweep.CONFIGS``: float64 order 4 with every floating input a
 random series; float64 order 1 with the first input a series and the others plain; float32
 order 4 with the first input a hyper constant and the others series; float32 order 1 with all
@@ -39,7 +39,18 @@ from torch import Tensor
 from torch.utils._pytree import tree_flatten
 
 import torch_hyper  # noqa: F401  (fills the table)
-from tests._sweep import CONFIGS, Sample, check
+from tests._sweep import (
+    CONFIGS,
+    EMPTY,
+    EXTRA,
+    NAME_MAP,
+    RAISING,
+    SETITEM_CASES,
+    Sample,
+    _setitem,
+    _t,
+    check,
+)
 from torch_hyper._tensor import _TABLE, _name
 
 try:
@@ -53,123 +64,6 @@ except ImportError:
 from torch.testing._internal.common_methods_invocations import op_db  # noqa: E402
 
 MAX_SAMPLES = 4
-# Factories whose values torch leaves undefined: only shape and dtype are compared.
-EMPTY = {"torch.empty_like", "torch.Tensor.new_empty"}
-
-# Entries that exist to raise a clearer NotImplementedError than the generic one.
-RAISING = {
-    "torch.Tensor.item",
-    "torch.Tensor.tolist",
-    "torch.Tensor.numpy",
-    "torch.Tensor.__float__",
-    "torch.Tensor.__int__",
-    "torch.Tensor.__index__",
-    "torch.Tensor.__array__",
-    "torch.isnan",
-    "torch.Tensor.isnan",
-    "torch.isinf",
-    "torch.Tensor.isinf",
-    "torch.isfinite",
-    "torch.Tensor.isfinite",
-}
-
-# Table entries whose OpInfo spells them differently: name -> (OpInfo name, how to call).
-# "op": the OpInfo's own callable (it reaches the entry); "key": the entry itself;
-# "inplace": the entry itself, on samples that do not broadcast the input.
-_DUNDER = {
-    "add": "add",
-    "sub": "sub",
-    "mul": "mul",
-    "matmul": "matmul",
-    "pow": "pow",
-    "truediv": "div",
-    "lt": "lt",
-    "le": "le",
-    "gt": "gt",
-    "ge": "ge",
-    "eq": "eq",
-    "ne": "ne",
-}
-NAME_MAP: dict[str, tuple[str, str]] = {
-    "torch.Tensor.T.__get__": ("T", "op"),
-    "torch.Tensor.mT.__get__": ("mT", "op"),
-    "torch.where": ("where", "op"),
-    "torch.functional.einsum": ("einsum", "op"),
-    "torch.relu": ("nn.functional.relu", "key"),
-    "torch.Tensor.relu": ("nn.functional.relu", "key"),
-}
-for _d, _o in _DUNDER.items():
-    NAME_MAP[f"torch.Tensor.__{_d}__"] = (_o, "key")
-    NAME_MAP[f"torch.Tensor.__i{_d}__"] = (_o, "inplace")
-
-
-def _t(*shape: int, lo: float = -2.0, hi: float = 2.0) -> Tensor:
-    g = torch.Generator().manual_seed(len(shape) * 7 + sum(shape))
-    return torch.rand(shape, generator=g, dtype=torch.float64) * (hi - lo) + lo
-
-
-def _setitem(idx: Any) -> Callable[[Tensor, Any], Tensor]:
-    def f(x: Tensor, v: Any) -> Tensor:
-        x = x.clone()
-        x[idx] = v
-        return x
-
-    return f
-
-
-def _identity(x: Tensor, *a: Any, **k: Any) -> Tensor:
-    return x
-
-
-# Our own samples, for entries without an OpInfo: name -> (call, samples, reference call).
-def _extra() -> dict[str, tuple[Callable, list[Sample], Callable | None]]:
-    vf = torch._C._VariableFunctions
-    ex: dict[str, tuple[Callable, list[Sample], Callable | None]] = {}
-    for n in (1, 2, 3):
-        f = getattr(vf, f"atleast_{n}d")
-        ex[f"_VariableFunctionsClass.atleast_{n}d"] = (
-            lambda xs, f=f: f(xs),
-            [Sample([_t(), _t(3), _t(2, 3), _t(2, 3, 1)])],
-            None,
-        )
-    scalar = [Sample(_t()), Sample(_t(1))]
-    for name in RAISING:
-        if name.startswith("torch.Tensor.") and not name.split(".")[-1].startswith("is"):
-            attr = name.split(".")[-1]
-            ex[name] = (lambda x, attr=attr: getattr(Tensor, attr)(x), scalar, None)
-    ex["torch.Tensor.__bool__"] = (lambda x: bool(x), scalar, None)
-    ex["torch.Tensor.__iter__"] = (lambda x: tuple(x), [Sample(_t(3, 2)), Sample(_t(2))], None)
-    ex["torch.Tensor.cpu"] = (lambda x: x.cpu(), [Sample(_t(2, 3))], None)
-    for name in ("torch.detach", "torch.Tensor.detach"):
-        ex[name] = (lambda x: x.detach(), [Sample(_t(2, 3))], _identity)
-    ex["torch.Tensor.requires_grad_"] = (
-        lambda x: x.requires_grad_(False),
-        [Sample(_t(3))],
-        _identity,
-    )
-    ex["torch.Tensor.requires_grad.__get__"] = (lambda x: x.requires_grad, [Sample(_t(3))], None)
-    ex["torch.Tensor.new_tensor"] = (
-        lambda x: x.new_tensor([1.5, -2.0]),
-        [Sample(_t(3))],
-        None,
-    )
-    ex["torch.Tensor.type_as"] = (
-        lambda x, o: x.type_as(o),
-        [Sample(_t(3), (torch.zeros(2, dtype=torch.float32),))],
-        None,
-    )
-    return ex
-
-
-EXTRA = _extra()
-SETITEM_CASES = [
-    (1, lambda: _t(4)),
-    (slice(1, 3), lambda: _t(2, 4)),
-    ((0, slice(None, None, 2)), lambda: _t(2)),
-    (torch.tensor([2, 0]), lambda: _t(2, 4)),
-    ((Ellipsis, 1), lambda: 0.5),
-    (torch.tensor([True, False, True]), lambda: _t(4)),
-]
 
 
 @functools.cache
@@ -299,7 +193,7 @@ def test_op(key: Any) -> None:
     else:
         assert counts.get("match", 0) > 0, (
             f"{name} is in the rule table but the sweep confirms no sample of it ({counts}); "
-            "add a sample (EXTRA / NAME_MAP) or take the op out of the table"
+            "add a sample (tests/_sweep.py: EXTRA / NAME_MAP) or take the op out of the table"
         )
 
 
