@@ -2,13 +2,13 @@
 
 For every torch function registered in ``torch_hyper._tensor._TABLE`` this runs the sample
 inputs of its OpInfo in ``torch.testing._internal.common_methods_invocations.op_db`` (torch
-2.13 as installed; our own samples in ``tests/_sweep.EXTRA`` where an op has no OpInfo) on hyper inputs in
-four configurations (``tests/_sweep.CONFIGS``: float64 order 4 with every floating input a
-random series; float64 order 1 with the first input a series and the others plain; float32
-order 4 with the first input a hyper constant and the others series; float32 order 1 with all
-series) and checks primal against torch and derivatives against nested ``torch.func.jvp``
-(50-digit mpmath for ``linalg.solve``, where torch's nested jvp is wrong at order >= 2): see
-``tests/_sweep.py``.
+2.13 as installed; our own samples in ``tests/_sweep.EXTRA`` where an op has no OpInfo) on
+hyper inputs in four configurations (``tests/_sweep.CONFIGS``): float64 order 4 with every
+floating input a random series; float64 order 1 with the first input a series and the others
+plain; float32 order 4 with the first input a hyper constant and the others series; float32
+order 1 with all series. It checks the primal against torch and the derivatives against nested
+``torch.func.jvp`` (50-digit mpmath for ``linalg.solve``, where torch's nested jvp is wrong at
+order >= 2): see ``tests/_sweep.py``.
 
 Every sample either matches or raises ``NotImplementedError``; a sample torch rejects must be
 rejected too. An op is *confirmed* when at least one sample matched; ops that only raise by
