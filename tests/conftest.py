@@ -6,7 +6,8 @@ Tests that measure threading start their own subprocesses.
 
 Default dtype float64: several test modules set it at import, and pytest imports every module at
 collection, so the whole run uses it; setting it here makes that explicit and order-independent.
-Library code never relies on the default dtype (it follows its inputs).
+Library code follows its inputs' dtypes; a Python number passed to ``variable``/``constant``
+becomes a tensor as ``torch.tensor(x)`` makes it.
 """
 
 import torch
