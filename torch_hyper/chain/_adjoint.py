@@ -35,9 +35,10 @@ if TYPE_CHECKING:
 
 _Op = tuple[Tensor, Tensor, Tensor]
 
-#: from this many lanes on, the inner products ``<dA_r, [J | J^2]>`` run as 12 fused
-#: multiply-adds straight into ``[ds | dd]`` instead of a product temporary and a reduction over
-#: the 3x4 block (2.2x faster at 2048 lanes; at a few lanes the two ops cost less than 12).
+#: from this many lanes on, the product's adjoint runs joint by joint in cache and the inner
+#: products ``<dA_r, [J | J^2]>`` as 12 fused multiply-adds straight into ``[ds | dd]`` (2.2x
+#: faster than a product temporary and a reduction at 2048 lanes); below it, where the op count
+#: dominates, the factors and contractions run once over all joints.
 DOT_FMA_LANES = 512
 
 
@@ -72,17 +73,18 @@ class _Adjoint:
     def _build_product(self) -> None:
         """E: ping-pong buffers for ``G`` and the correlation views of every joint.
 
-        Everything of one joint (its factor ``A_k``, ``dA_k`` and the contractions of ``dA_k``
-        with ``[J_k, J_k^2]`` and ``[s_k, d_k]``) is done while its (K, 3, 4, b) blocks are in
-        cache: over all joints at once the same ops ran 2x slower at b = 2048.
+        Two layouts, by lane count. From :data:`DOT_FMA_LANES` lanes on, everything of one
+        joint (its factor ``A_k``, ``dA_k`` and the contractions of ``dA_k`` with
+        ``[J_k, J_k^2]`` and ``[s_k, d_k]``) is done while its (K, 3, 4, b) blocks are in cache:
+        over all joints at once the same ops ran 2x slower at b = 2048. Below it the op count
+        dominates, so ``A_k`` and ``dA_k`` get one (n, K, 3, 4, b) buffer each and the factors
+        and both contractions run once for all joints (about 50 ops fewer per chunk at n = 7).
         """
         p, order, n, b = self.p, self.order, self.n, self.p.b
         buf = p._buf
         self.g_alt = buf(order, 3, 4, b)
-        self.ga = buf(order, 3, 4, b)
-        self.ak = buf(order, 3, 4, b)
         self.dot_fma = b >= DOT_FMA_LANES
-        self.tmp2 = buf(1) if self.dot_fma else buf(order, 2, 3, 4, b)
+        self.batched = not self.dot_fma
         # [s | d] of every joint, (n, K, 2, b), and the cotangents [ds | dd], [dJ | dJ^2]
         self.sd = buf(n, order, 2, b)
         self.gsd = buf(n, order, 2, b)
@@ -91,8 +93,28 @@ class _Adjoint:
         self.gs, self.gd = self.gsd[:, :, 0], self.gsd[:, :, 1]
         self.g_j, self.g_j2 = self.gjj[:, 0], self.gjj[:, 1]
         self.sd_src = ((self.s_t, p.sb.permute(1, 0, 2)), (self.d_t, p.cb.permute(1, 0, 2)))
+        if self.batched:
+            ga_all, ak_all = buf(n, order, 3, 4, b), buf(n, order, 3, 4, b)
+            self.ga_all, self.ak_all = ga_all, ak_all
+            self.tmp2 = buf(n, order, 2, 3, 4, b)
+            jj = p.jj.unflatten(2, (2, 4))  # (n, 3, 2, 4, b)
+            # A_k = s J + d J^2 for all joints; d_1 = 0
+            self.ak_ops = (
+                (ak_all, self.s_t[:, :, None, None, :], jj[:, None, :, 0]),
+                (ak_all[:, 1:], self.d_t[:, 1:, None, None, :], jj[:, None, :, 1]),
+            )
+            # [ds | dd]_r = <dA_r, [J | J^2]>, reduced over the 3x4 block
+            self.dot_args = (ga_all[:, :, None], jj.permute(0, 2, 1, 3, 4)[:, None])
+            # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
+            sd6 = self.sd[:, :, :, None, None, :]
+            self.gjj_first = (sd6[:, 0], ga_all[:, 0, None])
+            self.gjj_ops = _Fma(
+                [(self.gjj, sd6[:, r], ga_all[:, r, None]) for r in range(1, order)]
+            )
+        else:
+            self.ga, self.ak = buf(order, 3, 4, b), buf(order, 3, 4, b)
+            self.tmp2 = buf(1)
         bufs = (self.g_h, self.g_alt)
-        ga, ak = self.ga, self.ak
         # per joint, last first: (k, dst, (J_k, J_k^2), s_k, d_k, [J|J^2] as (2, 3, 4, b),
         # [s|d] as (K, 2, 1, 1, b), the first term of each correlation, the other terms, the
         # slots the first terms miss, the sources of the first terms). The first term is
@@ -100,6 +122,8 @@ class _Adjoint:
         self.e_steps: list[tuple[Any, ...]] = []
         for t, k in enumerate(range(n - 1, -1, -1)):
             src, dst = bufs[t % 2], bufs[(t + 1) % 2]
+            ga = self.ga_all[k] if self.batched else self.ga
+            ak = self.ak_all[k] if self.batched else self.ak
             jk = p.jj[k].unflatten(1, (2, 4)).permute(1, 0, 2, 3)
             sdk = self.sd[k, :, :, None, None, :]
             to_a: list[_Op] = []
@@ -137,7 +161,7 @@ class _Adjoint:
             dots = [(gsdk, ga[:, None, i, j], jk[:, i, j]) for i, j in ij]
             steps = (_Fma(to_a[1:]), _Fma(to_g[1:]), to_gjj, dots[0], _Fma(dots[1:]))
             self.e_steps.append(
-                (k, dst, jjk, sk, dk, jk, sdk, to_a[:1], to_g[:1], steps, rest, first)
+                (k, dst, jjk, sk, dk, jk, sdk, ga, ak, to_a[:1], to_g[:1], steps, rest, first)
             )
 
     def _build_series(self) -> None:
@@ -205,32 +229,39 @@ class _Adjoint:
     def _run_product(self) -> None:
         for dst, src in self.sd_src:
             dst.copy_(src)
-        ga, ak, tmp2, gjj = self.ga, self.ak, self.tmp2, self.gjj
-        ga1 = ga[:, None]
+        batched, gjj = self.batched, self.gjj
+        if batched:
+            (a0, s0, j0), (a1, d1, j1) = self.ak_ops
+            torch.mul(s0, j0, out=a0)
+            if self.order > 1:
+                a1.addcmul_(d1, j1)
         for step in self.e_steps:
-            k, _, (jm, j2), sk, dk, jk, sdk, to_a, to_g, more, rest, first = step
+            k, _, (jm, j2), sk, dk, jk, sdk, ga, ak, to_a, to_g, more, rest, first = step
             more_a, more_g, more_gjj, dot0, more_dots = more
             if to_a:
                 tgt, x, y = to_a[0]
                 torch.addcmul(first[0], x, y, out=tgt)
                 more_a()
             if to_g:
-                torch.mul(sk, jm, out=ak)  # A_k = s J + d J^2
-                ak.addcmul_(dk, j2)
+                if not batched:
+                    torch.mul(sk, jm, out=ak)  # A_k = s J + d J^2
+                    ak.addcmul_(dk, j2)
                 tgt, x, y = to_g[0]
                 torch.addcmul(first[1], x, y, out=tgt)
                 more_g()
             for d, src in rest:
                 d.copy_(src)
-            # [ds | dd]_r = <dA_r, [J | J^2]>
-            if self.dot_fma:
+            if not batched:
+                # [ds | dd]_r = <dA_r, [J | J^2]>, then [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
                 torch.mul(dot0[1], dot0[2], out=dot0[0])
                 more_dots()
-            else:
-                torch.mul(ga1, jk, out=tmp2)
-                torch.sum(tmp2, dim=(2, 3), out=self.gsd[k])
-            torch.mul(sdk[0], ga1[0], out=gjj[k])  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
-            more_gjj()
+                torch.mul(sdk[0], ga[0, None], out=gjj[k])
+                more_gjj()
+        if batched:
+            torch.mul(*self.dot_args, out=self.tmp2)
+            torch.sum(self.tmp2, dim=(3, 4), out=self.gsd)
+            torch.mul(*self.gjj_first, out=gjj)
+            self.gjj_ops()
 
     def _run_series(self) -> None:
         p = self.p
