@@ -285,3 +285,65 @@ def test_inference_mode_first_call_does_not_poison_the_caches():
     wh = torch.ones(3, 4, 3, 4, dtype=F64)
     wp = torch.ones(4, 3, 4, dtype=F64)
     assert _rel(_grads(chain, qc, wh, wp, "fast"), _grads(chain, qc, wh, wp, "poe")) < 1e-11
+
+
+@pytest.mark.parametrize("save", [True, False])
+@pytest.mark.parametrize("batch, chunk", [(7, None), (50, 16), (3000, None)])
+def test_interleaved_calls_and_retained_graph(save, batch, chunk, monkeypatch):
+    """Tapes left in the plan's buffers are used only by the call that wrote them.
+
+    Two forwards on the same plan, then their backwards in both orders and a second backward
+    of a retained graph, and a forward followed by a no-grad call on the same plan before its
+    backward: every gradient equals the autograd twin's (a stale or foreign tape would give
+    another chunk's or call's numbers).
+    """
+    monkeypatch.setattr(backward, "SAVE_BYTES", 1 << 40 if save else 0)
+    chain = _chain(5, seed=11, prismatic=(2,))
+    gen = torch.Generator().manual_seed(batch)
+    axes, points, _, consts = chain._consts(F64, torch.device("cpu"))
+    calls = []
+    for _ in range(2):
+        qc = torch.randn(5, batch, 5, generator=gen, dtype=F64)
+        wh = torch.randn(5, batch, 3, 4, generator=gen, dtype=F64)
+        wp = torch.randn(batch, 3, 4, generator=gen, dtype=F64)
+        x = qc.clone().requires_grad_(True)
+        hc, pose = theorem2_coeffs(x, axes, points, chain._revolute, consts=consts, chunk=chunk)
+        loss = (hc * wh).sum() + (pose * wp).sum()
+        calls.append((x, loss, _grads(chain, qc, wh, wp, "twin"), (wh, wp)))
+    for x, loss, ref, _ in reversed(calls):
+        (g,) = torch.autograd.grad(loss, x, retain_graph=True)
+        assert _rel(g, ref) < 1e-12
+    for x, loss, ref, _ in calls:
+        (g,) = torch.autograd.grad(loss, x)
+        assert _rel(g, ref) < 1e-12
+    x, _, ref, (wh, wp) = calls[0]
+    hc, pose = theorem2_coeffs(x, axes, points, chain._revolute, consts=consts, chunk=chunk)
+    with torch.no_grad():
+        other = torch.randn(5, batch, 5, generator=gen, dtype=F64)
+        theorem2_coeffs(other, axes, points, chain._revolute, consts=consts, chunk=chunk)
+    (g,) = torch.autograd.grad((hc * wh).sum() + (pose * wp).sum(), x)
+    assert _rel(g, ref) < 1e-12
+
+
+def test_last_chunk_in_place_after_the_forward(monkeypatch):
+    """A backward right after its forward finds its last chunk in place (no rerun) and is exact."""
+    chain = _chain(4, seed=2)
+    gen = torch.Generator().manual_seed(0)
+    qc = torch.randn(4, 40, 4, generator=gen, dtype=F64)
+    wh = torch.randn(4, 40, 3, 4, generator=gen, dtype=F64)
+    wp = torch.randn(40, 3, 4, generator=gen, dtype=F64)
+    ref = _grads(chain, qc, wh, wp, "twin")
+    monkeypatch.setattr(backward, "SAVE_BYTES", 0)
+    runs = []
+    plan_cls = type(chain._consts(F64, torch.device("cpu"))[3].plan(3, 16))
+    orig = plan_cls.run
+
+    def counting_run(self, tape=False):
+        runs.append(tape)
+        return orig(self, tape)
+
+    monkeypatch.setattr(plan_cls, "run", counting_run)
+    fast = _grads(chain, qc, wh, wp, "fast", chunk=16)  # 3 chunks of 16 lanes
+    assert _rel(fast, ref) < 1e-12
+    # forward: 3 runs (the last taped); backward: reruns of the first two chunks only
+    assert runs == [False, False, True, True, True]

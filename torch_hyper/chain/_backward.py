@@ -32,6 +32,8 @@ __all__ = ["FAST_BACKWARD", "SAVE_BYTES", "plain_poe", "theorem2_coeffs"]
 #: largest tape (bytes) the forward keeps for the fast backward; above it the backward
 #: recomputes the forward chunk by chunk (one more forward, memory bounded by one chunk).
 SAVE_BYTES = 16 * 2**20
+# (the forward's last chunk is never copied: its tape stays in the plan's buffers, see
+# _forward_chunks, so a batch of one chunk saves nothing)
 
 #: ``False`` sends reverse mode on ``qc`` to the autograd twin (the path before the fast
 #: backward existed); for benchmarks and debugging only.
@@ -67,9 +69,14 @@ def _tape_bytes(consts: _ChainConsts, order: int, batch: int, itemsize: int) -> 
 
 
 def _forward_chunks(
-    qc: Tensor, consts: _ChainConsts, lanes: int, save: bool
+    qc: Tensor, consts: _ChainConsts, lanes: int, save: bool, stamp: object | None = None
 ) -> tuple[Tensor, Tensor, list[list[Tensor]]]:
-    """The plan over all chunks; with ``save`` also a copy of each chunk's tape."""
+    """The plan over all chunks.
+
+    With ``save`` also a copy of the tape of every chunk but the last; with ``stamp`` the last
+    chunk runs with its tape, which stays in the plan's buffers marked ``plan.stamp = stamp``
+    (a backward finding the mark uses it in place; any later run of the plan clears it).
+    """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     hc = torch.empty((order + 1, batch, 3, 4), dtype=qc.dtype, device=qc.device)
     hc[0] = consts.base
@@ -78,18 +85,22 @@ def _forward_chunks(
     if batch == 0:
         return hc, pose, tapes
     plan = consts.plan(order, lanes)
-    for b0 in range(0, batch, plan.b):
+    starts = range(0, batch, plan.b)
+    for c, b0 in enumerate(starts):
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
+        last = c == len(starts) - 1
         # a short last chunk reuses the full plan: the stale lanes hold finite values of the
         # previous chunk, every op is lane-wise, and their results are dropped
         plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
-        plan.run(tape=save)
+        plan.run(tape=save or (last and stamp is not None))
         if order > 0:
             hc[1:, b0:b1] = plan.h[..., :r].permute(0, 3, 1, 2)
         pose[b0:b1] = plan.prev[-1][..., :r].permute(2, 0, 1)
-        if save:
+        if save and not (last and stamp is not None):
             tapes.append([t.clone() for t in plan.tape_tensors()])
+    if stamp is not None:
+        plan.stamp = stamp
     return hc, pose, tapes
 
 
@@ -100,18 +111,29 @@ def _backward_chunks(
     tapes: list[list[Tensor]],
     g_hc: Tensor,
     g_pose: Tensor,
+    stamp: object | None = None,
 ) -> Tensor:
-    """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk."""
+    """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk, last chunk first.
+
+    A chunk's tape comes from ``tapes`` (the saved copies, in chunk order), from the plan's
+    buffers when they still hold the forward's last chunk (``plan.stamp is stamp``), or from a
+    rerun of the forward on that chunk.
+    """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
     if batch == 0:
         return gq
     plan = consts.plan(order, lanes)
     adj = plan.adjoint
-    for c, b0 in enumerate(range(0, batch, plan.b)):
+    starts = list(range(0, batch, plan.b))
+    for c in range(len(starts) - 1, -1, -1):
+        b0 = starts[c]
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
-        if tapes:
+        if c == len(starts) - 1 and stamp is not None and plan.stamp is stamp:
+            plan.stamp = None  # the forward's last chunk is still in the buffers: used once
+        elif c < len(tapes):
+            plan.stamp = None
             for dst, src in zip(plan.tape_tensors(), tapes[c], strict=True):
                 dst.copy_(src)
         else:
@@ -136,9 +158,10 @@ class _Theorem2(torch.autograd.Function):
     def forward(ctx: Any, qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]:
         order, batch = qc.shape[0] - 1, qc.shape[1]
         save = _tape_bytes(consts, order, batch, qc.element_size()) <= SAVE_BYTES
-        hc, pose, tapes = _forward_chunks(qc, consts, lanes, save)
+        stamp = object()
+        hc, pose, tapes = _forward_chunks(qc, consts, lanes, save, stamp)
         ctx.save_for_backward(qc)
-        ctx.consts, ctx.lanes, ctx.tapes = consts, lanes, tapes
+        ctx.consts, ctx.lanes, ctx.tapes, ctx.stamp = consts, lanes, tapes, stamp
         return hc, pose
 
     @staticmethod
@@ -154,7 +177,7 @@ class _Theorem2(torch.autograd.Function):
                     (hc, pose), qc, (g_hc, g_pose), create_graph=True, allow_unused=True
                 )
             return gq, None, None
-        gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.tapes, g_hc, g_pose)
+        gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.tapes, g_hc, g_pose, ctx.stamp)
         return gq, None, None
 
 

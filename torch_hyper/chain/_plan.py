@@ -113,6 +113,9 @@ class _Plan:
         self._build_local_factors()
         self._build_poses()
         self._adjoint: _Adjoint | None = None
+        #: who ran the forward now held in the buffers (set by the caller after a taped run,
+        #: cleared by every run): lets a backward use the buffers in place, see ._backward
+        self.stamp: object | None = None
         if order == 0:
             return
         self._build_screws()
@@ -233,6 +236,7 @@ class _Plan:
             tape: also record the rotation blocks of the partial products in ``self.htape``
                 (what the adjoint needs; n-1 extra copies).
         """
+        self.stamp = None  # the buffers no longer hold anyone's forward
         self._run_local_factors()
         self._run_poses()
         if self.order == 0:
