@@ -98,10 +98,12 @@ class _Adjoint:
             self.ga_all, self.ak_all = ga_all, ak_all
             self.tmp2 = buf(n, order, 2, 3, 4, b)
             jj = p.jj.unflatten(2, (2, 4))  # (n, 3, 2, 4, b)
-            # A_k = s J + d J^2 for all joints; d_1 = 0
+            # A_k = s J + d J^2 for all joints, orders 1..K-1 (the G update never reads A_K);
+            # d_1 = 0
+            km = order - 1
             self.ak_ops = (
-                (ak_all, self.s_t[:, :, None, None, :], jj[:, None, :, 0]),
-                (ak_all[:, 1:], self.d_t[:, 1:, None, None, :], jj[:, None, :, 1]),
+                (ak_all[:, :km], self.s_t[:, :km, None, None, :], jj[:, None, :, 0]),
+                (ak_all[:, 1:km], self.d_t[:, 1:km, None, None, :], jj[:, None, :, 1]),
             )
             # [ds | dd]_r = <dA_r, [J | J^2]>, reduced over the 3x4 block
             self.dot_args = (ga_all[:, :, None], jj.permute(0, 2, 1, 3, 4)[:, None])
@@ -153,7 +155,10 @@ class _Adjoint:
             elif k > 0:
                 rest = [(ga, src), (dst, src)]
             first = (src[: order - 1], src[: order - 1, :, :3])
-            sk, dk = self.sd[k, :, 0, None, None, :], self.sd[k, :, 1, None, None, :]
+            # for A_k = s J + d J^2 at orders 1..K-1 (the G update never reads A_K); d_1 = 0
+            km = order - 1
+            sk = (self.sd[k, :km, 0, None, None, :], ak[:km])
+            dk = (self.sd[k, 1:km, 1, None, None, :], ak[1:km])
             jjk = (p.jj[k, :, :4], p.jj[k, :, 4:])
             g = self.gjj[k]  # [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
             to_gjj = _Fma([(g, sdk[r], ga[r, None]) for r in range(1, order)])
@@ -244,8 +249,8 @@ class _Adjoint:
                 more_a()
             if to_g:
                 if not batched:
-                    torch.mul(sk, jm, out=ak)  # A_k = s J + d J^2
-                    ak.addcmul_(dk, j2)
+                    torch.mul(sk[0], jm, out=sk[1])  # A_k = s J + d J^2
+                    dk[1].addcmul_(dk[0], j2)
                 tgt, x, y = to_g[0]
                 torch.addcmul(first[1], x, y, out=tgt)
                 more_g()
