@@ -59,6 +59,7 @@ def test_fast_backward_matches_autograd_twin(order, batch, save, monkeypatch):
     B = 3000 crosses the default chunk (two chunks of 1504 lanes, stale lanes in the last).
     """
     monkeypatch.setattr(backward, "SAVE_BYTES", 1 << 40 if save else 0)
+    monkeypatch.setattr(backward, "SAVE_CHUNK_BYTES", 1 << 40)
     chain = _chain(6, seed=order, prismatic=(1, 4))
     gen = torch.Generator().manual_seed(10 * order + batch)
     qc = torch.randn(order + 1, batch, 6, generator=gen, dtype=F64)
@@ -298,6 +299,7 @@ def test_interleaved_calls_and_retained_graph(save, batch, chunk, monkeypatch):
     another chunk's or call's numbers).
     """
     monkeypatch.setattr(backward, "SAVE_BYTES", 1 << 40 if save else 0)
+    monkeypatch.setattr(backward, "SAVE_CHUNK_BYTES", 1 << 40)
     chain = _chain(5, seed=11, prismatic=(2,))
     gen = torch.Generator().manual_seed(batch)
     axes, points, _, consts = chain._consts(F64, torch.device("cpu"))
@@ -347,3 +349,28 @@ def test_last_chunk_in_place_after_the_forward(monkeypatch):
     assert _rel(fast, ref) < 1e-12
     # forward: 3 runs (the last taped); backward: reruns of the first two chunks only
     assert runs == [False, False, True, True, True]
+
+
+@pytest.mark.parametrize("batch, chunk, runs_expected", [(3000, None, 3), (50, 16, 4)])
+def test_default_tape_policy_large_chunks_rerun_small_chunks_copy(
+    batch, chunk, runs_expected, monkeypatch
+):
+    """Default budgets: chunks of 1504 lanes (8 MB tapes) rerun their forward in the backward,
+    chunks of 16 lanes keep copies (no rerun); both give the twin's gradient."""
+    chain = _chain(4, seed=5)
+    gen = torch.Generator().manual_seed(1)
+    qc = torch.randn(5, batch, 4, generator=gen, dtype=F64)
+    wh = torch.randn(5, batch, 3, 4, generator=gen, dtype=F64)
+    wp = torch.randn(batch, 3, 4, generator=gen, dtype=F64)
+    ref = _grads(chain, qc, wh, wp, "twin")
+    runs = []
+    plan_cls = type(chain._consts(F64, torch.device("cpu"))[3].plan(4, 16))
+    orig = plan_cls.run
+
+    def counting_run(self, tape=False):
+        runs.append(tape)
+        return orig(self, tape)
+
+    monkeypatch.setattr(plan_cls, "run", counting_run)
+    assert _rel(_grads(chain, qc, wh, wp, "fast", chunk=chunk), ref) < 1e-12
+    assert len(runs) == runs_expected

@@ -6,11 +6,12 @@
 * reverse-mode autograd on ``qc`` only (the optimiser / training case): :class:`_Theorem2`,
   an ``autograd.Function`` whose forward is the same chunked plan and whose backward is the
   hand-derived adjoint :class:`._adjoint._Adjoint`, also chunked, so memory stays bounded at
-  any batch size. For batches whose tape fits :data:`SAVE_BYTES` the forward keeps the tape
-  (plain poses, current screws, the sin/1-cos series and the partial products); larger
-  batches recompute it chunk by chunk in the backward. Under ``create_graph=True`` (a
-  Hessian-vector product, a gradient penalty) the backward instead differentiates the autograd
-  twin, so double backward is exact too (at the twin's cost);
+  any batch size. The tape of the forward's last chunk (plain poses, current screws, the
+  sin/1-cos series and the partial products) stays in the plan's buffers; for batches whose
+  tape fits :data:`SAVE_BYTES`, in chunks of at most :data:`SAVE_CHUNK_BYTES`, the forward
+  copies the other chunks' tapes too; otherwise the backward reruns their forward. Under
+  ``create_graph=True`` (a Hessian-vector product, a gradient penalty) the backward instead
+  differentiates the autograd twin, so double backward is exact too (at the twin's cost);
 * anything else (the chain geometry requiring grad, forward-mode duals, ``torch.func``
   transforms): the out-of-place autograd twin (:func:`._reference._theorem2_block`).
 """
@@ -27,11 +28,16 @@ from torch import Tensor
 from ._plan import CHUNK, _ChainConsts
 from ._reference import _theorem2_block
 
-__all__ = ["FAST_BACKWARD", "SAVE_BYTES", "plain_poe", "theorem2_coeffs"]
+__all__ = ["FAST_BACKWARD", "SAVE_BYTES", "SAVE_CHUNK_BYTES", "plain_poe", "theorem2_coeffs"]
 
 #: largest tape (bytes) the forward keeps for the fast backward; above it the backward
 #: recomputes the forward chunk by chunk (one more forward, memory bounded by one chunk).
 SAVE_BYTES = 16 * 2**20
+
+#: largest tape (bytes) of one chunk worth copying: a copy that large is a fresh mmap, and its
+#: page faults plus the copies out and back cost more than a rerun of the chunk's forward
+#: (measured at 1504-2048 lanes, 8-11 MB per chunk: 10% slower at B = 3000 and 1e4)
+SAVE_CHUNK_BYTES = 2**20
 # (the forward's last chunk is never copied: its tape stays in the plan's buffers, see
 # _forward_chunks, so a batch of one chunk saves nothing)
 
@@ -157,7 +163,11 @@ class _Theorem2(torch.autograd.Function):
     @staticmethod
     def forward(ctx: Any, qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]:
         order, batch = qc.shape[0] - 1, qc.shape[1]
-        save = _tape_bytes(consts, order, batch, qc.element_size()) <= SAVE_BYTES
+        itemsize = qc.element_size()
+        save = (
+            _tape_bytes(consts, order, batch, itemsize) <= SAVE_BYTES
+            and _tape_bytes(consts, order, min(lanes, batch), itemsize) <= SAVE_CHUNK_BYTES
+        )
         stamp = object()
         hc, pose, tapes = _forward_chunks(qc, consts, lanes, save, stamp)
         ctx.save_for_backward(qc)
