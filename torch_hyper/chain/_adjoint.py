@@ -325,3 +325,11 @@ class _Adjoint:
             torch.mul(gx, cst.x3[..., None], out=tmpx)
             torch.sum(tmpx, dim=(1, 2), out=e3)
             gq0.add_(e3)
+
+
+def adjoint_of(plan: _Plan) -> _Adjoint:
+    """The backward workspace bound to ``plan``'s buffers (built on first use, kept on the plan)."""
+    if plan._adjoint is None:
+        with torch.inference_mode(False):
+            plan._adjoint = _Adjoint(plan)
+    return plan._adjoint

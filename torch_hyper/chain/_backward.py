@@ -25,6 +25,7 @@ import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
+from ._adjoint import adjoint_of
 from ._plan import CHUNK, _ChainConsts
 from ._reference import _theorem2_block
 
@@ -130,7 +131,7 @@ def _backward_chunks(
     if batch == 0:
         return gq
     plan = consts.plan(order, lanes)
-    adj = plan.adjoint
+    adj = adjoint_of(plan)
     starts = list(range(0, batch, plan.b))
     for c in range(len(starts) - 1, -1, -1):
         b0 = starts[c]

@@ -328,16 +328,6 @@ class _Plan:
             out.append(self.wr)
         return out + [self.htape]
 
-    @property
-    def adjoint(self) -> _Adjoint:
-        """The backward workspace bound to this plan's buffers (built on first use)."""
-        if self._adjoint is None:
-            from ._adjoint import _Adjoint
-
-            with torch.inference_mode(False):
-                self._adjoint = _Adjoint(self)
-        return self._adjoint
-
 
 def _series_ops(
     sb: Tensor, cb: Tensor, eb: Tensor | None
