@@ -128,42 +128,18 @@ def make_method(name: str, torch):
     def g(t):
         return fk(_trajectory(torch, t))
 
+    from torch_hyper.baselines import central_difference_derivatives, nested_jvp_derivatives
+
     if name == "jvp":
 
-        def nested(f, t, order):
-            if order == 0:
-                return (f(t),)
-
-            def inner(tt):
-                return nested(f, tt, order - 1)
-
-            primal, tangent = torch.func.jvp(inner, (t,), (torch.ones_like(t),))
-            return tuple(primal) + (tangent[-1],)
-
         def jvp(t):
-            return _invariants_from_derivs(torch, nested(g, t, ORDER))
+            return _invariants_from_derivs(torch, nested_jvp_derivatives(g, t, ORDER))
 
         return jvp
     if name == "fd":
-        import numpy as np
-
-        h = 0.02
-        offsets = np.arange(-4, 5)
-        # weights w[d, m]: f^(d)(t) ~ sum_m w[d, m] f(t + m h) / h^d (exact for degree <= 8)
-        vander = np.vander(offsets, increasing=True).T.astype(float)
-        weights = []
-        for d in range(ORDER + 1):
-            rhs = np.zeros(len(offsets))
-            rhs[d] = math.factorial(d)
-            weights.append(np.linalg.solve(vander, rhs) / h**d)
-        w = torch.tensor(np.array(weights))  # (5, 9)
-        off = torch.tensor(offsets * h, dtype=torch.float64)
-
+        # 9-point central stencils, step 0.02 s, one batched FK call on 9B samples
         def fd(t):
-            ts = (t[None, :] + off[:, None]).reshape(-1)
-            gs = g(ts).reshape(len(off), -1, 4, 4)
-            derivs = torch.einsum("dm,mbij->dbij", w, gs)
-            derivs = [gs[4]] + [derivs[d] for d in range(1, ORDER + 1)]
+            derivs = central_difference_derivatives(g, t, ORDER, step=0.02, points=9)
             return _invariants_from_derivs(torch, derivs)
 
         return fd
