@@ -2,7 +2,7 @@
 
 For B time samples of a smooth joint trajectory (float64, CPU, 1 thread by default) and two
 robots, the iiwa 7 (``torch_hyper.robots.iiwa7()``, 9 frames, 7 joints) and a branched URDF tree
-(``tests/pk_models.branched_tree_urdf``: 29 frames, 24 moving joints, branches at the base and
+(``benchmarks/_robots.branched_tree_urdf``: 29 frames, 24 moving joints, branches at the base and
 mid-arm, revolute/continuous/prismatic/fixed), it times
 
   tree all / tree end: ``torch_hyper.pk.forward_kinematics`` (the frame-tree kernel), all frames
@@ -28,11 +28,11 @@ from pathlib import Path
 
 import torch
 from _common import describe, fmt_time, interleaved_min, set_threads, table, write_results
+from _robots import branched_tree_urdf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch_hyper.pk as thpk  # noqa: E402
-from tests.pk_models import branched_tree_urdf  # noqa: E402
 from torch_hyper import HyperTensor  # noqa: E402
 from torch_hyper.baselines import nested_jvp_derivatives  # noqa: E402
 from torch_hyper.robots import iiwa7  # noqa: E402
