@@ -210,3 +210,33 @@ def test_hand_derived_backward_matches_autograd_of_the_twin(name: str) -> None:
         top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), autograd
         (g_ref,) = torch.autograd.grad((top * w[..., :3, :].permute(0, 1, 3, 4, 2)).sum(), qc)
         _close(g_fn, g_ref, 1e-12, f"{name} order {order}")
+
+
+@pytest.mark.parametrize("name", ["random0", "branched", "humanoid"])
+def test_planned_backward_over_chunks_subsets_and_reused_plans(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # several chunks (recomputed in the backward), unused outputs (None gradients), a frame
+    # subset with repeats, and other calls on the same plan between forward and backward: the
+    # gradient must still match autograd through the out-of-place twin
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    monkeypatch.setattr(_tree, "CHUNK", 32)  # 75 samples: 3 chunks of 32 lanes, the last short
+    nf = chain._num_frames
+    g = torch.Generator().manual_seed(7)
+    for order, frames in ((4, list(range(nf))), (2, [nf - 1, 0, nf // 2, nf - 1]), (0, [nf - 1])):
+        qc = torch.randn(order + 1, 75, chain.n_joints, generator=g, dtype=torch.float64)
+        qc.requires_grad_(True)
+        w = torch.randn(order + 1, len(frames), 75, 4, 4, generator=g, dtype=torch.float64)
+        out = _tree.tree_transforms(kern, qc, frames)
+        used = range(0, len(frames), 2) if len(frames) > 1 else [0]
+        loss = sum((out[i] * w[:, i]).sum() for i in used)
+        other = torch.randn_like(qc)
+        _tree.tree_transforms(kern, other.requires_grad_(True), frames)  # reruns the same plan
+        with torch.no_grad():
+            _tree.tree_transforms(kern, other, frames)
+        (g_fn,) = torch.autograd.grad(loss, qc)
+        top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), autograd
+        wt = w[..., :3, :].permute(0, 1, 3, 4, 2)
+        (g_ref,) = torch.autograd.grad(sum((top[:, i] * wt[:, i]).sum() for i in used), qc)
+        _close(g_fn, g_ref, 1e-12, f"{name} order {order} frames {frames}")

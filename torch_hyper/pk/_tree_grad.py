@@ -1,7 +1,12 @@
-"""Hand-derived reverse mode of the frame-tree kernel (:mod:`torch_hyper.pk._tree`).
+"""Hand-derived reverse mode of the frame-tree kernel (:mod:`torch_hyper.pk._tree`), planned.
 
-The forward pass (``TreeKernel.run`` with ``saved=``) keeps its intermediates; the backward
-walks the tree the other way, level by level from the leaves, with the adjoint of every step:
+:class:`_BackPlan` is the adjoint of one chunk of :class:`~torch_hyper.pk._tree_plan._Plan`, in
+the same style: buffers and a fixed list of ``out=``/in-place ops built once, replayed per chunk.
+It reads the forward plan's buffers (``_Plan.saved``) after the forward ran on the same chunk,
+so nothing is kept between forward and backward but the joint coefficients: the backward reruns
+the forward on each chunk (the last chunk of the forward is still in the buffers and is reused),
+and memory stays that of one chunk at any batch size. It walks the tree the other way, level by
+level from the leaves, with the adjoint of every step:
 
 * outputs ``P_f = T_a rel_f``, ``G_f = H_a P_f`` (eq. (39)): ``gT_a += gP rel^T``,
   ``gH_a += gG P^T``, ``gP += H_r^T gG``;
@@ -12,13 +17,12 @@ walks the tree the other way, level by level from the leaves, with the adjoint o
 * the sin / 1 - cos series of ``dq`` (reverse order of the recurrence of eq. (31));
 * poses ``T_i = T_p x_i``: ``gx_i = R_p^T gT_i``, ``gT_p += gT_i x_i^T``; ``x_i(q0)``.
 
-All in plain batch-last tensors, one op per level and step, as the forward. Checked against
-autograd through the out-of-place twin and against central differences (tests/test_pk_tree.py).
+Checked against autograd through the out-of-place twin ``TreeKernel.run`` and against central
+differences (tests/test_pk_tree.py).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any, cast
 
 import torch
@@ -28,165 +32,264 @@ from torch.autograd.function import once_differentiable
 __all__ = ["TreeFunction"]
 
 
-# Products of 3x3 / 3x4 blocks as a few broadcast multiply-adds over the batch-last samples
-# (no (3, 3, 4, b) temporaries: they would not stay in cache).
-
-
-def _rt_mul(r: Tensor, g: Tensor) -> Tensor:
-    """``R^T g`` for (..., 3, 4|3, b) ``r`` (its 3x3 part) and (..., 3, C, b) ``g``."""
-    out = r[..., 0, :3, None, :] * g[..., 0, None, :, :]
-    out.addcmul_(r[..., 1, :3, None, :], g[..., 1, None, :, :])
-    return out.addcmul_(r[..., 2, :3, None, :], g[..., 2, None, :, :])
-
-
-def _mul_t(g: Tensor, x: Tensor) -> Tensor:
-    """``g X^T`` with ``X`` the 4x4 of top rows ``x``: the adjoint of ``T -> T X`` in ``T``."""
-    shape = torch.broadcast_shapes(g.shape, x.shape)
-    out = g.new_empty(shape)
-    rot = out[..., :3, :]
-    torch.mul(g[..., :, 0, None, :], x[..., None, :, 0, :], out=rot)
-    for j in (1, 2, 3):
-        rot.addcmul_(g[..., :, j, None, :], x[..., None, :, j, :])
-    out[..., 3, :] = g[..., :, 3, :]
-    return out
-
-
-def _grad_hr(gy: Tensor, a: Tensor) -> Tensor:
-    """``gY A^T`` (3x4 @ 4x3): the adjoint of ``Y = H_r A`` in the 3x3 block ``H_r``."""
-    out = gy[..., :, 0, None, :] * a[..., None, :, 0, :]
-    for c in (1, 2, 3):
-        out.addcmul_(gy[..., :, c, None, :], a[..., None, :, c, :])
-    return out
-
-
-def _cross(a: Tensor, b: Tensor) -> Tensor:
-    return torch.linalg.cross(a, b, dim=1)
-
-
-def tree_backward(kern: Any, frames: Sequence[int], sv: dict, gtop: Tensor) -> Tensor:
-    """Gradient of the joint coefficients from the gradient of the frames' top rows.
+class _BackPlan:
+    """Buffers and op list of the adjoint of one forward chunk (see the module docstring).
 
     Args:
         kern: the :class:`~torch_hyper.pk._tree.TreeKernel`.
-        frames: the frames of the forward call.
-        sv: the forward's saved intermediates.
-        gtop: (K+1, F, 3, 4, b) gradient of the output.
+        plan: the forward :class:`~torch_hyper.pk._tree_plan._Plan` whose buffers are read;
+            its own output buffer ``plan.own`` must exist.
 
-    Returns:
-        (K+1, n, b) gradient of the joint coefficients.
+    Attributes:
+        gout: (K+1, F, 3, 4, b) gradient of the frames' top rows (filled by the caller).
+        gq: (K+1, n, b) gradient of the joint coefficients (after :meth:`run`).
     """
-    order = gtop.shape[0] - 1
-    b = gtop.shape[-1]
-    nm = kern.nm
-    dev, dt = gtop.device, gtop.dtype
-    out = gtop.new_zeros((order + 1, kern.n_joints, b))
-    if nm == 0:
-        return out
-    anchors = torch.tensor([kern.frame_anchor_slot[f] for f in frames], device=dev)
-    rel = kern.frame_rel[list(frames)][..., None]
-    g_t = gtop.new_zeros((nm + 1, 3, 4, b))
-    g_p = gtop[0]
-    if order > 0:
-        h = sv["h"]
-        g_g = gtop[1:]
-        g_p = g_p + _rt_mul(h[:, anchors], g_g).sum(0)
-        g_h = gtop.new_zeros((order, nm + 1, 3, 4, b))
-        g_h.index_add_(1, anchors, _mul_t(g_g, sv["pose"][None]))
-    g_t.index_add_(0, anchors, _mul_t(g_p, rel))
-    parents = [torch.tensor(ps, device=dev) for ps in kern.level_parents]
-    qm = sv["qm"]
-    g_dq = None
-    if order > 0:
-        a = sv["a"]
-        g_a = torch.zeros_like(a)
-        pairs = [(m, p, m - p - 1) for m in range(order) for p in range(m)]
-        pm, pp, pc = (
-            torch.tensor(v, dtype=torch.long, device=dev) for v in zip(*pairs or [(0, 0, 0)])
-        )
-        for (i, j, _), ps in zip(reversed(kern.levels), reversed(parents)):
-            g_hi = g_h[:, i + 1 : j + 1]
-            g_a[:, i:j] += g_hi
-            hp = h[:, ps]
-            g_hp = g_hi.clone()
-            if pairs:  # the products H_(p+1) A_(m-p), all pairs at once
-                al = a[:, i:j]
-                gy = g_hi[pm]
-                g_hp[:, :, :, :3].index_add_(0, pp, _grad_hr(gy, al[pc]))
-                g_a[:, i:j].index_add_(0, pc, _rt_mul(hp[pp], gy))
-            g_h.index_add_(1, ps, g_hp)
-        jm, j2, s, d = sv["jm"], sv["j2"], sv["s"], sv["d"]
-        g_s = (g_a * jm[None]).sum((2, 3))
-        g_j = (g_a * s[:, :, None, None, :]).sum(0)
-        w, v, c = sv["w"], sv["v"], sv["c"]
-        gm = g_j[:, :, :3]
-        g_w = torch.stack(
-            [gm[:, 2, 1] - gm[:, 1, 2], gm[:, 0, 2] - gm[:, 2, 0], gm[:, 1, 0] - gm[:, 0, 1]], 1
-        )
-        g_v = g_j[:, :, 3]
-        if j2 is not None:
-            g_d = (g_a * j2[None]).sum((2, 3))
-            g_j2 = (g_a * d[:, :, None, None, :]).sum(0)
-            g2, gz = g_j2[:, :, :3], g_j2[:, :, 3]
-            g_w = g_w + ((g2 + g2.transpose(1, 2)) * w[:, None, :, :]).sum(2)
-            g_w = g_w + _cross(v, gz)
-            g_v = g_v + _cross(gz, w)
+
+    def __init__(self, kern: Any, plan: Any) -> None:
+        dt, dev = kern.dtype, kern.device
+        K, b, nm = plan.order, plan.b, kern.nm
+        ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
+        self.ops = ops
+
+        def op(f: object, *args: object, **kw: object) -> None:
+            ops.append((f, args, kw))
+
+        def buf(*shape: int) -> Tensor:
+            return torch.zeros(shape, dtype=dt, device=dev)
+
+        nfr = plan.rel.shape[0]
+        self.gout = buf(K + 1, nfr, 3, 4, b)
+        self.gq = buf(K + 1, kern.n_joints, b)
+        if nm == 0:
+            return  # no moving joint: the gradient is zero
+        sv = plan.saved
+        qm, x, tp_all = sv["qm"], sv["x"], sv["tp"]
+        pose = cast(Tensor, plan.own)[0]
+        identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
+        gqm = self.gq if identity_joints else buf(K + 1, nm, b)
+        revm = kern.rev.to(dt)
+        prism = 1.0 - revm
+        gt = buf(nm + 1, 3, 4, b)
+        op(Tensor.zero_, gt)
+        gh = None
+        if K:
+            h = sv["h"]
+            gh = buf(K, nm + 1, 3, 4, b)
+            op(Tensor.zero_, gh)
+        widest_run = max(f1 - f0 for f0, f1, _ in plan.runs)
+        tmp_o = buf(max(K, 1), widest_run, 3, 4, b)
+        gp_tot = buf(widest_run, 3, 4, b)
+        # 1. outputs, run by run (consecutive anchors: distinct slots, views, no scatter)
+        for f0, f1, s0 in plan.runs:
+            if s0 == 0:
+                continue  # a constant frame
+            n = f1 - f0
+            gp = self.gout[0, f0:f1]
+            if K:
+                gg, hf, pf = self.gout[1:, f0:f1], h[:, s0 : s0 + n], pose[f0:f1]
+                tm = tmp_o[:, :n]
+                # gP + sum_j H_j,r^T gG_j
+                op(torch.mul, hf[:, :, 0, :3, None, :], gg[:, :, 0, None, :, :], out=tm)
+                for r in (1, 2):
+                    op(Tensor.addcmul_, tm, hf[:, :, r, :3, None, :], gg[:, :, r, None, :, :])
+                tot = gp_tot[:n]
+                op(torch.sum, tm, 0, out=tot)
+                op(Tensor.add_, tot, gp)
+                gp = tot
+                # gH_a += gG P^T (P's bottom row [0 0 0 1])
+                ghf = gh[:, s0 : s0 + n]  # type: ignore[index]
+                for j in range(4):
+                    op(
+                        Tensor.addcmul_,
+                        ghf[:, :, :, :3],
+                        gg[:, :, :, j, None, :],
+                        pf[None, :, None, :, j, :],
+                    )
+                op(Tensor.add_, ghf[:, :, :, 3], gg[:, :, :, 3])
+            dt_a = gt[s0 : s0 + n]
+            if plan.rel_eye[f0]:
+                op(Tensor.add_, dt_a, gp)
+            else:
+                rel = plan.rel[f0:f1]  # (n, 3, 4, 1)
+                for j in range(4):
+                    op(Tensor.addcmul_, dt_a[:, :, :3], gp[:, :, j, None, :], rel[:, None, :, j, :])
+                op(Tensor.add_, dt_a[:, :, 3], gp[:, :, 3])
+        levels = list(reversed(kern.levels))
+        widest = max(j - i for i, j, _ in kern.levels)
+        gathered = any(not isinstance(sel, slice) for _, _, sel in kern.levels)
+        if K:
+            a, s, d = sv["a"], sv["s"], sv["d"]
+            jm, j2, w, cp, v = sv["jm"], sv["j2"], sv["w"], sv["c"], sv["v"]
+            gh = cast(Tensor, gh)
+            ga = buf(K, nm, 3, 4, b)
+            hpb = buf(K, widest, 3, 4, b) if gathered else None
+            ghb = buf(K, widest, 3, 4, b) if gathered else None
+            # 2. eq. (48) backwards, level by level from the leaves
+            for i, j, sel in levels:
+                n = j - i
+                ghi, al, gal = gh[:, i + 1 : j + 1], a[:, i:j], ga[:, i:j]
+                if isinstance(sel, slice):
+                    hp, ghp = h[:, sel], gh[:, sel]
+                    op(Tensor.add_, ghp, ghi)
+                else:
+                    hp, ghp = cast(Tensor, hpb)[:, :n], cast(Tensor, ghb)[:, :n]
+                    op(torch.index_select, h, 1, sel, out=hp)
+                    op(Tensor.copy_, ghp, ghi)
+                op(Tensor.copy_, gal, ghi)
+                for lag in range(K - 1):  # gH_p^p,r += gH^(p+1+lag) (A^lag)^T
+                    m = K - 1 - lag
+                    for k in range(4):
+                        op(
+                            Tensor.addcmul_,
+                            ghp[:m, :, :, :3],
+                            ghi[lag + 1 :, :, :, k, None, :],
+                            al[lag, :, None, :, k, :],
+                        )
+                for p in range(K - 1):  # gA^lag += H_p^p,r^T gH^(p+1+lag)
+                    for r in range(3):
+                        op(
+                            Tensor.addcmul_,
+                            gal[: K - 1 - p],
+                            hp[p, :, r, :3, None, :],
+                            ghi[p + 1 :, :, r, None, :, :],
+                        )
+                if not isinstance(sel, slice):
+                    op(Tensor.index_add_, gh, 1, sel, ghp)
+            # 3. A = s J + d J^2
+            tmp_a = buf(K, nm, 3, 4, b)
+            gs, gd = buf(K, nm, b), buf(K, nm, b)
+            gjj = buf(nm, 3, 8, b)  # [gJ | gJ^2]
+            op(torch.mul, ga, jm[None], out=tmp_a)
+            op(torch.sum, tmp_a, (2, 3), out=gs)
+            op(torch.mul, ga[0], s[0, :, None, None, :], out=gjj[:, :, :4])
+            for m in range(1, K):
+                op(Tensor.addcmul_, gjj[:, :, :4], ga[m], s[m, :, None, None, :])
+            if K > 1:
+                op(torch.mul, ga, j2[None], out=tmp_a)
+                op(torch.sum, tmp_a, (2, 3), out=gd)
+                op(torch.mul, ga[1], d[1, :, None, None, :], out=gjj[:, :, 4:])
+                for m in range(2, K):
+                    op(Tensor.addcmul_, gjj[:, :, 4:], ga[m], d[m, :, None, None, :])
+            # 4. J, J^2 from w, v; v = c x w; [w | c] from the parent pose
+            gw, gc = buf(nm, 3, b), buf(nm, 3, b)
+            gj, gv = gjj[:, :, :4], gjj[:, :, 3]
+            for e, (r0, c0, r1, c1) in enumerate(((2, 1, 1, 2), (0, 2, 2, 0), (1, 0, 0, 1))):
+                op(torch.sub, gj[:, r0, c0], gj[:, r1, c1], out=gw[:, e])
+            if K > 1:
+                g2, gz = gjj[:, :, 4:7], gjj[:, :, 7]
+                sym = buf(nm, 3, 3, b)
+                op(torch.add, g2, g2.transpose(1, 2), out=sym)
+                for k in range(3):
+                    op(Tensor.addcmul_, gw, sym[:, :, k], w[:, k, None, :])
+                _cross_acc(op, gw, v, gz)
+                _cross_acc(op, gv, gz, w)
+            _cross_acc(op, gc, w, gv, zero=True)
+            _cross_acc(op, gw, gv, cp)
+            if not kern.all_rev:  # prismatic screw (0, w): the raw direction went into v
+                op(Tensor.mul_, gw, revm[:, None, None])
+                op(Tensor.addcmul_, gw, gv, prism[:, None, None])
+                op(Tensor.mul_, gc, revm[:, None, None])
+            vec = kern.vec
+            gtp = buf(nm, 3, 4, b)
+            op(torch.mul, gw[:, :, None, :], vec[:, None, :, 0, None], out=gtp)
+            op(Tensor.addcmul_, gtp, gc[:, :, None, :], vec[:, None, :, 1, None])
+            slots: list[int] = []
+            for _, _, sel in kern.levels:
+                slots += (
+                    list(range(sel.start, sel.stop)) if isinstance(sel, slice) else sel.tolist()
+                )
+            if slots == list(range(nm)):
+                op(Tensor.add_, gt[:nm], gtp)
+            else:
+                idx = torch.tensor(slots, dtype=torch.long, device=dev)
+                op(Tensor.index_add_, gt, 0, idx, gtp)
+            # 5. the series of sin(dq), 1 - cos(dq) backwards (see _tree._sin_1mcos)
+            xq, gx = qm[1:], gqm[1:]
+            gs0 = buf(K, nm, b) if not kern.all_rev else None
+            if gs0 is not None:
+                op(Tensor.copy_, gs0, gs)
+            op(Tensor.zero_, gx)
+            for m in range(K, 0, -1):
+                if m >= 2:
+                    gdm = gd[m - 1]
+                    for i in range(1, m):
+                        op(Tensor.addcmul_, gx[i - 1], s[m - i - 1], gdm, value=i / m)
+                        op(Tensor.addcmul_, gs[m - i - 1], xq[i - 1], gdm, value=i / m)
+                gsm = gs[m - 1]
+                op(Tensor.add_, gx[m - 1], gsm)
+                for i in range(1, m - 1):
+                    op(Tensor.addcmul_, gx[i - 1], d[m - i - 1], gsm, value=-i / m)
+                    op(Tensor.addcmul_, gd[m - i - 1], xq[i - 1], gsm, value=-i / m)
+            if gs0 is not None:
+                op(Tensor.mul_, gx, revm[:, None])
+                op(Tensor.addcmul_, gx, gs0, prism[:, None])
+        # 6. poses backwards, T_i = T_p x_i
+        gloc = buf(nm, 3, 4, b)
+        gtb = buf(widest, 3, 4, b) if gathered else None
+        for i, j, sel in levels:
+            n = j - i
+            gti, tpl, xl, gl = gt[i + 1 : j + 1], tp_all[i:j], x[i:j], gloc[i:j]
+            op(torch.mul, tpl[:, 0, :3, None, :], gti[:, 0, None, :, :], out=gl)
+            for r in (1, 2):
+                op(Tensor.addcmul_, gl, tpl[:, r, :3, None, :], gti[:, r, None, :, :])
+            if isinstance(sel, slice):
+                dst = gt[sel]
+                for k in range(4):
+                    op(Tensor.addcmul_, dst[:, :, :3], gti[:, :, k, None, :], xl[:, None, :, k, :])
+            else:
+                dst = cast(Tensor, gtb)[:n]
+                op(torch.mul, gti[:, :, 0, None, :], xl[:, None, :, 0, :], out=dst[:, :, :3])
+                for k in (1, 2, 3):
+                    op(Tensor.addcmul_, dst[:, :, :3], gti[:, :, k, None, :], xl[:, None, :, k, :])
+                op(Tensor.zero_, dst[:, :, 3])
+            op(Tensor.add_, dst[:, :, 3], gti[:, :, 3])
+            if not isinstance(sel, slice):
+                op(Tensor.index_add_, gt, 0, sel, dst)
+        # x(q0) = C + sin q0 X1 + (1 - cos q0) X2 + q0 X3: dx/dq0 = cos X1 + sin X2 + X3
+        q0, gq0 = qm[0], gqm[0]
+        dx = buf(nm, 3, 4, b)
+        if kern.any_rev:
+            sc = buf(2, nm, b)
+            op(torch.cos, q0, out=sc[0])
+            op(torch.sin, q0, out=sc[1])
+            op(torch.mul, kern.x1[..., None], sc[0, :, None, None, :], out=dx)
+            op(Tensor.addcmul_, dx, kern.x2[..., None], sc[1, :, None, None, :])
+            if not kern.all_rev:
+                op(Tensor.add_, dx, kern.x3[..., None])
         else:
-            g_d = torch.zeros_like(g_s)
-        g_c = _cross(w, g_v)
-        g_wr = g_w + _cross(g_v, c)
-        if not kern.all_rev:
-            rev = kern.rev[:, None, None]
-            g_wr = torch.where(rev, g_wr, g_v)
-            g_c = torch.where(rev, g_c, 0.0)
-        vec = kern.vec
-        g_tp = g_wr[:, :, None, :] * vec[:, None, :, 0, None]
-        g_tp = g_tp + g_c[:, :, None, :] * vec[:, None, :, 1, None]
-        g_t.index_add_(0, torch.cat(parents), g_tp)
-        # the series of sin(dq), 1 - cos(dq) backwards (see _tree._sin_1mcos)
-        x = qm[1:]
-        g_x = torch.zeros_like(x)
-        g_s2, g_d2 = g_s.clone(), g_d.clone()
-        for m in range(order, 0, -1):
-            if m >= 2:
-                gdm = g_d2[m - 1]
-                for i in range(1, m):
-                    g_x[i - 1] += (i / m) * s[m - i - 1] * gdm
-                    g_s2[m - i - 1] += (i / m) * x[i - 1] * gdm
-            gsm = g_s2[m - 1]
-            g_x[m - 1] += gsm
-            for i in range(1, m - 1):
-                g_x[i - 1] -= (i / m) * d[m - i - 1] * gsm
-                g_d2[m - i - 1] -= (i / m) * x[i - 1] * gsm
-        if not kern.all_rev:
-            g_x = torch.where(kern.rev[None, :, None], g_x, g_s)
-        g_dq = g_x
-    # poses backwards: T_i = T_p x_i
-    xs, tp = sv["x"], sv["tp"]
-    g_loc = torch.zeros_like(xs)
-    for (i, j, _), ps in zip(reversed(kern.levels), reversed(parents)):
-        g_ti = g_t[i + 1 : j + 1]
-        g_loc[i:j] = _rt_mul(tp[i:j], g_ti)
-        g_t.index_add_(0, ps, _mul_t(g_ti, xs[i:j]))
-    q0 = qm[0]
-    g_q0 = torch.zeros_like(q0)
-    if kern.any_rev:
-        g_q0 = g_q0 + (g_loc * kern.x1[..., None]).sum((1, 2)) * torch.cos(q0)
-        g_q0 = g_q0 + (g_loc * kern.x2[..., None]).sum((1, 2)) * torch.sin(q0)
-    if not kern.all_rev:
-        g_q0 = g_q0 + (g_loc * kern.x3[..., None]).sum((1, 2))
-    g_qm = g_q0[None] if g_dq is None else torch.cat([g_q0[None], g_dq], 0)
-    del dt
-    return out.index_add_(1, kern.joint_of, g_qm)
+            op(Tensor.copy_, dx, kern.x3[..., None])
+        op(Tensor.mul_, dx, gloc)
+        op(torch.sum, dx, (1, 2), out=gq0)
+        if not identity_joints:
+            op(Tensor.zero_, self.gq)
+            op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
+
+    def run(self) -> None:
+        """``gq`` from ``gout`` and the forward plan's buffers (same chunk)."""
+        for f, args, kw in self.ops:
+            f(*args, **kw)  # type: ignore[operator]
+
+
+def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor, zero: bool = False) -> None:
+    """Record ``out += a x b`` (``out = a x b`` if ``zero``) over axis 1 of (n, 3, b) tensors."""
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        if zero:
+            op(torch.mul, a[:, j], b[:, k], out=out[:, i])
+        else:
+            op(Tensor.addcmul_, out[:, i], a[:, j], b[:, k])
+        op(Tensor.addcmul_, out[:, i], a[:, k], b[:, j], value=-1.0)
 
 
 class TreeFunction(torch.autograd.Function):
-    """The tree kernel with its hand-derived backward.
+    """The tree kernel with its hand-derived, planned backward.
 
     ``qc`` (K+1, B, n) -> one tensor (K+1, B, 4, 4) per frame (views of batch-last blocks, as
     the no-grad route returns). The forward runs the preallocated plan chunk by chunk and keeps
-    a copy of each chunk's intermediates; the backward runs :func:`tree_backward` per chunk.
-    Per-frame outputs (not views of one stacked result) keep autograd from zero-filling the
-    whole result once per frame.
+    only ``qc``; the backward reruns each chunk's forward (except the last one, still in the
+    plan's buffers when nothing ran in between) and replays :class:`_BackPlan` on it. Per-frame
+    outputs (not views of one stacked result) keep autograd from zero-filling the whole result
+    once per frame.
     """
 
     @staticmethod
@@ -199,9 +302,9 @@ class TreeFunction(torch.autograd.Function):
         for blk in blocks:
             blk[:, 3].zero_()
             blk[0, 3, 3] = 1.0
-        chunks = []
         qb = qc.detach().permute(0, 2, 1)
         plan = kern.plan(order, step, frames)
+        b0 = 0
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
@@ -209,24 +312,37 @@ class TreeFunction(torch.autograd.Function):
             own = cast(Tensor, plan.own)
             for f, blk in enumerate(blocks):
                 blk[:, :3, :, b0 : b0 + step].copy_(own[:, f])
-            sv = {k: v[..., :r].clone() for k, v in plan.saved.items()}
-            sv["pose"] = own[0, ..., :r].clone()
-            chunks.append((b0, r, sv))
-        ctx.kern, ctx.frames, ctx.chunks = kern, frames, chunks
-        ctx.shape = qc.shape
+        ctx.save_for_backward(qc)
+        ctx.set_materialize_grads(False)
+        ctx.kern, ctx.frames, ctx.step = kern, frames, step
+        ctx.plan, ctx.stamp, ctx.last = plan, plan.stamp, b0
         return tuple(blk[..., :batch].permute(0, 3, 1, 2) for blk in blocks)
 
     @staticmethod
     @once_differentiable
-    def backward(ctx: Any, *grads: Tensor | None) -> tuple[Tensor, None, None]:  # type: ignore[override]
-        order, batch, n = ctx.shape
-        ref = next(gr for gr in grads if gr is not None)
-        gtop = ref.new_zeros((order, len(ctx.frames), 3, 4, batch))
+    def backward(ctx: Any, *grads: Tensor | None) -> tuple[Tensor | None, None, None]:  # type: ignore[override]
+        (qc,) = ctx.saved_tensors
+        k1, batch, n = qc.shape
+        if all(gr is None for gr in grads):
+            return None, None, None
+        step = ctx.step
+        plan = ctx.kern.plan(k1 - 1, step, ctx.frames)  # this thread's plan
+        back = plan.back_plan()
+        gout = back.gout
         for f, gr in enumerate(grads):
-            if gr is not None:
-                gtop[:, f] = gr[:, :, :3, :].permute(0, 2, 3, 1)
-        g = ref.new_empty((order, n, batch))
-        for b0, r, sv in ctx.chunks:
-            g[..., b0 : b0 + r] = tree_backward(ctx.kern, ctx.frames, sv, gtop[..., b0 : b0 + r])
-        ctx.chunks = None
+            if gr is None:
+                gout[:, f].zero_()
+        qb = qc.detach().permute(0, 2, 1)
+        g = qc.new_empty((k1, n, batch))
+        for b0 in reversed(range(0, batch, step)):
+            r = min(step, batch - b0)
+            if not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
+                plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
+                plan.run(None)
+            for f, gr in enumerate(grads):
+                if gr is not None:
+                    gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
+            back.run()
+            g[..., b0 : b0 + r].copy_(back.gq[..., :r])
+        ctx.plan = None
         return g.permute(0, 2, 1), None, None

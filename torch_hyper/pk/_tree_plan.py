@@ -43,6 +43,10 @@ class _Plan:
         self.saved: dict[str, Tensor] = {}
         self.own: Tensor | None = None
         self.own_ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
+        #: counts the runs: the backward knows whether the buffers still hold its chunk
+        self.stamp = 0
+        self._kern = kern
+        self._back: Any = None
         nfr = len(frames)
         self.rel = kern.frame_rel[list(frames)][..., None]  # (F, 3, 4, 1)
         # runs of frames with consecutive anchor slots (and equal rel-is-identity flags)
@@ -236,18 +240,31 @@ class _Plan:
             op(Tensor.add_, g[:, :, :, 3], hf[:, :, :, 3])
         return ops
 
+    def _ensure_own(self) -> None:
+        if self.own is None:
+            self.own = self.q.new_zeros((self.order + 1, self.rel.shape[0], 3, 4, self.b))
+            self.own_ops = self.output_ops([self.own])
+
+    def back_plan(self) -> Any:
+        """The (cached) :class:`~torch_hyper.pk._tree_grad._BackPlan` reading this plan."""
+        if self._back is None:
+            from ._tree_grad import _BackPlan
+
+            self._ensure_own()
+            self._back = _BackPlan(self._kern, self)
+        return self._back
+
     def run(self, dests: Sequence[Tensor] | None) -> None:
         """Compute from ``self.q`` (K+1, n, b) into ``dests`` (see :meth:`output_ops`).
 
         ``dests=None`` writes into the plan's own buffer ``self.own`` (K+1, F, 3, 4, b) with
         prebuilt ops: for small chunks, building the output views costs more than copying.
         """
+        self.stamp += 1
         for f, args, kw in self.ops:
             f(*args, **kw)  # type: ignore[operator]
         if dests is None:
-            if self.own is None:
-                self.own = self.q.new_zeros((self.order + 1, self.rel.shape[0], 3, 4, self.b))
-                self.own_ops = self.output_ops([self.own])
+            self._ensure_own()
             ops = self.own_ops
         else:
             ops = self.output_ops(dests)
