@@ -43,6 +43,9 @@ __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 #: samples per chunk without autograd (the buffers take about (K+1) * frames * 150 bytes per
 #: sample; 2048 keeps a chunk of the iiwa 7 at K = 4 in a few MB).
 CHUNK = 2048
+#: samples per chunk under reverse mode (at most :data:`CHUNK`): the backward's buffers are
+#: about twice the forward's, and stay in cache at this size
+BACK_CHUNK = 512
 
 
 def _skew3(a: Tensor) -> Tensor:
@@ -397,10 +400,10 @@ def tree_kernel(chain: pk.Chain) -> TreeKernel:
     return kern
 
 
-def chunking(batch: int) -> tuple[int, int]:
-    """(samples per chunk, padded lanes): equal chunks of at most :data:`CHUNK` samples,
-    rounded up to 16 lanes (a single chunk is exact)."""
-    n_chunks = max(1, math.ceil(batch / CHUNK))
+def chunking(batch: int, limit: int | None = None) -> tuple[int, int]:
+    """(samples per chunk, padded lanes): equal chunks of at most ``limit`` samples (default
+    :data:`CHUNK`), rounded up to 16 lanes (a single chunk is exact)."""
+    n_chunks = max(1, math.ceil(batch / (CHUNK if limit is None else limit)))
     step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
     return step, step * n_chunks
 

@@ -294,10 +294,10 @@ class TreeFunction(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, qc: Tensor, kern: Any, frames: tuple[int, ...]) -> tuple[Tensor, ...]:  # type: ignore[override]
-        from ._tree import chunking
+        from . import _tree
 
         order, batch = qc.shape[0] - 1, qc.shape[1]
-        step, lanes = chunking(batch)
+        step, lanes = _tree.chunking(batch, min(_tree.CHUNK, _tree.BACK_CHUNK))
         blocks = [qc.new_empty((order + 1, 4, 4, lanes)) for _ in frames]
         for blk in blocks:
             blk[:, 3].zero_()
@@ -338,7 +338,7 @@ class TreeFunction(torch.autograd.Function):
             r = min(step, batch - b0)
             if not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
-                plan.run(None)
+                plan.run_poses()
             for f, gr in enumerate(grads):
                 if gr is not None:
                     gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))

@@ -43,6 +43,7 @@ class _Plan:
         self.saved: dict[str, Tensor] = {}
         self.own: Tensor | None = None
         self.own_ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
+        self.pose_ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
         #: counts the runs: the backward knows whether the buffers still hold its chunk
         self.stamp = 0
         self._kern = kern
@@ -196,7 +197,7 @@ class _Plan:
         )
 
     def output_ops(
-        self, dests: Sequence[Tensor]
+        self, dests: Sequence[Tensor], poses_only: bool = False
     ) -> list[tuple[object, tuple[object, ...], dict[str, object]]]:
         """Ops writing the frames' hyper transforms into ``dests``.
 
@@ -206,14 +207,15 @@ class _Plan:
         Coefficient 0 is the pose ``T_f = T_anchor rel_f``, coefficient j >= 1 is
         ``G_j = H_j[anchor] T_f`` (``g~ = h g``, eq. (39)). Frames whose anchors are consecutive
         slots are handled together through views (no gather); frames without a moving ancestor
-        get their constant pose and zero derivatives.
+        get their constant pose and zero derivatives. ``poses_only``: coefficient 0 only (what
+        the backward reads when it recomputes a chunk).
         """
         ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
 
         def op(f: object, *args: object, **kw: object) -> None:
             ops.append((f, args, kw))
 
-        K = self.order
+        K = 0 if poses_only else self.order
         single = len(dests) > 1 or self.rel.shape[0] == 1
         for f0, f1, s0 in self.single_runs if single else self.runs:
             dest = dests[f0] if single else dests[0][:, f0:f1]
@@ -244,6 +246,14 @@ class _Plan:
         if self.own is None:
             self.own = self.q.new_zeros((self.order + 1, self.rel.shape[0], 3, 4, self.b))
             self.own_ops = self.output_ops([self.own])
+            self.pose_ops = self.output_ops([self.own], poses_only=True)
+
+    def run_poses(self) -> None:
+        """The forward into the buffers, with only coefficient 0 of the outputs (in ``own``)."""
+        self._ensure_own()
+        self.stamp += 1
+        for f, args, kw in self.ops + self.pose_ops:
+            f(*args, **kw)  # type: ignore[operator]
 
     def back_plan(self) -> Any:
         """The (cached) :class:`~torch_hyper.pk._tree_grad._BackPlan` reading this plan."""
