@@ -240,3 +240,33 @@ def test_planned_backward_over_chunks_subsets_and_reused_plans(
         wt = w[..., :3, :].permute(0, 1, 3, 4, 2)
         (g_ref,) = torch.autograd.grad(sum((top[:, i] * wt[:, i]).sum() for i in used), qc)
         _close(g_fn, g_ref, 1e-12, f"{name} order {order} frames {frames}")
+
+
+@pytest.mark.parametrize("grad", [False, True])
+def test_reused_result_memory_never_overwrites_a_held_result(grad: bool) -> None:
+    # results dropped by the caller may have their memory reused by the next call; results
+    # still held (directly, as a view, through numpy) must keep their values, and a reused
+    # block must not carry edits the caller made before dropping it
+    chain = _chain("random0")
+    g = torch.Generator().manual_seed(11)
+    qs = [torch.randn(3, 40, chain.n_joints, generator=g, dtype=torch.float64) for _ in range(4)]
+
+    def fk(qc: torch.Tensor) -> dict[str, HyperTensor]:
+        return thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc.requires_grad_(grad)))
+
+    refs = [thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q), method="lift") for q in qs]
+    held = fk(qs[0])
+    view = fk(qs[1])["link_6"].coeffs[1, 3:9]
+    arr = fk(qs[2])["tool_a"].coeffs.detach().numpy()
+    dropped = fk(qs[3])
+    for v in dropped.values():
+        v.coeffs.detach().fill_(float("nan"))  # edits before dropping
+    del dropped
+    again = fk(qs[3])
+    fresh = fk(qs[0])
+    for k in refs[0]:
+        _close(held[k].coeffs.detach(), refs[0][k].coeffs, 1e-12, f"held {k}")
+        _close(fresh[k].coeffs.detach(), refs[0][k].coeffs, 1e-12, f"fresh {k}")
+        _close(again[k].coeffs.detach(), refs[3][k].coeffs, 1e-12, f"reused {k}")
+    _close(view.detach(), refs[1]["link_6"].coeffs[1, 3:9], 1e-12, "view")
+    _close(torch.from_numpy(arr), refs[2]["tool_a"].coeffs, 1e-12, "numpy")

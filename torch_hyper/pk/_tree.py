@@ -170,6 +170,7 @@ class TreeKernel:
         self.frame_rel = cast(torch.stack(rel)[:, :3])  # (nf, 3, 4)
         self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
         self._plans: dict[tuple[int, int, tuple[int, ...], int], _Plan] = {}
+        self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
 
     def plan(self, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
         """Cached :class:`_Plan` for (order, chunk, frames) in this thread (a few kept)."""
@@ -442,9 +443,10 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
     # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost
     # more than the kinematics.
     per_frame = nfr > 1 and (order + 1) * nfr * 16 * lanes * qc.element_size() > _ONE_BLOCK
-    blocks = [qc.new_empty((order + 1, 1 if per_frame else nfr, 4, 4, lanes))]
+    shapes = [(order + 1, 1 if per_frame else nfr, 4, 4, lanes)]
     if per_frame:
-        blocks += [qc.new_empty((order + 1, 1, 4, 4, lanes)) for _ in range(nfr - 1)]
+        shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
+    blocks = output_blocks(kern, shapes, qc)
     for blk in blocks:
         blk[:, :, 3].zero_()
         blk[0, :, 3, 3] = 1.0
@@ -462,6 +464,40 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
     return [v[:, i] for v in views for i in range(v.shape[1])]
 
 
+def _use_count(t: Tensor) -> int:
+    return int(torch._C._storage_Use_Count(t.untyped_storage()._cdata))
+
+
+try:  # what a tensor nobody else shares storage with reports (the query holds one reference)
+    _SOLE = _use_count(torch.empty(1))
+except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: no reuse
+    _SOLE = -1
+
+
+def output_blocks(kern: TreeKernel, shapes: list[tuple[int, ...]], like: Tensor) -> list[Tensor]:
+    """Result blocks of ``shapes`` (dtype and device of ``like``): the previous call's blocks
+    when nothing outside this cache refers to their memory any more, else new ones.
+
+    Fresh memory is paid for in page faults on first touch, which at large B cost as much as
+    the kinematics (57 MB for all frames of the iiwa 7 at B = 1e4, order 4); a loop that drops
+    each result before the next call reuses it instead. A result still held anywhere (a view,
+    an autograd graph, a numpy array) keeps its storage's use count up and is never reused. At
+    most one set of blocks, of at most :data:`_POOL_BYTES`, is kept per kernel and thread.
+    """
+    key = (threading.get_ident(), like.dtype, like.device, tuple(shapes))
+    pool = kern._out_pool
+    got = pool.pop(key, None)
+    if got is None or not all(_use_count(b) == _SOLE for b in got):
+        got = [like.new_empty(s) for s in shapes]
+    for k in [k for k in pool if k[0] == key[0]]:
+        del pool[k]  # one set per thread
+    if sum(math.prod(s) for s in shapes) * like.element_size() <= _POOL_BYTES:
+        pool[key] = got
+    return got
+
+
+#: largest result (bytes) whose blocks are kept for reuse
+_POOL_BYTES = 256 << 20
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20
 #: chunks of at most this many samples are computed into the plan's own buffer and copied

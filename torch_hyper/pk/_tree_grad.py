@@ -298,7 +298,7 @@ class TreeFunction(torch.autograd.Function):
 
         order, batch = qc.shape[0] - 1, qc.shape[1]
         step, lanes = _tree.chunking(batch, min(_tree.CHUNK, _tree.BACK_CHUNK))
-        blocks = [qc.new_empty((order + 1, 4, 4, lanes)) for _ in frames]
+        blocks = _tree.output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
         for blk in blocks:
             blk[:, 3].zero_()
             blk[0, 3, 3] = 1.0
