@@ -474,7 +474,9 @@ except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: n
     _SOLE = -1
 
 
-def output_blocks(kern: TreeKernel, shapes: list[tuple[int, ...]], like: Tensor) -> list[Tensor]:
+def output_blocks(
+    kern: TreeKernel, shapes: Sequence[tuple[int, ...]], like: Tensor
+) -> list[Tensor]:
     """Result blocks of ``shapes`` (dtype and device of ``like``): the previous call's blocks
     when nothing outside this cache refers to their memory any more, else new ones.
 
