@@ -22,7 +22,7 @@ from tests.pk_models import (
 )
 from torch_hyper import HyperTensor
 from torch_hyper.baselines import nested_jvp_derivatives
-from torch_hyper.pk import _tree
+from torch_hyper.pk import _tree, _tree_grad
 from torch_hyper.robots import iiwa7
 
 TIMES = torch.tensor([-0.7, 0.05, 0.6], dtype=torch.float64)
@@ -212,9 +212,10 @@ def test_hand_derived_backward_matches_autograd_of_the_twin(name: str) -> None:
         _close(g_fn, g_ref, 1e-12, f"{name} order {order}")
 
 
+@pytest.mark.parametrize("wide", [False, True])
 @pytest.mark.parametrize("name", ["random0", "branched", "humanoid"])
 def test_planned_backward_over_chunks_subsets_and_reused_plans(
-    name: str, monkeypatch: pytest.MonkeyPatch
+    name: str, wide: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # several chunks (recomputed in the backward), unused outputs (None gradients), a frame
     # subset with repeats, and other calls on the same plan between forward and backward: the
@@ -222,6 +223,8 @@ def test_planned_backward_over_chunks_subsets_and_reused_plans(
     chain = _chain(name)
     kern = _tree.tree_kernel(chain)
     monkeypatch.setattr(_tree, "CHUNK", 32)  # 75 samples: 3 chunks of 32 lanes, the last short
+    if wide:  # the many-lanes variants of the backward's ops, at 32 lanes
+        monkeypatch.setattr(_tree_grad, "_WIDE", 1)
     nf = chain._num_frames
     g = torch.Generator().manual_seed(7)
     for order, frames in ((4, list(range(nf))), (2, [nf - 1, 0, nf // 2, nf - 1]), (0, [nf - 1])):

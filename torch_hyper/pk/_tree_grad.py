@@ -159,14 +159,12 @@ class _BackPlan:
             tmp_a = buf(K, nm, 3, 4, b)
             gs, gd = buf(K, nm, b), buf(K, nm, b)
             gjj = buf(nm, 3, 8, b)  # [gJ | gJ^2]
-            op(torch.mul, ga, jm[None], out=tmp_a)
-            op(torch.sum, tmp_a, (2, 3), out=gs)
+            _contract(op, gs, ga, jm, tmp_a, b)
             op(torch.mul, ga[0], s[0, :, None, None, :], out=gjj[:, :, :4])
             for m in range(1, K):
                 op(Tensor.addcmul_, gjj[:, :, :4], ga[m], s[m, :, None, None, :])
             if K > 1:
-                op(torch.mul, ga, j2[None], out=tmp_a)
-                op(torch.sum, tmp_a, (2, 3), out=gd)
+                _contract(op, gd, ga, j2, tmp_a, b)
                 op(torch.mul, ga[1], d[1, :, None, None, :], out=gjj[:, :, 4:])
                 for m in range(2, K):
                     op(Tensor.addcmul_, gjj[:, :, 4:], ga[m], d[m, :, None, None, :])
@@ -268,6 +266,27 @@ class _BackPlan:
         """``gq`` from ``gout`` and the forward plan's buffers (same chunk)."""
         for f, args, kw in self.ops:
             f(*args, **kw)  # type: ignore[operator]
+
+
+def _contract(op: Any, out: Tensor, g: Tensor, m: Tensor, tmp: Tensor, b: int) -> None:
+    """Record ``out[k] = sum_(r, c) g[k, :, r, c] m[:, r, c]`` for (K, n, 3, 4, b) ``g``.
+
+    Few lanes: one product and one sum (fewest ops); many: twelve multiply-adds straight into
+    the small ``out``, without the (K, n, 3, 4, b) temporary that would leave the cache.
+    """
+    if b < _WIDE:
+        op(torch.mul, g, m[None], out=tmp)
+        op(torch.sum, tmp, (2, 3), out=out)
+        return
+    op(torch.mul, g[:, :, 0, 0], m[None, :, 0, 0], out=out)
+    for r in range(3):
+        for c in range(4):
+            if r or c:
+                op(Tensor.addcmul_, out, g[:, :, r, c], m[None, :, r, c])
+
+
+#: lanes from which :func:`_contract` avoids temporaries
+_WIDE = 128
 
 
 def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor, zero: bool = False) -> None:
