@@ -79,8 +79,12 @@ class _BackPlan:
         widest_run = max(f1 - f0 for f0, f1, _ in plan.runs)
         tmp_o = buf(max(K, 1), widest_run, 3, 4, b)
         gp_tot = buf(widest_run, 3, 4, b)
-        # 1. outputs, run by run (consecutive anchors: distinct slots, views, no scatter)
-        for f0, f1, s0 in plan.runs:
+        # 1. outputs: few lanes, all frames at once, gathered and scattered by anchor (fewest
+        # ops); many lanes, run by run (consecutive anchors: distinct slots, views, no scatter)
+        gather_out = b < _WIDE and len(plan.runs) > 1
+        if gather_out:
+            self._gathered_outputs(op, kern, plan, gt, gh, buf)
+        for f0, f1, s0 in [] if gather_out else plan.runs:
             if s0 == 0:
                 continue  # a constant frame
             n = f1 - f0
@@ -261,6 +265,42 @@ class _BackPlan:
         if not identity_joints:
             op(Tensor.zero_, self.gq)
             op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
+
+    def _gathered_outputs(
+        self, op: Any, kern: Any, plan: Any, gt: Tensor, gh: Tensor | None, buf: Any
+    ) -> None:
+        """Record step 1 for all frames at once (constant frames scatter into the unused
+        slot 0: their h is zero)."""
+        K, b = plan.order, plan.b
+        nfr = plan.rel.shape[0]
+        idx = torch.tensor(plan.anchors, dtype=torch.long, device=gt.device)
+        pose, gp = cast(Tensor, plan.own)[0], self.gout[0]
+        tot = buf(nfr, 3, 4, b)
+        if K:
+            gh = cast(Tensor, gh)
+            gg = self.gout[1:]
+            hf, tm = buf(K, nfr, 3, 4, b), buf(K, nfr, 3, 4, b)
+            op(torch.index_select, plan.h, 1, idx, out=hf)
+            op(torch.mul, hf[:, :, 0, :3, None, :], gg[:, :, 0, None, :, :], out=tm)
+            for r in (1, 2):
+                op(Tensor.addcmul_, tm, hf[:, :, r, :3, None, :], gg[:, :, r, None, :, :])
+            op(torch.sum, tm, 0, out=tot)
+            op(Tensor.add_, tot, gp)
+            rot = tm[:, :, :, :3]
+            op(torch.mul, gg[:, :, :, 0, None, :], pose[None, :, None, :, 0, :], out=rot)
+            for j in (1, 2, 3):
+                op(Tensor.addcmul_, rot, gg[:, :, :, j, None, :], pose[None, :, None, :, j, :])
+            op(Tensor.copy_, tm[:, :, :, 3], gg[:, :, :, 3])
+            op(Tensor.index_add_, gh, 1, idx, tm)
+        else:
+            op(Tensor.copy_, tot, gp)
+        rel = plan.rel  # (F, 3, 4, 1), identity where the frame is its anchor
+        gtf = buf(nfr, 3, 4, b)
+        op(torch.mul, tot[:, :, 0, None, :], rel[:, None, :, 0, :], out=gtf[:, :, :3])
+        for j in (1, 2, 3):
+            op(Tensor.addcmul_, gtf[:, :, :3], tot[:, :, j, None, :], rel[:, None, :, j, :])
+        op(Tensor.copy_, gtf[:, :, 3], tot[:, :, 3])
+        op(Tensor.index_add_, gt, 0, idx, gtf)
 
     def run(self) -> None:
         """``gq`` from ``gout`` and the forward plan's buffers (same chunk)."""

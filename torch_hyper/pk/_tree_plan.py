@@ -53,6 +53,7 @@ class _Plan:
         # runs of frames with consecutive anchor slots (and equal rel-is-identity flags)
         anchors = [kern.frame_anchor_slot[f] for f in frames]
         eyes = [kern.frame_rel_is_eye[f] for f in frames]
+        self.anchors = anchors
         self.rel_eye = eyes
         self.runs: list[tuple[int, int, int]] = []
         f0 = 0
