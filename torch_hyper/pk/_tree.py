@@ -20,8 +20,11 @@ The kernel therefore runs only over the moving joints, *level by level*: all joi
 same number of moving ancestors are processed together (parents gathered by index), so the
 number of torch ops grows with the depth of the tree, not with its number of frames. Fixed
 frames are one gathered product at the end. Layout is batch-last, ``(..., b)``, as in the serial
-kernel; the sample axis is processed in chunks that stay in cache when nothing is
-differentiated, and in one out-of-place block (differentiable by autograd) otherwise.
+kernel; the sample axis is processed in chunks that stay in cache (:data:`CHUNK` samples, and
+:data:`BACK_CHUNK` under reverse mode, whose backward reruns the forward chunk by chunk, so its
+memory is that of one chunk at any batch size). Forward AD and torch.func take the out-of-place
+twin on the whole block. Result blocks are reused across calls once the caller has dropped them
+(:func:`output_blocks`).
 """
 
 from __future__ import annotations
