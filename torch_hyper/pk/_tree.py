@@ -46,9 +46,12 @@ __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 #: samples per chunk without autograd (the buffers take about (K+1) * frames * 150 bytes per
 #: sample; 2048 keeps a chunk of the iiwa 7 at K = 4 in a few MB).
 CHUNK = 2048
-#: samples per chunk under reverse mode (at most :data:`CHUNK`): the backward's buffers are
-#: about twice the forward's, and stay in cache at this size
-BACK_CHUNK = 512
+#: most samples per chunk under reverse mode (at most :data:`CHUNK` is used)
+BACK_CHUNK = 1024
+#: forward buffer bytes per chunk, and forward + backward under reverse mode (see
+#: :meth:`TreeKernel.lanes`)
+_PLAN_BYTES = 48 << 20
+_BACK_BYTES = 12 << 20
 
 
 def _skew3(a: Tensor) -> Tensor:
@@ -174,6 +177,25 @@ class TreeKernel:
         self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
         self._plans: dict[tuple[int, int, tuple[int, ...], int], _Plan] = {}
         self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
+
+    def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
+        """Samples per chunk for this kernel: a power of two whose buffers stay near the
+        cache (about :data:`_PLAN_BYTES` of forward buffers, :data:`_BACK_BYTES` under
+        reverse mode, whose backward adds about 1.5 times as much), at most :data:`CHUNK`
+        (and :data:`BACK_CHUNK`) and at least 64.
+
+        Measured on the iiwa 7 (7 joints) and the 29-frame tree (24 joints), order 4, B = 1e4
+        (shared 2-core machine): 2048 and 512-1024 lanes forward, 1024 and 256 under reverse
+        mode were about the fastest (to the noise of that machine); this gives 2048 / 1024 and
+        512 / 256.
+        """
+        nm, k = self.nm, order
+        per_lane = (
+            2 * k * (nm + 1) * 12 + 3 * nm * 12 + 30 * nm + 3 * k * nm + (k + 1) * n_frames * 12
+        ) * self.x0.element_size()
+        budget, cap = (_BACK_BYTES, min(CHUNK, BACK_CHUNK)) if backward else (_PLAN_BYTES, CHUNK)
+        fit = max(64, budget // max(per_lane, 1))
+        return min(cap, 1 << (fit.bit_length() - 1))
 
     def plan(self, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
         """Cached :class:`_Plan` for (order, chunk, frames) in this thread (a few kept)."""
@@ -440,7 +462,7 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         bottom[0, :, 0, 3] = 1.0
         full = torch.cat([top, bottom], 2).permute(0, 1, 4, 2, 3)
         return [full[:, i] for i in range(nfr)]
-    step, lanes = chunking(batch)
+    step, lanes = chunking(batch, kern.lanes(order, nfr))
     # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the kernel
     # writes its rows straight into it. Large results get one block per frame: a block above
     # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost

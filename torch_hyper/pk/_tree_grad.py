@@ -356,7 +356,7 @@ class TreeFunction(torch.autograd.Function):
         from . import _tree
 
         order, batch = qc.shape[0] - 1, qc.shape[1]
-        step, lanes = _tree.chunking(batch, min(_tree.CHUNK, _tree.BACK_CHUNK))
+        step, lanes = _tree.chunking(batch, kern.lanes(order, len(frames), backward=True))
         blocks = _tree.output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
         for blk in blocks:
             blk[:, 3].zero_()
