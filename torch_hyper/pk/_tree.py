@@ -24,7 +24,7 @@ kernel; the sample axis is processed in chunks that stay in cache (:data:`CHUNK`
 :data:`BACK_CHUNK` under reverse mode, whose backward reruns the forward chunk by chunk, so its
 memory is that of one chunk at any batch size). Forward AD and torch.func take the out-of-place
 twin on the whole block. Result blocks are reused across calls once the caller has dropped them
-(:func:`output_blocks`).
+(:func:`torch_hyper.pk._tree_pool.output_blocks`).
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from ._tree_plan import _Plan
+from ._tree_pool import output_blocks
 
 __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 
@@ -210,7 +211,7 @@ class TreeKernel:
 
     # ---------------------------------------------------------------------------------------
 
-    def run(self, q: Tensor, frames: Sequence[int], saved: dict | None = None) -> Tensor:
+    def run(self, q: Tensor, frames: Sequence[int]) -> Tensor:
         """Hyper transforms of ``frames`` for one block of samples, out of place.
 
         The differentiable twin of :class:`_Plan` (autograd, forward AD and torch.func follow
@@ -219,8 +220,6 @@ class TreeKernel:
         Args:
             q: (K+1, n, b) normalised Taylor coefficients of the joint values, batch last.
             frames: pk frame indices to return.
-            saved: if given, filled with the intermediates the hand-derived backward of
-                :mod:`torch_hyper.pk._tree_grad` needs.
 
         Returns:
             (K+1, F, 3, 4, b): coefficients of the top three rows of ``g~_f`` (the bottom row is
@@ -247,10 +246,8 @@ class TreeKernel:
                 tp = torch.stack([slots_t[p] for p in ps], 0)
                 slots_t.extend(_compose(tp, x[i:j]).unbind(0))
                 tps.append(tp)
-            if saved is not None:
-                saved.update(qm=qm, x=x, tp=torch.cat(tps, 0))
             if order > 0:
-                a = self._increments(qm, torch.cat(tps, 0), order, saved)  # (K, nm, 3, 4, b)
+                a = self._increments(qm, torch.cat(tps, 0), order)  # (K, nm, 3, 4, b)
                 for (i, j, _), ps in zip(self.levels, self.level_parents):
                     al = a[:, i:j]
                     hps = [slots_h[p] for p in ps]
@@ -281,25 +278,11 @@ class TreeKernel:
                     g = _rot_mul(h, t[None])
                     hi.append(torch.cat([g[:, :, :3], g[:, :, 3:] + h[:, :, 3:]], 2))
         out = torch.stack(c0, 0)[None]
-        if saved is not None:
-            saved.update(
-                t=torch.stack(slots_t, 0),
-                pose=out[0],
-                h=torch.stack(
-                    [
-                        torch.zeros_like(slots_t[0]).expand(order, 3, 4, b) if h is None else h
-                        for h in slots_h
-                    ],
-                    1,
-                )
-                if order > 0
-                else None,
-            )
         if order == 0:
             return out
         return torch.cat([out, torch.stack(hi, 1)], 0)
 
-    def _increments(self, qm: Tensor, tp: Tensor, order: int, saved: dict | None = None) -> Tensor:
+    def _increments(self, qm: Tensor, tp: Tensor, order: int) -> Tensor:
         """``A_f = exp(J_f dq_f) - I`` of every moving frame, (K, nm, 3, 4, b) top rows.
 
         ``J_f`` is the current screw (eqs. (49)-(50)) read from the parent pose ``tp``; for a
@@ -337,8 +320,6 @@ class TreeKernel:
                 ww = torch.where(self.rev[:, None, None, None], ww, 0.0)
             j2 = torch.cat([ww, torch.linalg.cross(w, v, dim=1)[:, :, None]], 2)
             a = a + d[:, :, None, None, :] * j2[None]
-        if saved is not None:
-            saved.update(w=w, v=v, c=cp, jm=jm, j2=j2, s=s, d=d, a=a)
         return a
 
 
@@ -489,42 +470,6 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
     return [v[:, i] for v in views for i in range(v.shape[1])]
 
 
-def _use_count(t: Tensor) -> int:
-    return int(torch._C._storage_Use_Count(t.untyped_storage()._cdata))
-
-
-try:  # what a tensor nobody else shares storage with reports (the query holds one reference)
-    _SOLE = _use_count(torch.empty(1))
-except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: no reuse
-    _SOLE = -1
-
-
-def output_blocks(
-    kern: TreeKernel, shapes: Sequence[tuple[int, ...]], like: Tensor
-) -> list[Tensor]:
-    """Result blocks of ``shapes`` (dtype and device of ``like``): the previous call's blocks
-    when nothing outside this cache refers to their memory any more, else new ones.
-
-    Fresh memory is paid for in page faults on first touch, which at large B cost as much as
-    the kinematics (57 MB for all frames of the iiwa 7 at B = 1e4, order 4); a loop that drops
-    each result before the next call reuses it instead. A result still held anywhere (a view,
-    an autograd graph, a numpy array) keeps its storage's use count up and is never reused. At
-    most one set of blocks, of at most :data:`_POOL_BYTES`, is kept per kernel and thread.
-    """
-    key = (threading.get_ident(), like.dtype, like.device, tuple(shapes))
-    pool = kern._out_pool
-    got = pool.pop(key, None)
-    if got is None or not all(_use_count(b) == _SOLE for b in got):
-        got = [like.new_empty(s) for s in shapes]
-    for k in [k for k in pool if k[0] == key[0]]:
-        del pool[k]  # one set per thread
-    if sum(math.prod(s) for s in shapes) * like.element_size() <= _POOL_BYTES:
-        pool[key] = got
-    return got
-
-
-#: largest result (bytes) whose blocks are kept for reuse
-_POOL_BYTES = 256 << 20
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20
 #: chunks of at most this many samples are computed into the plan's own buffer and copied

@@ -29,6 +29,8 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
+from ._tree_pool import output_blocks
+
 __all__ = ["TreeFunction"]
 
 
@@ -345,10 +347,10 @@ class TreeFunction(torch.autograd.Function):
 
     ``qc`` (K+1, B, n) -> one tensor (K+1, B, 4, 4) per frame (views of batch-last blocks, as
     the no-grad route returns). The forward runs the preallocated plan chunk by chunk and keeps
-    only ``qc``; the backward reruns each chunk's forward (except the last one, still in the
-    plan's buffers when nothing ran in between) and replays :class:`_BackPlan` on it. Per-frame
-    outputs (not views of one stacked result) keep autograd from zero-filling the whole result
-    once per frame.
+    only ``qc``; the backward reruns the forward in its own, smaller chunks (except the last
+    one when the chunks agree and it is still in the plan's buffers) and replays
+    :class:`_BackPlan` on each. Per-frame outputs (not views of one stacked result) keep
+    autograd from zero-filling the whole result once per frame.
     """
 
     @staticmethod
@@ -356,8 +358,9 @@ class TreeFunction(torch.autograd.Function):
         from . import _tree
 
         order, batch = qc.shape[0] - 1, qc.shape[1]
-        step, lanes = _tree.chunking(batch, kern.lanes(order, len(frames), backward=True))
-        blocks = _tree.output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
+        # forward chunks of the forward's size; the backward takes its own (smaller) ones
+        step, lanes = _tree.chunking(batch, kern.lanes(order, len(frames)))
+        blocks = output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
         for blk in blocks:
             blk[:, 3].zero_()
             blk[0, 3, 3] = 1.0
@@ -384,7 +387,9 @@ class TreeFunction(torch.autograd.Function):
         k1, batch, n = qc.shape
         if all(gr is None for gr in grads):
             return None, None, None
-        step = ctx.step
+        from . import _tree
+
+        step = _tree.chunking(batch, ctx.kern.lanes(k1 - 1, len(ctx.frames), backward=True))[0]
         plan = ctx.kern.plan(k1 - 1, step, ctx.frames)  # this thread's plan
         back = plan.back_plan()
         gout = back.gout
