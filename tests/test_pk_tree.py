@@ -22,7 +22,7 @@ from tests.pk_models import (
 )
 from torch_hyper import HyperTensor
 from torch_hyper.baselines import nested_jvp_derivatives
-from torch_hyper.pk import _tree
+from torch_hyper.pk import _tree, _tree_grad
 from torch_hyper.robots import iiwa7
 
 TIMES = torch.tensor([-0.7, 0.05, 0.6], dtype=torch.float64)
@@ -210,3 +210,66 @@ def test_hand_derived_backward_matches_autograd_of_the_twin(name: str) -> None:
         top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), autograd
         (g_ref,) = torch.autograd.grad((top * w[..., :3, :].permute(0, 1, 3, 4, 2)).sum(), qc)
         _close(g_fn, g_ref, 1e-12, f"{name} order {order}")
+
+
+@pytest.mark.parametrize("wide", [False, True])
+@pytest.mark.parametrize("name", ["random0", "branched", "humanoid"])
+def test_planned_backward_over_chunks_subsets_and_reused_plans(
+    name: str, wide: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # several chunks (recomputed in the backward), unused outputs (None gradients), a frame
+    # subset with repeats, and other calls on the same plan between forward and backward: the
+    # gradient must still match autograd through the out-of-place twin
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    monkeypatch.setattr(_tree, "CHUNK", 32)  # 75 samples: 3 chunks of 32 lanes, the last short
+    if wide:  # the many-lanes variants of the backward's ops, at 32 lanes
+        monkeypatch.setattr(_tree_grad, "_WIDE", 1)
+    nf = chain._num_frames
+    g = torch.Generator().manual_seed(7)
+    for order, frames in ((4, list(range(nf))), (2, [nf - 1, 0, nf // 2, nf - 1]), (0, [nf - 1])):
+        qc = torch.randn(order + 1, 75, chain.n_joints, generator=g, dtype=torch.float64)
+        qc.requires_grad_(True)
+        w = torch.randn(order + 1, len(frames), 75, 4, 4, generator=g, dtype=torch.float64)
+        out = _tree.tree_transforms(kern, qc, frames)
+        used = range(0, len(frames), 2) if len(frames) > 1 else [0]
+        loss = sum((out[i] * w[:, i]).sum() for i in used)
+        other = torch.randn_like(qc)
+        _tree.tree_transforms(kern, other.requires_grad_(True), frames)  # reruns the same plan
+        with torch.no_grad():
+            _tree.tree_transforms(kern, other, frames)
+        (g_fn,) = torch.autograd.grad(loss, qc)
+        top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), autograd
+        wt = w[..., :3, :].permute(0, 1, 3, 4, 2)
+        (g_ref,) = torch.autograd.grad(sum((top[:, i] * wt[:, i]).sum() for i in used), qc)
+        _close(g_fn, g_ref, 1e-12, f"{name} order {order} frames {frames}")
+
+
+@pytest.mark.parametrize("grad", [False, True])
+def test_reused_result_memory_never_overwrites_a_held_result(grad: bool) -> None:
+    # results dropped by the caller may have their memory reused by the next call; results
+    # still held (directly, as a view, through numpy) must keep their values, and a reused
+    # block must not carry edits the caller made before dropping it
+    chain = _chain("random0")
+    g = torch.Generator().manual_seed(11)
+    qs = [torch.randn(3, 40, chain.n_joints, generator=g, dtype=torch.float64) for _ in range(4)]
+
+    def fk(qc: torch.Tensor) -> dict[str, HyperTensor]:
+        return thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc.requires_grad_(grad)))
+
+    refs = [thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q), method="lift") for q in qs]
+    held = fk(qs[0])
+    view = fk(qs[1])["link_6"].coeffs[1, 3:9]
+    arr = fk(qs[2])["tool_a"].coeffs.detach().numpy()
+    dropped = fk(qs[3])
+    for v in dropped.values():
+        v.coeffs.detach().fill_(float("nan"))  # edits before dropping
+    del dropped
+    again = fk(qs[3])
+    fresh = fk(qs[0])
+    for k in refs[0]:
+        _close(held[k].coeffs.detach(), refs[0][k].coeffs, 1e-12, f"held {k}")
+        _close(fresh[k].coeffs.detach(), refs[0][k].coeffs, 1e-12, f"fresh {k}")
+        _close(again[k].coeffs.detach(), refs[3][k].coeffs, 1e-12, f"reused {k}")
+    _close(view.detach(), refs[1]["link_6"].coeffs[1, 3:9], 1e-12, "view")
+    _close(torch.from_numpy(arr), refs[2]["tool_a"].coeffs, 1e-12, "numpy")

@@ -20,8 +20,11 @@ The kernel therefore runs only over the moving joints, *level by level*: all joi
 same number of moving ancestors are processed together (parents gathered by index), so the
 number of torch ops grows with the depth of the tree, not with its number of frames. Fixed
 frames are one gathered product at the end. Layout is batch-last, ``(..., b)``, as in the serial
-kernel; the sample axis is processed in chunks that stay in cache when nothing is
-differentiated, and in one out-of-place block (differentiable by autograd) otherwise.
+kernel; the sample axis is processed in chunks that stay in cache (:data:`CHUNK` samples, and
+:data:`BACK_CHUNK` under reverse mode, whose backward reruns the forward chunk by chunk, so its
+memory is that of one chunk at any batch size). Forward AD and torch.func take the out-of-place
+twin on the whole block. Result blocks are reused across calls once the caller has dropped them
+(:func:`torch_hyper.pk._tree_pool.output_blocks`).
 """
 
 from __future__ import annotations
@@ -37,12 +40,19 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from ._tree_plan import _Plan
+from ._tree_pool import output_blocks
 
 __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 
 #: samples per chunk without autograd (the buffers take about (K+1) * frames * 150 bytes per
 #: sample; 2048 keeps a chunk of the iiwa 7 at K = 4 in a few MB).
 CHUNK = 2048
+#: most samples per chunk under reverse mode (at most :data:`CHUNK` is used)
+BACK_CHUNK = 1024
+#: forward buffer bytes per chunk, and forward + backward under reverse mode (see
+#: :meth:`TreeKernel.lanes`)
+_PLAN_BYTES = 48 << 20
+_BACK_BYTES = 12 << 20
 
 
 def _skew3(a: Tensor) -> Tensor:
@@ -167,6 +177,26 @@ class TreeKernel:
         self.frame_rel = cast(torch.stack(rel)[:, :3])  # (nf, 3, 4)
         self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
         self._plans: dict[tuple[int, int, tuple[int, ...], int], _Plan] = {}
+        self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
+
+    def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
+        """Samples per chunk for this kernel: a power of two whose buffers stay near the
+        cache (about :data:`_PLAN_BYTES` of forward buffers, :data:`_BACK_BYTES` under
+        reverse mode, whose backward adds about 1.5 times as much), at most :data:`CHUNK`
+        (and :data:`BACK_CHUNK`) and at least 64.
+
+        Measured on the iiwa 7 (7 joints) and the 29-frame tree (24 joints), order 4, B = 1e4
+        (shared 2-core machine): 2048 and 512-1024 lanes forward, 1024 and 256 under reverse
+        mode were about the fastest (to the noise of that machine); this gives 2048 / 1024 and
+        512 / 256.
+        """
+        nm, k = self.nm, order
+        per_lane = (
+            2 * k * (nm + 1) * 12 + 3 * nm * 12 + 30 * nm + 3 * k * nm + (k + 1) * n_frames * 12
+        ) * self.x0.element_size()
+        budget, cap = (_BACK_BYTES, min(CHUNK, BACK_CHUNK)) if backward else (_PLAN_BYTES, CHUNK)
+        fit = max(64, budget // max(per_lane, 1))
+        return min(cap, 1 << (fit.bit_length() - 1))
 
     def plan(self, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
         """Cached :class:`_Plan` for (order, chunk, frames) in this thread (a few kept)."""
@@ -181,7 +211,7 @@ class TreeKernel:
 
     # ---------------------------------------------------------------------------------------
 
-    def run(self, q: Tensor, frames: Sequence[int], saved: dict | None = None) -> Tensor:
+    def run(self, q: Tensor, frames: Sequence[int]) -> Tensor:
         """Hyper transforms of ``frames`` for one block of samples, out of place.
 
         The differentiable twin of :class:`_Plan` (autograd, forward AD and torch.func follow
@@ -190,8 +220,6 @@ class TreeKernel:
         Args:
             q: (K+1, n, b) normalised Taylor coefficients of the joint values, batch last.
             frames: pk frame indices to return.
-            saved: if given, filled with the intermediates the hand-derived backward of
-                :mod:`torch_hyper.pk._tree_grad` needs.
 
         Returns:
             (K+1, F, 3, 4, b): coefficients of the top three rows of ``g~_f`` (the bottom row is
@@ -218,10 +246,8 @@ class TreeKernel:
                 tp = torch.stack([slots_t[p] for p in ps], 0)
                 slots_t.extend(_compose(tp, x[i:j]).unbind(0))
                 tps.append(tp)
-            if saved is not None:
-                saved.update(qm=qm, x=x, tp=torch.cat(tps, 0))
             if order > 0:
-                a = self._increments(qm, torch.cat(tps, 0), order, saved)  # (K, nm, 3, 4, b)
+                a = self._increments(qm, torch.cat(tps, 0), order)  # (K, nm, 3, 4, b)
                 for (i, j, _), ps in zip(self.levels, self.level_parents):
                     al = a[:, i:j]
                     hps = [slots_h[p] for p in ps]
@@ -252,25 +278,11 @@ class TreeKernel:
                     g = _rot_mul(h, t[None])
                     hi.append(torch.cat([g[:, :, :3], g[:, :, 3:] + h[:, :, 3:]], 2))
         out = torch.stack(c0, 0)[None]
-        if saved is not None:
-            saved.update(
-                t=torch.stack(slots_t, 0),
-                pose=out[0],
-                h=torch.stack(
-                    [
-                        torch.zeros_like(slots_t[0]).expand(order, 3, 4, b) if h is None else h
-                        for h in slots_h
-                    ],
-                    1,
-                )
-                if order > 0
-                else None,
-            )
         if order == 0:
             return out
         return torch.cat([out, torch.stack(hi, 1)], 0)
 
-    def _increments(self, qm: Tensor, tp: Tensor, order: int, saved: dict | None = None) -> Tensor:
+    def _increments(self, qm: Tensor, tp: Tensor, order: int) -> Tensor:
         """``A_f = exp(J_f dq_f) - I`` of every moving frame, (K, nm, 3, 4, b) top rows.
 
         ``J_f`` is the current screw (eqs. (49)-(50)) read from the parent pose ``tp``; for a
@@ -308,8 +320,6 @@ class TreeKernel:
                 ww = torch.where(self.rev[:, None, None, None], ww, 0.0)
             j2 = torch.cat([ww, torch.linalg.cross(w, v, dim=1)[:, :, None]], 2)
             a = a + d[:, :, None, None, :] * j2[None]
-        if saved is not None:
-            saved.update(w=w, v=v, c=cp, jm=jm, j2=j2, s=s, d=d, a=a)
         return a
 
 
@@ -397,10 +407,10 @@ def tree_kernel(chain: pk.Chain) -> TreeKernel:
     return kern
 
 
-def chunking(batch: int) -> tuple[int, int]:
-    """(samples per chunk, padded lanes): equal chunks of at most :data:`CHUNK` samples,
-    rounded up to 16 lanes (a single chunk is exact)."""
-    n_chunks = max(1, math.ceil(batch / CHUNK))
+def chunking(batch: int, limit: int | None = None) -> tuple[int, int]:
+    """(samples per chunk, padded lanes): equal chunks of at most ``limit`` samples (default
+    :data:`CHUNK`), rounded up to 16 lanes (a single chunk is exact)."""
+    n_chunks = max(1, math.ceil(batch / (CHUNK if limit is None else limit)))
     step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
     return step, step * n_chunks
 
@@ -433,15 +443,16 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         bottom[0, :, 0, 3] = 1.0
         full = torch.cat([top, bottom], 2).permute(0, 1, 4, 2, 3)
         return [full[:, i] for i in range(nfr)]
-    step, lanes = chunking(batch)
+    step, lanes = chunking(batch, kern.lanes(order, nfr))
     # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the kernel
     # writes its rows straight into it. Large results get one block per frame: a block above
     # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost
     # more than the kinematics.
     per_frame = nfr > 1 and (order + 1) * nfr * 16 * lanes * qc.element_size() > _ONE_BLOCK
-    blocks = [qc.new_empty((order + 1, 1 if per_frame else nfr, 4, 4, lanes))]
+    shapes = [(order + 1, 1 if per_frame else nfr, 4, 4, lanes)]
     if per_frame:
-        blocks += [qc.new_empty((order + 1, 1, 4, 4, lanes)) for _ in range(nfr - 1)]
+        shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
+    blocks = output_blocks(kern, shapes, qc)
     for blk in blocks:
         blk[:, :, 3].zero_()
         blk[0, :, 3, 3] = 1.0
