@@ -29,7 +29,6 @@ twin on the whole block. Result blocks are reused across calls once the caller h
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Sequence
 from typing import cast
@@ -39,8 +38,10 @@ import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
+from .._series import sin_1mcos_nilpotent
+from ._tree_grad import TreeFunction
 from ._tree_plan import _Plan
-from ._tree_pool import output_blocks
+from ._tree_pool import chunking, output_blocks
 
 __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 
@@ -309,7 +310,7 @@ class TreeKernel:
             1,
         )  # (nm, 3, 3, b)
         jm = torch.cat([skew, v[:, :, None]], 2)  # (nm, 3, 4, b)
-        s, d = _sin_1mcos(qm[1:])
+        s, d = sin_1mcos_nilpotent(qm[1:])
         if not self.all_rev:
             s = torch.where(self.rev[None, :, None], s, qm[1:])
         a = s[:, :, None, None, :] * jm[None]
@@ -334,34 +335,6 @@ def _rot_mul(h: Tensor, x: Tensor) -> Tensor:
     out = h[..., :, 0, None, :] * x[..., None, 0, :, :]
     out = out + h[..., :, 1, None, :] * x[..., None, 1, :, :]
     return out + h[..., :, 2, None, :] * x[..., None, 2, :, :]
-
-
-def _sin_1mcos(x: Tensor) -> tuple[Tensor, Tensor]:
-    """Coefficients 1..K of ``sin x`` and ``1 - cos x`` for a nilpotent ``x`` (eq. (31)).
-
-    From ``s' = c x'`` and ``c' = -s x'`` with ``s_0 = 0``, ``c_0 = 1``; with ``d = 1 - c``::
-
-        m s_m = m x_m - sum_(i=1..m-2) i x_i d_(m-i),    m d_m = sum_(i=1..m-1) i x_i s_(m-i)
-
-    Args:
-        x: (K, ...) coefficients 1..K of the argument.
-    """
-    order = x.shape[0]
-    s: list[Tensor] = []
-    d: list[Tensor] = []
-    for m in range(1, order + 1):
-        acc = x[m - 1]
-        for i in range(1, m - 1):
-            acc = acc - (i / m) * x[i - 1] * d[m - i - 1]
-        s.append(acc)
-        if m == 1:
-            d.append(torch.zeros_like(x[0]))
-        else:
-            acc = x[0] * s[m - 2] * (1.0 / m)
-            for i in range(2, m):
-                acc = acc + (i / m) * x[i - 1] * s[m - i - 1]
-            d.append(acc)
-    return torch.stack(s, 0), torch.stack(d, 0)
 
 
 def _ad_mode(t: Tensor) -> str:
@@ -407,14 +380,6 @@ def tree_kernel(chain: pk.Chain) -> TreeKernel:
     return kern
 
 
-def chunking(batch: int, limit: int | None = None) -> tuple[int, int]:
-    """(samples per chunk, padded lanes): equal chunks of at most ``limit`` samples (default
-    :data:`CHUNK`), rounded up to 16 lanes (a single chunk is exact)."""
-    n_chunks = max(1, math.ceil(batch / (CHUNK if limit is None else limit)))
-    step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
-    return step, step * n_chunks
-
-
 def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list[Tensor]:
     """Hyper transforms of ``frames`` for a batch, by the tree kernel.
 
@@ -434,8 +399,6 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
     qb = qc.permute(0, 2, 1)  # (K+1, n, B)
     mode = _ad_mode(qc)
     if mode != "none":
-        from ._tree_grad import TreeFunction
-
         if mode == "reverse":
             return list(TreeFunction.apply(qc, kern, tuple(frames)))
         top = kern.run(qb, frames)  # (K+1, F, 3, 4, B), differentiable

@@ -29,7 +29,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from ._tree_pool import output_blocks
+from ._tree_pool import chunking, output_blocks
 
 __all__ = ["TreeFunction"]
 
@@ -207,7 +207,7 @@ class _BackPlan:
             else:
                 idx = torch.tensor(slots, dtype=torch.long, device=dev)
                 op(Tensor.index_add_, gt, 0, idx, gtp)
-            # 5. the series of sin(dq), 1 - cos(dq) backwards (see _tree._sin_1mcos)
+            # 5. the series of sin(dq), 1 - cos(dq) backwards (the plan's recurrence, _tree_plan)
             xq, gx = qm[1:], gqm[1:]
             gs0 = buf(K, nm, b) if not kern.all_rev else None
             if gs0 is not None:
@@ -355,11 +355,9 @@ class TreeFunction(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, qc: Tensor, kern: Any, frames: tuple[int, ...]) -> tuple[Tensor, ...]:  # type: ignore[override]
-        from . import _tree
-
         order, batch = qc.shape[0] - 1, qc.shape[1]
         # forward chunks of the forward's size; the backward takes its own (smaller) ones
-        step, lanes = _tree.chunking(batch, kern.lanes(order, len(frames)))
+        step, lanes = chunking(batch, kern.lanes(order, len(frames)))
         blocks = output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
         for blk in blocks:
             blk[:, 3].zero_()
@@ -387,9 +385,7 @@ class TreeFunction(torch.autograd.Function):
         k1, batch, n = qc.shape
         if all(gr is None for gr in grads):
             return None, None, None
-        from . import _tree
-
-        step = _tree.chunking(batch, ctx.kern.lanes(k1 - 1, len(ctx.frames), backward=True))[0]
+        step = chunking(batch, ctx.kern.lanes(k1 - 1, len(ctx.frames), backward=True))[0]
         plan = ctx.kern.plan(k1 - 1, step, ctx.frames)  # this thread's plan
         back = plan.back_plan()
         gout = back.gout

@@ -10,7 +10,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-__all__ = ["output_blocks"]
+__all__ = ["chunking", "output_blocks"]
 
 
 def _use_count(t: Tensor) -> int:
@@ -48,3 +48,11 @@ def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) ->
 
 #: largest result (bytes) whose blocks are kept for reuse
 _POOL_BYTES = 256 << 20
+
+
+def chunking(batch: int, limit: int) -> tuple[int, int]:
+    """(samples per chunk, padded lanes): equal chunks of at most ``limit`` samples, rounded up
+    to 16 lanes (a single chunk is exact)."""
+    n_chunks = max(1, math.ceil(batch / limit))
+    step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
+    return step, step * n_chunks
