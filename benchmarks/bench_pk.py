@@ -2,7 +2,7 @@
 
 For B time samples of a smooth joint trajectory (float64, CPU, 1 thread by default) and two
 robots, the iiwa 7 (``torch_hyper.robots.iiwa7()``, 9 frames, 7 joints) and a branched URDF tree
-(``benchmarks/_robots.branched_tree_urdf``: 29 frames, 24 moving joints, branches at the base and
+(``torch_hyper.robots._generate.branched_tree_urdf``: 29 frames, 24 moving joints, branches at the base and
 mid-arm, revolute/continuous/prismatic/fixed), it times
 
   tree all / tree end: ``torch_hyper.pk.forward_kinematics`` (the frame-tree kernel), all frames
@@ -28,7 +28,8 @@ from pathlib import Path
 
 import torch
 from _common import describe, fmt_time, interleaved_min, set_threads, table, write_results
-from _robots import branched_tree_urdf
+
+from torch_hyper.robots._generate import branched_tree_urdf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 

@@ -1,9 +1,5 @@
-"""Generated robot descriptions for the benchmarks (benchmarks never import tests).
-
-``branched_tree_urdf`` is the benchmark's copy of the generator the pk tests use
-(``tests/pk_models.py`` keeps its own, so the tests depend on nothing in ``benchmarks/``); same
-seed, same text.
-"""
+"""Generated robot descriptions: a branched URDF tree with random geometry, for tests and
+benchmarks of the frame-tree kernel (the same seed gives the same text)."""
 
 from __future__ import annotations
 
