@@ -2,8 +2,8 @@
 
 For B time samples of a smooth joint trajectory (float64, CPU, 1 thread by default) and two
 robots, the iiwa 7 (``torch_hyper.robots.iiwa7()``, 9 frames, 7 joints) and a branched URDF tree
-(``torch_hyper.robots._generate.branched_tree_urdf``: 29 frames, 24 moving joints, branches at the base and
-mid-arm, revolute/continuous/prismatic/fixed), it times
+(``torch_hyper.robots._generate.branched_tree_urdf``: 29 frames, 24 moving joints, branches at
+the base and mid-arm, revolute/continuous/prismatic/fixed), it times
 
   tree all / tree end: ``torch_hyper.pk.forward_kinematics`` (the frame-tree kernel), all frames
       and the end frame only;
