@@ -15,7 +15,10 @@ import pytest
 import torch
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-PAIRS = re.findall(r"```python\n(.*?)```\n\n```\n(.*?)```", README.read_text(), flags=re.S)
+# a python block (never crossing a fence) immediately followed by a plain output block
+PAIRS = re.findall(
+    r"```python\n((?:(?!```).)*?)```\n\n```\n(.*?)```", README.read_text(), flags=re.S
+)
 
 
 def test_readme_has_examples_with_output():
@@ -61,3 +64,31 @@ def test_readme_speed_tables_are_rendered_from_the_benchmark_results():
     text = README.read_text()
     assert "<!-- bench:" in text
     assert mod.render(text) == text, "run python benchmarks/render_readme.py"
+
+
+def test_readme_profile_example_is_the_real_output(tmp_path, monkeypatch):
+    """The profile section's input script and CLI call reproduce the CSV rows it shows."""
+    import subprocess
+    import sys
+
+    text = README.read_text()
+    script = re.search(
+        r"```python\n(import numpy as np.*?np\.savez\(\"traj\.npz\".*?)```", text, re.S
+    )
+    shown = re.search(r"\$ torch-hyper profile (.*?)\n(.*?)```", text, re.S)
+    assert script and shown
+    monkeypatch.chdir(tmp_path)
+    exec(compile(script.group(1), str(README), "exec"), {"__name__": "__readme__"})
+    args = shown.group(1).split()
+    root = README.parent
+    args[args.index("--urdf") + 1] = str(root / args[args.index("--urdf") + 1])
+    out = subprocess.run(
+        [sys.executable, "-m", "torch_hyper", "profile", *args, "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout
+    rows = [ln for ln in out.splitlines() if not ln.startswith("#")]
+    expected = [ln for ln in shown.group(2).splitlines() if ln and not ln.startswith("#")]
+    assert rows == expected
