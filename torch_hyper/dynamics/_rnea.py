@@ -41,13 +41,13 @@ products of two series go through the Cauchy kernel: the rotation enters as the 
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from .. import _series as S
+from ._cauchy import cauchy_pair_dot
 
 __all__ = ["RneaConsts", "rnea_coeffs", "mass_matrix_coeffs"]
 
@@ -157,18 +157,6 @@ _YZX = (1, 2, 0)
 _ZXY = (2, 0, 1)
 
 
-def _pair_dot(dim: int) -> Callable[[Tensor, Tensor], Tensor]:
-    """Bilinear ``x_0 y_0 + x_1 y_1`` over a length-2 axis ``dim`` (negative: counted from the
-    end, so that it holds with and without the pair axis that ``S.bilinear`` may prepend)."""
-
-    def f(x: Tensor, y: Tensor) -> Tensor:
-        return torch.addcmul(
-            x.select(dim, 0) * y.select(dim, 0), x.select(dim, 1), y.select(dim, 1)
-        )
-
-    return f
-
-
 def _cross_series(a: Tensor, b: Tensor) -> Tensor:
     """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series."""
     i1 = torch.tensor(_YZX, device=a.device)
@@ -176,7 +164,7 @@ def _cross_series(a: Tensor, b: Tensor) -> Tensor:
     d = a.ndim - 2
     ab = torch.stack([a.index_select(d, i1), a.index_select(d, i2)], 1)
     ba = torch.stack([b.index_select(d, i2), -b.index_select(d, i1)], 1)
-    return S.bilinear(_pair_dot(1 - ab.ndim), ab, ba)
+    return cauchy_pair_dot(ab, ba)
 
 
 def _sin_omc(qk: Tensor) -> Tensor:
@@ -199,9 +187,11 @@ def _rot_t_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> Ten
     if trig is None:
         return torch.matmul(cst.fwd[i, :3], x)
     yuu = torch.matmul(cst.fwd[i], x)  # (L+1, ..., 9, B)
-    y, uu = yuu[..., :3, :], yuu[..., 3:, :].unflatten(-2, (2, 3)).movedim(-3, 1)
+    # split, not slices: a slice's backward writes a zero tensor of the whole of ``yuu``
+    y, u6 = yuu.split([3, 6], -2)
+    uu = u6.unflatten(-2, (2, 3)).movedim(-3, 1)
     # y - sin(q) u + (1 - cos q) u2, as one Cauchy product summed over the (u, u2) pair
-    return y + S.bilinear(_pair_dot(1 - uu.ndim), _trig_view(trig, uu.ndim), uu)
+    return y + cauchy_pair_dot(_trig_view(trig, uu.ndim), uu)
 
 
 def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple[Tensor, Tensor]:
@@ -210,7 +200,7 @@ def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple
         # R_J x = x + sin(q) A x + (1 - cos q) A^2 x  (trig holds -sin q)
         uu = torch.matmul(cst.bwd_axis[i], x).unflatten(-2, (2, 3)).movedim(-3, 1)
         sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)[None, :, None]
-        x = x + S.bilinear(_pair_dot(1 - uu.ndim), _trig_view(trig * sign, uu.ndim), uu)
+        x = x + cauchy_pair_dot(_trig_view(trig * sign, uu.ndim), uu)
     tf = torch.matmul(cst.bwd_tree[i], x[:, 0])  # (M+1, ..., 6, B): R f and [r]x R f
     rn = torch.matmul(cst.bwd_tree[i, :3], x[:, 1])
     return tf[..., :3, :], rn + tf[..., 3:, :]
