@@ -86,7 +86,9 @@ def cauchy_pair_dot(a: Tensor, b: Tensor) -> Tensor:
         (K+1, ...) with ``c_j = sum_{p+q=j} sum_k a_p[k] b_q[k]`` (``k`` the pair axis).
     """
     if a.ndim != b.ndim or a.shape[1] != 2 or b.shape[1] != 2:
-        raise ValueError(f"cauchy_pair_dot: expected (K+1, 2, ...) stacks, got {a.shape}, {b.shape}")
+        raise ValueError(
+            f"cauchy_pair_dot: expected (K+1, 2, ...) stacks, got {a.shape}, {b.shape}"
+        )
     dim = 1 - a.ndim
     if not (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)):
         return S.bilinear(pair_dot(dim), a, b)  # nothing to differentiate: skip the node
