@@ -40,15 +40,16 @@ def pair_dot(dim: int) -> Callable[[Tensor, Tensor], Tensor]:
     return f
 
 
-def _correlate(g: Tensor, other: Tensor, shape: torch.Size) -> Tensor:
+def _correlate(g: Tensor, other: Tensor, shape: torch.Size, dim: int) -> Tensor:
     """``out_p = sum_{q <= K-p} g_{p+q} other_q`` summed to ``shape`` (one operand's shape).
 
-    g: (K+1, *out); other: (K+1, 2, *so); returns (K+1, 2, *s) with ``shape = (K+1, 2, *s)``.
+    g: (K+1, *out); other: (K+1, ...) with the pair on axis ``dim`` (negative); returns
+    ``shape``.
     """
     order = g.shape[0] - 1
     # contiguous operands: products inherit their layout, and a broadcast reduction over a
     # permuted layout (the pair axis moved in front by ``movedim``) is ~40x slower
-    gu = g.contiguous().unsqueeze(1)
+    gu = g.contiguous().unsqueeze(dim)
     other = other.contiguous()
     rows = []
     for p in range(order + 1):
@@ -68,28 +69,39 @@ class _CauchyPairDot(torch.autograd.Function):
 
     @staticmethod
     def setup_context(ctx: Any, inputs: tuple[Any, ...], output: Any) -> None:
-        a, b, _ = inputs
+        a, b, dim = inputs
         ctx.save_for_backward(a, b)
+        ctx.dim = dim
 
     @staticmethod
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
         a, b = ctx.saved_tensors
-        ga = _correlate(g, b, a.shape) if ctx.needs_input_grad[0] else None
-        gb = _correlate(g, a, b.shape) if ctx.needs_input_grad[1] else None
+        dim = ctx.dim
+        ga = _correlate(g, b, a.shape, dim) if ctx.needs_input_grad[0] else None
+        gb = _correlate(g, a, b.shape, dim) if ctx.needs_input_grad[1] else None
         return ga, gb, None
 
 
-def cauchy_pair_dot(a: Tensor, b: Tensor) -> Tensor:
-    """Cauchy product of the pair dot: a, b (K+1, 2, ...) broadcasting stacks, same ndim.
+def cauchy_pair_dot(a: Tensor, b: Tensor, axis: int) -> Tensor:
+    """Cauchy product of the pair dot: a, b (K+1, ...) broadcasting stacks of the same ndim.
+
+    Args:
+        a: (K+1, ...) series with a length-2 pair axis ``axis``.
+        b: (K+1, ...) series, same K, ndim and pair axis.
+        axis: the pair axis (>= 1 or negative).
 
     Returns:
-        (K+1, ...) with ``c_j = sum_{p+q=j} sum_k a_p[k] b_q[k]`` (``k`` the pair axis).
+        (K+1, ...) with ``c_j = sum_{p+q=j} sum_k a_p[k] b_q[k]`` (``k`` the pair axis, removed).
     """
-    if a.ndim != b.ndim or a.shape[1] != 2 or b.shape[1] != 2:
+    dim = axis - a.ndim if axis >= 0 else axis  # counted from the end (also in a slice a[p])
+    if a.ndim != b.ndim or dim >= -1 or dim < 1 - a.ndim or a.shape[dim] != 2 or b.shape[dim] != 2:
         raise ValueError(
-            f"cauchy_pair_dot: expected (K+1, 2, ...) stacks, got {a.shape}, {b.shape}"
+            f"cauchy_pair_dot: expected series with a pair axis {axis}, got {tuple(a.shape)} "
+            f"and {tuple(b.shape)}"
         )
-    dim = 1 - a.ndim
-    if not (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)):
-        return S.bilinear(pair_dot(dim), a, b)  # nothing to differentiate: skip the node
+    tracked = torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)
+    if not tracked or max(a[0].numel(), b[0].numel()) <= S._LOOP_THRESHOLD:
+        # nothing to differentiate, or small operands: ``bilinear`` gathers all coefficient
+        # pairs at once and autograd's backward of that is one scatter (cheaper than a node)
+        return S.bilinear(pair_dot(dim), a, b)
     return _CauchyPairDot.apply(a, b, dim)

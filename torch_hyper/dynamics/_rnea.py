@@ -164,7 +164,7 @@ def _cross_series(a: Tensor, b: Tensor) -> Tensor:
     d = a.ndim - 2
     ab = torch.stack([a.index_select(d, i1), a.index_select(d, i2)], 1)
     ba = torch.stack([b.index_select(d, i2), -b.index_select(d, i1)], 1)
-    return cauchy_pair_dot(ab, ba)
+    return cauchy_pair_dot(ab, ba, 1)
 
 
 def _sin_omc(qk: Tensor) -> Tensor:
@@ -174,9 +174,29 @@ def _sin_omc(qk: Tensor) -> Tensor:
     return torch.stack([-s, omc], 1)
 
 
-def _trig_view(trig: Tensor, ndim: int) -> Tensor:
-    """(L+1, 2, B) -> (L+1, 2, 1, ..., 1, B) with ``ndim`` axes (broadcasts against uu)."""
-    return trig.reshape((trig.shape[0], 2) + (1,) * (ndim - 3) + (trig.shape[-1],))
+def _trig_view(trig: Tensor, ndim: int, axis: int) -> Tensor:
+    """(L+1, 2, B) -> (L+1, 1, ..., 2, ..., 1, B) with ``ndim`` axes and the pair on ``axis``
+    (broadcasts against uu)."""
+    shape = [trig.shape[0]] + [1] * (ndim - 2) + [trig.shape[-1]]
+    shape[axis] = 2
+    return trig.reshape(shape)
+
+
+def _tracked(*xs: Tensor) -> bool:
+    """Whether autograd records operations on any of ``xs``."""
+    return torch.is_grad_enabled() and any(x.requires_grad for x in xs)
+
+
+def _pair_images(m: Tensor, x: Tensor) -> tuple[Tensor, int]:
+    """The images of x (..., 3, B) under a stacked pair of 3x3 matrices ``m`` (6, 3), and the
+    pair axis: (..., 2, 3, B) with the pair on axis -3 from one GEMM (no autograd), or, when
+    autograd records, (K+1, 2, ..., 3, B) with the pair on axis 1 from a broadcast product,
+    contiguous: the backward then needs neither a strided copy nor slice-sized zero tensors,
+    and its broadcast reductions run over adjacent axes. Both give the same values."""
+    if _tracked(x):
+        pair = m.reshape((2,) + (1,) * (x.ndim - 3) + (3, 3))
+        return torch.matmul(pair, x.unsqueeze(1)), 1
+    return torch.matmul(m, x).unflatten(-2, (2, 3)), -3
 
 
 def _rot_t_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> Tensor:
@@ -184,26 +204,25 @@ def _rot_t_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> Ten
 
     ``trig``: the (L+1, 2, B) series of ``_sin_omc`` (revolute), None for prismatic joints.
     """
+    y = torch.matmul(cst.fwd[i, :3], x)
     if trig is None:
-        return torch.matmul(cst.fwd[i, :3], x)
-    yuu = torch.matmul(cst.fwd[i], x)  # (L+1, ..., 9, B)
-    # split, not slices: a slice's backward writes a zero tensor of the whole of ``yuu``
-    y, u6 = yuu.split([3, 6], -2)
-    uu = u6.unflatten(-2, (2, 3)).movedim(-3, 1)
+        return y
+    uu, axis = _pair_images(cst.fwd[i, 3:], x)
     # y - sin(q) u + (1 - cos q) u2, as one Cauchy product summed over the (u, u2) pair
-    return y + cauchy_pair_dot(_trig_view(trig, uu.ndim), uu)
+    return y + cauchy_pair_dot(_trig_view(trig, uu.ndim, axis), uu, axis)
 
 
 def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple[Tensor, Tensor]:
     """``(R x_f, R x_n + r x R x_f)`` for x (M+1, 2, ..., 3, B) = [f; n] (r: ``pos_tree``)."""
     if trig is not None:
         # R_J x = x + sin(q) A x + (1 - cos q) A^2 x  (trig holds -sin q)
-        uu = torch.matmul(cst.bwd_axis[i], x).unflatten(-2, (2, 3)).movedim(-3, 1)
+        uu, axis = _pair_images(cst.bwd_axis[i], x)
         sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)[None, :, None]
-        x = x + cauchy_pair_dot(_trig_view(trig * sign, uu.ndim), uu)
-    tf = torch.matmul(cst.bwd_tree[i], x[:, 0])  # (M+1, ..., 6, B): R f and [r]x R f
-    rn = torch.matmul(cst.bwd_tree[i, :3], x[:, 1])
-    return tf[..., :3, :], rn + tf[..., 3:, :]
+        x = x + cauchy_pair_dot(_trig_view(trig * sign, uu.ndim, axis), uu, axis)
+    xf, xn = x.unbind(1)
+    rf = torch.matmul(cst.bwd_tree[i, :3], xf)  # R f
+    rn = torch.matmul(cst.bwd_tree[i, :3], xn) + torch.matmul(cst.bwd_tree[i, 3:], xf)
+    return rf, rn
 
 
 # ---------------------------------------------------------------------------------- kernel
@@ -216,6 +235,10 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     dtype, device = qc.dtype, qc.device
     qd = S.derivative_series(qc)  # (K, n, B): order K-1
     qpos = qc[:order]  # position series to order K-1
+    # per-joint series by unbind (its backward is one stack; indexing qd[:, i] costs a zero
+    # tensor of the whole stack per joint)
+    qd_j = qd.unbind(1)
+    qpos_j = qpos.unbind(1)
     zeros3 = torch.zeros((lo + 1, 3, b), dtype=dtype, device=device)
     g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
     g_const = S.constant(g_base[:, None].expand(3, b), lo)
@@ -229,12 +252,12 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     for i in range(n):
         p = cst.parent[i]
         a = cst.axis[i]
-        trig = _sin_omc(qpos[:, i]) if cst.revolute[i] else None
+        trig = _sin_omc(qpos_j[i]) if cst.revolute[i] else None
         if cst.revolute[i]:
             r_series = None
         else:
             shift = cst.rot_tree[i] @ a
-            r_series = qpos[:, i, None, :] * shift[None, :, None]
+            r_series = qpos_j[i][:, None, :] * shift[None, :, None]
             r_series = torch.cat([r_series[:1] + cst.pos_tree[i][None, :, None], r_series[1:]], 0)
         if p < 0:
             # the fixed base: no motion, constant gravity
@@ -248,8 +271,8 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
             else:
                 vr = vp + _cross_series(wp, r_series)
             x = _rot_t_apply(torch.stack([wp, vr, gp], 1), trig, cst, i)
-            w, v, g = x[:, 0], x[:, 1], x[:, 2]
-        axis_qd = a[None, :, None] * qd[:, i, None, :]
+            w, v, g = x.unbind(1)
+        axis_qd = a[None, :, None] * qd_j[i][:, None, :]
         if cst.revolute[i]:
             w = w + axis_qd
         else:
@@ -261,27 +284,29 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
         gs.append(g)
         # spatial momentum [L; P] (order K-1), then the net wrench (order K-2)
         mom = torch.matmul(cst.spatial[i], torch.cat([w, v], 1))
-        ang, lin = mom[:, :3], mom[:, 3:]
+        ang, lin = mom.split(3, 1)
         tr = slice(0, fo + 1)
         wt, vt = w[tr], v[tr]
         prods = _cross_series(
             torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1)
         )
         dmom = S.derivative_series(mom) - torch.matmul(cst.gravity_wrench[i], g[tr])
-        n_i = dmom[:, :3] + prods[:, 0] + prods[:, 1]
-        f_i = dmom[:, 3:] + prods[:, 2]
+        dn, df = dmom.split(3, 1)
+        p0, p1, p2 = prods.unbind(1)
+        n_i = dn + p0 + p1
+        f_i = df + p2
         nf.append(torch.stack([f_i, n_i], 1))
 
     taus: list[Tensor] = [zeros3[: fo + 1, 0]] * n
     for i in range(n - 1, -1, -1):
         fn = nf[i]
         a = cst.axis[i]
-        sel = fn[:, 1] if cst.revolute[i] else fn[:, 0]
+        sel = fn.unbind(1)[1 if cst.revolute[i] else 0]
         tau = (sel * a[None, :, None]).sum(1)
         if cst.use_damping:
-            tau = tau + cst.damping[i] * qd[: fo + 1, i]
+            tau = tau + cst.damping[i] * qd_j[i][: fo + 1]
         if cst.use_armature:
-            tau = tau + cst.armature[i] * S.derivative_series(qd[: fo + 2, i])
+            tau = tau + cst.armature[i] * S.derivative_series(qd_j[i][: fo + 2])
         taus[i] = tau
         p = cst.parent[i]
         if p < 0:
@@ -291,7 +316,7 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
         r_series = poss[i]
         if r_series is not None:
             # prismatic: bwd_tree's moment used the constant r_tree; add the moving part
-            moving = qpos[: fo + 1, i, None, :] * (cst.rot_tree[i] @ cst.axis[i])[None, :, None]
+            moving = qpos_j[i][: fo + 1, None, :] * (cst.rot_tree[i] @ cst.axis[i])[None, :, None]
             rn = rn + _cross_series(moving, rf)
         nf[p] = nf[p] + torch.stack([rf, rn], 1)
     return torch.stack(taus, 1)
