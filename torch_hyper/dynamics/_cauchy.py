@@ -40,6 +40,21 @@ def pair_dot(dim: int) -> Callable[[Tensor, Tensor], Tensor]:
     return f
 
 
+def _sum_to(x: Tensor, shape: torch.Size) -> Tensor:
+    """``x.sum_to_size(shape)`` for a same-ndim ``shape``, one run of adjacent reduced axes at a
+    time (innermost first): torch's single reduction over non-adjacent axes is ~10x slower."""
+    red = [d for d in range(x.ndim) if shape[d] == 1 and x.shape[d] != 1]
+    runs: list[list[int]] = []
+    for d in red:
+        if runs and runs[-1][-1] == d - 1:
+            runs[-1].append(d)
+        else:
+            runs.append([d])
+    for run in reversed(runs):
+        x = x.sum(run, keepdim=True)
+    return x
+
+
 def _correlate(g: Tensor, other: Tensor, shape: torch.Size, dim: int) -> Tensor:
     """``out_p = sum_{q <= K-p} g_{p+q} other_q`` summed to ``shape`` (one operand's shape).
 
@@ -56,7 +71,7 @@ def _correlate(g: Tensor, other: Tensor, shape: torch.Size, dim: int) -> Tensor:
         acc = gu[p] * other[0]
         for q in range(1, order - p + 1):
             acc = torch.addcmul(acc, gu[p + q], other[q])
-        rows.append(acc.sum_to_size(shape[1:]))
+        rows.append(_sum_to(acc, shape[1:]))
     return torch.stack(rows, 0)
 
 

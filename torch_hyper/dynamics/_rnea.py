@@ -182,20 +182,10 @@ def _trig_view(trig: Tensor, ndim: int, axis: int) -> Tensor:
     return trig.reshape(shape)
 
 
-def _tracked(*xs: Tensor) -> bool:
-    """Whether autograd records operations on any of ``xs``."""
-    return torch.is_grad_enabled() and any(x.requires_grad for x in xs)
-
-
 def _pair_images(m: Tensor, x: Tensor) -> tuple[Tensor, int]:
     """The images of x (..., 3, B) under a stacked pair of 3x3 matrices ``m`` (6, 3), and the
-    pair axis: (..., 2, 3, B) with the pair on axis -3 from one GEMM (no autograd), or, when
-    autograd records, (K+1, 2, ..., 3, B) with the pair on axis 1 from a broadcast product,
-    contiguous: the backward then needs neither a strided copy nor slice-sized zero tensors,
-    and its broadcast reductions run over adjacent axes. Both give the same values."""
-    if _tracked(x):
-        pair = m.reshape((2,) + (1,) * (x.ndim - 3) + (3, 3))
-        return torch.matmul(pair, x.unsqueeze(1)), 1
+    pair axis: (..., 2, 3, B), the pair on axis -3, from one GEMM (contiguous: the backward of
+    the Cauchy product then runs on contiguous operands)."""
     return torch.matmul(m, x).unflatten(-2, (2, 3)), -3
 
 
