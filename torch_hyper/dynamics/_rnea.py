@@ -153,17 +153,14 @@ def derived_constants(
 # full speed. Only products of two series go through the Cauchy kernel ``S.bilinear``.
 
 # cyclic index shifts: a x b = a[1,2,0] * b[2,0,1] - a[2,0,1] * b[1,2,0]
-_YZX = (1, 2, 0)
-_ZXY = (2, 0, 1)
 
 
 def _cross_series(a: Tensor, b: Tensor) -> Tensor:
     """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series."""
-    i1 = torch.tensor(_YZX, device=a.device)
-    i2 = torch.tensor(_ZXY, device=a.device)
-    d = a.ndim - 2
-    ab = torch.stack([a.index_select(d, i1), a.index_select(d, i2)], 1)
-    ba = torch.stack([b.index_select(d, i2), -b.index_select(d, i1)], 1)
+    # cyclic shifts by roll (its backward is a roll; index_select's scatters into zeros):
+    # roll(-1) gives the components (y, z, x), roll(1) gives (z, x, y)
+    ab = torch.stack([a.roll(-1, -2), a.roll(1, -2)], 1)
+    ba = torch.stack([b.roll(1, -2), -b.roll(-1, -2)], 1)
     return cauchy_pair_dot(ab, ba, 1)
 
 
