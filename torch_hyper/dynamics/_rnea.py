@@ -54,6 +54,10 @@ __all__ = ["RneaConsts", "rnea_coeffs", "mass_matrix_coeffs"]
 # Samples per chunk: long enough that eager torch's per-op cost (~ 5-10 us, about 1100 ops for
 # the iiwa 7 at K = 4) is amortised, short enough that a chunk's series stay in cache.
 CHUNK = 4096
+# Samples per chunk when autograd records: the graph keeps every chunk's intermediates until the
+# backward anyway, so small chunks save no memory there and only multiply the per-node cost of
+# the backward (at B = 1e4 one chunk instead of three: fwd+bwd ~10% faster).
+GRAD_CHUNK = 16384
 
 
 @dataclass(frozen=True)
@@ -324,9 +328,10 @@ def rnea_coeffs(qc: Tensor, cst: RneaConsts, *, gravity: bool = True) -> Tensor:
     """
     bsz = qc.shape[1]
     x = qc.permute(0, 2, 1)  # (K+1, n, B): batch last
+    step = GRAD_CHUNK if torch.is_grad_enabled() and qc.requires_grad else CHUNK
     outs = []
-    for start in range(0, max(bsz, 1), CHUNK):
-        chunk = x[:, :, start : start + CHUNK].contiguous()
+    for start in range(0, max(bsz, 1), step):
+        chunk = x[:, :, start : start + step].contiguous()
         outs.append(_rnea_chunk(chunk, cst, gravity))
     out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
     return out.permute(0, 2, 1)
