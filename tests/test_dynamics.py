@@ -718,3 +718,100 @@ def test_payload_matches_pinocchio_with_the_payload_in_the_urdf():
         base.with_payload("nope", 1.0)
     with pytest.raises(ValueError, match="fixed to the base"):
         base.with_payload("iiwa_link_0", 1.0)
+
+
+# ------------------------------------------- the hand-written backward (dynamics/_cauchy.py)
+def _force_fast_path(monkeypatch, chunk):
+    """Route every Cauchy product through the custom autograd.Function (threshold 0) and split
+    the batch into chunks of ``chunk`` samples (with and without autograd recording)."""
+    from torch_hyper import _series
+
+    monkeypatch.setattr(_series, "_LOOP_THRESHOLD", 0)
+    monkeypatch.setattr(_rnea, "CHUNK", chunk)
+    monkeypatch.setattr(_rnea, "GRAD_CHUNK", chunk)
+
+
+def test_cauchy_pair_dot_gradcheck(monkeypatch):
+    from torch_hyper import _series
+    from torch_hyper.dynamics._cauchy import cauchy_pair_dot
+
+    monkeypatch.setattr(_series, "_LOOP_THRESHOLD", 0)
+    gen = torch.Generator().manual_seed(21)
+    for order, sa, sb, axis in [
+        (3, (2, 3, 5), (2, 3, 5), 1),  # same shapes, pair on axis 1
+        (4, (1, 2, 1, 5), (3, 2, 3, 5), -3),  # a broadcasts (the rotation's trig factor)
+        (2, (2, 2, 1, 3), (2, 2, 3, 3), -3),
+    ]:
+        a = torch.randn((order + 1,) + sa, generator=gen, dtype=torch.float64, requires_grad=True)
+        b = torch.randn((order + 1,) + sb, generator=gen, dtype=torch.float64, requires_grad=True)
+
+        def f(x, y, axis=axis):
+            return cauchy_pair_dot(x, y, axis)
+
+        assert torch.autograd.gradcheck(f, (a, b))
+        # the double backward (the backward is built of differentiable ops)
+        assert torch.autograd.gradgradcheck(f, (a, b))
+
+
+def test_cauchy_pair_dot_bad_pair_axis_is_a_clear_error():
+    from torch_hyper.dynamics._cauchy import cauchy_pair_dot
+
+    with pytest.raises(ValueError, match="pair axis"):
+        cauchy_pair_dot(torch.zeros(3, 3, 4), torch.zeros(3, 3, 4), 1)
+
+
+@pytest.mark.parametrize("order", [3, 4, 5])
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_fast_backward_matches_autograd_and_central_differences(monkeypatch, order, dtype):
+    model = D.from_urdf(IIWA, dtype=dtype)
+    gen = torch.Generator().manual_seed(30 + order)
+    qc = (0.7 * torch.randn(order + 1, 11, 7, generator=gen, dtype=torch.float64)).to(dtype)
+    w = torch.randn(order - 1, 11, 7, generator=gen, dtype=torch.float64).to(dtype)
+
+    def loss(x):
+        return (model.inverse_dynamics_coeffs(x) * w).sum()
+
+    # plain autograd of the same formulation (torch's own backward of every op): the default
+    # threshold keeps these small operands off the custom Function
+    x = qc.clone().requires_grad_(True)
+    (g_plain,) = torch.autograd.grad(loss(x), x)
+    _force_fast_path(monkeypatch, 4)  # 11 samples: chunks 4, 4, 3
+    x = qc.clone().requires_grad_(True)
+    (g_fast,) = torch.autograd.grad(loss(x), x)
+    tol = 1e-12 if dtype == torch.float64 else 2e-5
+    scale = g_plain.abs().max().item()
+    np.testing.assert_allclose(g_fast.numpy(), g_plain.numpy(), rtol=tol, atol=tol * scale)
+    if dtype == torch.float64:
+        h = 1e-6
+        for _ in range(2):
+            d = torch.randn(qc.shape, generator=gen, dtype=torch.float64)
+            with torch.no_grad():
+                fd = (loss(qc + h * d) - loss(qc - h * d)) / (2 * h)
+            np.testing.assert_allclose((g_fast * d).sum().item(), fd.item(), rtol=1e-7)
+
+
+def test_fast_backward_under_torch_func(monkeypatch):
+    model = D.from_urdf(IIWA)
+    gen = torch.Generator().manual_seed(40)
+    qc = 0.7 * torch.randn(4, 6, 7, generator=gen, dtype=torch.float64)
+    w = torch.randn(2, 6, 7, generator=gen, dtype=torch.float64)
+
+    def loss(x):
+        return (model.inverse_dynamics_coeffs(x) * w).sum()
+
+    h = 1e-6
+    d = torch.randn(qc.shape, generator=gen, dtype=torch.float64)
+    with torch.no_grad():
+        fd = ((loss(qc + h * d) - loss(qc - h * d)) / (2 * h)).item()
+    _force_fast_path(monkeypatch, 4)
+    g = torch.func.grad(loss)(qc)
+    np.testing.assert_allclose((g * d).sum().item(), fd, rtol=1e-7)
+    # vmap over a leading batch of trajectories, and per-trajectory gradients
+    qs = torch.stack([qc, 0.5 * qc])
+    taus = torch.func.vmap(model.inverse_dynamics_coeffs)(qs)
+    for k in range(2):
+        np.testing.assert_allclose(
+            taus[k].numpy(), model.inverse_dynamics_coeffs(qs[k]).numpy(), rtol=1e-12, atol=1e-12
+        )
+    gs = torch.func.vmap(torch.func.grad(loss))(qs)
+    np.testing.assert_allclose(gs[0].numpy(), g.numpy(), rtol=1e-12, atol=1e-12)
