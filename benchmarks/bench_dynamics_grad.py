@@ -12,9 +12,10 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import sys
 
 import torch
-from _common import describe, fmt_time, interleaved_min, set_threads
+from _common import describe, fmt_time, interleaved_min, set_threads, table, write_results
 
 import torch_hyper as th
 
@@ -30,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     s = torch.linspace(0, 6, 12, dtype=torch.float64)[:, None]
     ctrl = (0.4 * torch.sin(s + torch.arange(7))).requires_grad_()
     spline = th.trajectory.BSpline(ctrl, degree=7, duration=4.0)
+    rows = []
     for b in args.sizes:
         t = th.variable(torch.linspace(0.0, 4.0, b, dtype=torch.float64), order=3)
 
@@ -41,10 +43,26 @@ def main(argv: list[str] | None = None) -> int:
             th.losses.torque_rate_penalty(model.inverse_dynamics(spline(t))).backward()
 
         r = interleaved_min({"fwd": fwd, "fwd+bwd": fwd_bwd})
+        ratio = r["fwd+bwd"] / r["fwd"]
         print(
             f"B={b:>6}  fwd {fmt_time(r['fwd'])}  fwd+bwd {fmt_time(r['fwd+bwd'])}  "
-            f"ratio {r['fwd+bwd'] / r['fwd']:.2f}x"
+            f"ratio {ratio:.2f}x"
         )
+        rows.append(
+            {
+                "B": b,
+                "fwd": fmt_time(r["fwd"]),
+                "fwd+bwd": fmt_time(r["fwd+bwd"]),
+                "ratio": f"{ratio:.2f}x",
+                "fwd_s": r["fwd"],
+                "fwd_bwd_s": r["fwd+bwd"],
+            }
+        )
+    cols = [("B", "B"), ("forward (no grad)", "fwd"), ("forward+backward", "fwd+bwd")]
+    markdown = table(rows, cols + [("ratio", "ratio")])
+    print(markdown)
+    command = ("python benchmarks/bench_dynamics_grad.py " + " ".join(argv or sys.argv[1:])).strip()
+    print(f"wrote {write_results('bench_dynamics_grad', rows, markdown=markdown, command=command)}")
     return 0
 
 
