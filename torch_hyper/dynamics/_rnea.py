@@ -37,6 +37,12 @@ products of two series go through the Cauchy kernel: the rotation enters as the 
 ``sin q`` and ``1 - cos q`` times constant-matrix images (``R^T x = R_J^T R_tree^T x`` with
 ``R_J^T = I - sin(q) A + (1 - cos q) A^2``), and the cross products ``w x L``, ``v x P``,
 ``w x P`` (and ``w_p x r``, ``r x R f`` for prismatic joints).
+
+Gradients (issue 11's fast-backward standard, fwd+bwd <= 3x the no-grad forward): the Cauchy
+products of long operands are one autograd node each with a hand-written correlation backward
+(``_cauchy.py``), per-joint and per-block parts are taken by ``unbind``/``split`` (never by
+indexing, whose backward writes a zero tensor of the whole stack), and when autograd records the
+batch runs in larger chunks (``GRAD_CHUNK``). The values are the same on every path.
 """
 
 from __future__ import annotations
