@@ -1,0 +1,122 @@
+"""Truncated Cauchy product of a pair dot with a hand-written backward (the RNEA's only kernel).
+
+The RNEA (``_rnea.py``) multiplies series only through one bilinear map: the dot product over a
+length-2 "pair" axis (axis 1 of both stacks), ``c_j = sum_{p+q=j} (a_p[0] b_q[0] + a_p[1]
+b_q[1])`` (eq. (14) for the bilinear map). Under plain autograd every coefficient slice
+``a[p]`` of the forward loop becomes a ``SelectBackward`` node that writes a full-size zero
+tensor, which made the backward about 5x the forward at B = 1e4. Its adjoint is the truncated
+correlation::
+
+    grad_a_p = sum_{q=0}^{K-p} g_{p+q} b_q,    grad_b_q = sum_{p=0}^{K-q} g_{p+q} a_p
+
+(broadcast over the pair axis, then summed to the operand's shape), computed here with the
+same loop of elementwise products. The forward is :func:`torch_hyper._series.bilinear` itself,
+so values are unchanged. The backward is made of differentiable torch ops (double backward
+works) and ``generate_vmap_rule`` lets ``torch.func`` transforms run through it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from .. import _series as S
+
+__all__ = ["pair_dot", "cauchy_pair_dot"]
+
+
+def pair_dot(dim: int) -> Callable[[Tensor, Tensor], Tensor]:
+    """Bilinear ``x_0 y_0 + x_1 y_1`` over a length-2 axis ``dim`` (negative: counted from the
+    end, so that it holds with and without the pair axis that ``S.bilinear`` may prepend)."""
+
+    def f(x: Tensor, y: Tensor) -> Tensor:
+        return torch.addcmul(
+            x.select(dim, 0) * y.select(dim, 0), x.select(dim, 1), y.select(dim, 1)
+        )
+
+    return f
+
+
+def _sum_to(x: Tensor, shape: torch.Size) -> Tensor:
+    """``x.sum_to_size(shape)`` for a same-ndim ``shape``, one run of adjacent reduced axes at a
+    time (innermost first): torch's single reduction over non-adjacent axes is ~10x slower."""
+    red = [d for d in range(x.ndim) if shape[d] == 1 and x.shape[d] != 1]
+    runs: list[list[int]] = []
+    for d in red:
+        if runs and runs[-1][-1] == d - 1:
+            runs[-1].append(d)
+        else:
+            runs.append([d])
+    for run in reversed(runs):
+        x = x.sum(run, keepdim=True)
+    return x
+
+
+def _correlate(g: Tensor, other: Tensor, shape: torch.Size, dim: int) -> Tensor:
+    """``out_p = sum_{q <= K-p} g_{p+q} other_q`` summed to ``shape`` (one operand's shape).
+
+    g: (K+1, *out); other: (K+1, ...) with the pair on axis ``dim`` (negative); returns
+    ``shape``.
+    """
+    order = g.shape[0] - 1
+    # contiguous operands: products inherit their layout, and a broadcast reduction over a
+    # permuted layout (the pair axis moved in front by ``movedim``) is ~40x slower
+    gu = g.contiguous().unsqueeze(dim)
+    other = other.contiguous()
+    rows = []
+    for p in range(order + 1):
+        acc = gu[p] * other[0]
+        for q in range(1, order - p + 1):
+            acc = torch.addcmul(acc, gu[p + q], other[q])
+        rows.append(_sum_to(acc, shape[1:]))
+    return torch.stack(rows, 0)
+
+
+class _CauchyPairDot(torch.autograd.Function):
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(a: Tensor, b: Tensor, dim: int) -> Tensor:  # type: ignore[override]
+        return S.bilinear(pair_dot(dim), a, b)
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Any, ...], output: Any) -> None:
+        a, b, dim = inputs
+        ctx.save_for_backward(a, b)
+        ctx.dim = dim
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
+        a, b = ctx.saved_tensors
+        dim = ctx.dim
+        ga = _correlate(g, b, a.shape, dim) if ctx.needs_input_grad[0] else None
+        gb = _correlate(g, a, b.shape, dim) if ctx.needs_input_grad[1] else None
+        return ga, gb, None
+
+
+def cauchy_pair_dot(a: Tensor, b: Tensor, axis: int) -> Tensor:
+    """Cauchy product of the pair dot: a, b (K+1, ...) broadcasting stacks of the same ndim.
+
+    Args:
+        a: (K+1, ...) series with a length-2 pair axis ``axis``.
+        b: (K+1, ...) series, same K, ndim and pair axis.
+        axis: the pair axis (>= 1 or negative).
+
+    Returns:
+        (K+1, ...) with ``c_j = sum_{p+q=j} sum_k a_p[k] b_q[k]`` (``k`` the pair axis, removed).
+    """
+    dim = axis - a.ndim if axis >= 0 else axis  # counted from the end (also in a slice a[p])
+    if a.ndim != b.ndim or dim >= -1 or dim < 1 - a.ndim or a.shape[dim] != 2 or b.shape[dim] != 2:
+        raise ValueError(
+            f"cauchy_pair_dot: expected series with a pair axis {axis}, got {tuple(a.shape)} "
+            f"and {tuple(b.shape)}"
+        )
+    tracked = torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)
+    if not tracked or max(a[0].numel(), b[0].numel()) <= S._LOOP_THRESHOLD:
+        # nothing to differentiate, or small operands: ``bilinear`` gathers all coefficient
+        # pairs at once and autograd's backward of that is one scatter (cheaper than a node)
+        return S.bilinear(pair_dot(dim), a, b)
+    return _CauchyPairDot.apply(a, b, dim)
