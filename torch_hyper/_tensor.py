@@ -299,8 +299,10 @@ def variable(t0: Tensor | float, order: int = 4) -> HyperTensor:
         HyperTensor (*shape) with coefficients ``[t0, 1, 0, ..., 0]``.
     """
     check_order(order)
-    c = S.constant(_real_tensor(t0, "variable"), order)
-    c = torch.cat([c[:1], torch.ones_like(c[1:2]), c[2:]], 0)
+    t = _real_tensor(t0, "variable")
+    # one concatenation: [t0, 1, 0, ..., 0]
+    ones = torch.ones_like(t).unsqueeze(0)
+    c = torch.cat([t.unsqueeze(0), ones, t.new_zeros((order - 1,) + t.shape)], 0)
     return HyperTensor(c)
 
 
