@@ -32,7 +32,7 @@ from torch import Tensor
 
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor
-from ._backward import _assemble_pose, plain_poe, theorem2_coeffs
+from ._backward import plain_poe, theorem2_coeffs
 from ._plan import _ChainConsts
 from ._reference import poe_transform
 
@@ -115,6 +115,8 @@ class ScrewChain:
         self._revolute = tuple(jt == "revolute" for jt in types)
         self._home = hm
         self._cache: dict[tuple[torch.dtype, torch.device], tuple[object, ...]] = {}
+        # (1, 1, 4) bottom row of the end pose, [0 0 0 1] (times the home pose), per dtype/device
+        self._bottom: dict[tuple[torch.dtype, torch.device], Tensor] = {}
 
     @classmethod
     def from_pk(cls, serial_chain: pytorch_kinematics.Chain, tool: object = None) -> ScrewChain:
@@ -279,14 +281,35 @@ class ScrewChain:
         axes, points, home, consts = self._consts(qc.dtype, qc.device)
         batch_shape = qc.shape[1:-1]
         order = qc.shape[0] - 1
+        # a reshape (one more autograd node) only where the batch is not already one axis
+        needs_view = qc.shape[1:-1] != (qc.shape[1],)
         hc, top = theorem2_coeffs(
-            qc.reshape(order + 1, -1, self.dof),
+            qc.reshape(order + 1, -1, self.dof) if needs_view else qc,
             axes,  # type: ignore[arg-type]
             points,  # type: ignore[arg-type]
             self._revolute,
             consts=consts,  # type: ignore[arg-type]
         )
-        pose = _assemble_pose(top, batch_shape)
+        # [top; 0 0 0 1] @ home = [top @ home; [0 0 0 1] @ home]: one concatenation with the
+        # cached bottom row, and a product over the three top rows only
+        bottom = self._bottom_row(qc.dtype, qc.device)
         if self._home is not None:
-            pose = pose @ home  # type: ignore[operator]
-        return HyperSE3(hc.reshape((order + 1,) + batch_shape + (3, 4)), pose)
+            top = top @ home  # type: ignore[operator]
+        pose = torch.cat([top, bottom.expand(top.shape[0], 1, 4)], 1)
+        if needs_view:
+            hc = hc.reshape((order + 1,) + batch_shape + (3, 4))
+            pose = pose.reshape(batch_shape + (4, 4))
+        return HyperSE3(hc, pose)
+
+    def _bottom_row(self, dtype: torch.dtype, device: torch.device) -> Tensor:
+        """(1, 1, 4) ``[0 0 0 1]`` times the home pose (if any): the end pose's bottom row."""
+        key = (dtype, device)
+        row = self._bottom.get(key)
+        if row is None:
+            home = self._consts(dtype, device)[2]
+            with torch.inference_mode(False), torch.no_grad():
+                row = torch.tensor([[[0.0, 0.0, 0.0, 1.0]]], dtype=dtype, device=device)
+                if self._home is not None:
+                    row = row @ home  # type: ignore[operator]
+            self._bottom[key] = row
+        return row
