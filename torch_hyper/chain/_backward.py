@@ -29,7 +29,14 @@ from ._adjoint import adjoint_of
 from ._plan import CHUNK, _ChainConsts
 from ._reference import _theorem2_block
 
-__all__ = ["FAST_BACKWARD", "SAVE_BYTES", "SAVE_CHUNK_BYTES", "plain_poe", "theorem2_coeffs"]
+__all__ = [
+    "FAST_BACKWARD",
+    "SAVE_BYTES",
+    "SAVE_CHUNK_BYTES",
+    "plain_poe",
+    "theorem2_coeffs",
+    "theorem2_state",
+]
 
 #: largest tape (bytes) the forward keeps for the fast backward; above it the backward
 #: recomputes the forward chunk by chunk (one more forward, memory bounded by one chunk).
@@ -162,7 +169,13 @@ class _Theorem2(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: Any, qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]:
+    def forward(
+        ctx: Any,
+        qc: Tensor,
+        consts: _ChainConsts,
+        lanes: int,
+        end: tuple[Tensor | None, Tensor] | None = None,
+    ) -> tuple[Tensor, Tensor]:
         order, batch = qc.shape[0] - 1, qc.shape[1]
         itemsize = qc.element_size()
         save = (
@@ -171,25 +184,44 @@ class _Theorem2(torch.autograd.Function):
         )
         stamp = object()
         hc, pose, tapes = _forward_chunks(qc, consts, lanes, save, stamp)
+        if end is not None:
+            pose = _end_pose(pose, *end)
         ctx.save_for_backward(qc)
         ctx.consts, ctx.lanes, ctx.tapes, ctx.stamp = consts, lanes, tapes, stamp
+        ctx.end = end
         return hc, pose
 
     @staticmethod
-    def backward(ctx: Any, g_hc: Tensor, g_pose: Tensor) -> tuple[Tensor | None, None, None]:
+    def backward(ctx: Any, g_hc: Tensor, g_pose: Tensor) -> tuple[Tensor | None, None, None, None]:
         (qc,) = ctx.saved_tensors
         consts: _ChainConsts = ctx.consts
+        end: tuple[Tensor | None, Tensor] | None = ctx.end
         if torch.is_grad_enabled():
             # create_graph=True: the gradient itself must be differentiable; the adjoint's
             # in-place buffers are not, so differentiate the out-of-place twin instead
             with torch.enable_grad():
                 hc, pose = _twin(qc, consts)
+                if end is not None:
+                    pose = _end_pose(pose, *end)
                 (gq,) = torch.autograd.grad(
                     (hc, pose), qc, (g_hc, g_pose), create_graph=True, allow_unused=True
                 )
-            return gq, None, None
+            return gq, None, None, None
+        if end is not None:
+            # pose = [top @ home; bottom]: the cotangent of top is g[:3] @ home^T
+            g_pose = g_pose[:, :3] if end[0] is None else g_pose[:, :3] @ end[0].mT
         gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.tapes, g_hc, g_pose, ctx.stamp)
-        return gq, None, None
+        return gq, None, None, None
+
+
+def _end_pose(top: Tensor, home: Tensor | None, bottom: Tensor) -> Tensor:
+    """(B, 4, 4) ``[top; 0 0 0 1] @ home`` from the (B, 3, 4) top rows and its bottom row.
+
+    ``bottom`` (1, 1, 4) is ``[0 0 0 1] @ home`` (``[0 0 0 1]`` without a home pose).
+    """
+    if home is not None:
+        top = top @ home
+    return torch.cat([top, bottom.expand(top.shape[0], 1, 4)], 1)
 
 
 def _twin(qc: Tensor, consts: _ChainConsts) -> tuple[Tensor, Tensor]:
@@ -201,7 +233,9 @@ def _twin(qc: Tensor, consts: _ChainConsts) -> tuple[Tensor, Tensor]:
     return hc, top.permute(2, 0, 1)
 
 
-def _fast(qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]:
+def _fast(
+    qc: Tensor, consts: _ChainConsts, lanes: int, end: tuple[Tensor | None, Tensor] | None
+) -> tuple[Tensor, Tensor]:
     """The buffered plan, through :class:`_Theorem2` when autograd records ``qc``.
 
     Eager only (:func:`_route` is a graph break under ``torch.compile``): the plan's ``out=``
@@ -209,11 +243,14 @@ def _fast(qc: Tensor, consts: _ChainConsts, lanes: int) -> tuple[Tensor, Tensor]
     """
     if torch.is_grad_enabled() and qc.requires_grad:
         if not FAST_BACKWARD:
-            return _twin(qc, consts)
-        hc, pose = _Theorem2.apply(qc, consts, lanes)
-        return hc, pose
-    hc, pose, _ = _forward_chunks(qc, consts, lanes, save=False)
-    return hc, pose
+            hc, pose = _twin(qc, consts)
+        else:
+            # the end pose is formed inside the Function: no autograd nodes of its own
+            hc, pose = _Theorem2.apply(qc, consts, lanes, end)
+            return hc, pose
+    else:
+        hc, pose, _ = _forward_chunks(qc, consts, lanes, save=False)
+    return hc, pose if end is None else _end_pose(pose, *end)
 
 
 def theorem2_coeffs(
@@ -265,6 +302,34 @@ def theorem2_coeffs(
     return _route(qc, axes, points, revolute, chunk, consts)
 
 
+def theorem2_state(
+    qc: Tensor,
+    axes: Tensor,
+    points: Tensor,
+    revolute: Sequence[bool],
+    home: Tensor | None,
+    bottom: Tensor,
+    consts: _ChainConsts | None = None,
+) -> tuple[Tensor, Tensor]:
+    """:func:`theorem2_coeffs` with the whole end pose: ``(hc, [pose; 0 0 0 1] @ home)``.
+
+    For :meth:`ScrewChain.hyper_state_coeffs`: on the fast backward route the (B, 4, 4) end
+    pose is formed inside the ``autograd.Function`` (its cotangent mapped back by
+    ``g[:3] @ home^T``), saving the autograd nodes of the product and the concatenation.
+
+    Args:
+        qc, axes, points, revolute, consts: as in :func:`theorem2_coeffs`.
+        home: (4, 4) home pose (a constant), or None.
+        bottom: (1, 1, 4) ``[0 0 0 1] @ home`` (``[0 0 0 1]`` without a home pose).
+
+    Returns:
+        ``(hc, pose)``: ``hc`` (K+1, B, 3, 4) as in :func:`theorem2_coeffs`, ``pose`` (B, 4, 4).
+    """
+    if qc.ndim != 3:
+        raise ValueError(f"qc must have shape (K+1, B, n), got {tuple(qc.shape)}")
+    return _route(qc, axes, points, revolute, None, consts, (home, bottom))
+
+
 @torch.compiler.disable
 def _route(
     qc: Tensor,
@@ -273,8 +338,12 @@ def _route(
     revolute: Sequence[bool],
     chunk: int | None,
     consts: _ChainConsts | None,
+    end: tuple[Tensor | None, Tensor] | None = None,
 ) -> tuple[Tensor, Tensor]:
-    """:func:`theorem2_coeffs` after its shape check; eager (a graph break under compile)."""
+    """:func:`theorem2_coeffs` after its shape check; eager (a graph break under compile).
+
+    With ``end = (home, bottom)`` the pose returned is :func:`_end_pose` of the top rows.
+    """
     if consts is None:
         consts = _ChainConsts(axes, points, revolute)
     if qc.shape[2] != consts.n:
@@ -283,8 +352,9 @@ def _route(
     if geometry_grad or _functorch_or_dual(qc, axes, points):
         # geometry ignores consts here: it must stay connected to axes/points
         cst = _ChainConsts(axes, points, revolute) if geometry_grad else consts
-        return _twin(qc, cst)
-    return _fast(qc, consts, _lanes(qc.shape[1], chunk))
+        hc, pose = _twin(qc, cst)
+        return hc, pose if end is None else _end_pose(pose, *end)
+    return _fast(qc, consts, _lanes(qc.shape[1], chunk), end)
 
 
 def plain_poe(

@@ -32,7 +32,7 @@ from torch import Tensor
 
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor
-from ._backward import plain_poe, theorem2_coeffs
+from ._backward import plain_poe, theorem2_state
 from ._plan import _ChainConsts
 from ._reference import poe_transform
 
@@ -283,19 +283,17 @@ class ScrewChain:
         order = qc.shape[0] - 1
         # a reshape (one more autograd node) only where the batch is not already one axis
         needs_view = qc.shape[1:-1] != (qc.shape[1],)
-        hc, top = theorem2_coeffs(
+        # [top; 0 0 0 1] @ home = [top @ home; [0 0 0 1] @ home]: the cached bottom row, a
+        # product over the three top rows only, formed inside the fast backward's Function
+        hc, pose = theorem2_state(
             qc.reshape(order + 1, -1, self.dof) if needs_view else qc,
             axes,  # type: ignore[arg-type]
             points,  # type: ignore[arg-type]
             self._revolute,
+            home if self._home is not None else None,  # type: ignore[arg-type]
+            self._bottom_row(qc.dtype, qc.device),
             consts=consts,  # type: ignore[arg-type]
         )
-        # [top; 0 0 0 1] @ home = [top @ home; [0 0 0 1] @ home]: one concatenation with the
-        # cached bottom row, and a product over the three top rows only
-        bottom = self._bottom_row(qc.dtype, qc.device)
-        if self._home is not None:
-            top = top @ home  # type: ignore[operator]
-        pose = torch.cat([top, bottom.expand(top.shape[0], 1, 4)], 1)
         if needs_view:
             hc = hc.reshape((order + 1,) + batch_shape + (3, 4))
             pose = pose.reshape(batch_shape + (4, 4))
