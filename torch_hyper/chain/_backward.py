@@ -208,8 +208,9 @@ class _Theorem2(torch.autograd.Function):
                 )
             return gq, None, None, None
         if end is not None:
-            # pose = [top @ home; bottom]: the cotangent of top is g[:3] @ home^T
-            g_pose = g_pose[:, :3] if end[0] is None else g_pose[:, :3] @ end[0].mT
+            # pose = [top @ home; bottom]: the cotangent of top is (g @ home^T)[:3] (the whole
+            # product: one flat matrix product, as the autograd of the separate ops formed it)
+            g_pose = (g_pose if end[0] is None else g_pose @ end[0].mT)[:, :3]
         gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.tapes, g_hc, g_pose, ctx.stamp)
         return gq, None, None, None
 
