@@ -106,11 +106,20 @@ def _forward_chunks(
         last = c == len(starts) - 1
         # a short last chunk reuses the full plan: the stale lanes hold finite values of the
         # previous chunk, every op is lane-wise, and their results are dropped
-        plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
+        whole = r == batch == plan.b  # one chunk filling the plan: no slicing (small batches)
+        if whole:
+            plan.q.copy_(qc.permute(0, 2, 1))
+        else:
+            plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
         plan.run(tape=save or (last and stamp is not None))
-        if order > 0:
-            hc[1:, b0:b1] = plan.h[..., :r].permute(0, 3, 1, 2)
-        pose[b0:b1] = plan.prev[-1][..., :r].permute(2, 0, 1)
+        if whole:
+            if order > 0:
+                hc[1:].copy_(plan.h.permute(0, 3, 1, 2))
+            pose.copy_(plan.prev[-1].permute(2, 0, 1))
+        else:
+            if order > 0:
+                hc[1:, b0:b1] = plan.h[..., :r].permute(0, 3, 1, 2)
+            pose[b0:b1] = plan.prev[-1][..., :r].permute(2, 0, 1)
         if save and not (last and stamp is not None):
             tapes.append([t.clone() for t in plan.tape_tensors()])
     if stamp is not None:
@@ -153,6 +162,13 @@ def _backward_chunks(
         else:
             plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
             plan.run(tape=True)
+        if r == batch == plan.b:  # one chunk filling the plan: no slicing (small batches)
+            if order > 0:
+                adj.g_h.copy_(g_hc[1:].permute(0, 2, 3, 1))
+            adj.g_pose.copy_(g_pose.permute(1, 2, 0))
+            adj.run()
+            gq.copy_(adj.gq.permute(0, 2, 1))
+            continue
         if order > 0:
             adj.g_h[..., :r].copy_(g_hc[1:, b0:b1].permute(0, 2, 3, 1))
         adj.g_pose[..., :r].copy_(g_pose[b0:b1].permute(1, 2, 0))
