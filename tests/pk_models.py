@@ -16,53 +16,11 @@ from scipy.spatial.transform import Rotation
 from torch import Tensor
 
 from torch_hyper.robots._generate import branched_tree_urdf as branched_tree_urdf
+from torch_hyper.robots._generate import random_tree_urdf as random_tree_urdf
 
 # --------------------------------------------------------------------------------------------
 # Models
 # --------------------------------------------------------------------------------------------
-
-# (child, parent, joint type); a tree with a branch at link_1, fixed joints inside and at a tip.
-_TREE = [
-    ("link_1", "base", "revolute"),
-    ("link_2", "link_1", "continuous"),
-    ("link_3", "link_2", "fixed"),
-    ("link_4", "link_3", "prismatic"),
-    ("tool_a", "link_4", "fixed"),
-    ("link_5", "link_1", "revolute"),
-    ("link_6", "link_5", "prismatic"),
-    ("link_7", "link_6", "revolute"),
-    ("tool_b", "link_7", "fixed"),
-]
-
-
-def random_tree_urdf(seed: int = 0) -> str:
-    """A URDF tree with random origins (xyz, rpy), random non-unit axes, all joint kinds.
-
-    Revolute, continuous, prismatic and fixed joints, a branch at ``link_1``; every number is
-    written with 17 significant digits, so the parsed float64 values are the generator's.
-    """
-    rng = np.random.default_rng(seed)
-    links = ["base"] + [c for c, _, _ in _TREE]
-    out = ['<robot name="random_tree">']
-    out += [f'  <link name="{n}"/>' for n in links]
-    for i, (child, parent, kind) in enumerate(_TREE):
-        xyz = rng.uniform(-0.5, 0.5, 3)
-        rpy = rng.uniform(-math.pi, math.pi, 3)
-        axis = rng.normal(size=3) * rng.uniform(0.3, 2.0)
-        out.append(f'  <joint name="j{i}_{kind}" type="{kind}">')
-        out.append(f'    <parent link="{parent}"/><child link="{child}"/>')
-        out.append(f'    <origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/>')
-        if kind != "fixed":
-            out.append(f'    <axis xyz="{_fmt(axis)}"/>')
-        if kind in ("revolute", "prismatic"):
-            out.append('    <limit lower="-2" upper="2" effort="10" velocity="3"/>')
-        out.append("  </joint>")
-    out.append("</robot>")
-    return "\n".join(out)
-
-
-def _fmt(v: np.ndarray) -> str:
-    return " ".join(f"{x:.17g}" for x in v)
 
 
 MJCF_MODEL = """

@@ -2,26 +2,11 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-from pathlib import Path
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "optimize_torque_rate.py"
+from tests._examples import run_quick
 
 
 def test_optimize_torque_rate_quick(tmp_path):
-    r = subprocess.run(
-        [sys.executable, str(EXAMPLE), "--quick", "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr[-4000:]
-    last = r.stdout.strip().splitlines()[-1]
-    assert last.startswith("RESULT ")
-    doc = json.loads(last[len("RESULT ") :])
-    assert doc == json.loads((tmp_path / "results.json").read_text())
+    doc = run_quick("optimize_torque_rate.py", tmp_path)
     limit = doc["rate_limit"]
     # the straight start violates the torque-rate limit; the optimised motion respects it
     # (peaks measured on a dense grid, finer than the one the loss sees)

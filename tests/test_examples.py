@@ -5,29 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+from tests._examples import EXAMPLES, run_quick
 
 
 def test_optimize_trajectory_quick(tmp_path):
-    r = subprocess.run(
-        [
-            sys.executable,
-            str(EXAMPLES / "optimize_trajectory.py"),
-            "--quick",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr[-4000:]
-    last = r.stdout.strip().splitlines()[-1]
-    assert last.startswith("RESULT ")
-    doc = json.loads(last[len("RESULT ") :])
-    assert doc == json.loads((tmp_path / "results.json").read_text())
+    doc = run_quick("optimize_trajectory.py", tmp_path)
     res = doc["results"]
     start, exact = res["start"], res["exact"]
     # the exact-snap optimum has lower true flange snap than the unoptimised start ...
