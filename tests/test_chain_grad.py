@@ -351,12 +351,12 @@ def test_last_chunk_in_place_after_the_forward(monkeypatch):
     assert runs == [False, False, True, True, True]
 
 
-@pytest.mark.parametrize("batch, chunk, runs_expected", [(3000, None, 3), (50, 16, 4)])
-def test_default_tape_policy_large_chunks_rerun_small_chunks_copy(
+@pytest.mark.parametrize("batch, chunk, runs_expected", [(3000, None, 2), (50, 16, 4)])
+def test_default_tape_policy_keeps_every_chunk_in_a_tape_slot(
     batch, chunk, runs_expected, monkeypatch
 ):
-    """Default budgets: chunks of 1504 lanes (8 MB tapes) rerun their forward in the backward,
-    chunks of 16 lanes keep copies (no rerun); both give the twin's gradient."""
+    """Default budget: every chunk's partial products stay in a tape slot of the pool (chunks of
+    1504 and of 16 lanes): the backward reruns no forward and gives the twin's gradient."""
     chain = _chain(4, seed=5)
     gen = torch.Generator().manual_seed(1)
     qc = torch.randn(5, batch, 4, generator=gen, dtype=F64)

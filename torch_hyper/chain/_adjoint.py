@@ -50,11 +50,14 @@ class _Adjoint:
     hold the forward of the same chunk, run with ``tape=True``.
     """
 
-    def __init__(self, plan: _Plan) -> None:
+    def __init__(self, plan: _Plan, root: _Adjoint | None = None) -> None:
         self.p = plan
         order, n, b = plan.order, plan.cst.n, plan.b
         self.order, self.n = order, n
-        buf = plan._buf
+        # every buffer here is scratch: the adjoints of a plan's tape slots share the root's
+        self._root = self if root is None else root
+        self._bufs: list[Tensor] = []
+        buf = self._buf
         self.gq = buf(order + 1, n, b)
         self.gprev = buf(n + 1, 3, 4, b)
         self.g_pose = self.gprev[n]
@@ -70,6 +73,15 @@ class _Adjoint:
 
     # -- construction --------------------------------------------------------------------------
 
+    def _buf(self, *shape: int) -> Tensor:
+        """A zero buffer, or (a slot's adjoint) the root adjoint's buffer in allocation order."""
+        if self._root is self:
+            out = torch.zeros(shape, dtype=self.p.dtype, device=self.p.device)
+        else:
+            out = self._root._bufs[len(self._bufs)]
+        self._bufs.append(out)
+        return out
+
     def _build_product(self) -> None:
         """E: ping-pong buffers for ``G`` and the correlation views of every joint.
 
@@ -81,7 +93,7 @@ class _Adjoint:
         and both contractions run once for all joints (about 50 ops fewer per chunk at n = 7).
         """
         p, order, n, b = self.p, self.order, self.n, self.p.b
-        buf = p._buf
+        buf = self._buf
         self.g_alt = buf(order, 3, 4, b)
         self.dot_fma = b >= DOT_FMA_LANES
         self.batched = not self.dot_fma
@@ -172,7 +184,7 @@ class _Adjoint:
     def _build_series(self) -> None:
         """D: the correlation of the series' linearisation."""
         p, order, n, b = self.p, self.order, self.n, self.p.b
-        self.corr = p._buf(n, order, b)
+        self.corr = self._buf(n, order, b)
         self.gq_hi = self.gq[1:].permute(1, 0, 2)  # (n, K, b) view of the output
         s_t, d_t, gs, gd, corr = self.s_t, self.d_t, self.gs, self.gd, self.corr
         self.corr_ops: list[tuple[Tensor, Tensor, Tensor, float]] = []
@@ -186,7 +198,7 @@ class _Adjoint:
     def _build_screws(self) -> None:
         """C: adjoints of the skew, outer and cross products of the current screws."""
         p, n, b = self.p, self.n, self.p.b
-        buf = p._buf
+        buf = self._buf
         gj, gj2 = self.g_j, self.g_j2
         self.gv, self.gc, self.gwr = buf(n, 3, b), buf(n, 3, b), buf(n, 3, b)
         self.sym = buf(n, 3, 3, b)
@@ -330,6 +342,7 @@ class _Adjoint:
 def adjoint_of(plan: _Plan) -> _Adjoint:
     """The backward workspace bound to ``plan``'s buffers (built on first use, kept on the plan)."""
     if plan._adjoint is None:
+        root = None if plan.root is plan else adjoint_of(plan.root)
         with torch.inference_mode(False):
-            plan._adjoint = _Adjoint(plan)
+            plan._adjoint = _Adjoint(plan, root)
     return plan._adjoint

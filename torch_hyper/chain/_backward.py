@@ -7,9 +7,10 @@
   an ``autograd.Function`` whose forward is the same chunked plan and whose backward is the
   hand-derived adjoint :class:`._adjoint._Adjoint`, also chunked, so memory stays bounded at
   any batch size. The tape of the forward's last chunk (plain poses, current screws, the
-  sin/1-cos series and the partial products) stays in the plan's buffers; for batches whose
-  tape fits :data:`SAVE_BYTES`, in chunks of at most :data:`SAVE_CHUNK_BYTES`, the forward
-  copies the other chunks' tapes too; otherwise the backward reruns their forward. Under
+  sin/1-cos series and the partial products) stays in the plan's buffers; the other chunks
+  run in tape slots of a pool kept across calls (:mod:`._pool`, at most :data:`SAVE_BYTES` in
+  all) and leave their tape there; chunks beyond the budget rerun their forward in the
+  backward. Under
   ``create_graph=True`` (a Hessian-vector product, a gradient penalty) the backward instead
   differentiates the autograd twin, so double backward is exact too (at the twin's cost);
 * anything else (the chain geometry requiring grad, forward-mode duals, ``torch.func``
@@ -26,7 +27,8 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from ._adjoint import adjoint_of
-from ._plan import CHUNK, _ChainConsts
+from ._plan import CHUNK, _ChainConsts, _Plan
+from ._pool import tape_slots
 from ._reference import _theorem2_block
 
 __all__ = [
@@ -38,16 +40,15 @@ __all__ = [
     "theorem2_state",
 ]
 
-#: largest tape (bytes) the forward keeps for the fast backward; above it the backward
-#: recomputes the forward chunk by chunk (one more forward, memory bounded by one chunk).
-SAVE_BYTES = 16 * 2**20
+#: largest number of bytes all tape slots (:mod:`._pool`) hold together: the forward of a
+#: chunk with a slot writes its tape there, chunks beyond it rerun their forward in the
+#: backward (one more forward, memory bounded). The slots are kept for the next call.
+#: 96 MB: all chunks of B = 1e4 at order 4, n = 7 in float64 (4 slots of 11 MB besides the
+#: plan's own buffers); at B = 1e5, 8 of 50 chunks (float32: 17).
+SAVE_BYTES = 96 * 2**20
 
-#: largest tape (bytes) of one chunk worth copying: a copy that large is a fresh mmap, and its
-#: page faults plus the copies out and back cost more than a rerun of the chunk's forward
-#: (measured at 1504-2048 lanes, 8-11 MB per chunk: 10% slower at B = 3000 and 1e4)
+#: obsolete (kept for compatibility): tapes are no longer copied, see :mod:`._pool`
 SAVE_CHUNK_BYTES = 2**20
-# (the forward's last chunk is never copied: its tape stays in the plan's buffers, see
-# _forward_chunks, so a batch of one chunk saves nothing)
 
 #: ``False`` sends reverse mode on ``qc`` to the autograd twin (the path before the fast
 #: backward existed); for benchmarks and debugging only.
@@ -74,95 +75,95 @@ def _lanes(batch: int, chunk: int | None) -> int:
     return min(batch, -(-batch // (16 * n_chunks)) * 16)
 
 
-def _tape_bytes(consts: _ChainConsts, order: int, batch: int, itemsize: int) -> int:
-    n = consts.n
-    per_lane = (n + 1) * 12 + n * 12 + 2 * n
-    if order > 0:
-        per_lane += n * 24 + n * 6 + 2 * order * n + n * 3 + max(n - 1, 0) * order * 9
-    return per_lane * batch * itemsize
-
-
 def _forward_chunks(
-    qc: Tensor, consts: _ChainConsts, lanes: int, save: bool, stamp: object | None = None
-) -> tuple[Tensor, Tensor, list[list[Tensor]]]:
+    qc: Tensor, consts: _ChainConsts, lanes: int, stamp: object | None = None
+) -> tuple[Tensor, Tensor, list[_Plan]]:
     """The plan over all chunks.
 
-    With ``save`` also a copy of the tape of every chunk but the last; with ``stamp`` the last
-    chunk runs with its tape, which stays in the plan's buffers marked ``plan.stamp = stamp``
-    (a backward finding the mark uses it in place; any later run of the plan clears it).
+    With ``stamp`` (the fast backward's forward) every chunk but the last that gets a tape slot
+    (:func:`._pool.tape_slots`, within :data:`SAVE_BYTES`) runs in its slot with its tape, and
+    the last chunk runs in the root plan with its tape; each is marked ``.stamp = stamp`` (a
+    backward finding the mark uses the tape in place; any later run of that plan clears it).
+    Returns ``(hc, pose, slots)``.
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     hc = torch.empty((order + 1, batch, 3, 4), dtype=qc.dtype, device=qc.device)
     hc[0] = consts.base
     pose = torch.empty((batch, 3, 4), dtype=qc.dtype, device=qc.device)
-    tapes: list[list[Tensor]] = []
     if batch == 0:
-        return hc, pose, tapes
+        return hc, pose, []
     plan = consts.plan(order, lanes)
     starts = range(0, batch, plan.b)
+    slots: list[_Plan] = []
+    if stamp is not None and len(starts) > 1:
+        slots = tape_slots(plan, len(starts) - 1, SAVE_BYTES)
     for c, b0 in enumerate(starts):
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
         last = c == len(starts) - 1
+        p = slots[c] if c < len(slots) else plan
         # a short last chunk reuses the full plan: the stale lanes hold finite values of the
         # previous chunk, every op is lane-wise, and their results are dropped
-        whole = r == batch == plan.b  # one chunk filling the plan: no slicing (small batches)
+        whole = r == batch == p.b  # one chunk filling the plan: no slicing (small batches)
         if whole:
-            plan.q.copy_(qc.permute(0, 2, 1))
+            p.q.copy_(qc.permute(0, 2, 1))
         else:
-            plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
-        plan.run(tape=save or (last and stamp is not None))
+            p.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
+        p.run(tape=p is not plan or (last and stamp is not None))
         if whole:
             if order > 0:
-                hc[1:].copy_(plan.h.permute(0, 3, 1, 2))
-            pose.copy_(plan.prev[-1].permute(2, 0, 1))
+                hc[1:].copy_(p.h.permute(0, 3, 1, 2))
+            pose.copy_(p.prev[-1].permute(2, 0, 1))
         else:
             if order > 0:
-                hc[1:, b0:b1] = plan.h[..., :r].permute(0, 3, 1, 2)
-            pose[b0:b1] = plan.prev[-1][..., :r].permute(2, 0, 1)
-        if save and not (last and stamp is not None):
-            tapes.append([t.clone() for t in plan.tape_tensors()])
+                hc[1:, b0:b1] = p.h[..., :r].permute(0, 3, 1, 2)
+            pose[b0:b1] = p.prev[-1][..., :r].permute(2, 0, 1)
+        if p is not plan:
+            p.stamp = stamp
     if stamp is not None:
         plan.stamp = stamp
-    return hc, pose, tapes
+    return hc, pose, slots
 
 
 def _backward_chunks(
     qc: Tensor,
     consts: _ChainConsts,
     lanes: int,
-    tapes: list[list[Tensor]],
+    slots: list[_Plan],
     g_hc: Tensor,
     g_pose: Tensor,
     stamp: object | None = None,
 ) -> Tensor:
     """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk, last chunk first.
 
-    A chunk's tape comes from ``tapes`` (the saved copies, in chunk order), from the plan's
-    buffers when they still hold the forward's last chunk (``plan.stamp is stamp``), or from a
-    rerun of the forward on that chunk.
+    A chunk's tape comes from its slot (``slots[c]``, when it still holds this call's forward:
+    ``.stamp is stamp``), from the root plan's buffers when they still hold the forward's last
+    chunk, or from a rerun of the forward on that chunk in the root plan.
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
     if batch == 0:
         return gq
     plan = consts.plan(order, lanes)
-    adj = adjoint_of(plan)
     starts = list(range(0, batch, plan.b))
     for c in range(len(starts) - 1, -1, -1):
         b0 = starts[c]
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
+        p = plan
         if c == len(starts) - 1 and stamp is not None and plan.stamp is stamp:
             plan.stamp = None  # the forward's last chunk is still in the buffers: used once
-        elif c < len(tapes):
-            plan.stamp = None
-            for dst, src in zip(plan.tape_tensors(), tapes[c], strict=True):
-                dst.copy_(src)
+        elif c < len(slots) and stamp is not None and slots[c].stamp is stamp:
+            # the slot holds this chunk's partial products: recompute the cheap stages (in
+            # the shared buffers); the slot stays valid for a second backward
+            p = slots[c]
+            p.q.copy_(qc[:, b0:b1].permute(0, 2, 1))
+            p.recompute()
         else:
             plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
             plan.run(tape=True)
-        if r == batch == plan.b:  # one chunk filling the plan: no slicing (small batches)
+        adj = adjoint_of(p)
+        if r == batch == p.b:  # one chunk filling the plan: no slicing (small batches)
             if order > 0:
                 adj.g_h.copy_(g_hc[1:].permute(0, 2, 3, 1))
             adj.g_pose.copy_(g_pose.permute(1, 2, 0))
@@ -192,18 +193,12 @@ class _Theorem2(torch.autograd.Function):
         lanes: int,
         end: tuple[Tensor | None, Tensor] | None = None,
     ) -> tuple[Tensor, Tensor]:
-        order, batch = qc.shape[0] - 1, qc.shape[1]
-        itemsize = qc.element_size()
-        save = (
-            _tape_bytes(consts, order, batch, itemsize) <= SAVE_BYTES
-            and _tape_bytes(consts, order, min(lanes, batch), itemsize) <= SAVE_CHUNK_BYTES
-        )
         stamp = object()
-        hc, pose, tapes = _forward_chunks(qc, consts, lanes, save, stamp)
+        hc, pose, slots = _forward_chunks(qc, consts, lanes, stamp)
         if end is not None:
             pose = _end_pose(pose, *end)
         ctx.save_for_backward(qc)
-        ctx.consts, ctx.lanes, ctx.tapes, ctx.stamp = consts, lanes, tapes, stamp
+        ctx.consts, ctx.lanes, ctx.slots, ctx.stamp = consts, lanes, slots, stamp
         ctx.end = end
         return hc, pose
 
@@ -227,7 +222,7 @@ class _Theorem2(torch.autograd.Function):
             # pose = [top @ home; bottom]: the cotangent of top is (g @ home^T)[:3] (the whole
             # product: one flat matrix product, as the autograd of the separate ops formed it)
             g_pose = (g_pose if end[0] is None else g_pose @ end[0].mT)[:, :3]
-        gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.tapes, g_hc, g_pose, ctx.stamp)
+        gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.slots, g_hc, g_pose, ctx.stamp)
         return gq, None, None, None
 
 
@@ -266,7 +261,7 @@ def _fast(
             hc, pose = _Theorem2.apply(qc, consts, lanes, end)
             return hc, pose
     else:
-        hc, pose, _ = _forward_chunks(qc, consts, lanes, save=False)
+        hc, pose, _ = _forward_chunks(qc, consts, lanes)
     return hc, pose if end is None else _end_pose(pose, *end)
 
 

@@ -104,11 +104,20 @@ class _Plan:
     ``[J_k | J_k^2]``; ``sb``/``cb`` (K, n, b) the series of ``sin dq``/``1 - cos dq``; ``h``
     (K, 3, 4, b) the result; ``htape`` (n-1, K, 3, 3, b) the rotation blocks of the partial
     products, written only by ``run(tape=True)`` for the adjoint.
+
+    A tape slot (``root`` given, :mod:`._pool`) owns only ``q`` and ``htape`` and shares all
+    other buffers with its root plan; its backward first runs :meth:`recompute`.
     """
 
-    def __init__(self, cst: _ChainConsts, order: int, b: int) -> None:
+    def __init__(self, cst: _ChainConsts, order: int, b: int, root: _Plan | None = None) -> None:
         self.order, self.b, self.cst = order, b, cst
         self.dtype, self.device = cst.eye3.dtype, cst.eye3.device
+        #: the plan whose buffers (all but ``q`` and ``htape``) this one shares
+        self.root: _Plan = self if root is None else root
+        self._own: list[Tensor] = []
+        self._shared: list[Tensor] = []
+        #: tape slots of this plan (:func:`._pool.tape_slots`), each a plan sharing its scratch
+        self.slots: list[_Plan] = []
         self.q = self._buf(order + 1, cst.n, b)
         self._build_local_factors()
         self._build_poses()
@@ -123,7 +132,28 @@ class _Plan:
         self._build_product()
 
     def _buf(self, *shape: int) -> Tensor:
-        return torch.zeros(shape, dtype=self.dtype, device=self.device)
+        """A buffer of this plan's own: ``q`` and the partial products ``htape``."""
+        out = torch.zeros(shape, dtype=self.dtype, device=self.device)
+        self._own.append(out)
+        return out
+
+    def _scratch(self, *shape: int) -> Tensor:
+        """A buffer shared with the root plan (allocated in the same order).
+
+        The adjoint reads some of them (poses, screws, series): :meth:`recompute` rewrites them
+        from ``q`` for a tape slot before its backward.
+        """
+        if self.root is self:
+            out = torch.zeros(shape, dtype=self.dtype, device=self.device)
+        else:
+            out = self.root._shared[len(self._shared)]
+        self._shared.append(out)
+        return out
+
+    @property
+    def tape_nbytes(self) -> int:
+        """Bytes of this plan's own buffers (what one more tape slot costs)."""
+        return sum(t.numel() * t.element_size() for t in self._own)
 
     # -- construction, one stage each --------------------------------------------------------
 
@@ -131,8 +161,8 @@ class _Plan:
         """Stage A: local factors ``x_k = exp(S_k q_k)``, top rows (n, 3, 4, b)."""
         cst, n, b = self.cst, self.cst.n, self.b
         q0 = self.q[0]
-        self.sin0, self.omc0 = self._buf(n, b), self._buf(n, b)
-        self.x = self._buf(n, 3, 4, b)
+        self.sin0, self.omc0 = self._scratch(n, b), self._scratch(n, b)
+        self.x = self._scratch(n, 3, 4, b)
         self.a_ops: list[tuple[Tensor, Tensor]] = []
         if cst.any_revolute:
             self.a_ops.append((cst.x1[..., None], self.sin0[:, None, None, :]))
@@ -144,7 +174,7 @@ class _Plan:
     def _build_poses(self) -> None:
         """Stage B: poses ``prev[k] = P_(k-1)`` (``prev[0] = I`` is set here once)."""
         n = self.cst.n
-        self.prev = self._buf(n + 1, 3, 4, self.b)
+        self.prev = self._scratch(n + 1, 3, 4, self.b)
         self.prev[0] = self.cst.base[:, :, None]
         self.b_ops = []
         for k in range(1, n):
@@ -157,13 +187,13 @@ class _Plan:
         """Stage C: current screws ``[J | J^2]`` (n, 3, 8, b); the zero diagonal of (w x) stays."""
         cst, n, b = self.cst, self.cst.n, self.b
         pk = self.prev[:n]
-        self.wc = self._buf(n, 3, 2, b)
+        self.wc = self._scratch(n, 3, 2, b)
         self.c_ops = [(pk[:, :, j, None, :], cst.vec[:, None, j, :, None]) for j in range(4)]
         w = self.wc[:, :, 0]
         self.cp = cp = self.wc[:, :, 1]
         self.w_all = w
-        self.wr = wr = w if cst.all_revolute else self._buf(n, 3, b)
-        self.jj = jj = self._buf(n, 3, 8, b)
+        self.wr = wr = w if cst.all_revolute else self._scratch(n, 3, b)
+        self.jj = jj = self._scratch(n, 3, 8, b)
         # (w x) = [[0, -w2, w1], [w2, 0, -w0], [-w1, w0, 0]]
         self.skew_ops = [
             (jj[:, 0, 1], wr[:, 2], -1.0),
@@ -187,19 +217,19 @@ class _Plan:
         """
         cst, order, n, b = self.cst, self.order, self.cst.n, self.b
         self.sb = self.q[1:]
-        self.cb = self._buf(order, n, b)
-        eb = self._buf(order, n, b) if order >= 5 else None
+        self.cb = self._scratch(order, n, b)
+        eb = self._scratch(order, n, b) if order >= 5 else None
         self.zero = torch.zeros((), dtype=self.dtype, device=self.device)
         self.d_ops = _series_ops(self.sb, self.cb, eb)
         pris = [k for k in range(n) if not cst.revolute[k]]
-        self.pris_dq = self._buf(order, len(pris), b) if pris else None
+        self.pris_dq = self._scratch(order, len(pris), b) if pris else None
         self.pris_idx = torch.tensor(pris, dtype=torch.long, device=self.device)
 
     def _build_product(self) -> None:
         """Stage E: the ordered product ``h`` and the factor ``a_k`` of each joint."""
         cst, order, n, b, jj = self.cst, self.order, self.cst.n, self.b, self.jj
-        self.h = self._buf(order, 3, 4, b)
-        self.ak = self._buf(order, 3, 4, b)
+        self.h = self._scratch(order, 3, 4, b)
+        self.ak = self._scratch(order, 3, 4, b)
         self.htape = self._buf(max(n - 1, 0), order, 3, 3, b)
         self.h_rot = self.h[:, :, :3]
         # (dst, s_k, J_k, dst[1:], c_k[1:], J_k^2): order 1 of 1 - cos(dq) is zero, skipped
@@ -236,7 +266,7 @@ class _Plan:
             tape: also record the rotation blocks of the partial products in ``self.htape``
                 (what the adjoint needs; n-1 extra copies).
         """
-        self.stamp = None  # the buffers no longer hold anyone's forward
+        self.stamp = self.root.stamp = None  # the buffers no longer hold anyone's forward
         self._run_local_factors()
         self._run_poses()
         if self.order == 0:
@@ -244,6 +274,21 @@ class _Plan:
         self._run_screws()
         self._run_series()
         self._run_product(tape)
+
+    def recompute(self) -> None:
+        """Stages A-D of :meth:`run` (all but the product), from ``self.q`` set again.
+
+        The backward of a tape slot: the slot keeps only ``q`` and ``htape`` (the product is
+        the expensive stage), the rest of what the adjoint reads is recomputed in the shared
+        buffers. Clears the root plan's stamp (its buffers are overwritten).
+        """
+        self.root.stamp = None
+        self._run_local_factors()
+        self._run_poses()
+        if self.order == 0:
+            return
+        self._run_screws()
+        self._run_series()
 
     def _run_local_factors(self) -> None:
         # A: x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3
@@ -316,17 +361,6 @@ class _Plan:
                 h.add_(ak)
             if tape and k < self.cst.n - 1:
                 self.htape[k].copy_(self.h_rot)
-
-    # -- tape for the adjoint ------------------------------------------------------------------
-
-    def tape_tensors(self) -> list[Tensor]:
-        """The buffers the adjoint reads after ``run(tape=True)`` (saved or recomputed)."""
-        if self.order == 0:
-            return [self.x, self.prev, self.sin0, self.omc0]
-        out = [self.x, self.prev, self.sin0, self.omc0, self.jj, self.wc, self.sb, self.cb]
-        if not self.cst.all_revolute:
-            out.append(self.wr)
-        return out + [self.htape]
 
 
 def _series_ops(
