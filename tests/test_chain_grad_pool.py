@@ -43,7 +43,8 @@ class _Call:
         wp = torch.randn(batch, 3, 4, generator=gen, dtype=F64)
         axes, points, _, consts = chain._consts(F64, torch.device("cpu"))
         self.x = qc.clone().requires_grad_(True)
-        hc, pose = theorem2_coeffs(self.x, axes, points, chain._revolute, consts=consts, chunk=chunk)
+        rev = chain._revolute
+        hc, pose = theorem2_coeffs(self.x, axes, points, rev, consts=consts, chunk=chunk)
         self.loss = (hc * wh).sum() + (pose * wp).sum()
         y = qc.clone().requires_grad_(True)
         th, tp = backward._twin(y, consts)

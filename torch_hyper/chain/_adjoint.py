@@ -183,7 +183,7 @@ class _Adjoint:
 
     def _build_series(self) -> None:
         """D: the correlation of the series' linearisation."""
-        p, order, n, b = self.p, self.order, self.n, self.p.b
+        order, n, b = self.order, self.n, self.p.b
         self.corr = self._buf(n, order, b)
         self.gq_hi = self.gq[1:].permute(1, 0, 2)  # (n, K, b) view of the output
         s_t, d_t, gs, gd, corr = self.s_t, self.d_t, self.gs, self.gd, self.corr
