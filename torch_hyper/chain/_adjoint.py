@@ -62,8 +62,13 @@ class _Adjoint:
         self.gprev = buf(n + 1, 3, 4, b)
         self.g_pose = self.gprev[n]
         self.gx = buf(n, 3, 4, b)
-        self.tmpx = buf(n, 3, 4, b)
-        self.e = [buf(n, b) for _ in range(3)]
+        # A: <dx, X_m> for the constant X1, X2 (and X3) of every joint as one batched product
+        cst = plan.cst
+        xs = [cst.x1, cst.x2] + ([] if cst.all_revolute else [cst.x3])
+        self.xs = torch.stack(xs, 1).flatten(2)  # (n, m, 12)
+        self.e_all = buf(n, len(xs), b)
+        self.gx_flat = self.gx.flatten(1, 2)  # (n, 12, b)
+        self.e = [self.e_all[:, m] for m in range(len(xs))]
         if order > 0:
             self.g_h = buf(order, 3, 4, b)
             self._build_product()
@@ -176,7 +181,8 @@ class _Adjoint:
             to_gjj = _Fma([(g, sdk[r], ga[r, None]) for r in range(1, order)])
             gsdk, ij = self.gsd[k], [(i, j) for i in range(3) for j in range(4)]
             dots = [(gsdk, ga[:, None, i, j], jk[:, i, j]) for i, j in ij]
-            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]), to_gjj, dots[0], _Fma(dots[1:]))
+            gjj0 = (g, sdk[0], ga[0, None])
+            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]), to_gjj, dots[0], _Fma(dots[1:]), gjj0)
             self.e_steps.append(
                 (k, dst, jjk, sk, dk, jk, sdk, ga, ak, to_a[:1], to_g[:1], steps, rest, first)
             )
@@ -254,7 +260,7 @@ class _Adjoint:
                 a1.addcmul_(d1, j1)
         for step in self.e_steps:
             k, _, (jm, j2), sk, dk, jk, sdk, ga, ak, to_a, to_g, more, rest, first = step
-            more_a, more_g, more_gjj, dot0, more_dots = more
+            more_a, more_g, more_gjj, dot0, more_dots, gjj0 = more
             if to_a:
                 tgt, x, y = to_a[0]
                 torch.addcmul(first[0], x, y, out=tgt)
@@ -272,7 +278,7 @@ class _Adjoint:
                 # [ds | dd]_r = <dA_r, [J | J^2]>, then [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
                 torch.mul(dot0[1], dot0[2], out=dot0[0])
                 more_dots()
-                torch.mul(sdk[0], ga[0, None], out=gjj[k])
+                torch.mul(gjj0[1], gjj0[2], out=gjj0[0])
                 more_gjj()
         if batched:
             torch.mul(*self.dot_args, out=self.tmp2)
@@ -324,19 +330,13 @@ class _Adjoint:
         self.gx[0].copy_(self.gprev[1])
 
     def _run_local_factors(self) -> None:
-        p, cst, tmpx, gx = self.p, self.p.cst, self.tmpx, self.gx
-        e1, e2, e3 = self.e
+        p, cst, e = self.p, self.p.cst, self.e
         gq0 = self.gq[0]
-        torch.mul(gx, cst.x1[..., None], out=tmpx)
-        torch.sum(tmpx, dim=(1, 2), out=e1)
-        torch.mul(gx, cst.x2[..., None], out=tmpx)
-        torch.sum(tmpx, dim=(1, 2), out=e2)
-        torch.addcmul(e1, e1, p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
-        gq0.addcmul_(e2, p.sin0)
+        torch.bmm(self.xs, self.gx_flat, out=self.e_all)
+        torch.addcmul(e[0], e[0], p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
+        gq0.addcmul_(e[1], p.sin0)
         if not cst.all_revolute:
-            torch.mul(gx, cst.x3[..., None], out=tmpx)
-            torch.sum(tmpx, dim=(1, 2), out=e3)
-            gq0.add_(e3)
+            gq0.add_(e[2])
 
 
 def adjoint_of(plan: _Plan) -> _Adjoint:
