@@ -344,11 +344,18 @@ def test_last_chunk_in_place_after_the_forward(monkeypatch):
         runs.append(tape)
         return orig(self, tape)
 
+    orig_rerun = plan_cls.rerun_tape
+
+    def counting_rerun(self):
+        runs.append("rerun")
+        return orig_rerun(self)
+
     monkeypatch.setattr(plan_cls, "run", counting_run)
+    monkeypatch.setattr(plan_cls, "rerun_tape", counting_rerun)
     fast = _grads(chain, qc, wh, wp, "fast", chunk=16)  # 3 chunks of 16 lanes
     assert _rel(fast, ref) < 1e-12
     # forward: 3 runs (the last taped); backward: reruns of the first two chunks only
-    assert runs == [False, False, True, True, True]
+    assert runs == [False, False, True, "rerun", "rerun"]
 
 
 @pytest.mark.parametrize("batch, chunk, runs_expected", [(3000, None, 2), (50, 16, 4)])

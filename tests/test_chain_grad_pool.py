@@ -64,7 +64,14 @@ def _count_runs(monkeypatch, chain):
         runs.append(tape)
         return orig(self, tape)
 
+    orig_rerun = plan_cls.rerun_tape
+
+    def counting_rerun(self):
+        runs.append("rerun")
+        return orig_rerun(self)
+
     monkeypatch.setattr(plan_cls, "run", counting_run)
+    monkeypatch.setattr(plan_cls, "rerun_tape", counting_rerun)
     return runs
 
 
@@ -85,7 +92,7 @@ def test_budget_for_some_chunks_only(monkeypatch):
     call = _Call(chain, 60, seed=3)
     assert len(runs) == 4  # the forward
     call.check()
-    assert runs[4:] == [True]  # one rerun in the backward
+    assert runs[4:] == ["rerun"]  # one rerun in the backward
     assert held_bytes() <= backward.SAVE_BYTES
 
 
@@ -144,3 +151,14 @@ def test_slots_every_order_and_float32(order):
             hc, pose = backward._twin(x, consts)
         grads.append(torch.autograd.grad((hc * wh).sum() + pose.sum(), x)[0])
     assert _rel(*grads) < 2e-5
+
+
+@pytest.mark.parametrize("order", [1, 2, 4, 6])
+@pytest.mark.parametrize("prismatic", [(), (0,), (0, 2, 3)])
+def test_rerun_route_joint_mixes(order, prismatic, monkeypatch):
+    """No slots (budget 0): every chunk but the last reruns its tape (rotation blocks only, no
+    last joint) in the backward; all-revolute and prismatic-first chains, every order."""
+    monkeypatch.setattr(backward, "SAVE_BYTES", 0)
+    chain = _chain(4, seed=order, prismatic=prismatic)
+    for batch, chunk in ((37, 3), (50, 16)):
+        _Call(chain, batch, seed=batch, order=order, chunk=chunk).check()

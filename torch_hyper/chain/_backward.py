@@ -9,8 +9,8 @@
   any batch size. The tape of the forward's last chunk (plain poses, current screws, the
   sin/1-cos series and the partial products) stays in the plan's buffers; the other chunks
   run in tape slots of a pool kept across calls (:mod:`._pool`, at most :data:`SAVE_BYTES` in
-  all) and leave their tape there; chunks beyond the budget rerun their forward in the
-  backward. Under
+  all) and leave their tape there; chunks beyond the budget rerun what the adjoint needs in
+  the backward. Under
   ``create_graph=True`` (a Hessian-vector product, a gradient penalty) the backward instead
   differentiates the autograd twin, so double backward is exact too (at the twin's cost);
 * anything else (the chain geometry requiring grad, forward-mode duals, ``torch.func``
@@ -41,11 +41,12 @@ __all__ = [
 ]
 
 #: largest number of bytes all tape slots (:mod:`._pool`) hold together: the forward of a
-#: chunk with a slot writes its tape there, chunks beyond it rerun their forward in the
-#: backward (one more forward, memory bounded). The slots are kept for the next call.
-#: 96 MB: all chunks of B = 1e4 at order 4, n = 7 in float64 (4 slots of 11 MB besides the
-#: plan's own buffers); at B = 1e5, 8 of 50 chunks (float32: 17).
-SAVE_BYTES = 96 * 2**20
+#: chunk with a slot writes its tape there, chunks beyond it rerun their tape in the backward
+#: (:meth:`._plan._Plan.rerun_tape`, memory bounded). The slots are kept for the next call.
+#: 64 MB: a slot holds ``q`` and the partial products, 4 MB per 2000 lanes at order 4, n = 7
+#: in float64: all chunks of B = 1e4, 16 of the 50 of B = 1e5 (float32: 32), keeping the
+#: peak memory growth of B = 1e5 near 260 MB.
+SAVE_BYTES = 64 * 2**20
 
 #: obsolete (kept for compatibility): tapes are no longer copied, see :mod:`._pool`
 SAVE_CHUNK_BYTES = 2**20
@@ -161,7 +162,7 @@ def _backward_chunks(
             p.recompute()
         else:
             plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
-            plan.run(tape=True)
+            plan.rerun_tape()
         adj = adjoint_of(p)
         if r == batch == p.b:  # one chunk filling the plan: no slicing (small batches)
             if order > 0:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -227,24 +227,33 @@ class _Plan:
 
     def _build_product(self) -> None:
         """Stage E: the ordered product ``h`` and the factor ``a_k`` of each joint."""
-        cst, order, n, b, jj = self.cst, self.order, self.cst.n, self.b, self.jj
+        order, n, b = self.order, self.cst.n, self.b
         self.h = self._scratch(order, 3, 4, b)
         self.ak = self._scratch(order, 3, 4, b)
         self.htape = self._buf(max(n - 1, 0), order, 3, 3, b)
         self.h_rot = self.h[:, :, :3]
+        self.full = self._product_ops(4)
+        # the rotation blocks alone, for the tape of a rerun (:meth:`rerun_tape`): the rotation
+        # block of H A needs only that of H (the bottom row of every A is zero)
+        self.rot_only = self._product_ops(3)
+
+    def _product_ops(self, cols: int) -> tuple[Any, ...]:
+        """``(h, ak, build, ops, ops_second)`` over the first ``cols`` columns of the blocks."""
+        cst, order, n, jj = self.cst, self.order, self.cst.n, self.jj
+        h, ak = self.h[:, :, :cols], self.ak[:, :, :cols]
         # (dst, s_k, J_k, dst[1:], c_k[1:], J_k^2): order 1 of 1 - cos(dq) is zero, skipped
-        self.e_build = [
+        build = [
             (
                 dst,
                 self.sb[:, k, None, None, :],
-                jj[k, None, :, :4],
+                jj[k, None, :, :cols],
                 dst[1:],
                 self.cb[1:, k, None, None, :],
-                jj[k, None, :, 4:],
+                jj[k, None, :, 4 : 4 + cols],
             )
-            for k, dst in enumerate([self.h] + [self.ak] * (n - 1))
+            for k, dst in enumerate([h] + [ak] * (n - 1))
         ]
-        self.e_ops = _Fma(_toeplitz_ops(self.h, self.ak, order, [(j, 0, 3) for j in range(3)]))
+        ops = _Fma(_toeplitz_ops(h, ak, order, [(j, 0, 3) for j in range(3)]))
         # after the first joint H = A_1 = s S_1 + c S_1^2 with the constant screw S_1 = J_1
         # (P_0 = I): its rotation block is zero outside the support of S_1 and S_1^2 (e.g. the
         # third row and column for a z axis, all of it for a prismatic joint), so the product
@@ -255,7 +264,7 @@ class _Plan:
             rows = rot[:, j].nonzero().flatten().tolist()
             if rows:
                 support.append((j, rows[0], rows[-1] + 1))
-        self.e_ops_second = _Fma(_toeplitz_ops(self.h, self.ak, order, support))
+        return h, ak, build, ops, _Fma(_toeplitz_ops(h, ak, order, support))
 
     # -- the forward ---------------------------------------------------------------------------
 
@@ -289,6 +298,18 @@ class _Plan:
             return
         self._run_screws()
         self._run_series()
+
+    def rerun_tape(self) -> None:
+        """What the adjoint reads, from ``self.q``: a backward's rerun of a chunk's forward.
+
+        :meth:`recompute` and the rotation blocks of the partial products ``H^(1..n-1)`` in
+        ``htape``; no result (``h`` is left partial), a quarter fewer multiply-adds than
+        ``run(tape=True)`` and no product for the last joint.
+        """
+        self.stamp = None
+        self.recompute()
+        if self.order > 0:
+            self._run_product(True, self.rot_only)
 
     def _run_local_factors(self) -> None:
         # A: x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3
@@ -347,19 +368,21 @@ class _Plan:
             self.sb[:, self.pris_idx] = self.pris_dq
             self.cb[:, self.pris_idx] = 0.0
 
-    def _run_product(self, tape: bool) -> None:
+    def _run_product(self, tape: bool, ops: tuple[Any, ...] | None = None) -> None:
         # E: h <- h (I + A_k), A_k = s J_k + c J_k^2 (eq. (48)); coefficient m gains
         # A_m + sum_(p=1..m-1) H_p A_(m-p). Bottom rows are zero, so H_p A needs only the 3x3
         # block of H_p; p runs downwards so that H_p is read before it is updated.
-        h, ak, order = self.h, self.ak, self.order
-        for k, (dst, s, jm, dst_hi, c_hi, j2) in enumerate(self.e_build):
+        h, ak, build, e_ops, e_ops_second = self.full if ops is None else ops
+        order, n = self.order, self.cst.n
+        # the tape alone (ops given) needs no product after joint n-1
+        for k, (dst, s, jm, dst_hi, c_hi, j2) in enumerate(build if ops is None else build[:-1]):
             torch.mul(s, jm, out=dst)
             if order > 1:
                 dst_hi.addcmul_(c_hi, j2)
             if k > 0:
-                (self.e_ops if k > 1 else self.e_ops_second)()
+                (e_ops if k > 1 else e_ops_second)()
                 h.add_(ak)
-            if tape and k < self.cst.n - 1:
+            if tape and k < n - 1:
                 self.htape[k].copy_(self.h_rot)
 
 
