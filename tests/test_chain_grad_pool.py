@@ -162,3 +162,25 @@ def test_rerun_route_joint_mixes(order, prismatic, monkeypatch):
     chain = _chain(4, seed=order, prismatic=prismatic)
     for batch, chunk in ((37, 3), (50, 16)):
         _Call(chain, batch, seed=batch, order=order, chunk=chunk).check()
+
+
+def test_backward_in_another_thread_reruns():
+    """A backward run in another thread than its forward (another thread's plan) ignores the
+    forward thread's slots and reruns: still the twin's gradient, and so is the next call."""
+    import threading
+
+    chain = _chain(4, seed=9, prismatic=(1,))
+    call = _Call(chain, 64, seed=5)
+    errors = []
+
+    def work():
+        try:
+            call.check()
+        except AssertionError as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert not errors
+    _Call(chain, 64, seed=6).check()

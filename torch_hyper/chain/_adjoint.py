@@ -278,8 +278,9 @@ class _Adjoint:
                 # [ds | dd]_r = <dA_r, [J | J^2]>, then [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
                 torch.mul(dot0[1], dot0[2], out=dot0[0])
                 more_dots()
-                torch.mul(gjj0[1], gjj0[2], out=gjj0[0])
-                more_gjj()
+                if k > 0:  # the first screw is a constant (P_0 = I): its dJ stays zero
+                    torch.mul(gjj0[1], gjj0[2], out=gjj0[0])
+                    more_gjj()
         if batched:
             torch.mul(*self.dot_args, out=self.tmp2)
             torch.sum(self.tmp2, dim=(3, 4), out=self.gsd)

@@ -138,8 +138,9 @@ def _backward_chunks(
     """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk, last chunk first.
 
     A chunk's tape comes from its slot (``slots[c]``, when it still holds this call's forward:
-    ``.stamp is stamp``), from the root plan's buffers when they still hold the forward's last
-    chunk, or from a rerun of the forward on that chunk in the root plan.
+    ``.stamp is stamp``, and belongs to this thread's plan), from the root plan's buffers when
+    they still hold the forward's last chunk, or from a rerun (:meth:`._plan._Plan.rerun_tape`)
+    in the root plan.
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
@@ -154,9 +155,9 @@ def _backward_chunks(
         p = plan
         if c == len(starts) - 1 and stamp is not None and plan.stamp is stamp:
             plan.stamp = None  # the forward's last chunk is still in the buffers: used once
-        elif c < len(slots) and stamp is not None and slots[c].stamp is stamp:
-            # the slot holds this chunk's partial products: recompute the cheap stages (in
-            # the shared buffers); the slot stays valid for a second backward
+        elif c < len(slots) and slots[c].root is plan and slots[c].stamp is stamp:
+            # the slot (of this thread's plan) holds this chunk's partial products: recompute
+            # the cheap stages in the shared buffers; the slot stays valid for a second backward
             p = slots[c]
             p.q.copy_(qc[:, b0:b1].permute(0, 2, 1))
             p.recompute()

@@ -65,7 +65,7 @@ def tape_slots(plan: _Plan, count: int, budget: int) -> list[_Plan]:
                 other = ref()
                 if other is not None:
                     other.slots = []
-                del _HOLDERS[key]
+                _HOLDERS.pop(key, None)  # (``_held`` drops dead entries itself)
             count = min(count, max(0, (budget - _held(plan)) // per))
             with torch.inference_mode(False):  # slots outlive an inference_mode block
                 while len(plan.slots) < count:
