@@ -53,9 +53,11 @@ def tape_slots(plan: _Plan, count: int, budget: int) -> list[_Plan]:
     if plan.root is not plan:
         raise ValueError("tape slots belong to a root plan")
     per = max(plan.tape_nbytes, 1)
-    count = max(0, min(count, budget // per))
+    limit = max(0, budget // per)
+    count = max(0, min(count, limit))
     with _LOCK:
         _HOLDERS.pop(id(plan), None)
+        del plan.slots[limit:]  # a smaller budget than before
         if len(plan.slots) < count:
             # free the least recently used plans' slots until this plan's fit
             room = budget - count * per
