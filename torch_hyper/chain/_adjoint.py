@@ -8,7 +8,7 @@ E. The truncated ordered product ``H^(k) = H^(k-1) (I + A_k)`` (eq. (48)), whose
    is ``H_m + A_m + sum_p H_p A_(m-p)``: its adjoint is a correlation in the series index,
    ``dA_(k,r) = G_r + sum_p H^(k-1)_p^T G_(p+r)`` and ``G_p <- G_p + sum_r G_(p+r) A_(k,r)^T``
    (rotation columns only: the bottom row of every ``A`` is zero). The partial products
-   ``H^(k-1)`` come from the forward's tape.
+   ``H^(k-1)`` (rotation blocks) come from the tape: written by the forward, or rerun.
 D. ``A_(k,r) = s_r J_k + d_r J_k^2`` gives ``ds, dd, dJ, dJ^2``; the series ``s = sin x``,
    ``d = 1 - cos x`` of the nilpotent increment have the linearisation ``ds = (1 - d) dx``,
    ``dd = s dx``, so ``dx_i = ds_i + sum_r (s_r dd_(i+r) - d_r ds_(i+r))`` (a correlation

@@ -9,8 +9,9 @@
   any batch size. The tape of the forward's last chunk (plain poses, current screws, the
   sin/1-cos series and the partial products) stays in the plan's buffers; the other chunks
   run in tape slots of a pool kept across calls (:mod:`._pool`, at most :data:`SAVE_BYTES` in
-  all) and leave their tape there; chunks beyond the budget rerun what the adjoint needs in
-  the backward. Under
+  all) that keep their partial products (the rest is recomputed in the backward, cheaper than
+  a round trip through memory); chunks beyond the budget rerun the tape alone
+  (:meth:`._plan._Plan.rerun_tape`). Under
   ``create_graph=True`` (a Hessian-vector product, a gradient penalty) the backward instead
   differentiates the autograd twin, so double backward is exact too (at the twin's cost);
 * anything else (the chain geometry requiring grad, forward-mode duals, ``torch.func``
@@ -45,10 +46,12 @@ __all__ = [
 #: (:meth:`._plan._Plan.rerun_tape`, memory bounded). The slots are kept for the next call.
 #: 64 MB: a slot holds ``q`` and the partial products, 4 MB per 2000 lanes at order 4, n = 7
 #: in float64: all chunks of B = 1e4, 16 of the 50 of B = 1e5 (float32: 32), keeping the
-#: peak memory growth of B = 1e5 near 260 MB.
+#: peak memory growth of B = 1e5 near 260 MB. (Measured on a 2-core machine: a slot saves
+#: 0-7% of forward + backward over the rerun of the tape, the writing and reading back of
+#: the partial products costing almost as much as recomputing them.)
 SAVE_BYTES = 64 * 2**20
 
-#: obsolete (kept for compatibility): tapes are no longer copied, see :mod:`._pool`
+#: obsolete, kept for compatibility (no effect): tapes are no longer copied, see :mod:`._pool`
 SAVE_CHUNK_BYTES = 2**20
 
 #: ``False`` sends reverse mode on ``qc`` to the autograd twin (the path before the fast
