@@ -8,7 +8,7 @@ E. The truncated ordered product ``H^(k) = H^(k-1) (I + A_k)`` (eq. (48)), whose
    is ``H_m + A_m + sum_p H_p A_(m-p)``: its adjoint is a correlation in the series index,
    ``dA_(k,r) = G_r + sum_p H^(k-1)_p^T G_(p+r)`` and ``G_p <- G_p + sum_r G_(p+r) A_(k,r)^T``
    (rotation columns only: the bottom row of every ``A`` is zero). The partial products
-   ``H^(k-1)`` come from the forward's tape.
+   ``H^(k-1)`` (rotation blocks) come from the tape: written by the forward, or rerun.
 D. ``A_(k,r) = s_r J_k + d_r J_k^2`` gives ``ds, dd, dJ, dJ^2``; the series ``s = sin x``,
    ``d = 1 - cos x`` of the nilpotent increment have the linearisation ``ds = (1 - d) dx``,
    ``dd = s dx``, so ``dx_i = ds_i + sum_r (s_r dd_(i+r) - d_r ds_(i+r))`` (a correlation
@@ -50,17 +50,25 @@ class _Adjoint:
     hold the forward of the same chunk, run with ``tape=True``.
     """
 
-    def __init__(self, plan: _Plan) -> None:
+    def __init__(self, plan: _Plan, root: _Adjoint | None = None) -> None:
         self.p = plan
         order, n, b = plan.order, plan.cst.n, plan.b
         self.order, self.n = order, n
-        buf = plan._buf
+        # every buffer here is scratch: the adjoints of a plan's tape slots share the root's
+        self._root = self if root is None else root
+        self._bufs: list[Tensor] = []
+        buf = self._buf
         self.gq = buf(order + 1, n, b)
         self.gprev = buf(n + 1, 3, 4, b)
         self.g_pose = self.gprev[n]
         self.gx = buf(n, 3, 4, b)
-        self.tmpx = buf(n, 3, 4, b)
-        self.e = [buf(n, b) for _ in range(3)]
+        # A: <dx, X_m> for the constant X1, X2 (and X3) of every joint as one batched product
+        cst = plan.cst
+        xs = [cst.x1, cst.x2] + ([] if cst.all_revolute else [cst.x3])
+        self.xs = torch.stack(xs, 1).flatten(2)  # (n, m, 12)
+        self.e_all = buf(n, len(xs), b)
+        self.gx_flat = self.gx.flatten(1, 2)  # (n, 12, b)
+        self.e = [self.e_all[:, m] for m in range(len(xs))]
         if order > 0:
             self.g_h = buf(order, 3, 4, b)
             self._build_product()
@@ -69,6 +77,15 @@ class _Adjoint:
         self._build_poses()
 
     # -- construction --------------------------------------------------------------------------
+
+    def _buf(self, *shape: int) -> Tensor:
+        """A zero buffer, or (a slot's adjoint) the root adjoint's buffer in allocation order."""
+        if self._root is self:
+            out = torch.zeros(shape, dtype=self.p.dtype, device=self.p.device)
+        else:
+            out = self._root._bufs[len(self._bufs)]
+        self._bufs.append(out)
+        return out
 
     def _build_product(self) -> None:
         """E: ping-pong buffers for ``G`` and the correlation views of every joint.
@@ -81,7 +98,7 @@ class _Adjoint:
         and both contractions run once for all joints (about 50 ops fewer per chunk at n = 7).
         """
         p, order, n, b = self.p, self.order, self.n, self.p.b
-        buf = p._buf
+        buf = self._buf
         self.g_alt = buf(order, 3, 4, b)
         self.dot_fma = b >= DOT_FMA_LANES
         self.batched = not self.dot_fma
@@ -164,15 +181,16 @@ class _Adjoint:
             to_gjj = _Fma([(g, sdk[r], ga[r, None]) for r in range(1, order)])
             gsdk, ij = self.gsd[k], [(i, j) for i in range(3) for j in range(4)]
             dots = [(gsdk, ga[:, None, i, j], jk[:, i, j]) for i, j in ij]
-            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]), to_gjj, dots[0], _Fma(dots[1:]))
+            gjj0 = (g, sdk[0], ga[0, None])
+            steps = (_Fma(to_a[1:]), _Fma(to_g[1:]), to_gjj, dots[0], _Fma(dots[1:]), gjj0)
             self.e_steps.append(
                 (k, dst, jjk, sk, dk, jk, sdk, ga, ak, to_a[:1], to_g[:1], steps, rest, first)
             )
 
     def _build_series(self) -> None:
         """D: the correlation of the series' linearisation."""
-        p, order, n, b = self.p, self.order, self.n, self.p.b
-        self.corr = p._buf(n, order, b)
+        order, n, b = self.order, self.n, self.p.b
+        self.corr = self._buf(n, order, b)
         self.gq_hi = self.gq[1:].permute(1, 0, 2)  # (n, K, b) view of the output
         s_t, d_t, gs, gd, corr = self.s_t, self.d_t, self.gs, self.gd, self.corr
         self.corr_ops: list[tuple[Tensor, Tensor, Tensor, float]] = []
@@ -186,7 +204,7 @@ class _Adjoint:
     def _build_screws(self) -> None:
         """C: adjoints of the skew, outer and cross products of the current screws."""
         p, n, b = self.p, self.n, self.p.b
-        buf = p._buf
+        buf = self._buf
         gj, gj2 = self.g_j, self.g_j2
         self.gv, self.gc, self.gwr = buf(n, 3, b), buf(n, 3, b), buf(n, 3, b)
         self.sym = buf(n, 3, 3, b)
@@ -242,7 +260,7 @@ class _Adjoint:
                 a1.addcmul_(d1, j1)
         for step in self.e_steps:
             k, _, (jm, j2), sk, dk, jk, sdk, ga, ak, to_a, to_g, more, rest, first = step
-            more_a, more_g, more_gjj, dot0, more_dots = more
+            more_a, more_g, more_gjj, dot0, more_dots, gjj0 = more
             if to_a:
                 tgt, x, y = to_a[0]
                 torch.addcmul(first[0], x, y, out=tgt)
@@ -260,8 +278,9 @@ class _Adjoint:
                 # [ds | dd]_r = <dA_r, [J | J^2]>, then [dJ | dJ^2] = sum_r [s_r | d_r] dA_r
                 torch.mul(dot0[1], dot0[2], out=dot0[0])
                 more_dots()
-                torch.mul(sdk[0], ga[0, None], out=gjj[k])
-                more_gjj()
+                if k > 0:  # the first screw is a constant (P_0 = I): its dJ stays zero
+                    torch.mul(gjj0[1], gjj0[2], out=gjj0[0])
+                    more_gjj()
         if batched:
             torch.mul(*self.dot_args, out=self.tmp2)
             torch.sum(self.tmp2, dim=(3, 4), out=self.gsd)
@@ -312,24 +331,19 @@ class _Adjoint:
         self.gx[0].copy_(self.gprev[1])
 
     def _run_local_factors(self) -> None:
-        p, cst, tmpx, gx = self.p, self.p.cst, self.tmpx, self.gx
-        e1, e2, e3 = self.e
+        p, cst, e = self.p, self.p.cst, self.e
         gq0 = self.gq[0]
-        torch.mul(gx, cst.x1[..., None], out=tmpx)
-        torch.sum(tmpx, dim=(1, 2), out=e1)
-        torch.mul(gx, cst.x2[..., None], out=tmpx)
-        torch.sum(tmpx, dim=(1, 2), out=e2)
-        torch.addcmul(e1, e1, p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
-        gq0.addcmul_(e2, p.sin0)
+        torch.bmm(self.xs, self.gx_flat, out=self.e_all)
+        torch.addcmul(e[0], e[0], p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
+        gq0.addcmul_(e[1], p.sin0)
         if not cst.all_revolute:
-            torch.mul(gx, cst.x3[..., None], out=tmpx)
-            torch.sum(tmpx, dim=(1, 2), out=e3)
-            gq0.add_(e3)
+            gq0.add_(e[2])
 
 
 def adjoint_of(plan: _Plan) -> _Adjoint:
     """The backward workspace bound to ``plan``'s buffers (built on first use, kept on the plan)."""
     if plan._adjoint is None:
+        root = None if plan.root is plan else adjoint_of(plan.root)
         with torch.inference_mode(False):
-            plan._adjoint = _Adjoint(plan)
+            plan._adjoint = _Adjoint(plan, root)
     return plan._adjoint
