@@ -55,30 +55,50 @@ def set_threads(threads: int | None) -> None:
 
 
 def interleaved_min(
-    fns: dict[str, Callable[[], object]], rounds: int = 5, budget_s: float = 10.0
+    fns: dict[str, Callable[[], object]],
+    rounds: int = 5,
+    budget_s: float = 10.0,
+    *,
+    loop_s: float = 0.0,
 ) -> dict[str, float]:
     """Minimum wall time in seconds of each callable over interleaved rounds.
 
     One warm-up call each, then up to ``rounds`` rounds that call every candidate once in turn;
     stops early (after at least two rounds) once ``budget_s`` has passed. A candidate whose
     warm-up took over ``budget_s`` is timed by that call alone.
+
+    With ``loop_s > 0`` (``timeit``'s rule, for calls of a millisecond or less) a candidate is
+    called back to back in each round, as often as fills about ``loop_s`` seconds (from the time
+    of its second call), and the round's time is the mean per call of that loop: what a caller
+    that repeats the call (an optimiser, a training loop) pays per call, garbage collection
+    included. A call timed alone right after a slow candidate's call (nested jvp: 0.6 s) instead
+    runs with caches that candidate left cold, and the minimum of a few such calls is noisy.
     """
     best: dict[str, float] = {}
+    number: dict[str, int] = {}
     slow: set[str] = set()
     for name, fn in fns.items():
         t0 = time.perf_counter()
         fn()
         best[name] = time.perf_counter() - t0
+        number[name] = 1
         if best[name] > budget_s:
             slow.add(name)
+        elif loop_s > 0 and best[name] < loop_s:
+            t0 = time.perf_counter()
+            fn()  # a second call: the first one's time includes one-off setup
+            once = max(time.perf_counter() - t0, 1e-7)
+            number[name] = max(1, int(loop_s / once))
     deadline = time.perf_counter() + budget_s
     for r in range(rounds):
         for name, fn in fns.items():
             if name in slow:
                 continue
+            n = number[name]
             t0 = time.perf_counter()
-            fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
+            for _ in range(n):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / n)
         if r >= 1 and time.perf_counter() > deadline:
             break
     return best

@@ -67,6 +67,10 @@ SNAP_TASKS = {"snap12": (12, 81), "snap16": (16, 101)}
 ORDER = 4
 FD_STEP = 0.02
 DURATION = 4.0  # s, of the B-spline tasks
+#: each timed sample is the mean of back-to-back calls filling this many seconds (``timeit``'s
+#: rule, ``_common.interleaved_min(loop_s=...)``): a call of a millisecond timed alone between
+#: the other methods' calls pays their cold caches, not what a loop of the call costs
+LOOP_S = 0.05
 
 
 def _jax_available() -> bool:
@@ -173,10 +177,11 @@ def make_chain_task(method: str, size: int, dtype_name: str) -> Callable[[], obj
 
             return fwd
 
+        delta = delta0.clone().requires_grad_(True)  # the user's parameter, made once
+
         def grad() -> object:
             backward.FAST_BACKWARD = method == "hyper"
             try:
-                delta = delta0.clone().requires_grad_(True)
                 return torch.autograd.grad(loss_of(delta), delta)
             finally:
                 backward.FAST_BACKWARD = True
@@ -195,8 +200,9 @@ def make_chain_task(method: str, size: int, dtype_name: str) -> Callable[[], obj
             return th.baselines.central_difference_derivatives(g, t, ORDER, FD_STEP)
         return th.baselines.nested_jvp_derivatives(g, t, ORDER)
 
+    delta = delta0.clone().requires_grad_(True)
+
     def plain() -> object:
-        delta = delta0.clone().requires_grad_(True)
         return torch.autograd.grad(_invariant_loss(torch, derivs_of(delta)), delta)
 
     return plain
@@ -285,10 +291,11 @@ def make_snap_task(task: str, method: str, dtype_name: str) -> Callable[[], obje
 
             return fwd
 
+        ctrl = ctrl0.clone().requires_grad_(True)  # the user's parameter, made once
+
         def grad() -> object:
             backward.FAST_BACKWARD = method == "hyper"
             try:
-                ctrl = ctrl0.clone().requires_grad_(True)
                 return torch.autograd.grad(loss_of(ctrl), ctrl)
             finally:
                 backward.FAST_BACKWARD = True
@@ -297,8 +304,9 @@ def make_snap_task(task: str, method: str, dtype_name: str) -> Callable[[], obje
     home = chain.home.to(dtype)
     fk = plain_fk_factory(torch, chain.axes.to(dtype), chain.points.to(dtype), home)
 
+    ctrl = ctrl0.clone().requires_grad_(True)
+
     def plain() -> object:
-        ctrl = ctrl0.clone().requires_grad_(True)
         spline = th.trajectory.BSpline(ctrl, degree=7, duration=DURATION, outside="extrapolate")
 
         def r_of_t(tt: Any) -> Any:
@@ -390,7 +398,7 @@ def time_row(
     share a process; its first call (tracing and XLA compilation) is excluded.
     """
     fns = {m: make(task, m, size, dtype_name) for m in methods if m != "jax"}
-    times = interleaved_min(fns, rounds=7, budget_s=budget)
+    times = interleaved_min(fns, rounds=7, budget_s=budget, loop_s=LOOP_S)
     if "jax" in methods:
         args = ["--jax-time", task, str(size), dtype_name, str(budget), "--threads", str(threads)]
         times["jax"] = run_isolated(__file__, args)["time_s"]
@@ -400,7 +408,8 @@ def time_row(
 def jax_time_worker(task: str, size: int, dtype_name: str, budget: float) -> dict[str, float]:
     fn = make(task, "jax", size, dtype_name)
     fn()  # trace + compile
-    return {"time_s": interleaved_min({"jax": fn}, rounds=7, budget_s=budget)["jax"]}
+    best = interleaved_min({"jax": fn}, rounds=7, budget_s=budget, loop_s=LOOP_S)
+    return {"time_s": best["jax"]}
 
 
 def main(argv: list[str] | None = None) -> int:
