@@ -55,7 +55,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from torch_hyper import losses
+from torch_hyper import losses, variable
 from torch_hyper.baselines import nested_jvp_derivatives
 from torch_hyper.robots import iiwa7
 from torch_hyper.trajectory import BSpline
@@ -111,37 +111,70 @@ def build_problem(args: argparse.Namespace) -> dict:
 
 
 def waypoint_error(pb: dict, free: Tensor) -> Tensor:
-    """(n_way,) distances [m] of the flange from the waypoints at their times."""
+    """(n_way,) distances [m] of the flange from the waypoints at their times (own FK call)."""
     q = BSpline(pb["full"](free), DEGREE, pb["T"])(pb["t_way"])
     p = pb["chain"].forward_kinematics(q)[:, :3, 3]
     return (p - pb["p_way"]).norm(dim=-1)
 
 
+class Grid:
+    """The time grid every method samples, and what depends only on it (built once).
+
+    Args:
+        times: (N,) uniform grid [s] (odd N: Simpson's rule).
+        t_way: (n_way,) waypoint times.
+
+    Attributes:
+        times, dt: the grid and its spacing.
+        t4, t1: hyper time ``times + e`` of order 4 (snap) and 1 (velocity limits).
+        way: indices of the waypoint times in the grid, or None when one of them is not exactly
+            a grid time (then every method evaluates the waypoints by a separate FK call).
+    """
+
+    def __init__(self, times: Tensor, t_way: Tensor) -> None:
+        n = times.shape[0]
+        self.times = times
+        self.dt = float(times[-1] - times[0]) / (n - 1)
+        self.t4 = variable(times, 4)
+        self.t1 = variable(times, 1)
+        idx = torch.round((t_way - times[0]) / self.dt).long().clamp(0, n - 1)
+        self.way = idx if torch.equal(times[idx], t_way) else None
+
+
 # ----------------------------------------------------------------------------- penalties
-def exact_snap(pb: dict, spline: BSpline, times: Tensor) -> Tensor:
-    """int |p''''|^2 dt, exact snap (hyper-state, Theorem 2), Simpson on ``times``."""
-    state = pb["chain"].hyper_state(spline.sample(times, 4))
-    return losses.snap_penalty(state, reduction="simpson", times=times)
+# Each returns (int |snap|^2 dt, hyper joint values of order >= 1 for the limit hinges, flange
+# positions on the grid or None): for the waypoint term a method reuses the positions it computes
+# anyway (the hyper-state's plain pose, the sampled FK) when the waypoint times are grid times.
 
 
-def fd_snap(pb: dict, spline: BSpline, times: Tensor) -> Tensor:
+def exact_snap(pb: dict, spline: BSpline, grid: Grid) -> tuple[Tensor, Tensor, Tensor | None]:
+    """int |p''''|^2 dt, exact snap (hyper-state, Theorem 2), Simpson on the grid."""
+    q = spline(grid.t4)
+    state = pb["chain"].hyper_state(q)
+    snap = losses.snap_penalty(state, reduction="simpson", dt=grid.dt)
+    return snap, q, state.translation  # order 0 of the hyper-state: the plain FK on the grid
+
+
+def fd_snap(pb: dict, spline: BSpline, grid: Grid) -> tuple[Tensor, Tensor, Tensor | None]:
     """int |p''''|^2 dt with p'''' from 4th-order central differences of sampled plain FK."""
-    p = pb["chain"].forward_kinematics(spline(times))[:, :3, 3]
-    dt = float(times[1] - times[0])
+    q = spline(grid.t1)  # order 1: the joint values for FK, the velocities for the limits
+    p = pb["chain"].forward_kinematics(q.primal)[:, :3, 3]
+    dt = grid.dt
     d4 = (p[4:] - 4 * p[3:-1] + 6 * p[2:-2] - 4 * p[1:-3] + p[:-4]) / dt**4
-    return (d4**2).sum(-1).sum() * dt
+    return (d4**2).sum(-1).sum() * dt, q, p
 
 
-def joint_snap(pb: dict, spline: BSpline, times: Tensor) -> Tensor:
-    """int |q''''|^2 dt (joint space, exact)."""
-    return losses.joint_snap_penalty(spline.sample(times, 4), reduction="simpson", times=times)
+def joint_snap(pb: dict, spline: BSpline, grid: Grid) -> tuple[Tensor, Tensor, Tensor | None]:
+    """int |q''''|^2 dt (joint space, exact); no flange positions on the grid."""
+    q = spline(grid.t4)
+    return losses.joint_snap_penalty(q, reduction="simpson", dt=grid.dt), q, None
 
 
-def nested_jvp_snap(pb: dict, spline: BSpline, times: Tensor) -> Tensor:
+def nested_jvp_snap(pb: dict, spline: BSpline, grid: Grid) -> tuple[Tensor, Tensor, Tensor | None]:
     """The exact penalty again, snap by nested ``torch.func.jvp`` through plain FK.
 
     :func:`torch_hyper.baselines.nested_jvp_derivatives` returns every order 0..4 (as the
-    hyper-state does); the snap is the last.
+    hyper-state does); the snap is the last, the positions the first.
     """
     chain = pb["chain"]
 
@@ -149,8 +182,9 @@ def nested_jvp_snap(pb: dict, spline: BSpline, times: Tensor) -> Tensor:
         # under torch.func.jvp the time is differentiated: the spline takes the hyper route
         return chain.forward_kinematics(spline(t))[:, :3, 3]
 
-    snap = nested_jvp_derivatives(pos, times, 4)[4]
-    return losses.time_integral((snap**2).sum(-1), times, rule="simpson")
+    derivs = nested_jvp_derivatives(pos, grid.times, 4)
+    snap = losses.time_integral((derivs[4] ** 2).sum(-1), dt=grid.dt, rule="simpson")
+    return snap, spline(grid.t1), derivs[0]
 
 
 PENALTIES = {
@@ -162,26 +196,31 @@ PENALTIES = {
 
 
 def make_loss(pb: dict, args: argparse.Namespace, penalty: str) -> Callable[[Tensor], Tensor]:
-    times = torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE)
+    grid = Grid(torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE), pb["t_way"])
     pen = PENALTIES[penalty]
     robot = pb["robot"]
+    chain = pb["chain"]
+    limits = {
+        "position": (robot.position_lower, robot.position_upper),
+        "velocity": robot.velocity_limit,
+    }
     # each smoothness term is measured relative to its own value at the start, so that one
     # weight means the same trade-off against the waypoint term for every method
     with torch.no_grad():
-        scale = float(pen(pb, BSpline(pb["full"](pb["free0"]), DEGREE, pb["T"]), times))
+        scale = float(pen(pb, BSpline(pb["full"](pb["free0"]), DEGREE, pb["T"]), grid)[0])
     weight = args.smooth_weight / scale
 
     def loss(free: Tensor) -> Tensor:
         spline = BSpline(pb["full"](free), DEGREE, pb["T"])
-        err = waypoint_error(pb, free)
-        total = (err**2).sum() / args.sigma**2 + weight * pen(pb, spline, times)
-        # joint speed and position limits (datasheet), sampled at the spline's own grid
-        q = spline.sample(times, 1)
-        return total + args.limit_weight * losses.joint_limit_penalty(
-            q,
-            position=(robot.position_lower, robot.position_upper),
-            velocity=robot.velocity_limit,
-        )
+        smooth, q, p_grid = pen(pb, spline, grid)
+        if grid.way is not None and p_grid is not None:
+            p = p_grid[grid.way]
+        else:
+            p = chain.forward_kinematics(spline(pb["t_way"]))[:, :3, 3]
+        err2 = (p - pb["p_way"]).pow(2).sum()
+        # joint speed and position limits (datasheet), on the method's own grid samples
+        hinges = losses.joint_limit_penalty(q, **limits)
+        return err2 / args.sigma**2 + weight * smooth + args.limit_weight * hinges
 
     return loss
 
@@ -395,10 +434,10 @@ def main(argv: list[str] | None = None) -> int:
     with progress_bar(n_jvp, "nested jvp") as bar:
         _, per_eval, evals = optimise(pb, args, "nested-jvp", adam=n_jvp, lbfgs=0, progress=bar)
     timing["nested-jvp"] = (per_eval, evals)
-    times = torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE)
+    grid = Grid(torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE), pb["t_way"])
     spline0 = BSpline(pb["full"](pb["free0"]), DEGREE, pb["T"])
-    v_exact = float(exact_snap(pb, spline0, times))
-    v_jvp = float(nested_jvp_snap(pb, spline0, times))
+    v_exact = float(exact_snap(pb, spline0, grid)[0])
+    v_jvp = float(nested_jvp_snap(pb, spline0, grid)[0])
 
     print(
         f"iiwa 7, T = {pb['T']} s, {len(Q_WAY)} waypoints, septic B-spline "

@@ -4,13 +4,24 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Any
 
 import torch
+import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
+from . import _series as S
 from ._tensor import HyperTensor
 
-__all__ = ["REDUCTIONS", "time_integral", "reduce_samples"]
+__all__ = [
+    "REDUCTIONS",
+    "time_integral",
+    "reduce_samples",
+    "sample_weights",
+    "fusable",
+    "squared_derivative_sum",
+    "squared_point_derivative_sum",
+]
 
 REDUCTIONS = ("mean", "trapezoid", "simpson")
 
@@ -45,10 +56,34 @@ def time_integral(
     if values.ndim == 0:
         raise ValueError("values must have a time axis")
     n = values.shape[dim]
+    times, h = _check_grid(n, times, dt, dim, rule, values.dtype, values.device)
+    if rule == "trapezoid":
+        if times is not None:
+            return torch.trapezoid(values, times, dim=dim)
+        return torch.trapezoid(values, dx=h, dim=dim)
+    w = _simpson_weights(n, values.dtype, values.device)
+    along = values if values.ndim == 1 else values.movedim(dim, -1)
+    return torch.matmul(along, w) * (h / 3.0)
+
+
+def _check_grid(
+    n: int,
+    times: Tensor | None,
+    dt: float | None,
+    dim: int,
+    rule: str,
+    dtype: torch.dtype,
+    device: torch.device,
+) -> tuple[Tensor | None, float]:
+    """Validate a grid of ``n`` samples for ``rule``: ``(times as a tensor or None, step)``.
+
+    The step is ``dt``, or for Simpson on ``times`` their mean spacing (0.0 for trapezoid on
+    ``times``, which uses the times themselves).
+    """
     if (times is None) == (dt is None):
         raise ValueError("give exactly one of times (N,) or dt (uniform spacing)")
     if times is not None:
-        times = torch.as_tensor(times, dtype=values.dtype, device=values.device)
+        times = torch.as_tensor(times, dtype=dtype, device=device)
         if times.ndim != 1 or times.shape[0] != n:
             raise ValueError(f"times must have shape ({n},) to match values along dim {dim}")
         if n >= 2 and not bool((times[1:] > times[:-1]).all()):
@@ -58,9 +93,7 @@ def time_integral(
     if rule == "trapezoid":
         if n < 2:
             raise ValueError("the trapezoid rule needs at least 2 samples")
-        if times is not None:
-            return torch.trapezoid(values, times, dim=dim)
-        return torch.trapezoid(values, dx=float(dt), dim=dim)  # type: ignore[arg-type]
+        return times, 0.0 if times is not None else float(dt)  # type: ignore[arg-type]
     if rule == "simpson":
         if n < 3 or n % 2 == 0:
             raise ValueError(f"Simpson's rule needs an odd number >= 3 of samples, got {n}")
@@ -69,11 +102,8 @@ def time_integral(
             h = float(steps.mean())
             if not bool(torch.allclose(steps, steps.new_full(steps.shape, h), rtol=1e-9)):
                 raise ValueError("Simpson's rule here needs a uniform grid; use 'trapezoid'")
-        else:
-            h = float(dt)  # type: ignore[arg-type]
-        w = _simpson_weights(n, values.dtype, values.device)
-        along = values if values.ndim == 1 else values.movedim(dim, -1)
-        return torch.matmul(along, w) * (h / 3.0)
+            return times, h
+        return None, float(dt)  # type: ignore[arg-type]
     raise ValueError(f"rule must be 'trapezoid' or 'simpson', got {rule!r}")
 
 
@@ -108,3 +138,225 @@ def reduce_samples(
         raise ValueError(f"reduction {reduction!r} needs samples with a time axis")
     integral = time_integral(per_sample, times, dt=dt, dim=time_dim, rule=reduction)
     return integral if integral.ndim == 0 else integral.mean()
+
+
+def sample_weights(
+    shape: torch.Size,
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+    dtype: torch.dtype,
+    device: torch.device,
+) -> Tensor:
+    """Constant weights ``W`` with ``reduce_samples(x, ...) == (x * W).sum()`` for x of ``shape``.
+
+    Every reduction is linear in the per-sample values: ``"mean"`` weighs each sample by
+    ``1/numel``; the integrating rules weigh sample i along ``time_dim`` by the rule's weight
+    (trapezoid: ``(t_(i+1) - t_(i-1)) / 2``, halved steps at the ends; Simpson:
+    ``h/3 [1, 4, 2, ..., 4, 1]``), divided by the number of the other samples (their mean).
+    Raises exactly where :func:`reduce_samples` does. For a fused penalty that applies the
+    reduction inside its own backward; differentiated ``times`` need :func:`reduce_samples`.
+
+    Args:
+        shape: batch shape of the per-sample values.
+        reduction, times, dt: as in :func:`reduce_samples`.
+        time_dim: the time axis, in ``range(len(shape))`` (any value for ``"mean"``).
+        dtype, device: of the weights.
+
+    Returns:
+        0-d (``"mean"``) or a tensor of ``len(shape)`` axes, the time axis of length N and
+        the others 1; not differentiable (do not modify it: it may be cached).
+    """
+    cacheable = times is None and (dt is None or type(dt) in (int, float))
+    if cacheable and not (torch.compiler.is_compiling() or torch.is_inference_mode_enabled()):
+        return _cached_sample_weights(tuple(shape), reduction, dt, time_dim, dtype, device)
+    return _sample_weights(tuple(shape), reduction, times, dt, time_dim, dtype, device)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_sample_weights(
+    shape: tuple[int, ...],
+    reduction: str,
+    dt: float | None,
+    time_dim: int,
+    dtype: torch.dtype,
+    device: torch.device,
+) -> Tensor:
+    return _sample_weights(shape, reduction, None, dt, time_dim, dtype, device)
+
+
+def _sample_weights(
+    shape: tuple[int, ...],
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+    dtype: torch.dtype,
+    device: torch.device,
+) -> Tensor:
+    if reduction == "mean":
+        return torch.full((), 1.0 / max(math.prod(shape), 1), dtype=dtype, device=device)
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")
+    if len(shape) == 0:
+        raise ValueError(f"reduction {reduction!r} needs samples with a time axis")
+    n = shape[time_dim]
+    grid, h = _check_grid(n, times, dt, time_dim, reduction, dtype, device)
+    with torch.no_grad():
+        if reduction == "trapezoid" and grid is not None:
+            steps = grid[1:] - grid[:-1]
+            w = torch.zeros(n, dtype=dtype, device=device)
+            w[1:] += steps
+            w[:-1] += steps
+            w = w * 0.5
+        elif reduction == "trapezoid":
+            w = torch.full((n,), h, dtype=dtype, device=device)
+            w[0] = w[-1] = 0.5 * h
+        else:
+            w = _simpson_weights(n, dtype, device) * (h / 3.0)
+        others = math.prod(shape) // n if n else 1
+        if others > 1:
+            w = w / others
+    view = [1] * len(shape)
+    view[time_dim] = n
+    return w.reshape(view)
+
+
+# -- fused penalties: derivative, square, weights and reduction as one autograd node --------------
+#
+# A penalty ``reduce(sum_k w_k (x_k^(j))^2)`` built op by op records about ten autograd nodes
+# (select, scale, square, weights, sum, the rule's product, ...), each a few microseconds forward
+# and backward: at the sizes of an optimiser's time grid (~100 samples) that is more than the
+# arithmetic. The reduction is linear (:func:`sample_weights`), so the whole penalty is
+# ``sum_b W_b |d_b|^2`` and its gradient is ``2 W_b d_b`` times the derivative's own Jacobian:
+# one ``autograd.Function`` each. Their backward uses differentiable ops on the saved inputs, so
+# double backward (``create_graph=True``) is exact; ``torch.func`` transforms, forward-mode AD
+# and ``torch.compile`` take the op-by-op route instead (:func:`fusable`).
+
+
+def fusable(*ts: Tensor | None) -> bool:
+    """Whether the fused penalties may run on these (plain, real) tensors.
+
+    False under ``torch.compile`` tracing, for tensors wrapped by a ``torch.func`` transform,
+    carrying a forward-mode tangent, or of a non-real dtype: those take the op-by-op route.
+    """
+    if torch.compiler.is_compiling():
+        return False
+    wrapped = torch._C._functorch.is_functorch_wrapped_tensor
+    for t in ts:
+        if t is None:
+            continue
+        if not t.is_floating_point() or wrapped(t) or fwAD.unpack_dual(t).tangent is not None:
+            return False
+    return True
+
+
+class _SquaredDerivative(torch.autograd.Function):
+    """``sum_b W_b sum_k w_k d_(b,k)^2`` with ``d = j! coeffs[j]`` (derivative j, eq. (32))."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, coeffs: Tensor, comp: Tensor | None, weights: Tensor, j: int
+    ) -> Tensor:
+        d = coeffs[j] * S.factorial(j)
+        sq = d * d if comp is None else d * d * comp
+        ctx.save_for_backward(coeffs, comp, weights)
+        ctx.j, ctx.d = j, d
+        return (sq.sum(-1) * weights).sum()
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, None, None, None]:
+        coeffs, comp, weights = ctx.saved_tensors
+        j = ctx.j
+        if not ctx.needs_input_grad[0]:
+            return None, None, None, None
+        f = S.factorial(j)
+        d = coeffs[j] * f if torch.is_grad_enabled() else ctx.d  # create_graph: differentiable
+        gd = d * (g * weights).unsqueeze(-1) * (2.0 * f)
+        if comp is not None:
+            gd = gd * comp
+        gc = coeffs.new_zeros(coeffs.shape)
+        gc[j] = gd
+        return gc, None, None, None
+
+
+class _SquaredPointDerivative(torch.autograd.Function):
+    """``sum_b W_b |d_b|^2`` with ``d = j! coeffs[j] [r; 1]``: derivative j of a body point.
+
+    ``coeffs`` (K+1, *B, 3, 4) is a hyper-state's stack (``h [r; 1]``, eqs. (45)-(46)), ``src``
+    the point ``r`` (*B, 3) or (``from_pose``) the pose (*B, 4, 4) whose translation is ``r``.
+    """
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, coeffs: Tensor, src: Tensor, weights: Tensor, j: int, from_pose: bool
+    ) -> Tensor:
+        r1 = _homogeneous(src, from_pose)
+        d = torch.matmul(coeffs[j], r1.unsqueeze(-1)).squeeze(-1) * S.factorial(j)
+        ctx.save_for_backward(coeffs, src, weights)
+        ctx.j, ctx.from_pose, ctx.d, ctx.r1 = j, from_pose, d, r1
+        return ((d * d).sum(-1) * weights).sum()
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None]:
+        coeffs, src, weights = ctx.saved_tensors
+        j, from_pose = ctx.j, ctx.from_pose
+        f = S.factorial(j)
+        if torch.is_grad_enabled():  # create_graph: recompute from the inputs, differentiably
+            r1 = _homogeneous(src, from_pose)
+            d = torch.matmul(coeffs[j], r1.unsqueeze(-1)).squeeze(-1) * f
+        else:
+            d, r1 = ctx.d, ctx.r1
+        gd = d * (g * weights).unsqueeze(-1) * (2.0 * f)  # (*B, 3): cotangent of c_j [r; 1]
+        g_coeffs = g_src = None
+        if ctx.needs_input_grad[0]:
+            g_coeffs = coeffs.new_zeros(coeffs.shape)
+            g_coeffs[j] = gd.unsqueeze(-1) * r1.unsqueeze(-2)
+        if ctx.needs_input_grad[1]:
+            g_r = torch.matmul(gd.unsqueeze(-2), coeffs[j][..., :3]).squeeze(-2)
+            if from_pose:
+                g_src = src.new_zeros(src.shape)
+                g_src[..., :3, 3] = g_r
+            else:
+                g_src = g_r
+        return g_coeffs, g_src, None, None, None
+
+
+def _homogeneous(src: Tensor, from_pose: bool) -> Tensor:
+    """``[r; 1]`` (*B, 4) from a point (*B, 3) or a pose's translation column (*B, 4, 4)."""
+    return torch.nn.functional.pad(src[..., :3, 3] if from_pose else src, (0, 1), value=1.0)
+
+
+def squared_derivative_sum(coeffs: Tensor, j: int, comp: Tensor | None, weights: Tensor) -> Tensor:
+    """``sum_b W_b sum_k w_k (j! coeffs[j, b, k])^2`` as one autograd node.
+
+    Args:
+        coeffs: (K+1, *B, d) normalised Taylor coefficients (a HyperTensor's stack), K >= j.
+        j: derivative order.
+        comp: (d,) component weights ``w_k`` or None (constant).
+        weights: per-sample weights broadcastable to ``B`` (:func:`sample_weights`; constant).
+
+    Returns:
+        0-d tensor, differentiable w.r.t. ``coeffs``.
+    """
+    return _SquaredDerivative.apply(coeffs, comp, weights, j)
+
+
+def squared_point_derivative_sum(
+    coeffs: Tensor, src: Tensor, j: int, weights: Tensor, *, from_pose: bool
+) -> Tensor:
+    """``sum_b W_b |a_r^(j)|^2``, ``a_r^(j) = j! (h [r; 1])_j = a_j + Phi_j r`` (eq. (2)), fused.
+
+    Args:
+        coeffs: (K+1, *B, 3, 4) hyper-state coefficients (:attr:`HyperSE3.coeffs`), K >= j.
+        src: (*B, 3) body point ``r`` or, with ``from_pose``, (*B, 4, 4) the pose ``g`` whose
+            origin is the point (``r = g[..., :3, 3]``).
+        j: derivative order.
+        weights: per-sample weights broadcastable to ``B`` (:func:`sample_weights`; constant).
+        from_pose: see ``src``.
+
+    Returns:
+        0-d tensor, differentiable w.r.t. ``coeffs`` and ``src``.
+    """
+    return _SquaredPointDerivative.apply(coeffs, src, weights, j, from_pose)

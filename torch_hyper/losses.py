@@ -34,11 +34,13 @@ Rotational part (``rotation=``), weighted separately from the translational part
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
 from torch import Tensor
 
+from . import _quadrature as Q
 from . import _series as S
 from ._quadrature import _simpson_weights as _simpson_weights
 from ._quadrature import reduce_samples as _reduce
@@ -121,7 +123,22 @@ def derivative_penalty(
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")
     x = _check_hyper(x, "x", j)
+    c = x.coeffs
+    if _fast_route(c, x.shape[:-1], times):
+        comp = _weights(weights, x.shape[-1], c, "weights")
+        if comp is None or Q.fusable(comp) and not comp.requires_grad:
+            tdim = _batch_dim(time_dim, x.ndim - 1)
+            w = Q.sample_weights(x.shape[:-1], reduction, times, dt, tdim, c.dtype, c.device)
+            return Q.squared_derivative_sum(c, j, comp, w)
     return _squared_penalty(_derivative(x, j), weights, reduction, times, dt, time_dim)
+
+
+def _fast_route(coeffs: Tensor, batch: torch.Size, times: Any, *more: Tensor) -> bool:
+    """Whether a penalty may take its fused route (:mod:`torch_hyper._quadrature`): plain real
+    tensors, a non-empty batch (an empty mean is NaN) and no differentiated ``times``."""
+    if isinstance(times, Tensor) and (times.requires_grad or not Q.fusable(times)):
+        return False
+    return math.prod(batch) > 0 and Q.fusable(coeffs, *more)
 
 
 def _derivative(x: HyperTensor, j: int) -> Tensor:
@@ -237,9 +254,11 @@ def motion_penalty(
         raise ValueError(f"the hyper-state has order {x.order}; this penalty needs order >= {j}")
     total: Tensor | None = None
     if translation_weight != 0.0:
-        r = x.translation if point is None else point
-        # derivative j of the body point alone, on the plain stack (eq. (2))
-        total = _squared_penalty(x.point_derivative(r, j), None, **kw)
+        total = _fused_point_penalty(x, point, j, reduction, times, dt, time_dim)
+        if total is None:
+            r = x.translation if point is None else point
+            # derivative j of the body point alone, on the plain stack (eq. (2))
+            total = _squared_penalty(x.point_derivative(r, j), None, **kw)
         if translation_weight != 1.0:
             total = translation_weight * total
     if rotation_weight != 0.0:
@@ -260,6 +279,37 @@ def motion_penalty(
     if total is None:
         return x.coeffs.sum() * 0.0
     return total
+
+
+def _fused_point_penalty(
+    x: HyperSE3,
+    point: Tensor | None,
+    j: int,
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+) -> Tensor | None:
+    """The translational term as one autograd node, or None where the op-by-op route must run
+    (a point of another shape, dtype or device than the batch, which it broadcasts or
+    converts; ``torch.func``; compile; differentiated times; an empty batch)."""
+    c = x.coeffs
+    if point is None:
+        src, from_pose = x.pose, True
+    elif (
+        type(point) is Tensor
+        and point.shape == x.shape + (3,)
+        and point.dtype == c.dtype
+        and point.device == c.device
+    ):
+        src, from_pose = point, False
+    else:
+        return None
+    if not _fast_route(c, x.shape, times, src):
+        return None
+    tdim = _batch_dim(time_dim, len(x.shape))
+    w = Q.sample_weights(x.shape, reduction, times, dt, tdim, c.dtype, c.device)
+    return Q.squared_point_derivative_sum(c, src, j, w, from_pose=from_pose)
 
 
 def jerk_penalty(x: HyperSE3 | HyperTensor, **kwargs: Any) -> Tensor:
