@@ -360,3 +360,91 @@ def squared_point_derivative_sum(
         0-d tensor, differentiable w.r.t. ``coeffs`` and ``src``.
     """
     return _SquaredPointDerivative.apply(coeffs, src, weights, j, from_pose)
+
+
+class _LimitHinges(torch.autograd.Function):
+    """``sum_b W_b [sum_k ((relu(q0 - u) + relu(l - q0)) / (u - l))^2
+    + sum_j sum_k relu(|j! c_j| / L_j - 1)^2]``: the joint limit hinges of a coefficient stack."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any,
+        coeffs: Tensor,
+        bounds: tuple[Tensor, Tensor] | None,
+        limits: list[tuple[int, Tensor]],
+        weights: Tensor,
+    ) -> Tensor:
+        per, slopes = _hinge_terms(coeffs, bounds, limits)
+        ctx.save_for_backward(coeffs, weights)
+        ctx.bounds, ctx.limits, ctx.slopes = bounds, limits, slopes
+        return (per * weights).sum()
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, None, None, None]:
+        coeffs, weights = ctx.saved_tensors
+        if not ctx.needs_input_grad[0]:
+            return None, None, None, None
+        slopes = ctx.slopes
+        if torch.is_grad_enabled():  # create_graph: recompute from coeffs, differentiably
+            slopes = _hinge_terms(coeffs, ctx.bounds, ctx.limits)[1]
+        gw = (g * weights).unsqueeze(-1)
+        gc = coeffs.new_zeros(coeffs.shape)
+        for j, slope in slopes:
+            gc[j] = slope * gw
+        return gc, None, None, None
+
+
+def _hinge_terms(
+    coeffs: Tensor, bounds: tuple[Tensor, Tensor] | None, limits: list[tuple[int, Tensor]]
+) -> tuple[Tensor, list[tuple[int, Tensor]]]:
+    """(*B) per-sample sum of the squared hinges, and each term's derivative w.r.t. ``c_j``.
+
+    The signed excess ``s = q - clamp(q, l, u)`` (zero inside) gives the position hinge
+    ``(|s| / (u - l))^2`` with derivative ``2 s / (u - l)^2``; with ``d = j! c_j`` the
+    derivative hinge ``relu(|d| - L)^2 / L^2`` has derivative ``2 j! relu(|d| - L) sign(d) / L^2``.
+    """
+    per: Tensor | None = None
+    slopes: list[tuple[int, Tensor]] = []
+    if bounds is not None:
+        lo, hi = bounds
+        q0 = coeffs[0]
+        inv = 1.0 / (hi - lo)
+        sc = (q0 - torch.clamp(q0, lo, hi)) * inv
+        per = (sc * sc).sum(-1)
+        slopes.append((0, sc * (2.0 * inv)))
+    for j, lim in limits:
+        f = S.factorial(j)
+        d = coeffs[j] * f
+        inv = 1.0 / lim
+        x = torch.relu(d.abs() - lim) * inv  # = relu(|d| / L - 1)
+        term = (x * x).sum(-1)
+        per = term if per is None else per + term
+        slopes.append((j, x * torch.sign(d) * (2.0 * f * inv)))
+    if per is None:
+        raise ValueError("internal: no limit term")
+    return per, slopes
+
+
+def limit_hinge_sum(
+    coeffs: Tensor,
+    bounds: tuple[Tensor, Tensor] | None,
+    limits: list[tuple[int, Tensor]],
+    weights: Tensor,
+) -> Tensor:
+    """The squared joint-limit hinges, weighted per sample and summed, as one autograd node.
+
+    ``sum_b W_b [sum_k (excess_k / (u_k - l_k))^2 + sum_j sum_k relu(|q_k^(j)| / L_(j,k) - 1)^2]``
+    with ``excess = relu(q - u) + relu(l - q)`` (``losses.position_limit_penalty`` and
+    ``losses.limit_penalty`` summed, as ``losses.joint_limit_penalty``).
+
+    Args:
+        coeffs: (K+1, *B, n) joint coefficient stack (K >= every j of ``limits``).
+        bounds: ``(lower, upper)`` (n,) or scalars (constant), or None.
+        limits: ``[(j, L_j)]`` derivative orders with their (n,) or scalar positive limits.
+        weights: per-sample weights broadcastable to ``B`` (:func:`sample_weights`).
+
+    Returns:
+        0-d tensor, differentiable w.r.t. ``coeffs`` (twice: the backward is differentiable
+        ops on ``coeffs``).
+    """
+    return _LimitHinges.apply(coeffs, bounds, limits, weights)
