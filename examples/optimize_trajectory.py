@@ -30,6 +30,13 @@ grid): peak and RMS. Writes ``ee_jerk_snap.png``, ``joints.png`` and ``results.j
 
 The spline is linear in its control points, so on the fixed grid it is one matrix product with
 a cached basis (``BSpline.basis``) for every method; the methods differ in how they get the snap.
+The grid, its hyper time and the waypoints' places on it are built once. Each method takes the
+waypoint positions from the flange positions it computes on the grid anyway (the hyper-state's
+plain pose for ``exact``, the sampled FK for ``fd``; ``joint`` has none and calls FK at the
+waypoint times) and the limit hinges from its own joint sample. The table's ``chain ms`` is the
+chain call alone (forward + backward); the rest of an iteration (spline, penalty, hinges,
+waypoint term, optimiser step) is the same kind of work for every method, so the difference in
+ms/iter between ``exact`` and ``fd`` is about the difference in chain ms.
 
 Usage::
 
@@ -264,6 +271,39 @@ def optimise(
     return free.detach(), spent / max(evals, 1), evals
 
 
+def chain_seconds(pb: dict, grid: Grid, penalty: str, free: Tensor, repeats: int = 20) -> float:
+    """Minimum time [s] of the chain call alone (forward + backward) in one ``penalty`` iteration.
+
+    ``exact``: the order-4 hyper-state on the grid (Theorem 2 and its adjoint); ``fd``: plain FK
+    on the grid; ``joint`` (or waypoints off the grid): plain FK at the waypoint times. The rest
+    of ms/iter (spline, penalty, hinges, waypoint term, optimiser step) is the same kind of work
+    for every method.
+    """
+    chain = pb["chain"]
+    spline = BSpline(pb["full"](free), DEGREE, pb["T"])
+    with torch.no_grad():
+        if penalty == "exact":
+            q = spline(grid.t4).coeffs
+        elif penalty == "fd" and grid.way is not None:
+            q = spline(grid.times)
+        else:
+            q = spline(pb["t_way"])
+    leaf = q.clone().requires_grad_(True)
+
+    def call() -> object:
+        if penalty == "exact":
+            s = chain.hyper_state_coeffs(leaf)
+            return torch.autograd.grad(s.coeffs.sum() + s.pose.sum(), leaf)
+        return torch.autograd.grad(chain.forward_kinematics(leaf).sum(), leaf)
+
+    best = math.inf
+    for _ in range(repeats + 1):  # the first call warms up
+        t0 = time.perf_counter()
+        call()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 # ------------------------------------------------------------------------------ scoring
 @torch.no_grad()
 def true_metrics(pb: dict, free: Tensor, n_eval: int) -> dict:
@@ -435,6 +475,7 @@ def main(argv: list[str] | None = None) -> int:
         _, per_eval, evals = optimise(pb, args, "nested-jvp", adam=n_jvp, lbfgs=0, progress=bar)
     timing["nested-jvp"] = (per_eval, evals)
     grid = Grid(torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE), pb["t_way"])
+    chain_ms = {name: chain_seconds(pb, grid, name, pb["free0"]) * 1e3 for name in methods}
     spline0 = BSpline(pb["full"](pb["free0"]), DEGREE, pb["T"])
     v_exact = float(exact_snap(pb, spline0, grid)[0])
     v_jvp = float(nested_jvp_snap(pb, spline0, grid)[0])
@@ -447,17 +488,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"nested-jvp penalty = exact penalty: {v_jvp:.10e} vs {v_exact:.10e}")
     head = (
         f"{'method':<11} {'wp err [um]':>11} {'peak jerk':>10} {'RMS jerk':>9} "
-        f"{'peak snap':>10} {'RMS snap':>9} {'ms/iter':>8}"
+        f"{'peak snap':>10} {'RMS snap':>9} {'ms/iter':>8} {'chain ms':>8}"
     )
     print(
         f"true flange jerk [m/s^3] and snap [m/s^4], exact (torch_hyper), {n_eval}-point grid; "
-        "ms/iter = one loss + gradient evaluation"
+        "ms/iter = one loss + gradient evaluation (mean); chain ms = its chain call alone, "
+        "forward + backward (minimum of 20): order-4 hyper-state (exact), plain FK on the "
+        "grid (fd), at the waypoints (joint)"
     )
     print(head)
     print("-" * len(head))
     rows = {}
     for name in ["start", "exact", "fd", "joint", "nested-jvp"]:
         ms = f"{timing[name][0] * 1e3:8.1f}" if name in timing else f"{'-':>8}"
+        ms += f" {chain_ms[name]:8.2f}" if name in chain_ms else f" {'-':>8}"
         if name in results:
             r = results[name]
             print(
@@ -474,6 +518,8 @@ def main(argv: list[str] | None = None) -> int:
         if name in timing:
             rows[name]["ms_per_iter"] = timing[name][0] * 1e3
             rows[name]["evals"] = timing[name][1]
+        if name in chain_ms:
+            rows[name]["chain_ms"] = chain_ms[name]
     no_plots = args.no_plots or "matplotlib" in missing
     files = [] if no_plots else plot(results, pb["t_way"], args.out)
     doc = {
