@@ -1,4 +1,12 @@
-"""Quadrature over sampled time: the reductions every penalty shares (losses, dynamics)."""
+"""Quadrature over sampled time: the reductions every penalty shares (losses, dynamics).
+
+* :func:`time_integral`, :func:`reduce_samples`: trapezoid / Simpson / mean over samples;
+* :func:`sample_weights`: the same reductions as constant per-sample weights (they are linear);
+* the fused penalties built on them (:func:`squared_derivative_sum`,
+  :func:`squared_point_derivative_sum`, :func:`limit_hinge_sum`): derivative, square, hinge and
+  reduction of a plain coefficient stack as one ``autograd.Function`` each, which
+  :mod:`torch_hyper.losses` uses in eager mode.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +29,7 @@ __all__ = [
     "fusable",
     "squared_derivative_sum",
     "squared_point_derivative_sum",
+    "limit_hinge_sum",
 ]
 
 REDUCTIONS = ("mean", "trapezoid", "simpson")

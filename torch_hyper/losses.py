@@ -30,6 +30,13 @@ Rotational part (``rotation=``), weighted separately from the translational part
 * ``"phi"``: the squared Frobenius norm of the invariant tensor ``Phi_j = R^(j) R^T``
   (eq. (3)). Note that ``Phi_j`` is not zero for a constant angular velocity (e.g.
   ``Phi_2 = Phi_1' + Phi_1^2``, eq. (5)), so this also penalises centripetal-type terms.
+
+Cost: in eager mode the translational term of :func:`motion_penalty` (and so :func:`jerk_penalty`
+/ :func:`snap_penalty`), :func:`derivative_penalty` and :func:`joint_limit_penalty` each run as
+one autograd node on the plain coefficient stack (:mod:`torch_hyper._quadrature`; the same
+values, double backward included). Under ``torch.func`` transforms, forward-mode AD,
+``torch.compile``, for differentiated ``times``, limits or weights, or a point that must be
+broadcast, they are composed op by op.
 """
 
 from __future__ import annotations
