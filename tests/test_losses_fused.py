@@ -344,3 +344,25 @@ def test_torch_func_and_forward_ad_take_the_op_by_op_route():
     tangent = torch.randn_like(c)
     _, jv = torch.func.jvp(pen, (c.detach(),), (tangent,))
     torch.testing.assert_close(jv, (eager * tangent).sum(), rtol=1e-10, atol=0)
+
+
+def test_torch_compile_matches_eager():
+    """Under torch.compile (aot_eager) the penalties trace op by op: same values and gradients."""
+    c, p = _state((9,))
+    q = torch.randn(5, 9, 7, dtype=torch.float64, requires_grad=True)
+
+    def loss(c, p, q):
+        return (
+            L.snap_penalty(HyperSE3(c, p), reduction="simpson", dt=0.1)
+            + L.joint_snap_penalty(HyperTensor(q), reduction="trapezoid", dt=0.1)
+            + L.joint_limit_penalty(HyperTensor(q), position=(-0.5, 0.5), velocity=0.4)
+        )
+
+    want = loss(c, p, q)
+    g_want = torch.autograd.grad(want, (c, p, q))
+    compiled = torch.compile(loss, backend="aot_eager", fullgraph=False)
+    got = compiled(c, p, q)
+    g_got = torch.autograd.grad(got, (c, p, q))
+    _close(got.detach(), want.detach(), torch.float64)
+    for a, b in zip(g_got, g_want, strict=True):
+        _close(a, b, torch.float64)
