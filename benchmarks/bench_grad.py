@@ -23,9 +23,14 @@ Methods (all compute the same loss and its gradient; each row is one (task, B, d
   (``chain`` task only; skipped with a message when jax is not importable).
 
 Times: minimum over interleaved rounds of all methods in one process (``_common.interleaved_min``),
-1 thread by default. Peak RSS: growth of the peak over the RSS before the first call, one fresh
-process per (task, method, B, dtype) (``_common.run_isolated``), from ``--rss-min`` on (default
-1e4; small batches only show the interpreter's noise). Nested jvp runs up to ``--jvp-max``
+1 thread by default; in each round a call shorter than 50 ms is repeated back to back for about
+50 ms and timed as the mean of that loop (what a loop of the call costs per call, garbage
+collection included). The timed call is the user's call only: the parameters are leaf tensors
+made once and the hyper time before timing, as a user holds them (the B-spline basis is cached
+by the warm-up call, as by a user's first call). Peak RSS: growth of the peak over the RSS
+before the first call, one fresh process per (task, method, B, dtype)
+(``_common.run_isolated``), from ``--rss-min`` on (default 1e4; small batches only show the
+interpreter's noise). Nested jvp runs up to ``--jvp-max``
 (default 1e4: at 1e5 its forward alone takes seconds and GBs). Ratios are method / ``fwd``
 (for ``hyper``) and method / ``hyper`` (for the others).
 
