@@ -60,6 +60,8 @@ def interleaved_min(
     budget_s: float = 10.0,
     *,
     loop_s: float = 0.0,
+    windows: int = 1,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> dict[str, float]:
     """Minimum wall time in seconds of each callable over interleaved rounds.
 
@@ -73,21 +75,29 @@ def interleaved_min(
     that repeats the call (an optimiser, a training loop) pays per call, garbage collection
     included. A call timed alone right after a slow candidate's call (nested jvp: 0.6 s) instead
     runs with caches that candidate left cold, and the minimum of a few such calls is noisy.
+    ``windows`` such loops per candidate and round (``timeit.repeat``) give the minimum more
+    chances to find a stretch that no other process disturbed.
+
+    ``clock``: what is measured, wall time by default; ``time.process_time`` (CPU time of this
+    process, all threads) is what a single-threaded call costs without the time other processes
+    on a shared machine take from it (a descheduled loop of short calls reads several ms long).
+    ``loop_s`` and ``budget_s`` stay wall-clock budgets.
     """
     best: dict[str, float] = {}
     number: dict[str, int] = {}
     slow: set[str] = set()
     for name, fn in fns.items():
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), clock()
         fn()
-        best[name] = time.perf_counter() - t0
+        best[name] = clock() - c0
+        wall = time.perf_counter() - w0
         number[name] = 1
-        if best[name] > budget_s:
+        if wall > budget_s:
             slow.add(name)
-        elif loop_s > 0 and best[name] < loop_s:
-            t0 = time.perf_counter()
+        elif loop_s > 0 and wall < loop_s:
+            w0 = time.perf_counter()
             fn()  # a second call: the first one's time includes one-off setup
-            once = max(time.perf_counter() - t0, 1e-7)
+            once = max(time.perf_counter() - w0, 1e-7)
             number[name] = max(1, int(loop_s / once))
     deadline = time.perf_counter() + budget_s
     for r in range(rounds):
@@ -95,10 +105,11 @@ def interleaved_min(
             if name in slow:
                 continue
             n = number[name]
-            t0 = time.perf_counter()
-            for _ in range(n):
-                fn()
-            best[name] = min(best[name], (time.perf_counter() - t0) / n)
+            for _ in range(windows if n > 1 else 1):
+                t0 = clock()
+                for _ in range(n):
+                    fn()
+                best[name] = min(best[name], (clock() - t0) / n)
         if r >= 1 and time.perf_counter() > deadline:
             break
     return best

@@ -23,11 +23,13 @@ Methods (all compute the same loss and its gradient; each row is one (task, B, d
   (``chain`` task only; skipped with a message when jax is not importable).
 
 Times: minimum over interleaved rounds of all methods in one process (``_common.interleaved_min``),
-1 thread by default; in each round a call shorter than 50 ms is repeated back to back for about
-50 ms and timed as the mean of that loop (what a loop of the call costs per call, garbage
-collection included). The timed call is the user's call only: the parameters are leaf tensors
-made once and the hyper time before timing, as a user holds them (the B-spline basis is cached
-by the warm-up call, as by a user's first call). Peak RSS: growth of the peak over the RSS
+1 thread by default; in each round a call shorter than 10 ms is repeated back to back for about
+10 ms and timed as the mean of that loop (what a loop of the call costs per call, garbage
+collection included), five such loops per round. With one thread the time is the process's CPU
+time, which on a shared machine leaves out the time other processes take (on a quiet one it is
+the wall time). The timed call is the user's call only: the parameters are leaf tensors made
+once and the hyper time before timing, as a user holds them (the B-spline basis is cached by
+the warm-up call, as by a user's first call). Peak RSS: growth of the peak over the RSS
 before the first call, one fresh process per (task, method, B, dtype)
 (``_common.run_isolated``), from ``--rss-min`` on (default 1e4; small batches only show the
 interpreter's noise). Nested jvp runs up to ``--jvp-max``
@@ -48,6 +50,7 @@ import json
 import math
 import os
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -73,9 +76,11 @@ ORDER = 4
 FD_STEP = 0.02
 DURATION = 4.0  # s, of the B-spline tasks
 #: each timed sample is the mean of back-to-back calls filling this many seconds (``timeit``'s
-#: rule, ``_common.interleaved_min(loop_s=...)``): a call of a millisecond timed alone between
-#: the other methods' calls pays their cold caches, not what a loop of the call costs
-LOOP_S = 0.05
+#: rule, ``_common.interleaved_min(loop_s=...)``), WINDOWS such samples per method and round: a
+#: call of a millisecond timed alone between the other methods' calls pays their cold caches,
+#: not what a loop of the call costs
+LOOP_S = 0.01
+WINDOWS = 5
 
 
 def _jax_available() -> bool:
@@ -403,18 +408,35 @@ def time_row(
     share a process; its first call (tracing and XLA compilation) is excluded.
     """
     fns = {m: make(task, m, size, dtype_name) for m in methods if m != "jax"}
-    times = interleaved_min(fns, rounds=7, budget_s=budget, loop_s=LOOP_S)
+    times = interleaved_min(
+        fns, rounds=7, budget_s=budget, loop_s=LOOP_S, windows=WINDOWS, clock=_clock(threads)
+    )
     if "jax" in methods:
         args = ["--jax-time", task, str(size), dtype_name, str(budget), "--threads", str(threads)]
         times["jax"] = run_isolated(__file__, args)["time_s"]
     return times
 
 
-def jax_time_worker(task: str, size: int, dtype_name: str, budget: float) -> dict[str, float]:
+def jax_time_worker(
+    task: str, size: int, dtype_name: str, budget: float, threads: int
+) -> dict[str, float]:
     fn = make(task, "jax", size, dtype_name)
     fn()  # trace + compile
-    best = interleaved_min({"jax": fn}, rounds=7, budget_s=budget, loop_s=LOOP_S)
+    best = interleaved_min(
+        {"jax": fn},
+        rounds=7,
+        budget_s=budget,
+        loop_s=LOOP_S,
+        windows=WINDOWS,
+        clock=_clock(threads),
+    )
     return {"time_s": best["jax"]}
+
+
+def _clock(threads: int) -> Callable[[], float]:
+    """CPU time for single-threaded runs (immune to other processes on a shared machine; one
+    thread: equal to the wall time of a quiet one), wall time for multi-threaded ones."""
+    return time.process_time if threads == 1 else time.perf_counter
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -447,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.jax_time:
         task, size, dtype_name, budget = args.jax_time
-        print(json.dumps(jax_time_worker(task, int(size), dtype_name, float(budget))))
+        print(json.dumps(jax_time_worker(task, int(size), dtype_name, float(budget), args.threads)))
         return 0
     if args.quick:
         args.sizes, args.dtypes, args.no_rss = [1, 101], ["float64"], True
