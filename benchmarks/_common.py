@@ -8,6 +8,7 @@ and report each one's minimum.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import resource
@@ -70,8 +71,10 @@ def interleaved_min(
     warm-up took over ``budget_s`` is timed by that call alone.
 
     With ``loop_s > 0`` (``timeit``'s rule, for calls of a millisecond or less) a candidate is
-    called back to back in each round, as often as fills about ``loop_s`` seconds (from the time
-    of its second call), and the round's time is the mean per call of that loop: what a caller
+    called back to back in each round, as often as fills about ``loop_s`` seconds (from the
+    fastest of three calls after its warm-up, whose own time includes one-off setup; candidates
+    whose warm-up took over ``10 * loop_s`` are called once), and the round's time is the mean
+    per call of that loop: what a caller
     that repeats the call (an optimiser, a training loop) pays per call, garbage collection
     included. A call timed alone right after a slow candidate's call (nested jvp: 0.6 s) instead
     runs with caches that candidate left cold, and the minimum of a few such calls is noisy.
@@ -94,18 +97,21 @@ def interleaved_min(
         number[name] = 1
         if wall > budget_s:
             slow.add(name)
-        elif loop_s > 0 and wall < loop_s:
-            w0 = time.perf_counter()
-            fn()  # a second call: the first one's time includes one-off setup
-            once = max(time.perf_counter() - w0, 1e-7)
-            number[name] = max(1, int(loop_s / once))
+        elif loop_s > 0 and wall < 10 * loop_s:
+            # three more calls: the first ones include one-off setup (plans, caches, page faults)
+            once = math.inf
+            for _ in range(3):
+                w0 = time.perf_counter()
+                fn()
+                once = min(once, time.perf_counter() - w0)
+            number[name] = max(1, int(loop_s / max(once, 1e-7)))
     deadline = time.perf_counter() + budget_s
     for r in range(rounds):
         for name, fn in fns.items():
             if name in slow:
                 continue
             n = number[name]
-            for _ in range(windows if n > 1 else 1):
+            for _ in range(windows if loop_s > 0 else 1):
                 t0 = clock()
                 for _ in range(n):
                     fn()
