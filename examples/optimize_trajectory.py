@@ -232,6 +232,13 @@ def make_loss(pb: dict, args: argparse.Namespace, penalty: str) -> Callable[[Ten
     return loss
 
 
+def clock() -> float:
+    """The ms/iter timer: with one torch thread the process's CPU time (what an iteration costs,
+    without the time other processes on a shared machine take; on a quiet machine it is the
+    wall time), with more threads the wall time (CPU time would add the threads up)."""
+    return time.process_time() if torch.get_num_threads() == 1 else time.perf_counter()
+
+
 def optimise(
     pb: dict, args: argparse.Namespace, penalty: str, *, adam: int, lbfgs: int, progress
 ) -> tuple[Tensor, float, int]:
@@ -242,12 +249,12 @@ def optimise(
     spent = 0.0
     opt = torch.optim.Adam([free], lr=args.lr)
     for _ in range(adam):
-        t0 = time.perf_counter()
+        t0 = clock()
         opt.zero_grad()
         val = loss_fn(free)
         val.backward()
         opt.step()
-        spent += time.perf_counter() - t0
+        spent += clock() - t0
         evals += 1
         progress.set_postfix(method=penalty, loss=f"{val.item():.3e}")
         progress.update(1)
@@ -258,11 +265,11 @@ def optimise(
 
         def closure() -> Tensor:
             nonlocal evals, spent
-            t0 = time.perf_counter()
+            t0 = clock()
             lb.zero_grad()
             val = loss_fn(free)
             val.backward()
-            spent += time.perf_counter() - t0
+            spent += clock() - t0
             evals += 1
             return val
 
@@ -298,9 +305,9 @@ def chain_seconds(pb: dict, grid: Grid, penalty: str, free: Tensor, repeats: int
 
     best = math.inf
     for _ in range(repeats + 1):  # the first call warms up
-        t0 = time.perf_counter()
+        t0 = clock()
         call()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 
@@ -492,9 +499,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"true flange jerk [m/s^3] and snap [m/s^4], exact (torch_hyper), {n_eval}-point grid; "
-        "ms/iter = one loss + gradient evaluation (mean); chain ms = its chain call alone, "
-        "forward + backward (minimum of 20): order-4 hyper-state (exact), plain FK on the "
-        "grid (fd), at the waypoints (joint)"
+        "ms/iter = one loss + gradient evaluation (mean; CPU time with one thread); chain ms = "
+        "its chain call alone, forward + backward (minimum of 20): order-4 hyper-state (exact), "
+        "plain FK on the grid (fd), at the waypoints (joint)"
     )
     print(head)
     print("-" * len(head))
