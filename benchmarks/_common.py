@@ -8,6 +8,7 @@ and report each one's minimum.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import resource
@@ -55,30 +56,66 @@ def set_threads(threads: int | None) -> None:
 
 
 def interleaved_min(
-    fns: dict[str, Callable[[], object]], rounds: int = 5, budget_s: float = 10.0
+    fns: dict[str, Callable[[], object]],
+    rounds: int = 5,
+    budget_s: float = 10.0,
+    *,
+    loop_s: float = 0.0,
+    windows: int = 1,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> dict[str, float]:
     """Minimum wall time in seconds of each callable over interleaved rounds.
 
     One warm-up call each, then up to ``rounds`` rounds that call every candidate once in turn;
     stops early (after at least two rounds) once ``budget_s`` has passed. A candidate whose
     warm-up took over ``budget_s`` is timed by that call alone.
+
+    With ``loop_s > 0`` (``timeit``'s rule, for calls of a millisecond or less) a candidate is
+    called back to back in each round, as often as fills about ``loop_s`` seconds (from the
+    fastest of three calls after its warm-up, whose own time includes one-off setup; candidates
+    whose warm-up took over ``10 * loop_s`` are called once), and the round's time is the mean
+    per call of that loop: what a caller
+    that repeats the call (an optimiser, a training loop) pays per call, garbage collection
+    included. A call timed alone right after a slow candidate's call (nested jvp: 0.6 s) instead
+    runs with caches that candidate left cold, and the minimum of a few such calls is noisy.
+    ``windows`` such loops per candidate and round (``timeit.repeat``) give the minimum more
+    chances to find a stretch that no other process disturbed.
+
+    ``clock``: what is measured, wall time by default; ``time.process_time`` (CPU time of this
+    process, all threads) is what a single-threaded call costs without the time other processes
+    on a shared machine take from it (a descheduled loop of short calls reads several ms long).
+    ``loop_s`` and ``budget_s`` stay wall-clock budgets.
     """
     best: dict[str, float] = {}
+    number: dict[str, int] = {}
     slow: set[str] = set()
     for name, fn in fns.items():
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), clock()
         fn()
-        best[name] = time.perf_counter() - t0
-        if best[name] > budget_s:
+        best[name] = clock() - c0
+        wall = time.perf_counter() - w0
+        number[name] = 1
+        if wall > budget_s:
             slow.add(name)
+        elif loop_s > 0 and wall < 10 * loop_s:
+            # three more calls: the first ones include one-off setup (plans, caches, page faults)
+            once = math.inf
+            for _ in range(3):
+                w0 = time.perf_counter()
+                fn()
+                once = min(once, time.perf_counter() - w0)
+            number[name] = max(1, int(loop_s / max(once, 1e-7)))
     deadline = time.perf_counter() + budget_s
     for r in range(rounds):
         for name, fn in fns.items():
             if name in slow:
                 continue
-            t0 = time.perf_counter()
-            fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
+            n = number[name]
+            for _ in range(windows if loop_s > 0 else 1):
+                t0 = clock()
+                for _ in range(n):
+                    fn()
+                best[name] = min(best[name], (clock() - t0) / n)
         if r >= 1 and time.perf_counter() > deadline:
             break
     return best

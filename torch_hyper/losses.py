@@ -30,15 +30,24 @@ Rotational part (``rotation=``), weighted separately from the translational part
 * ``"phi"``: the squared Frobenius norm of the invariant tensor ``Phi_j = R^(j) R^T``
   (eq. (3)). Note that ``Phi_j`` is not zero for a constant angular velocity (e.g.
   ``Phi_2 = Phi_1' + Phi_1^2``, eq. (5)), so this also penalises centripetal-type terms.
+
+Cost: in eager mode the translational term of :func:`motion_penalty` (and so :func:`jerk_penalty`
+/ :func:`snap_penalty`), :func:`derivative_penalty` and :func:`joint_limit_penalty` each run as
+one autograd node on the plain coefficient stack (:mod:`torch_hyper._quadrature`; the same
+values, double backward included). Under ``torch.func`` transforms, forward-mode AD,
+``torch.compile``, for differentiated ``times``, limits or weights, or a point that must be
+broadcast, they are composed op by op.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
 from torch import Tensor
 
+from . import _quadrature as Q
 from . import _series as S
 from ._quadrature import _simpson_weights as _simpson_weights
 from ._quadrature import reduce_samples as _reduce
@@ -121,7 +130,22 @@ def derivative_penalty(
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")
     x = _check_hyper(x, "x", j)
+    c = x.coeffs
+    if _fast_route(c, x.shape[:-1], times):
+        comp = _weights(weights, x.shape[-1], c, "weights")
+        if comp is None or Q.fusable(comp) and not comp.requires_grad:
+            tdim = _batch_dim(time_dim, x.ndim - 1)
+            w = Q.sample_weights(x.shape[:-1], reduction, times, dt, tdim, c.dtype, c.device)
+            return Q.squared_derivative_sum(c, j, comp, w)
     return _squared_penalty(_derivative(x, j), weights, reduction, times, dt, time_dim)
+
+
+def _fast_route(coeffs: Tensor, batch: torch.Size, times: Any, *more: Tensor) -> bool:
+    """Whether a penalty may take its fused route (:mod:`torch_hyper._quadrature`): plain real
+    tensors, a non-empty batch (an empty mean is NaN) and no differentiated ``times``."""
+    if isinstance(times, Tensor) and (times.requires_grad or not Q.fusable(times)):
+        return False
+    return math.prod(batch) > 0 and Q.fusable(coeffs, *more)
 
 
 def _derivative(x: HyperTensor, j: int) -> Tensor:
@@ -237,9 +261,11 @@ def motion_penalty(
         raise ValueError(f"the hyper-state has order {x.order}; this penalty needs order >= {j}")
     total: Tensor | None = None
     if translation_weight != 0.0:
-        r = x.translation if point is None else point
-        # derivative j of the body point alone, on the plain stack (eq. (2))
-        total = _squared_penalty(x.point_derivative(r, j), None, **kw)
+        total = _fused_point_penalty(x, point, j, reduction, times, dt, time_dim)
+        if total is None:
+            r = x.translation if point is None else point
+            # derivative j of the body point alone, on the plain stack (eq. (2))
+            total = _squared_penalty(x.point_derivative(r, j), None, **kw)
         if translation_weight != 1.0:
             total = translation_weight * total
     if rotation_weight != 0.0:
@@ -260,6 +286,37 @@ def motion_penalty(
     if total is None:
         return x.coeffs.sum() * 0.0
     return total
+
+
+def _fused_point_penalty(
+    x: HyperSE3,
+    point: Tensor | None,
+    j: int,
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+) -> Tensor | None:
+    """The translational term as one autograd node, or None where the op-by-op route must run
+    (a point of another shape, dtype or device than the batch, which it broadcasts or
+    converts; ``torch.func``; compile; differentiated times; an empty batch)."""
+    c = x.coeffs
+    if point is None:
+        src, from_pose = x.pose, True
+    elif (
+        type(point) is Tensor
+        and point.shape == x.shape + (3,)
+        and point.dtype == c.dtype
+        and point.device == c.device
+    ):
+        src, from_pose = point, False
+    else:
+        return None
+    if not _fast_route(c, x.shape, times, src):
+        return None
+    tdim = _batch_dim(time_dim, len(x.shape))
+    w = Q.sample_weights(x.shape, reduction, times, dt, tdim, c.dtype, c.device)
+    return Q.squared_point_derivative_sum(c, src, j, w, from_pose=from_pose)
 
 
 def jerk_penalty(x: HyperSE3 | HyperTensor, **kwargs: Any) -> Tensor:
@@ -333,15 +390,32 @@ def limit_penalty(
     Returns:
         0-d tensor.
     """
+    q, lim = _derivative_limit(q, j, limit)
+    d = _derivative(q, j)
+    per = _hinge_sq(d.abs() / lim - 1.0).sum(-1)
+    return _reduce(per, reduction, times, dt, _batch_dim(time_dim, q.ndim - 1))
+
+
+def _derivative_limit(q: HyperTensor, j: int, limit: Tensor | float) -> tuple[HyperTensor, Tensor]:
+    """Validated ``(q, limits)`` of :func:`limit_penalty` (limits in the dtype of ``q``)."""
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")
     q = _check_hyper(q, "q", j)
-    d = _derivative(q, j)
-    lim = _weights(limit, q.shape[-1], d, "limit")
+    lim = _weights(limit, q.shape[-1], q.coeffs, "limit")
     if lim is None or not bool((lim > 0).all()):
         raise ValueError("limits must be positive")
-    per = _hinge_sq(d.abs() / lim - 1.0).sum(-1)
-    return _reduce(per, reduction, times, dt, _batch_dim(time_dim, q.ndim - 1))
+    return q, lim
+
+
+def _position_bounds(lower: Tensor, upper: Tensor, q0: Tensor) -> tuple[Tensor, Tensor]:
+    """Validated ``(lower, upper)`` of :func:`position_limit_penalty`, dtype of ``q0``."""
+    lo = torch.as_tensor(lower, dtype=q0.dtype, device=q0.device)
+    hi = torch.as_tensor(upper, dtype=q0.dtype, device=q0.device)
+    if lo.shape != hi.shape or (lo.ndim == 1 and lo.shape[0] != q0.shape[-1]):
+        raise ValueError("lower and upper must have shape (n,) matching q")
+    if not bool((hi > lo).all()):
+        raise ValueError("every upper limit must exceed its lower limit")
+    return lo, hi
 
 
 def velocity_limit_penalty(q: HyperTensor, limit: Tensor | float, **kwargs: Any) -> Tensor:
@@ -379,12 +453,7 @@ def position_limit_penalty(
         reduction, times, dt, time_dim: as in :func:`derivative_penalty`.
     """
     q0 = q.primal if isinstance(q, HyperTensor) else q
-    lo = torch.as_tensor(lower, dtype=q0.dtype, device=q0.device)
-    hi = torch.as_tensor(upper, dtype=q0.dtype, device=q0.device)
-    if lo.shape != hi.shape or (lo.ndim == 1 and lo.shape[0] != q0.shape[-1]):
-        raise ValueError("lower and upper must have shape (n,) matching q")
-    if not bool((hi > lo).all()):
-        raise ValueError("every upper limit must exceed its lower limit")
+    lo, hi = _position_bounds(lower, upper, q0)
     excess = torch.relu(q0 - hi) + torch.relu(lo - q0)
     per = ((excess / (hi - lo)) ** 2).sum(-1)
     return _reduce(per, reduction, times, dt, _batch_dim(time_dim, q0.ndim - 1))
@@ -415,6 +484,9 @@ def joint_limit_penalty(
     """
     if not isinstance(q, HyperTensor):
         raise TypeError(f"q must be a HyperTensor, got {type(q).__name__}")
+    fused = _fused_limits(q, position, ((1, velocity), (2, acceleration), (3, jerk)), kwargs)
+    if fused is not None:
+        return fused
     total = q.coeffs.sum() * 0.0
     if position is not None:
         total = total + position_limit_penalty(q, position[0], position[1], **kwargs)
@@ -422,3 +494,44 @@ def joint_limit_penalty(
         if lim is not None:
             total = total + limit_penalty(q, j, lim, **kwargs)
     return total
+
+
+def _fused_limits(
+    q: HyperTensor,
+    position: tuple[Tensor, Tensor] | None,
+    derivs: tuple[tuple[int, Tensor | float | None], ...],
+    kwargs: dict[str, Any],
+) -> Tensor | None:
+    """:func:`joint_limit_penalty` as one autograd node, or None for the term-by-term route.
+
+    Validates in the order of the term-by-term route (each term, then the reduction after the
+    first), so that the same input raises the same error either way.
+    """
+    if set(kwargs) - {"reduction", "times", "dt", "time_dim"}:
+        return None  # the term-by-term route raises the TypeError
+    times = kwargs.get("times")
+    c = q.coeffs
+    batch = q.shape[:-1]
+    if not _fast_route(c, batch, times) or (position is None and all(v is None for _, v in derivs)):
+        return None
+    weights: Tensor | None = None
+
+    def reduce_weights() -> Tensor:
+        tdim = _batch_dim(kwargs.get("time_dim", 0), len(batch))
+        red = kwargs.get("reduction", "mean")
+        return Q.sample_weights(batch, red, times, kwargs.get("dt"), tdim, c.dtype, c.device)
+
+    bounds = None
+    if position is not None:
+        bounds = _position_bounds(position[0], position[1], c[0])
+        weights = reduce_weights()
+    limits = []
+    for j, lim in derivs:
+        if lim is not None:
+            limits.append((j, _derivative_limit(q, j, lim)[1]))
+            if weights is None:
+                weights = reduce_weights()
+    consts = [t for t in (bounds or ()) if t is not None] + [lim for _, lim in limits]
+    if weights is None or any(t.requires_grad or not Q.fusable(t) for t in consts):
+        return None
+    return Q.limit_hinge_sum(c, bounds, limits, weights)
