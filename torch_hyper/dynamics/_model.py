@@ -9,7 +9,9 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from .. import _series as S
 from .._tensor import HyperTensor
+from ._plain import PlainConsts, plain_constants, plain_rnea
 from ._rnea import RneaConsts, derived_constants, mass_matrix_coeffs, rnea_coeffs
 from ._urdf import BodyTree, add_rigid_inertia, parse_urdf
 
@@ -76,6 +78,7 @@ class RigidBodyModel:
         self._damp64 = damp.to(torch.float64)
         self._arm64 = arm
         self._cache: dict[torch.device, RneaConsts] = {}
+        self._plain_cache: dict[torch.device, PlainConsts] = {}
 
     def __repr__(self) -> str:
         kinds = "".join("R" if r else "P" for r in self._tree.revolute)
@@ -114,6 +117,44 @@ class RigidBodyModel:
                 **{k: v.to(dtype=self.dtype, device=device) for k, v in c64.items()},
             )
         return self._cache[device]
+
+    def _plain_consts(self, device: torch.device) -> PlainConsts:
+        if device not in self._plain_cache:
+            t = self._tree
+
+            def ten(x: object) -> Tensor:
+                return torch.tensor(x, dtype=torch.float64)
+
+            c64 = plain_constants(
+                tuple(t.parent),
+                tuple(t.revolute),
+                rot_tree=ten(t.rot_tree),
+                pos_tree=ten(t.pos_tree),
+                axis=ten(t.axis),
+                mass=ten(t.mass),
+                first_moment=ten(t.first_moment),
+                inertia=ten(t.inertia),
+                gravity=self._g64,
+            )
+            self._plain_cache[device] = c64.to(self.dtype, device)
+        return self._plain_cache[device]
+
+    def _plain_torques(self, q: Tensor, qd: Tensor, qdd: Tensor, gravity: bool = True) -> Tensor:
+        """The plain kernel on broadcast (..., n) inputs, with damping and armature."""
+        shape = q.shape
+        n = self.dof
+        tau = plain_rnea(
+            q.reshape(-1, n),
+            qd.reshape(-1, n),
+            qdd.reshape(-1, n),
+            self._plain_consts(q.device),
+            gravity=gravity,
+        ).reshape(shape)
+        if self._damp64.ne(0).any():
+            tau = tau + self.damping.to(q.device) * qd
+        if self._arm64.ne(0).any():
+            tau = tau + self.armature.to(q.device) * qdd
+        return tau
 
     def _check(self, x: Tensor, name: str) -> None:
         if x.ndim < 1 or x.shape[-1] != self.dof:
@@ -202,6 +243,10 @@ class RigidBodyModel:
                 "velocities and accelerations)"
             )
         batch = qc.shape[1:-1]
+        if order == 2:
+            # plain torques: the dedicated kernel (``_plain.py``), same algorithm without series
+            q, qd, qdd = S.scale_to_derivatives(qc).unbind(0)
+            return self._plain_torques(q, qd, qdd, gravity=gravity)[None]
         out = rnea_coeffs(
             qc.reshape(order + 1, -1, self.dof), self._consts(qc.device), gravity=gravity
         )
@@ -248,7 +293,7 @@ class RigidBodyModel:
                 raise TypeError(f"{name} is a HyperTensor; pass plain q, qd, qdd, or one hyper q")
             self._check(torch.as_tensor(x), name)
         q, qd, qdd = torch.broadcast_tensors(torch.as_tensor(q), qd, qdd)
-        return self.inverse_dynamics_coeffs(torch.stack([q, qd, 0.5 * qdd], 0))[0]
+        return self._plain_torques(q, qd, qdd)
 
     def gravity_torques(self, q: Tensor) -> Tensor:
         """Torques holding the arm still at ``q``: ``g(q)`` (..., n) [N m]."""
