@@ -79,6 +79,8 @@ class RigidBodyModel:
         self._arm64 = arm
         self._cache: dict[torch.device, RneaConsts] = {}
         self._plain_cache: dict[torch.device, PlainConsts] = {}
+        self._use_damping = bool((self._damp64 != 0).any())
+        self._use_armature = bool((self._arm64 != 0).any())
 
     def __repr__(self) -> str:
         kinds = "".join("R" if r else "P" for r in self._tree.revolute)
@@ -150,9 +152,9 @@ class RigidBodyModel:
             self._plain_consts(q.device),
             gravity=gravity,
         ).reshape(shape)
-        if self._damp64.ne(0).any():
+        if self._use_damping:
             tau = tau + self.damping.to(q.device) * qd
-        if self._arm64.ne(0).any():
+        if self._use_armature:
             tau = tau + self.armature.to(q.device) * qdd
         return tau
 

@@ -11,10 +11,9 @@ batch of B samples costs few, large, elementwise passes:
   elementwise products with ``cos q`` and ``sin q`` (no per-sample 3x3 matrices). Inertias,
   tree transforms and gravity are turned once, in float64; the torque is the z component of the
   body's moment (``a . n = e_z . Q^T n``).
-* Planar layout: a spatial 6-vector is stored component-major, ``[u_x, w_x, u_y, w_y, u_z,
-  w_z]`` for its two 3-vectors (u, w), batch axis last (contiguous rows of B). The joint
-  rotation's x and y rows are then contiguous blocks. Velocity ``V = (w, v)`` and
-  acceleration ``A = (dw, a)`` of a body are one (2, 6, B) stack.
+* Layout: a body's velocity ``V = [w; v]`` and acceleration ``A = [dw; a]`` sit side by side
+  in one (6, 2, B) stack (batch axis last: contiguous rows of B), so that one GEMM moves both
+  to the child and the x, y, z rows of all four 3-vectors are strided views of one tensor.
 * Constant linear maps (tree transforms at q = 0, spatial inertias, the signed and permuted
   momentum rows that the cross products need) are folded into small constant matrices applied
   by one GEMM each; only products of two per-sample quantities are elementwise.
@@ -40,55 +39,69 @@ from torch import Tensor
 __all__ = ["PlainConsts", "plain_constants", "plain_rnea"]
 
 # Samples per chunk: a chunk's states (about 30 rows of B per joint) stay in the L2 cache, and
-# the ~25 torch ops per joint are amortised over many samples.
+# the ~25 torch ops per joint are amortised over many samples (2048-8192 time alike).
 CHUNK = 2048
 
-# planar order of a standard 6-vector [u_x, u_y, u_z, w_x, w_y, w_z]
-_PLANAR = [0, 3, 1, 4, 2, 5]
-# planar rows of V = (w, v) that multiply the momentum rows, per cross-product term (see
-# ``_cross_rows``): (w_y, w_z, w_x), (w_z, w_x, w_y), (v_y, v_z, v_x), (v_z, v_x, v_y)
-_GATHER = [2, 4, 0, 4, 0, 2, 3, 5, 1, 5, 1, 3]
+# rows of ``[V, A]`` viewed as (12, B) (V's standard row r is row 2 r) that multiply the momentum
+# rows, per cross-product term (see ``_cross_rows``): (w_y, w_z, w_x), (w_z, w_x, w_y),
+# (v_y, v_z, v_x), (v_z, v_x, v_y)
+_GATHER = [2, 4, 0, 4, 0, 2, 8, 10, 6, 10, 6, 8]
 
 
 @dataclass(frozen=True)
 class PlainConsts:
-    """Constants of the plain kernel in one dtype / device (joint-aligned, planar layout).
+    """Constants of the plain kernel in one dtype / device (joint-aligned body frames).
+
+    Spatial 6-vectors are ``[angular; linear]`` in the joint-aligned frames.
 
     Attributes:
         parent: parent body of each body (-1: the fixed base), parents before children.
         revolute: joint type of each body (False: prismatic).
-        motion: (n, 6, 6) motion transform from the parent frame to the joint frame at q = 0.
-        force: (n, 6, 6) force transform from the joint frame at q = 0 to the parent frame.
-        inertia: (n, 6, 6) spatial inertia: planar ``A`` -> planar wrench ``[n; f]``.
-        cross: (n, 24, 6) rows ``(4 terms, 3 components, [n; f])`` of the signed, permuted
-            momentum ``I V`` whose products with the gathered rows of V sum to ``V x* I V``.
-        gather: (12,) the rows of planar V for the four terms.
-        base: (2, 2, 6, 1) the base's ``[V; A] = [0; -g]`` (index 0) and ``[0; 0]`` (index
-            1: no gravity), in the base frame.
-        unit: (n, 2, 2, 1) where ``qd`` and ``qdd`` enter the z rows of ``V`` and ``A``.
+        motion: per body (6, 6) motion transform from the parent frame to the joint frame at
+            q = 0.
+        force: per body (6, 6) force transform from the joint frame at q = 0 to the parent.
+        inertia: per body (6, 6) spatial inertia at the origin: ``A`` -> wrench ``[n; f]``.
+        cross: per body (24, 6) rows ``(4 terms, [n; f], 3 components)`` of the signed,
+            permuted momentum ``I V`` whose products with the gathered rows of V (``gather``)
+            sum to ``V x* I V``.
+        gather: (12,) rows of the state ``[V, A]`` viewed as (12, B) for the four terms.
+        base: (2, 6, 2) the base's ``[V, A]`` side by side: ``[0, -g]`` (index 0) and zeros
+            (index 1: no gravity).
+        unit: per body (2 [w, v], 2 [V, A], 1): where ``qd`` and ``qdd`` enter the z rows.
     """
 
     parent: tuple[int, ...]
     revolute: tuple[bool, ...]
-    motion: Tensor
-    force: Tensor
-    inertia: Tensor
-    cross: Tensor
+    motion: tuple[Tensor, ...]
+    force: tuple[Tensor, ...]
+    inertia: tuple[Tensor, ...]
+    cross: tuple[Tensor, ...]
     gather: Tensor
     base: Tensor
-    unit: Tensor
+    unit: tuple[Tensor, ...]
+
+    def joint_mats(
+        self,
+    ) -> tuple[tuple[Tensor, ...], tuple[Tensor, ...], tuple[Tensor, ...], tuple[Tensor, ...]]:
+        """``(motion, inertia, cross, force)``."""
+        return self.motion, self.inertia, self.cross, self.force
 
     def to(self, dtype: torch.dtype, device: torch.device) -> PlainConsts:
         """A copy in ``dtype`` on ``device`` (indices stay integer)."""
-        kw = {
-            k: getattr(self, k).to(dtype=dtype, device=device)
-            for k in ("motion", "force", "inertia", "cross", "base", "unit")
-        }
+
+        def conv(ts: tuple[Tensor, ...]) -> tuple[Tensor, ...]:
+            return tuple(t.to(dtype=dtype, device=device) for t in ts)
+
         return PlainConsts(
             parent=self.parent,
             revolute=self.revolute,
+            motion=conv(self.motion),
+            force=conv(self.force),
+            inertia=conv(self.inertia),
+            cross=conv(self.cross),
             gather=self.gather.to(device),
-            **kw,
+            base=self.base.to(dtype=dtype, device=device),
+            unit=conv(self.unit),
         )
 
 
@@ -107,23 +120,16 @@ def _align(a: Tensor) -> Tensor:
     return torch.stack([u, torch.linalg.cross(a, u), a], 1)
 
 
-def _planar(m: Tensor) -> Tensor:
-    """A standard-order (6, 6) map as a map between planar 6-vectors."""
-    return m[_PLANAR][:, _PLANAR]
-
-
 def _cross_rows() -> Tensor:
-    """(24, 6) selection: planar momentum ``H = [L_x, P_x, L_y, P_y, L_z, P_z]`` -> the
-    signed rows ``(term, component, [n; f])`` of ``V x* H = (w x L + v x P, w x P)``."""
-    sel = torch.zeros(4, 3, 2, 6, dtype=torch.float64)
+    """(24, 6) selection: momentum ``H = [L; P]`` -> the signed rows ``(term, [n; f],
+    component)`` of ``V x* H = (w x L + v x P, w x P)``."""
+    sel = torch.zeros(4, 2, 3, 6, dtype=torch.float64)
     for comp in range(3):
         nxt, prv = (comp + 2) % 3, (comp + 1) % 3  # (a x b)_c = a_{c+1} b_{c+2} - a_{c+2} b_{c+1}
-        ln, pn = 2 * nxt, 2 * nxt + 1  # rows of L, P in component c+2
-        lp, pp = 2 * prv, 2 * prv + 1  # rows in component c+1
-        sel[0, comp, 0, ln], sel[0, comp, 1, pn] = 1.0, 1.0  # w_{c+1} (L, P)_{c+2}
-        sel[1, comp, 0, lp], sel[1, comp, 1, pp] = -1.0, -1.0  # -w_{c+2} (L, P)_{c+1}
-        sel[2, comp, 0, pn] = 1.0  # v_{c+1} P_{c+2}
-        sel[3, comp, 0, pp] = -1.0  # -v_{c+2} P_{c+1}
+        sel[0, 0, comp, nxt], sel[0, 1, comp, 3 + nxt] = 1.0, 1.0  # w_{c+1} (L, P)_{c+2}
+        sel[1, 0, comp, prv], sel[1, 1, comp, 3 + prv] = -1.0, -1.0  # -w_{c+2} (L, P)_{c+1}
+        sel[2, 0, comp, 3 + nxt] = 1.0  # v_{c+1} P_{c+2}
+        sel[3, 0, comp, 3 + prv] = -1.0  # -v_{c+2} P_{c+1}
     return sel.reshape(24, 6)
 
 
@@ -165,26 +171,25 @@ def plain_constants(
         sh = _skew(qi.T @ first_moment[i].to(f64))
         m = float(mass[i]) * eye
         si = torch.cat([torch.cat([io, sh], 1), torch.cat([-sh, m], 1)], 0)  # [w; v] -> [L; P]
-        motion.append(_planar(mt))
-        force.append(_planar(ft))
-        spatial.append(_planar(si))
-        cross.append(sel @ _planar(si))
-        k = 0 if revolute[i] else 1  # qd enters w_z (revolute) or v_z (prismatic)
+        motion.append(mt)
+        force.append(ft)
+        spatial.append(si)
+        cross.append(sel @ si)
         u = torch.zeros(2, 2, 1, dtype=f64)
-        u[0, k], u[1, k] = 1.0, 1.0
+        u[0 if revolute[i] else 1] = 1.0  # qd, qdd enter w_z (revolute) or v_z (prismatic)
         unit.append(u)
-    base = torch.zeros(2, 2, 6, 1, dtype=f64)
-    base[0, 1, 1::2, 0] = -gravity.to(f64)  # linear rows of A: the base accelerates by -g
+    base = torch.zeros(2, 6, 2, dtype=f64)
+    base[0, 3:, 1] = -gravity.to(f64)  # linear rows of A: the base accelerates by -g
     return PlainConsts(
         parent=tuple(parent),
         revolute=tuple(revolute),
-        motion=torch.stack(motion),
-        force=torch.stack(force),
-        inertia=torch.stack(spatial),
-        cross=torch.stack(cross),
+        motion=tuple(motion),
+        force=tuple(force),
+        inertia=tuple(spatial),
+        cross=tuple(cross),
         gather=torch.tensor(_GATHER),
         base=base,
-        unit=torch.stack(unit),
+        unit=tuple(unit),
     )
 
 
@@ -193,60 +198,68 @@ def _chunk(q: Tensor, qd: Tensor, qdd: Tensor, cst: PlainConsts, gravity: bool) 
     n, b = q.shape
     sin, cos = torch.sin(q), torch.cos(q)
     msin, mqd = -sin, -qd
-    qq = torch.stack([qd, qdd], 1)[:, :, None]  # (n, 2, 1, B)
+    qq = torch.stack([qd, qdd], 1).unbind(0)  # per joint (2 [V, A], B)
     base = cst.base[0 if gravity else 1]
-    states: list[Tensor] = []
-    wrenches: list[Tensor] = []
+    states: list[Tensor] = []  # (6, 2 [V, A], B): [w; v] and [dw; a] side by side
+    wrenches: list[Tensor] = []  # (6, B): [n; f]
+    motion, inertia, cross, force = cst.joint_mats()
     for i in range(n):
         p = cst.parent[i]
+        src = base if p < 0 else states[p].view(6, -1)
+        y = torch.mm(motion[i], src).view(2, 3, 2, -1)
         if p < 0:
-            y = torch.matmul(cst.motion[i], base).expand(2, 6, b)
-        else:
-            y = torch.matmul(cst.motion[i], states[p])
-        x, yy, z = y.view(2, 3, 2, b).unbind(1)  # x, y, z rows of [V; A], each (2, [w, v], B)
+            y = y.expand(2, 3, 2, b)
+        x, yy, z = y.unbind(1)  # x, y, z rows: each (2 [w, v], 2 [V, A], B)
         z = torch.addcmul(z, cst.unit[i], qq[i])  # + S qd, + S qdd
         if cst.revolute[i]:
             c, s = cos[i], sin[i]
             ox = torch.addcmul(c * x, s, yy)  # R_J^T: (c x + s y, -s x + c y)
             oy = torch.addcmul(c * yy, msin[i], x)
+            (oxv, oxa), (oyv, oya) = ox.unbind(1), oy.unbind(1)
             # + V x S qd = qd (w_y, -w_x, 0) on dw and qd (v_y, -v_x, 0) on a
-            oxa = torch.addcmul(ox[1], qd[i], oy[0])
-            oya = torch.addcmul(oy[1], mqd[i], ox[0])
-            st = torch.stack([ox[0], oy[0], z[0], oxa, oya, z[1]]).view(2, 6, b)
+            oxa = torch.addcmul(oxa, qd[i], oyv)
+            oya = torch.addcmul(oya, mqd[i], oxv)
+            zv, za = z.unbind(1)
+            st = torch.stack([oxv, oxa, oyv, oya, zv, za], 1)
         else:
             qi = q[i]
+            (wx, vx), (wy, vy) = x.unbind(0), yy.unbind(0)  # each (2 [V, A], B)
             # the origin moves by q e_z: + q (w x e_z) on v and q (dw x e_z) on a
-            xv = torch.addcmul(x[:, 1], qi, yy[:, 0])
-            yv = torch.addcmul(yy[:, 1], -qi, x[:, 0])
-            ax = torch.addcmul(xv[1], qd[i], yy[0, 0])  # + V x S qd = qd (w x e_z) on a
-            ay = torch.addcmul(yv[1], mqd[i], x[0, 0])
-            rows = [x[0, 0], xv[0], yy[0, 0], yv[0], z[0, 0], z[0, 1]]
-            rows += [x[1, 0], ax, yy[1, 0], ay, z[1, 0], z[1, 1]]
+            vx = torch.addcmul(vx, qi, wy)
+            vy = torch.addcmul(vy, -qi, wx)
+            (wxv, wxa), (wyv, wya) = wx.unbind(0), wy.unbind(0)
+            (vxv, vxa), (vyv, vya) = vx.unbind(0), vy.unbind(0)
+            vxa = torch.addcmul(vxa, qd[i], wyv)  # + V x S qd = qd (w x e_z) on a
+            vya = torch.addcmul(vya, mqd[i], wxv)
+            (zwv, zwa), (zvv, zva) = z.unbind(0)
+            rows = [wxv, wxa, wyv, wya, zwv, zwa, vxv, vxa, vyv, vya, zvv, zva]
             st = torch.stack(rows).view(2, 6, b)
+        st = st.view(6, 2, b)
         states.append(st)
-        vel, acc = st.unbind(0)
-        w = torch.matmul(cst.inertia[i], acc).view(3, 2, b)  # I A
-        hg = torch.matmul(cst.cross[i], vel).view(4, 3, 2, b)
-        vg = vel.index_select(0, cst.gather).view(4, 3, 1, b)
+        vel, acc = st.unbind(1)
+        w = torch.mm(inertia[i], acc).view(2, 3, b)  # I A
+        hg = torch.mm(cross[i], vel).view(4, 2, 3, b)
+        vg = st.view(12, b).index_select(0, cst.gather).view(4, 1, 3, b)
         for k in range(4):  # + V x* (I V)
             w = torch.addcmul(w, vg[k], hg[k])
-        wrenches.append(w.view(6, b))
+        wrenches.append(w)
     taus: list[Tensor] = [q[0]] * n
     for i in range(n - 1, -1, -1):
-        w = wrenches[i]
-        taus[i] = w[4] if cst.revolute[i] else w[5]  # n_z or f_z
+        w = wrenches[i]  # (2 [n, f], 3, B)
+        taus[i] = w[0, 2] if cst.revolute[i] else w[1, 2]  # n_z or f_z
         p = cst.parent[i]
         if p < 0:
             continue
+        x, yy, z = w.unbind(1)  # (2 [n, f], B) each
         if cst.revolute[i]:
             c, s = cos[i], sin[i]
-            x, yy = w[0:2], w[2:4]
-            t = torch.cat([torch.addcmul(c * x, msin[i], yy), torch.addcmul(c * yy, s, x), w[4:]])
+            t = torch.stack([torch.addcmul(c * x, msin[i], yy), torch.addcmul(c * yy, s, x), z], 1)
         else:
             qi = q[i]  # moment of the moved origin: + q e_z x f = q (-f_y, f_x, 0)
-            nx, ny = torch.addcmul(w[0], -qi, w[3]), torch.addcmul(w[2], qi, w[1])
-            t = torch.stack([nx, w[1], ny, w[3], w[4], w[5]])
-        wrenches[p] = torch.addmm(wrenches[p], cst.force[i], t)
+            (nx, fx), (ny, fy) = x.unbind(0), yy.unbind(0)
+            t = torch.stack([torch.addcmul(nx, -qi, fy), torch.addcmul(ny, qi, fx), z[0]])
+            t = torch.cat([t, w[1]])
+        wrenches[p] = torch.addmm(wrenches[p].view(6, b), force[i], t.view(6, b)).view(2, 3, b)
     return torch.stack(taus, -1)
 
 
