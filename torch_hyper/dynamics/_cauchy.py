@@ -10,7 +10,8 @@ correlation::
     grad_a_p = sum_{q=0}^{K-p} g_{p+q} b_q,    grad_b_q = sum_{p=0}^{K-q} g_{p+q} a_p
 
 (broadcast over the pair axis, then summed to the operand's shape), computed here with the
-same loop of elementwise products. The forward is :func:`torch_hyper._series.bilinear` itself,
+same loop of elementwise products (accumulated in place unless a double backward records it).
+The forward is :func:`torch_hyper._series.bilinear` itself,
 so values are unchanged. The backward is made of differentiable torch ops (double backward
 works) and ``generate_vmap_rule`` lets ``torch.func`` transforms run through it.
 """
@@ -40,9 +41,8 @@ def pair_dot(dim: int) -> Callable[[Tensor, Tensor], Tensor]:
     return f
 
 
-def _sum_to(x: Tensor, shape: torch.Size) -> Tensor:
-    """``x.sum_to_size(shape)`` for a same-ndim ``shape``, one run of adjacent reduced axes at a
-    time (innermost first): torch's single reduction over non-adjacent axes is ~10x slower."""
+def _reduce_runs(x: Tensor, shape: torch.Size) -> list[list[int]]:
+    """The runs of adjacent axes that ``x.sum_to_size(shape)`` reduces, innermost first."""
     red = [d for d in range(x.ndim) if shape[d] == 1 and x.shape[d] != 1]
     runs: list[list[int]] = []
     for d in red:
@@ -50,29 +50,60 @@ def _sum_to(x: Tensor, shape: torch.Size) -> Tensor:
             runs[-1].append(d)
         else:
             runs.append([d])
-    for run in reversed(runs):
+    return runs[::-1]
+
+
+def _sum_to(x: Tensor, shape: torch.Size, out: Tensor | None = None) -> Tensor:
+    """``x.sum_to_size(shape)`` for a same-ndim ``shape``, one run of adjacent reduced axes at a
+    time (innermost first): torch's single reduction over non-adjacent axes is ~10x slower. The
+    last reduction writes into ``out`` when given (which must then be reduced into)."""
+    runs = _reduce_runs(x, shape)
+    for k, run in enumerate(runs):
+        if out is not None and k == len(runs) - 1:
+            return torch.sum(x, run, keepdim=True, out=out)
         x = x.sum(run, keepdim=True)
     return x
+
+
+def _wrapped(x: Tensor) -> bool:
+    """Whether ``x`` is a torch.func (functorch) wrapper: no in-place writes into plain buffers."""
+    check = getattr(torch._C._functorch, "is_functorch_wrapped_tensor", None)
+    return True if check is None else bool(check(x))
 
 
 def _correlate(g: Tensor, other: Tensor, shape: torch.Size, dim: int) -> Tensor:
     """``out_p = sum_{q <= K-p} g_{p+q} other_q`` summed to ``shape`` (one operand's shape).
 
     g: (K+1, *out); other: (K+1, ...) with the pair on axis ``dim`` (negative); returns
-    ``shape``.
+    ``shape``. Under ``create_graph`` (grad mode on in the backward) it is made of
+    differentiable out-of-place ops; otherwise it accumulates in place into one preallocated
+    output (no temporaries per product, no stack).
     """
     order = g.shape[0] - 1
     # contiguous operands: products inherit their layout, and a broadcast reduction over a
     # permuted layout (the pair axis moved in front by ``movedim``) is ~40x slower
     gu = g.contiguous().unsqueeze(dim)
     other = other.contiguous()
-    rows = []
+    if torch.is_grad_enabled() or _wrapped(g):
+        rows = []
+        for p in range(order + 1):
+            acc = gu[p] * other[0]
+            for q in range(1, order - p + 1):
+                acc = torch.addcmul(acc, gu[p + q], other[q])
+            rows.append(_sum_to(acc, shape[1:]))
+        return torch.stack(rows, 0)
+    out = g.new_empty(shape)
+    full = torch.broadcast_shapes(gu.shape[1:], other.shape[1:])
     for p in range(order + 1):
-        acc = gu[p] * other[0]
+        if full == shape[1:]:
+            acc = torch.mul(gu[p], other[0], out=out[p])
+        else:
+            acc = gu[p] * other[0]
         for q in range(1, order - p + 1):
-            acc = torch.addcmul(acc, gu[p + q], other[q])
-        rows.append(_sum_to(acc, shape[1:]))
-    return torch.stack(rows, 0)
+            acc.addcmul_(gu[p + q], other[q])
+        if full != shape[1:]:
+            _sum_to(acc, shape[1:], out=out[p])
+    return out
 
 
 class _CauchyPairDot(torch.autograd.Function):
