@@ -6,8 +6,10 @@ inertias from its URDF).
 
 Methods (all in this process, interleaved, minimum of the rounds, ``--threads 1``):
 
-* ``hyper``: ``model.inverse_dynamics_coeffs(qc[:K+1])`` with K = 2, 3, 4 (RNEA in truncated
-  Taylor arithmetic; one pass gives tau and its K-2 derivatives);
+* ``hyper``: for tau the public plain API ``model.inverse_dynamics(q, qd, qdd)`` (the dedicated
+  plain kernel, ``dynamics/_plain.py``); for tau' and tau'' ``model.inverse_dynamics_coeffs(
+  qc[:K+1])`` with K = 3, 4 (RNEA in truncated Taylor arithmetic; one pass gives tau and its
+  K-2 derivatives);
 * ``pinocchio``: a Python loop over the samples, ``pin.rnea`` for tau; for tau' also
   ``pin.computeRNEADerivatives`` and the chain rule ``dtau/dq q' + dtau/dv q'' + M q'''`` by
   hand (numpy); tau'' is not available from Pinocchio;
@@ -170,8 +172,13 @@ def main(argv: list[str] | None = None) -> None:
         hq = th.HyperTensor(qc)
         for order, name in QUANTITIES.items():
             qk = qc[: order + 1]
+            q, qd, qdd = qc[0], qc[1], 2.0 * qc[2]  # derivatives (q'' = 2! q_2)
             fns = {
-                "hyper": lambda qk=qk: model.inverse_dynamics_coeffs(qk),
+                "hyper": (
+                    (lambda: model.inverse_dynamics(q, qd, qdd))
+                    if order == 2
+                    else (lambda qk=qk: model.inverse_dynamics_coeffs(qk))
+                ),
                 "jvp": lambda qk=qk, o=order: jvp_method(cst, qk, o),
                 "kin4": lambda: chain.hyper_state(hq),  # timed beside hyper: same load
             }
