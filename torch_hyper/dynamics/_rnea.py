@@ -64,6 +64,10 @@ CHUNK = 4096
 # backward anyway, so small chunks save no memory there and only multiply the per-node cost of
 # the backward (at B = 1e4 one chunk instead of three: fwd+bwd ~10% faster).
 GRAD_CHUNK = 16384
+# Chunks with at most this many (joint, sample) pairs compute the bodies' momenta and wrenches
+# in one batch over the joints (op count dominates there); longer chunks per body (memory
+# traffic dominates). iiwa 7 at B = 101: fwd+bwd ~35% faster; at B = 1e4 batched is slower.
+BATCH_BODIES = 8192
 
 
 @dataclass(frozen=True)
@@ -175,7 +179,7 @@ def _cross_series(a: Tensor, b: Tensor) -> Tensor:
 
 
 def _sin_omc(qk: Tensor) -> Tensor:
-    """(L+1, B) joint series -> (L+1, 2, B): the series of ``-sin q`` and ``1 - cos q``."""
+    """(L+1, ...) joint series -> (L+1, 2, ...): the series of ``-sin q`` and ``1 - cos q``."""
     s, c = S.sin_cos(qk)
     omc = torch.cat([1.0 - c[:1], -c[1:]], 0)
     return torch.stack([-s, omc], 1)
@@ -222,6 +226,25 @@ def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple
     return rf, rn
 
 
+def _net_wrench(
+    w: Tensor, v: Tensor, g: Tensor, spatial: Tensor, gravity_wrench: Tensor, fo: int
+) -> Tensor:
+    """Step 3-4: the net wrench ``[f; n]`` of bodies from their velocity and gravity series.
+
+    w, v, g: (L+1, *J, 3, B) (``*J``: no axis, or a joint axis); spatial (*J, 6, 6);
+    gravity_wrench (*J, 6, 3). Returns (fo+1, *J, 2, 3, B), fo = L-1.
+    """
+    mom = torch.matmul(spatial[..., :3], w) + torch.matmul(spatial[..., 3:], v)  # [L; P]
+    ang, lin = mom.split(3, -2)
+    tr = slice(0, fo + 1)
+    wt, vt = w[tr], v[tr]
+    prods = _cross_series(torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1))
+    dmom = S.derivative_series(mom) - torch.matmul(gravity_wrench, g[tr])
+    dn, df = dmom.split(3, -2)
+    p0, p1, p2 = prods.unbind(1)
+    return torch.stack([df + p2, dn + p0 + p1], -3)
+
+
 # ---------------------------------------------------------------------------------- kernel
 def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     """RNEA on one chunk: qc (K+1, n, B) -> (K-1, n, B) torque coefficients."""
@@ -236,6 +259,8 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     # tensor of the whole stack per joint)
     qd_j = qd.unbind(1)
     qpos_j = qpos.unbind(1)
+    # the sine / cosine series of all joints at once (one set of series ops instead of n)
+    trig_j = _sin_omc(qpos).unbind(2) if any(cst.revolute) else ()
     zeros3 = torch.zeros((lo + 1, 3, b), dtype=dtype, device=device)
     g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
     g_const = S.constant(g_base[:, None].expand(3, b), lo)
@@ -245,11 +270,10 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     ws: list[Tensor] = []
     vs: list[Tensor] = []
     gs: list[Tensor] = []
-    nf: list[Tensor] = []  # stacked [f_i; n_i] (M+1, 2, 3, B), accumulated in the backward pass
     for i in range(n):
         p = cst.parent[i]
         a = cst.axis[i]
-        trig = _sin_omc(qpos_j[i]) if cst.revolute[i] else None
+        trig = trig_j[i] if cst.revolute[i] else None
         if cst.revolute[i]:
             r_series = None
         else:
@@ -279,20 +303,18 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
         ws.append(w)
         vs.append(v)
         gs.append(g)
-        # spatial momentum [L; P] (order K-1), then the net wrench (order K-2)
-        mom = torch.matmul(cst.spatial[i], torch.cat([w, v], 1))
-        ang, lin = mom.split(3, 1)
-        tr = slice(0, fo + 1)
-        wt, vt = w[tr], v[tr]
-        prods = _cross_series(
-            torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1)
-        )
-        dmom = S.derivative_series(mom) - torch.matmul(cst.gravity_wrench[i], g[tr])
-        dn, df = dmom.split(3, 1)
-        p0, p1, p2 = prods.unbind(1)
-        n_i = dn + p0 + p1
-        f_i = df + p2
-        nf.append(torch.stack([f_i, n_i], 1))
+
+    # spatial momentum and net wrench [f_i; n_i] (M+1, 2, 3, B) per body, accumulated in the
+    # backward pass; for short chunks all bodies at once (the joint axis a batch axis of every
+    # op: n times fewer ops and autograd nodes), for long ones per body (cache-sized operands)
+    if n * b <= BATCH_BODIES:
+        stacked = (torch.stack(x, 1) for x in (ws, vs, gs))  # (L+1, n, 3, B)
+        nf = list(_net_wrench(*stacked, cst.spatial, cst.gravity_wrench, fo).unbind(1))
+    else:
+        nf = [
+            _net_wrench(ws[i], vs[i], gs[i], cst.spatial[i], cst.gravity_wrench[i], fo)
+            for i in range(n)
+        ]
 
     taus: list[Tensor] = [zeros3[: fo + 1, 0]] * n
     for i in range(n - 1, -1, -1):
