@@ -308,8 +308,8 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     # backward pass; for short chunks all bodies at once (the joint axis a batch axis of every
     # op: n times fewer ops and autograd nodes), for long ones per body (cache-sized operands)
     if n * b <= BATCH_BODIES:
-        stacked = (torch.stack(x, 1) for x in (ws, vs, gs))  # (L+1, n, 3, B)
-        nf = list(_net_wrench(*stacked, cst.spatial, cst.gravity_wrench, fo).unbind(1))
+        w_all, v_all, g_all = (torch.stack(x, 1) for x in (ws, vs, gs))  # (L+1, n, 3, B)
+        nf = list(_net_wrench(w_all, v_all, g_all, cst.spatial, cst.gravity_wrench, fo).unbind(1))
     else:
         nf = [
             _net_wrench(ws[i], vs[i], gs[i], cst.spatial[i], cst.gravity_wrench[i], fo)
