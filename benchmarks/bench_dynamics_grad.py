@@ -2,7 +2,8 @@
 
 Loss: ``torque_rate_penalty`` of the iiwa 7's hyper torques along a degree-7 B-spline (12 control
 points) sampled at B times, order 3; gradient w.r.t. the control points. Prints the minimum of
-interleaved repeats, 1 thread, float64.
+interleaved repeats (25 rounds by default: the ratio of two minima needs many samples on a
+loaded machine), 1 thread, float64.
 
 Usage::
 
@@ -24,6 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[101, 10_000])
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--rounds", type=int, default=25, help="interleaved rounds (minimum kept)")
+    ap.add_argument("--budget", type=float, default=20.0, help="seconds per size")
     args = ap.parse_args(argv)
     set_threads(args.threads)
     print(describe())
@@ -42,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         def fwd_bwd() -> None:
             th.losses.torque_rate_penalty(model.inverse_dynamics(spline(t))).backward()
 
-        r = interleaved_min({"fwd": fwd, "fwd+bwd": fwd_bwd})
+        r = interleaved_min({"fwd": fwd, "fwd+bwd": fwd_bwd}, args.rounds, args.budget)
         ratio = r["fwd+bwd"] / r["fwd"]
         print(
             f"B={b:>6}  fwd {fmt_time(r['fwd'])}  fwd+bwd {fmt_time(r['fwd+bwd'])}  "

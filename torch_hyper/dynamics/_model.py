@@ -230,7 +230,7 @@ class RigidBodyModel:
 
         Returns:
             (K-1, ..., n) normalised Taylor coefficients of the joint torques: slot j is
-            ``tau^(j)/j!`` [N m/s^j].
+            ``tau^(j)/j!`` [N m/s^j]. For K = 2 (plain torques) the plain kernel computes it.
         """
         if isinstance(qc, HyperTensor):
             raise TypeError("inverse_dynamics_coeffs takes a plain stack; pass q.coeffs")
@@ -267,7 +267,8 @@ class RigidBodyModel:
           (``coeff(j)`` is that divided by j!). For K = 2 the series has order 0, which a
           HyperTensor cannot hold: the plain torques (..., n) are returned instead.
         * ``inverse_dynamics(q, qd, qdd)`` with plain (..., n) tensors (broadcast): the plain
-          torques ``tau = M(q) qdd + C(q, qd) qd + g(q)`` (..., n) [N m].
+          torques ``tau = M(q) qdd + C(q, qd) qd + g(q)`` (..., n) [N m], by a dedicated
+          kernel without series (``_plain.py``; also used for an order-2 ``q``).
 
         Torques include viscous friction ``damping * qd`` and ``armature * qdd`` when the
         model was built with them. Vectorised over the batch; differentiable by autograd.
