@@ -151,3 +151,63 @@ def cauchy_pair_dot(a: Tensor, b: Tensor, axis: int) -> Tensor:
         # pairs at once and autograd's backward of that is one scatter (cheaper than a node)
         return S.bilinear(pair_dot(dim), a, b)
     return _CauchyPairDot.apply(a, b, dim)
+
+
+def _trig_like(trig: Tensor, ndim: int) -> Tensor:
+    """(L+1, 2, B) -> (L+1, 1, ..., 2, 1, B) with ``ndim`` axes, the pair on axis -3."""
+    return trig.reshape((trig.shape[0],) + (1,) * (ndim - 4) + (2, 1, trig.shape[-1]))
+
+
+def _rotate(x: Tensor, trig: Tensor, m_y: Tensor | None, m_uu: Tensor) -> Tensor:
+    y = x if m_y is None else torch.matmul(m_y, x)
+    uu = torch.matmul(m_uu, x).unflatten(-2, (2, 3))
+    return y + S.bilinear(pair_dot(-3), _trig_like(trig, uu.ndim), uu)
+
+
+class _RotateSeries(torch.autograd.Function):
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(x: Tensor, trig: Tensor, m_y: Tensor | None, m_uu: Tensor) -> Tensor:  # type: ignore[override]
+        return _rotate(x, trig, m_y, m_uu)
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Any, ...], output: Any) -> None:
+        ctx.save_for_backward(*inputs)
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:  # type: ignore[override]
+        x, trig, m_y, m_uu = ctx.saved_tensors
+        # the pair images are recomputed (one small GEMM) instead of kept from the forward
+        uu = torch.matmul(m_uu, x).unflatten(-2, (2, 3))
+        tv = _trig_like(trig, uu.ndim)
+        gt = (
+            _correlate(g, uu, tv.shape, -3).reshape(trig.shape) if ctx.needs_input_grad[1] else None
+        )
+        gx = None
+        if ctx.needs_input_grad[0]:
+            guu = _correlate(g, tv, uu.shape, -3).flatten(-3, -2)
+            gx = torch.matmul(m_uu.mT, guu)
+            gx = gx + (g if m_y is None else torch.matmul(m_y.mT, g))
+        return gx, gt, None, None
+
+
+def rotate_series(x: Tensor, trig: Tensor, m_y: Tensor | None, m_uu: Tensor) -> Tensor:
+    """``m_y x + sum_k trig_k (m_uu_k x)`` as series: a rotation by a joint angle series.
+
+    Args:
+        x: (L+1, ..., 3, B) vector series (at least 4 axes).
+        trig: (L+1, 2, B) the two scalar series of the rotation (``-sin q``, ``1 - cos q``).
+        m_y: (3, 3) constant, or None for the identity.
+        m_uu: (6, 3) constant: the two 3x3 images paired with ``trig``.
+
+    Returns:
+        (L+1, ..., 3, B). When autograd records large operands it is one node whose backward
+        recomputes the images ``m_uu x`` (they are not kept) and correlates (``_correlate``).
+    """
+    tracked = torch.is_grad_enabled() and (x.requires_grad or trig.requires_grad)
+    if tracked and x[0].numel() > S._LOOP_THRESHOLD and not (m_y is not None and m_y.requires_grad):
+        return _RotateSeries.apply(x, trig, m_y, m_uu)
+    y = x if m_y is None else torch.matmul(m_y, x)
+    uu = torch.matmul(m_uu, x).unflatten(-2, (2, 3))
+    return y + cauchy_pair_dot(_trig_like(trig, uu.ndim), uu, -3)

@@ -40,9 +40,12 @@ products of two series go through the Cauchy kernel: the rotation enters as the 
 
 Gradients (issue 11's fast-backward standard, fwd+bwd <= 3x the no-grad forward): the Cauchy
 products of long operands are one autograd node each with a hand-written correlation backward
-(``_cauchy.py``), per-joint and per-block parts are taken by ``unbind``/``split`` (never by
-indexing, whose backward writes a zero tensor of the whole stack), and when autograd records the
-batch runs in larger chunks (``GRAD_CHUNK``). The values are the same on every path.
+(``_cauchy.py``; a joint rotation is one node that recomputes its images in the backward
+instead of keeping them), per-joint and per-block parts are taken by ``unbind``/``split`` (never
+by indexing, whose backward writes a zero tensor of the whole stack), the sine/cosine series of
+all joints are one set of ops, short chunks compute the bodies' wrenches batched over the joints
+(``BATCH_BODIES``), and when autograd records the batch runs in larger chunks (``GRAD_CHUNK``).
+The values are the same on every path (to rounding).
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ import torch
 from torch import Tensor
 
 from .. import _series as S
-from ._cauchy import cauchy_pair_dot
+from ._cauchy import cauchy_pair_dot, rotate_series
 
 __all__ = ["RneaConsts", "rnea_coeffs", "mass_matrix_coeffs"]
 
@@ -185,41 +188,23 @@ def _sin_omc(qk: Tensor) -> Tensor:
     return torch.stack([-s, omc], 1)
 
 
-def _trig_view(trig: Tensor, ndim: int, axis: int) -> Tensor:
-    """(L+1, 2, B) -> (L+1, 1, ..., 2, ..., 1, B) with ``ndim`` axes and the pair on ``axis``
-    (broadcasts against uu)."""
-    shape = [trig.shape[0]] + [1] * (ndim - 2) + [trig.shape[-1]]
-    shape[axis] = 2
-    return trig.reshape(shape)
-
-
-def _pair_images(m: Tensor, x: Tensor) -> tuple[Tensor, int]:
-    """The images of x (..., 3, B) under a stacked pair of 3x3 matrices ``m`` (6, 3), and the
-    pair axis: (..., 2, 3, B), the pair on axis -3, from one GEMM (contiguous: the backward of
-    the Cauchy product then runs on contiguous operands)."""
-    return torch.matmul(m, x).unflatten(-2, (2, 3)), -3
-
-
 def _rot_t_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> Tensor:
     """Series of ``R^T x`` for the joint of body i: x (L+1, ..., 3, B) -> (L+1, ..., 3, B).
 
     ``trig``: the (L+1, 2, B) series of ``_sin_omc`` (revolute), None for prismatic joints.
     """
-    y = torch.matmul(cst.fwd[i, :3], x)
     if trig is None:
-        return y
-    uu, axis = _pair_images(cst.fwd[i, 3:], x)
+        return torch.matmul(cst.fwd[i, :3], x)
     # y - sin(q) u + (1 - cos q) u2, as one Cauchy product summed over the (u, u2) pair
-    return y + cauchy_pair_dot(_trig_view(trig, uu.ndim, axis), uu, axis)
+    return rotate_series(x, trig, cst.fwd[i, :3], cst.fwd[i, 3:])
 
 
 def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple[Tensor, Tensor]:
     """``(R x_f, R x_n + r x R x_f)`` for x (M+1, 2, ..., 3, B) = [f; n] (r: ``pos_tree``)."""
     if trig is not None:
         # R_J x = x + sin(q) A x + (1 - cos q) A^2 x  (trig holds -sin q)
-        uu, axis = _pair_images(cst.bwd_axis[i], x)
-        sign = torch.tensor([-1.0, 1.0], dtype=x.dtype, device=x.device)[None, :, None]
-        x = x + cauchy_pair_dot(_trig_view(trig * sign, uu.ndim, axis), uu, axis)
+        m_uu = torch.cat([-cst.bwd_axis[i, :3], cst.bwd_axis[i, 3:]])  # (-A, A^2)
+        x = rotate_series(x, trig, None, m_uu)
     xf, xn = x.unbind(1)
     rf = torch.matmul(cst.bwd_tree[i, :3], xf)  # R f
     rn = torch.matmul(cst.bwd_tree[i, :3], xn) + torch.matmul(cst.bwd_tree[i, 3:], xf)
