@@ -753,6 +753,34 @@ def test_cauchy_pair_dot_gradcheck(monkeypatch):
         assert torch.autograd.gradgradcheck(f, (a, b))
 
 
+@pytest.mark.parametrize("identity", [False, True])
+def test_rotate_series_gradcheck(monkeypatch, identity):
+    from torch_hyper import _series
+    from torch_hyper.dynamics._cauchy import rotate_series
+
+    gen = torch.Generator().manual_seed(21)
+    x = torch.randn(3, 2, 3, 3, 5, generator=gen, dtype=torch.float64, requires_grad=True)
+    trig = torch.randn(3, 2, 5, generator=gen, dtype=torch.float64, requires_grad=True)
+    m_y = None if identity else torch.randn(3, 3, generator=gen, dtype=torch.float64)
+    m_uu = torch.randn(6, 3, generator=gen, dtype=torch.float64)
+    # the reference: the Cauchy products written out coefficient by coefficient
+    y = x if m_y is None else torch.einsum("rc,...cb->...rb", m_y, x)
+    uu = torch.einsum("rc,...cb->...rb", m_uu, x).unflatten(-2, (2, 3))
+    tv = trig[:, None, None, :, None, :]
+    ref = torch.stack(
+        [y[j] + sum((tv[p] * uu[j - p]).sum(-3) for p in range(j + 1)) for j in range(3)]
+    )
+    monkeypatch.setattr(_series, "_LOOP_THRESHOLD", 0)  # the custom autograd.Function
+    out = rotate_series(x, trig, m_y, m_uu)
+    np.testing.assert_allclose(out.detach().numpy(), ref.detach().numpy(), atol=1e-13)
+
+    def f(x, trig):
+        return rotate_series(x, trig, m_y, m_uu)
+
+    assert torch.autograd.gradcheck(f, (x, trig))
+    assert torch.autograd.gradgradcheck(f, (x, trig))
+
+
 def test_cauchy_pair_dot_bad_pair_axis_is_a_clear_error():
     from torch_hyper.dynamics._cauchy import cauchy_pair_dot
 

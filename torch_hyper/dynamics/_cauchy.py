@@ -178,18 +178,52 @@ class _RotateSeries(torch.autograd.Function):
     @staticmethod
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:  # type: ignore[override]
         x, trig, m_y, m_uu = ctx.saved_tensors
-        # the pair images are recomputed (one small GEMM) instead of kept from the forward
-        uu = torch.matmul(m_uu, x).unflatten(-2, (2, 3))
-        tv = _trig_like(trig, uu.ndim)
-        gt = (
-            _correlate(g, uu, tv.shape, -3).reshape(trig.shape) if ctx.needs_input_grad[1] else None
-        )
-        gx = None
-        if ctx.needs_input_grad[0]:
-            guu = _correlate(g, tv, uu.shape, -3).flatten(-3, -2)
-            gx = torch.matmul(m_uu.mT, guu)
-            gx = gx + (g if m_y is None else torch.matmul(m_y.mT, g))
-        return gx, gt, None, None
+        need = (bool(ctx.needs_input_grad[0]), bool(ctx.needs_input_grad[1]))
+        if x.shape != g.shape:  # a broadcast operand: its gradient is summed back below
+            gx, gt = _rotate_adjoint(g, x.expand(g.shape), trig, m_y, m_uu, need)
+            return (None if gx is None else gx.sum_to_size(x.shape)), gt, None, None
+        return (*_rotate_adjoint(g, x, trig, m_y, m_uu, need), None, None)
+
+
+def _rotate_adjoint(
+    g: Tensor,
+    x: Tensor,
+    trig: Tensor,
+    m_y: Tensor | None,
+    m_uu: Tensor,
+    need: tuple[bool, bool],
+) -> tuple[Tensor | None, Tensor | None]:
+    """Adjoint of :func:`_rotate` w.r.t. (x, trig) for the output gradient g.
+
+    With ``h_k = M_k^T g`` (``M_k`` the two 3x3 blocks of m_uu) both are correlations:
+    ``grad trig_p[k] = sum_q <h_k,(p+q), x_q>`` and
+    ``grad x_q = m_y^T g_q + sum_p sum_k trig_p[k] h_k,(p+q)`` (no pair images are formed).
+    """
+    order, bsz = g.shape[0] - 1, g.shape[-1]
+    g = g.contiguous()
+    h = [torch.matmul(m.mT, g).reshape(order + 1, -1, bsz) for m in m_uu.split(3)]
+    gt = None
+    if need[1]:
+        xf = x.reshape(order + 1, -1, bsz)
+        rows = [
+            torch.stack([(hk[p:] * xf[: order + 1 - p]).sum((0, 1)) for hk in h])
+            for p in range(order + 1)
+        ]
+        gt = torch.stack(rows, 0)
+    gx = None
+    if need[0]:
+        base = g if m_y is None else torch.matmul(m_y.mT, g)
+        base = base.reshape(order + 1, -1, bsz)
+        t0, t1 = trig.unbind(1)
+        outs = []
+        for q in range(order + 1):
+            acc = base[q]
+            for p in range(order + 1 - q):
+                acc = torch.addcmul(acc, t0[p], h[0][p + q])
+                acc = torch.addcmul(acc, t1[p], h[1][p + q])
+            outs.append(acc)
+        gx = torch.stack(outs, 0).reshape(g.shape)
+    return gx, gt
 
 
 def rotate_series(x: Tensor, trig: Tensor, m_y: Tensor | None, m_uu: Tensor) -> Tensor:
