@@ -40,7 +40,7 @@ __all__ = ["PlainConsts", "plain_constants", "plain_rnea"]
 
 # Samples per chunk: a chunk's states (about 30 rows of B per joint) stay in the L2 cache, and
 # the ~25 torch ops per joint are amortised over many samples (2048-8192 time alike).
-CHUNK = 2048
+CHUNK = 4096
 
 # rows of ``[V, A]`` viewed as (12, B) (V's standard row r is row 2 r) that multiply the momentum
 # rows, per cross-product term (see ``_cross_rows``): (w_y, w_z, w_x), (w_z, w_x, w_y),
