@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from typing import cast
 
 import pytorch_kinematics as pk
 import torch
@@ -39,6 +38,7 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from .._series import sin_1mcos_nilpotent
+from . import _tree_plan
 from ._tree_grad import TreeFunction
 from ._tree_plan import _Plan
 from ._tree_pool import chunking, output_blocks
@@ -177,7 +177,7 @@ class TreeKernel:
         self.frame_anchor_slot = [slot[anchor[f]] for f in range(nf)]
         self.frame_rel = cast(torch.stack(rel)[:, :3])  # (nf, 3, 4)
         self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
-        self._plans: dict[tuple[int, int, tuple[int, ...], int], _Plan] = {}
+        self._plans: dict[tuple[int, int, tuple[int, ...], bool, int], _Plan] = {}
         self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
 
     def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
@@ -193,18 +193,23 @@ class TreeKernel:
         """
         nm, k = self.nm, order
         per_lane = (
-            2 * k * (nm + 1) * 12 + 3 * nm * 12 + 30 * nm + 3 * k * nm + (k + 1) * n_frames * 12
+            2 * k * (nm + 1) * 12 + 3 * nm * 12 + 30 * nm + 3 * k * nm + (k + 1) * n_frames * 16
         ) * self.x0.element_size()
         budget, cap = (_BACK_BYTES, min(CHUNK, BACK_CHUNK)) if backward else (_PLAN_BYTES, CHUNK)
         fit = max(64, budget // max(per_lane, 1))
         return min(cap, 1 << (fit.bit_length() - 1))
 
-    def plan(self, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
-        """Cached :class:`_Plan` for (order, chunk, frames) in this thread (a few kept)."""
-        key = (order, b, frames, threading.get_ident())
+    def plan(self, order: int, b: int, frames: tuple[int, ...], keep: bool = True) -> _Plan:
+        """Cached :class:`_Plan` for (order, chunk, frames, keep) in this thread (a few kept).
+
+        ``keep=False``: a forward-only plan (see :mod:`torch_hyper.pk._tree_plan`); where that
+        changes nothing (few lanes) the ``keep=True`` plan is returned.
+        """
+        keep = keep or b < _tree_plan._LEVEL_LANES or self.nm == 0
+        key = (order, b, frames, keep, threading.get_ident())
         plan = self._plans.pop(key, None)
         if plan is None:
-            plan = _Plan(self, order, b, frames)
+            plan = _Plan(self, order, b, frames, keep)
         self._plans[key] = plan  # most recent last
         while len(self._plans) > 4:
             self._plans.pop(next(iter(self._plans)))
@@ -407,33 +412,27 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         full = torch.cat([top, bottom], 2).permute(0, 1, 4, 2, 3)
         return [full[:, i] for i in range(nfr)]
     step, lanes = chunking(batch, kern.lanes(order, nfr))
-    # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the kernel
-    # writes its rows straight into it. Large results get one block per frame: a block above
-    # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost
-    # more than the kinematics.
+    # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the plan
+    # copies every frame (bottom rows included) into it as soon as the frame is done. Large
+    # results get one block per frame: a block above glibc's mmap threshold (32 MB) is fresh
+    # memory on every call, and its page faults cost more than the kinematics.
     per_frame = nfr > 1 and (order + 1) * nfr * 16 * lanes * qc.element_size() > _ONE_BLOCK
     shapes = [(order + 1, 1 if per_frame else nfr, 4, 4, lanes)]
     if per_frame:
         shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
     blocks = output_blocks(kern, shapes, qc)
-    for blk in blocks:
-        blk[:, :, 3].zero_()
-        blk[0, :, 3, 3] = 1.0
     if batch > 0 and nfr > 0:
-        plan = kern.plan(order, step, tuple(frames))
+        plan = kern.plan(order, step, tuple(frames), keep=False)
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
-            if step <= _OWN_LANES and not per_frame:
-                plan.run(None)
-                blocks[0][:, :, :3, :, b0 : b0 + step].copy_(cast(Tensor, plan.own))
+            if per_frame:
+                plan.run(per_frame=[blk[:, 0, ..., b0 : b0 + step] for blk in blocks])
             else:
-                plan.run([blk[:, :, :3, :, b0 : b0 + step] for blk in blocks])
+                plan.run(blocks[0][..., b0 : b0 + step])
     views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
     return [v[:, i] for v in views for i in range(v.shape[1])]
 
 
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20
-#: chunks of at most this many samples are computed into the plan's own buffer and copied
-_OWN_LANES = 512

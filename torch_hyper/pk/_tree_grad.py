@@ -66,7 +66,7 @@ class _BackPlan:
             return  # no moving joint: the gradient is zero
         sv = plan.saved
         qm, x, tp_all = sv["qm"], sv["x"], sv["tp"]
-        pose = cast(Tensor, plan.own)[0]
+        pose = plan.own_top[0]
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
         revm = kern.rev.to(dt)
@@ -276,7 +276,7 @@ class _BackPlan:
         K, b = plan.order, plan.b
         nfr = plan.rel.shape[0]
         idx = torch.tensor(plan.anchors, dtype=torch.long, device=gt.device)
-        pose, gp = cast(Tensor, plan.own)[0], self.gout[0]
+        pose, gp = plan.own_top[0], self.gout[0]
         tot = buf(nfr, 3, 4, b)
         if K:
             gh = cast(Tensor, gh)
@@ -359,19 +359,13 @@ class TreeFunction(torch.autograd.Function):
         # forward chunks of the forward's size; the backward takes its own (smaller) ones
         step, lanes = chunking(batch, kern.lanes(order, len(frames)))
         blocks = output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
-        for blk in blocks:
-            blk[:, 3].zero_()
-            blk[0, 3, 3] = 1.0
         qb = qc.detach().permute(0, 2, 1)
-        plan = kern.plan(order, step, frames)
+        plan = kern.plan(order, step, frames, keep=False)
         b0 = 0
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
-            plan.run(None)
-            own = cast(Tensor, plan.own)
-            for f, blk in enumerate(blocks):
-                blk[:, :3, :, b0 : b0 + step].copy_(own[:, f])
+            plan.run(per_frame=[blk[..., b0 : b0 + step] for blk in blocks])
         ctx.save_for_backward(qc)
         ctx.set_materialize_grads(False)
         ctx.kern, ctx.frames, ctx.step = kern, frames, step

@@ -2,12 +2,28 @@
 
 See :mod:`torch_hyper.pk._tree` for the algorithm (Theorem 2, eq. (48), along pk's frame tree,
 level by level); :meth:`torch_hyper.pk._tree.TreeKernel.run` is the out-of-place twin.
+
+Two orders of the same ops, chosen by the chunk width:
+
+* few lanes (``b < _LEVEL_LANES``): every stage over all moving joints at once (poses, then the
+  screws, increments and products), the fewest torch calls, since dispatch dominates;
+* many lanes: *one level at a time*, its poses, screws, increments ``A``, products ``H`` and
+  its frames' outputs, so that what a level writes is read again while it is still in cache
+  (over all joints at once each stage streams the whole chunk through memory).
+
+Outputs are formed in the plan's own (K+1, F, 4, 4, b) buffer, whose bottom rows are set once,
+and copied into the caller's result level by level (that copy also writes the bottom rows).
+
+A plan built with ``keep=False`` (the forward without reverse mode, level by level) keeps only
+what later levels read: the increments, screws, products ``H`` (two levels, alternating) and
+outputs live in buffers one level wide, which stay in cache from chunk to chunk; ``keep=True``
+keeps every joint's values for the hand-derived backward (:mod:`torch_hyper.pk._tree_grad`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, cast
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -15,6 +31,9 @@ from torch import Tensor
 __all__ = ["_Plan"]
 
 Op = tuple[object, tuple[object, ...], dict[str, object]]
+
+#: chunks of at least this many lanes run level by level (see the module docstring)
+_LEVEL_LANES = 256
 
 
 class _Plan:
@@ -24,37 +43,37 @@ class _Plan:
     whole chunk, so every buffer and every view is made once here and :meth:`run` replays a
     fixed list of ``out=``/in-place calls (the serial kernel's design). Differentiable inputs
     take :meth:`TreeKernel.run` instead, the out-of-place twin.
+
+    Attributes:
+        q: (K+1, n, b) input coefficients (filled by the caller).
+        own: (K+1, F, 4, 4, b) the frames' hyper transforms after :meth:`run`.
+        stages: (ops, output ops of coefficients >= 1, frames final after them, the buffer
+            holding those frames) per stage.
+        saved: views of the buffers the hand-derived backward reads.
     """
 
-    def __init__(self, kern: Any, order: int, b: int, frames: tuple[int, ...]) -> None:
+    def __init__(
+        self, kern: Any, order: int, b: int, frames: tuple[int, ...], keep: bool = True
+    ) -> None:
         dt, dev = kern.dtype, kern.device
         nm, K = kern.nm, order
         self.order, self.b = order, b
-        ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
-        self.ops = ops
-
-        def op(f: object, *args: object, **kw: object) -> None:
-            ops.append((f, args, kw))
+        self._kern = kern
+        self._back: Any = None
+        #: counts the runs: the backward knows whether the buffers still hold its chunk
+        self.stamp = 0
 
         def buf(*shape: int) -> Tensor:
             return torch.zeros(shape, dtype=dt, device=dev)
 
+        self._buf = buf
         self.q = buf(K + 1, kern.n_joints, b)
-        self.saved: dict[str, Tensor] = {}
-        self.own: Tensor | None = None
-        self.own_ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
-        self.pose_ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
-        #: counts the runs: the backward knows whether the buffers still hold its chunk
-        self.stamp = 0
-        self._kern = kern
-        self._back: Any = None
         nfr = len(frames)
         self.rel = kern.frame_rel[list(frames)][..., None]  # (F, 3, 4, 1)
-        # runs of frames with consecutive anchor slots (and equal rel-is-identity flags)
         anchors = [kern.frame_anchor_slot[f] for f in frames]
         eyes = [kern.frame_rel_is_eye[f] for f in frames]
-        self.anchors = anchors
-        self.rel_eye = eyes
+        self.anchors, self.rel_eye = anchors, eyes
+        # runs of frames with consecutive anchor slots (and equal rel-is-identity flags)
         self.runs: list[tuple[int, int, int]] = []
         f0 = 0
         for f in range(1, nfr + 1):
@@ -66,19 +85,63 @@ class _Plan:
             ):
                 self.runs.append((f0, f, anchors[f0]))
                 f0 = f
-        self.single_runs = [(f, f + 1, anchors[f]) for f in range(nfr)]
+        by_level = nm > 0 and b >= _LEVEL_LANES and not keep
+        self.by_level = self.scratch = by_level
+        const = [f for f in range(nfr) if anchors[f] == 0]
+        #: where frame f's result is: (buffer, index) per stage (see :meth:`run`)
+        self.pos = list(range(nfr))
+        if self.scratch:
+            widest_f = max(
+                [sum(1 for f in range(nfr) if i < anchors[f] <= j) for i, j, _ in kern.levels]
+            )
+            own = buf(K + 1, max(widest_f, 1), 4, 4, b)
+            self.const = buf(K + 1, max(len(const), 1), 4, 4, b)
+            self.const[0, :, 3, 3] = 1.0
+            for k, f in enumerate(const):  # frames without a moving ancestor: set once
+                self.const[0, k, :3] = self.rel[f]
+                self.pos[f] = k
+        else:
+            own = buf(K + 1, nfr, 4, 4, b)
+            self.const = own
+            for f in const:
+                own[0, f, :3] = self.rel[f]
+        own[0, :, 3, 3] = 1.0
+        self.own, self.own_top = own, own[:, :, :3]
         self.t = buf(1, 3, 4, b)
         self.h = buf(K, 1, 3, 4, b)
+        self.saved: dict[str, Tensor] = {}
+        #: (ops, output ops of coefficients >= 1, frames final after them, their buffer)
+        self.stages: list[tuple[list[Op], list[Op], list[int], Tensor]] = [
+            ([], [], const, self.const)
+        ]
         if nm == 0:
             return
+        self._build(kern)
+
+    # -- construction ------------------------------------------------------------------------
+
+    def _build(self, kern: Any) -> None:
+        K, nm, b, buf = self.order, kern.nm, self.b, self._buf
+        dt, by_level, scratch = kern.dtype, self.by_level, self.scratch
+        pre: list[Op] = self.stages[0][0]
+
+        def rec(ops: list[Op]) -> Callable[..., None]:
+            def op(f: object, *args: object, **kw: object) -> None:
+                ops.append((f, args, kw))
+
+            return op
+
+        op = rec(pre)
         if bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints))):
             qm = self.q
         else:
             qm = buf(K + 1, nm, b)
             op(torch.index_select, self.q, 1, kern.joint_of, out=qm)
         q0 = qm[0]
-        revm = kern.rev.to(dt)
-        prism = 1.0 - revm
+        self.revm = revm = kern.rev.to(dt)
+        self.prism = 1.0 - revm
+        rev_list = [bool(r) for r in kern.rev.tolist()]
+        self.rev_list = rev_list
         # A: local factors x_f = C + sin q X1 + (1 - cos q) X2 + q X3, all moving frames
         x = buf(nm, 3, 4, b)
         op(Tensor.copy_, x, kern.x0[..., None])
@@ -92,7 +155,6 @@ class _Plan:
             op(Tensor.addcmul_, x, kern.x2[..., None], omc0[:, None, None, :])
         if not kern.all_rev:
             op(Tensor.addcmul_, x, kern.x3[..., None], q0[:, None, None, :])
-        # B: poses level by level, T[slot] (slot 0: identity); tp[i]: parent pose of joint i
         t = buf(nm + 1, 3, 4, b)
         t[0] = kern.base[:, :, None]
         slots: list[int] = []
@@ -100,32 +162,103 @@ class _Plan:
             slots += list(range(sel.start, sel.stop)) if isinstance(sel, slice) else sel.tolist()
         tp_view = slots == list(range(nm))
         tp_all = t[:nm] if tp_view else buf(nm, 3, 4, b)
-        for i, j, sel in kern.levels:
-            dst, tp, xl = t[i + 1 : j + 1], tp_all[i:j], x[i:j]
-            if not tp_view:
-                if isinstance(sel, slice):
-                    op(Tensor.copy_, tp, t[sel])
-                else:
-                    op(torch.index_select, t, 0, sel, out=tp)
-            op(torch.mul, tp[:, :, 0, None, :], xl[:, None, 0], out=dst)
-            op(Tensor.addcmul_, dst, tp[:, :, 1, None, :], xl[:, None, 1])
-            op(Tensor.addcmul_, dst, tp[:, :, 2, None, :], xl[:, None, 2])
-            op(Tensor.add_, dst[:, :, 3], tp[:, :, 3])
-        self.t = t
+        self.t, self.x, self.tp, self.qm = t, x, tp_all, qm
         self.saved = dict(qm=qm, x=x, tp=tp_all, t=t)
-        if K == 0:
-            return
-        self.h = buf(K, nm + 1, 3, 4, b)
-        # C: current screws [J | J^2]: direction w, axis point c, moment v = c x w (eq. (50))
-        vec = kern.vec
-        wc, jj = buf(nm, 3, 2, b), buf(nm, 3, 8, b)
-        op(torch.mul, tp_all[:, :, 0, None, :], vec[:, None, 0, :, None], out=wc)
+        widest = max(j - i for i, j, _ in kern.levels)
+        if K:
+            self.wc, self.jj = buf(nm, 3, 2, b), buf(nm, 3, 8, b)
+            self.s, self.d = buf(K, nm, b), buf(K, nm, b)
+            self.a = buf(K, widest if scratch else nm, 3, 4, b)
+            if scratch:  # H of the previous and of the current level, alternating
+                self.hs = [buf(K, widest, 3, 4, b), buf(K, widest, 3, 4, b)]
+            else:
+                self.h = buf(K, nm + 1, 3, 4, b)
+            self.hbuf = buf(K, widest, 3, 4, b)
+            self._series(op, qm[1:])
+        # the stages: one per level (by_level), or all levels in one stage
+        level_of_slot = [0] * (nm + 1)
+        for li, (i, j, _) in enumerate(kern.levels):
+            for s in range(i + 1, j + 1):
+                level_of_slot[s] = li
+        moving = [f for f in range(len(self.anchors)) if self.anchors[f] != 0]
+        if by_level:  # poses and screws of all joints first (few ops), then level by level
+            for lev in kern.levels:
+                self._poses(op, lev, tp_view)
+            if K:
+                self._screws(op, 0, nm)
+            for li, lev in enumerate(kern.levels):
+                fr = [f for f in moving if level_of_slot[self.anchors[f]] == li]
+                if scratch:
+                    for k, f in enumerate(fr):
+                        self.pos[f] = k
+                ops: list[Op] = []
+                gops: list[Op] = []
+                self.stages.append((ops, gops, fr, self.own))
+                lop = rec(ops)
+                if K:
+                    self._increments(lop, lev[0], lev[1])
+                    self._products(lop, li)
+                self._outputs(lop, rec(gops), fr, li)
+        else:
+            ops, gops = [], []
+            self.stages.append((ops, gops, moving, self.own))
+            lop = rec(ops)
+            for lev in kern.levels:
+                self._poses(lop, lev, tp_view)
+            if K:
+                self._screws(lop, 0, nm)
+                self._increments(lop, 0, nm)
+                for li in range(len(kern.levels)):
+                    self._products(lop, li)
+            self._outputs(lop, rec(gops), moving, None)
+        if K and not scratch:
+            jj = self.jj
+            self.saved.update(
+                h=self.h,
+                w=self.wc[:, :, 0],
+                c=self.wc[:, :, 1],
+                v=jj[:, :, 3],
+                jm=jj[:, :, :4],
+                j2=jj[:, :, 4:],
+                s=self.s,
+                d=self.d,
+                a=self.a,
+            )
+
+    def _poses(self, op: Callable[..., None], lev: tuple[int, int, Any], tp_view: bool) -> None:
+        """B: poses of one level, ``T_i = T_p x_i`` (slot 0 is the identity)."""
+        i, j, sel = lev
+        t, x = self.t, self.x
+        dst, tp, xl = t[i + 1 : j + 1], self.tp[i:j], x[i:j]
+        if not tp_view:
+            if isinstance(sel, slice):
+                op(Tensor.copy_, tp, t[sel])
+            else:
+                op(torch.index_select, t, 0, sel, out=tp)
+        op(torch.mul, tp[:, :, 0, None, :], xl[:, None, 0], out=dst)
+        op(Tensor.addcmul_, dst, tp[:, :, 1, None, :], xl[:, None, 1])
+        op(Tensor.addcmul_, dst, tp[:, :, 2, None, :], xl[:, None, 2])
+        op(Tensor.add_, dst[:, :, 3], tp[:, :, 3])
+
+    def _screws(self, op: Callable[..., None], i: int, j: int) -> None:
+        """C: current screws ``[J | J^2]`` of joints i:j (eq. (50)): direction w, axis point c,
+        moment v = c x w; ``J = [w^ | v]``, ``J^2 = [w w^T - I | w x v]``."""
+        kern = self._kern
+        rev = self.rev_list[i:j]
+        any_rev, all_rev = any(rev), all(rev)
+        vec, tp = kern.vec[i:j], self.tp[i:j]
+        wc, jj = self.wc[i:j], self.jj[i:j]
+        op(torch.mul, tp[:, :, 0, None, :], vec[:, None, 0, :, None], out=wc)
         for c in range(1, 4):
-            op(Tensor.addcmul_, wc, tp_all[:, :, c, None, :], vec[:, None, c, :, None])
+            op(Tensor.addcmul_, wc, tp[:, :, c, None, :], vec[:, None, c, :, None])
         w, cp, v = wc[:, :, 0], wc[:, :, 1], jj[:, :, 3]
+        revm, prism = self.revm[i:j], self.prism[i:j]
+        if not any_rev:  # prismatic screws (0, w): J = [0 | w], J^2 = 0 (not read)
+            op(Tensor.copy_, v, w)
+            op(Tensor.zero_, w)
+            return
         _cross_ops(op, v, cp, w)
-        if not kern.all_rev:
-            # prismatic screw (0, w): J = [0 | w], J^2 = 0
+        if not all_rev:
             op(Tensor.mul_, v, revm[:, None, None])
             op(Tensor.addcmul_, v, w, prism[:, None, None])
             op(Tensor.mul_, w, revm[:, None, None])
@@ -134,12 +267,13 @@ class _Plan:
         ww = jj[:, :, 4:7]
         op(torch.mul, w[:, :, None, :], w[:, None, :, :], out=ww)
         op(Tensor.sub_, torch.diagonal(ww, dim1=1, dim2=2), 1.0)
-        if not kern.all_rev:
+        if not all_rev:
             op(Tensor.mul_, ww, revm[:, None, None, None])
         _cross_ops(op, jj[:, :, 7], w, v)
-        # D: series of sin(dq) and 1 - cos(dq) (eq. (31)); prismatic: dq and 0
-        xq = qm[1:]
-        s, d = buf(K, nm, b), buf(K, nm, b)
+
+    def _series(self, op: Callable[..., None], xq: Tensor) -> None:
+        """D: series of sin(dq) and 1 - cos(dq) of all joints (eq. (31)); prismatic: dq, 0."""
+        K, s, d = self.order, self.s, self.d
         for m in range(1, K + 1):
             op(Tensor.copy_, s[m - 1], xq[m - 1])
             for i in range(1, m - 1):
@@ -149,138 +283,169 @@ class _Plan:
                 op(Tensor.mul_, d[m - 1], 1.0 / m)
                 for i in range(2, m):
                     op(Tensor.addcmul_, d[m - 1], xq[i - 1], s[m - i - 1], value=i / m)
-        if not kern.all_rev:
-            op(Tensor.mul_, s, revm[:, None])
-            op(Tensor.addcmul_, s, xq, prism[:, None])
-        # E: A = s J + d J^2, then H_f = H_p (I + A_f) level by level (eq. (48)): coefficient
-        # m gains A_m + H_m + sum_(p=1..m-1) H_p A_(m-p); H's bottom rows are zero
-        a, h = buf(K, nm, 3, 4, b), self.h
+        if not self._kern.all_rev:
+            op(Tensor.mul_, s, self.revm[:, None])
+            op(Tensor.addcmul_, s, xq, self.prism[:, None])
+
+    def _increments(self, op: Callable[..., None], i: int, j: int) -> None:
+        """E1: ``A = s J + d J^2`` of joints i:j (J^2 is zero for prismatic joints)."""
+        a = self.a[:, : j - i] if self.scratch else self.a[:, i:j]
+        if self.scratch and i == 0:  # the first level: H = A, formed in place
+            a = self._level_h(0)
+        s, d, jj = self.s[:, i:j], self.d[:, i:j], self.jj[i:j]
         op(torch.mul, s[:, :, None, None, :], jj[None, :, :, :4], out=a)
-        if K > 1:
+        if self.order > 1 and any(self.rev_list[i:j]):
             op(Tensor.addcmul_, a, d[:, :, None, None, :], jj[None, :, :, 4:])
-        widest = max(j - i for i, j, _ in kern.levels)
-        hbuf = (
-            buf(K, widest, 3, 4, b)
-            if any(not isinstance(sel, slice) for _, _, sel in kern.levels)
-            else None
-        )
-        for i, j, sel in kern.levels:
-            if isinstance(sel, slice):
-                hp = h[:, sel]
+
+    def _level_h(self, li: int) -> Tensor:
+        """H of the slots of level ``li``, (K, width, 3, 4, b)."""
+        i, j, _ = self._kern.levels[li]
+        if self.scratch:
+            return self.hs[li % 2][:, : j - i]
+        return self.h[:, i + 1 : j + 1]
+
+    def _products(self, op: Callable[..., None], li: int) -> None:
+        """E2: ``H_f = H_p (I + A_f)`` for level ``li`` (eq. (48)): coefficient m gains
+        ``A_m + H_m + sum_(p=1..m-1) H_p A_(m-p)``; H's bottom rows are zero. The first level's
+        parents are the root (H = 0): ``H_f = A_f``."""
+        K, kern = self.order, self._kern
+        i, j, sel = kern.levels[li]
+        dst = self._level_h(li)
+        al = self.a[:, : j - i] if self.scratch else self.a[:, i:j]
+        if li == 0:  # H = A (formed in place by _increments when scratch)
+            if not self.scratch:
+                op(Tensor.copy_, dst, al)
+            return
+        if self.scratch:  # parents: positions in the previous level
+            start = kern.levels[li - 1][0] + 1
+            ps = [p - start for p in kern.level_parents[li]]
+            prev = self.hs[(li - 1) % 2]
+            if ps == list(range(ps[0], ps[0] + len(ps))):
+                hp = prev[:, ps[0] : ps[0] + len(ps)]
             else:
-                hp = cast(Tensor, hbuf)[:, : j - i]
-                op(torch.index_select, h, 1, sel, out=hp)
-            dst, al = h[:, i + 1 : j + 1], a[:, i:j]
-            op(torch.add, hp, al, out=dst)
-            for p in range(K - 1):
-                for c in range(3):
-                    op(
-                        Tensor.addcmul_,
-                        dst[p + 1 :],
-                        hp[p, :, :, c, None, :],
-                        al[: K - p - 1, :, None, c],
-                    )
-        # what the hand-derived backward (_tree_grad) reads, as views of the buffers
-        self.saved = dict(
-            qm=qm,
-            x=x,
-            tp=tp_all,
-            t=t,
-            h=h,
-            w=w,
-            c=cp,
-            v=v,
-            jm=jj[:, :, :4],
-            j2=jj[:, :, 4:],
-            s=s,
-            d=d,
-            a=a,
-        )
+                hp = self.hbuf[:, : j - i]
+                idx = torch.tensor(ps, dtype=torch.long, device=prev.device)
+                op(torch.index_select, prev, 1, idx, out=hp)
+        elif isinstance(sel, slice):
+            hp = self.h[:, sel]
+        else:
+            hp = self.hbuf[:, : j - i]
+            op(torch.index_select, self.h, 1, sel, out=hp)
+        op(torch.add, hp, al, out=dst)
+        dsts, xs, ys = [], [], []
+        for p in range(K - 1):
+            for c in range(3):
+                dsts.append(dst[p + 1 :])
+                xs.append(hp[p, :, :, c, None, :])
+                ys.append(al[: K - p - 1, :, None, c])
+        if dsts:  # one call: the CPU kernel runs the list in order
+            if dst.device.type == "cpu":
+                op(torch._foreach_addcmul_, dsts, xs, ys)
+            else:
+                for args in zip(dsts, xs, ys):
+                    op(Tensor.addcmul_, *args)
 
-    def output_ops(
-        self, dests: Sequence[Tensor], poses_only: bool = False
-    ) -> list[tuple[object, tuple[object, ...], dict[str, object]]]:
-        """Ops writing the frames' hyper transforms into ``dests``.
-
-        ``dests`` is either one (K+1, F, 3, 4, b) tensor (all frames) or F tensors
-        (K+1, 1, 3, 4, b), one per frame.
+    def _outputs(
+        self, op: Callable[..., None], gop: Callable[..., None], frames: list[int], li: int | None
+    ) -> None:
+        """Ops writing the hyper transforms of ``frames`` (output positions, all anchored in
+        level ``li``, or anywhere if None) into ``own`` at their positions ``self.pos``.
 
         Coefficient 0 is the pose ``T_f = T_anchor rel_f``, coefficient j >= 1 is
         ``G_j = H_j[anchor] T_f`` (``g~ = h g``, eq. (39)). Frames whose anchors are consecutive
-        slots are handled together through views (no gather); frames without a moving ancestor
-        get their constant pose and zero derivatives. ``poses_only``: coefficient 0 only (what
-        the backward reads when it recomputes a chunk).
+        slots are handled together through views (no gather). The pose ops go to ``op``, the
+        others to ``gop`` (the backward's rerun needs coefficient 0 only).
         """
-        ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
-
-        def op(f: object, *args: object, **kw: object) -> None:
-            ops.append((f, args, kw))
-
-        K = 0 if poses_only else self.order
-        single = len(dests) > 1 or self.rel.shape[0] == 1
-        for f0, f1, s0 in self.single_runs if single else self.runs:
-            dest = dests[f0] if single else dests[0][:, f0:f1]
-            pose, rel = dest[0], self.rel[f0:f1]
-            if s0 == 0:
-                op(Tensor.copy_, pose, rel)
-                if K:
-                    op(Tensor.zero_, dest[1:])
+        K, own = self.order, self.own_top
+        pop = op
+        chosen = set(frames)
+        for f0, f1, s0 in self.runs:
+            fs = [f for f in range(f0, f1) if f in chosen]
+            if not fs or s0 == 0:
                 continue
-            tf = self.t[s0 : s0 + f1 - f0]
-            if self.rel_eye[f0]:
-                op(Tensor.copy_, pose, tf)
-            else:
-                op(torch.mul, tf[:, :, 0, None, :], rel[:, None, 0], out=pose)
-                op(Tensor.addcmul_, pose, tf[:, :, 1, None, :], rel[:, None, 1])
-                op(Tensor.addcmul_, pose, tf[:, :, 2, None, :], rel[:, None, 2])
-                op(Tensor.add_, pose[:, :, 3], tf[:, :, 3])
-            if K == 0:
-                continue
-            hf, g = self.h[:, s0 : s0 + f1 - f0], dest[1:]
-            op(torch.mul, hf[:, :, :, 0, None, :], pose[None, :, None, 0], out=g)
-            op(Tensor.addcmul_, g, hf[:, :, :, 1, None, :], pose[None, :, None, 1])
-            op(Tensor.addcmul_, g, hf[:, :, :, 2, None, :], pose[None, :, None, 2])
-            op(Tensor.add_, g[:, :, :, 3], hf[:, :, :, 3])
-        return ops
+            for g0, g1 in _ranges(fs):
+                a0 = s0 + g0 - f0
+                n, k0 = g1 - g0, self.pos[g0]
+                pose, rel = own[0, k0 : k0 + n], self.rel[g0:g1]
+                tf = self.t[a0 : a0 + n]
+                if self.rel_eye[g0]:
+                    pop(Tensor.copy_, pose, tf)
+                else:
+                    pop(torch.mul, tf[:, :, 0, None, :], rel[:, None, 0], out=pose)
+                    pop(Tensor.addcmul_, pose, tf[:, :, 1, None, :], rel[:, None, 1])
+                    pop(Tensor.addcmul_, pose, tf[:, :, 2, None, :], rel[:, None, 2])
+                    pop(Tensor.add_, pose[:, :, 3], tf[:, :, 3])
+                if K == 0:
+                    continue
+                if li is None:
+                    hf = self.h[:, a0 : a0 + n]
+                else:
+                    h0 = self._kern.levels[li][0] + 1
+                    hf = self._level_h(li)[:, a0 - h0 : a0 - h0 + n]
+                g = own[1:, k0 : k0 + n]
+                gop(torch.mul, hf[:, :, :, 0, None, :], pose[None, :, None, 0], out=g)
+                gop(Tensor.addcmul_, g, hf[:, :, :, 1, None, :], pose[None, :, None, 1])
+                gop(Tensor.addcmul_, g, hf[:, :, :, 2, None, :], pose[None, :, None, 2])
+                gop(Tensor.add_, g[:, :, :, 3], hf[:, :, :, 3])
 
-    def _ensure_own(self) -> None:
-        if self.own is None:
-            self.own = self.q.new_zeros((self.order + 1, self.rel.shape[0], 3, 4, self.b))
-            self.own_ops = self.output_ops([self.own])
-            self.pose_ops = self.output_ops([self.own], poses_only=True)
+    # -- running -------------------------------------------------------------------------------
 
     def run_poses(self) -> None:
         """The forward into the buffers, with only coefficient 0 of the outputs (in ``own``)."""
-        self._ensure_own()
         self.stamp += 1
-        for f, args, kw in self.ops + self.pose_ops:
-            f(*args, **kw)  # type: ignore[operator]
+        for ops, _, _, _ in self.stages:
+            for f, args, kw in ops:
+                f(*args, **kw)  # type: ignore[operator]
 
     def back_plan(self) -> Any:
         """The (cached) :class:`~torch_hyper.pk._tree_grad._BackPlan` reading this plan."""
         if self._back is None:
             from ._tree_grad import _BackPlan
 
-            self._ensure_own()
             self._back = _BackPlan(self._kern, self)
         return self._back
 
-    def run(self, dests: Sequence[Tensor] | None) -> None:
-        """Compute from ``self.q`` (K+1, n, b) into ``dests`` (see :meth:`output_ops`).
+    def run(self, dest: Tensor | None = None, per_frame: Sequence[Tensor] | None = None) -> None:
+        """Compute from ``self.q`` (K+1, n, b), copying each frame out when its level is done.
 
-        ``dests=None`` writes into the plan's own buffer ``self.own`` (K+1, F, 3, 4, b) with
-        prebuilt ops: for small chunks, building the output views costs more than copying.
+        Args:
+            dest: (K+1, F, 4, 4, b) for all frames at once, or None.
+            per_frame: F tensors (K+1, 4, 4, b), one per frame, or None.
+
+        With neither, a ``keep=True`` plan leaves the results in ``self.own``.
         """
         self.stamp += 1
-        for f, args, kw in self.ops:
-            f(*args, **kw)  # type: ignore[operator]
-        if dests is None:
-            self._ensure_own()
-            ops = self.own_ops
+        pos = self.pos
+        for ops, gops, frames, src in self.stages:
+            for f, args, kw in ops:
+                f(*args, **kw)  # type: ignore[operator]
+            for f, args, kw in gops:
+                f(*args, **kw)  # type: ignore[operator]
+            if not self.by_level or not frames:
+                continue
+            if per_frame is not None:
+                for fr in frames:
+                    per_frame[fr].copy_(src[:, pos[fr]])
+            elif dest is not None:
+                for g0, g1 in _ranges(frames):
+                    dest[:, g0:g1].copy_(src[:, pos[g0] : pos[g0] + g1 - g0])
+        if not self.by_level:  # one stage: every frame at the end
+            if per_frame is not None:
+                for fr, d in enumerate(per_frame):
+                    d.copy_(self.own[:, fr])
+            elif dest is not None:
+                dest.copy_(self.own)
+
+
+def _ranges(fs: Sequence[int]) -> list[tuple[int, int]]:
+    """Sorted ints -> maximal runs of consecutive values as (start, stop)."""
+    out: list[tuple[int, int]] = []
+    for f in fs:
+        if out and out[-1][1] == f:
+            out[-1] = (out[-1][0], f + 1)
         else:
-            ops = self.output_ops(dests)
-        for f, args, kw in ops:
-            f(*args, **kw)  # type: ignore[operator]
+            out.append((f, f + 1))
+    return out
 
 
 # (row, col) of (w x) -> (component of w, sign)
