@@ -29,7 +29,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from ._tree_pool import chunking, output_blocks
+from ._tree_pool import chunking, fuse, output_blocks
 
 __all__ = ["TreeFunction"]
 
@@ -267,6 +267,7 @@ class _BackPlan:
         if not identity_joints:
             op(Tensor.zero_, self.gq)
             op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
+        self.ops = fuse(ops)
 
     def _gathered_outputs(
         self, op: Any, kern: Any, plan: Any, gt: Tensor, gh: Tensor | None, buf: Any

@@ -28,6 +28,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from ._tree_pool import fuse
+
 __all__ = ["_Plan"]
 
 Op = tuple[object, tuple[object, ...], dict[str, object]]
@@ -117,6 +119,7 @@ class _Plan:
         if nm == 0:
             return
         self._build(kern)
+        self.stages = [(fuse(o), fuse(g), fr, src) for o, g, fr, src in self.stages]
 
     # -- construction ------------------------------------------------------------------------
 

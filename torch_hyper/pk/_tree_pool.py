@@ -10,7 +10,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-__all__ = ["chunking", "output_blocks"]
+__all__ = ["chunking", "fuse", "output_blocks"]
 
 
 def _use_count(t: Tensor) -> int:
@@ -56,3 +56,51 @@ def chunking(batch: int, limit: int) -> tuple[int, int]:
     n_chunks = max(1, math.ceil(batch / limit))
     step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
     return step, step * n_chunks
+
+
+Op = tuple[object, tuple[object, ...], dict[str, object]]
+
+
+def fuse(ops: Sequence[Op]) -> list[Op]:
+    """Merge runs of consecutive in-place ``addcmul_`` (same ``value``) and tensor ``add_`` ops
+    of an op list into single ``torch._foreach_addcmul_`` / ``_foreach_add_`` calls.
+
+    On the CPU those run their list in order, one in-place op after the other (so an op may
+    read what an earlier one in the run wrote), and save about a microsecond of dispatch per
+    op, which is most of an op's cost at small batches. Other devices keep the list as it is.
+    """
+    out: list[Op] = []
+    kind: object = None
+    run: list[tuple[object, ...]] = []
+
+    def flush() -> None:
+        if len(run) == 1:
+            f = Tensor.addcmul_ if kind[0] == "addcmul" else Tensor.add_  # type: ignore[index]
+            kw = {} if kind[0] == "add" or kind[1] == 1.0 else {"value": kind[1]}  # type: ignore[index]
+            out.append((f, run[0], kw))
+        elif run:
+            cols = [list(c) for c in zip(*run)]
+            if kind[0] == "addcmul":  # type: ignore[index]
+                out.append((torch._foreach_addcmul_, tuple(cols), {"value": kind[1]}))  # type: ignore[index]
+            else:
+                out.append((torch._foreach_add_, tuple(cols), {}))
+        run.clear()
+
+    for f, args, kw in ops:
+        k: object = None
+        if all(isinstance(a, Tensor) and a.device.type == "cpu" for a in args):
+            if f is Tensor.addcmul_ and len(args) == 3 and set(kw) <= {"value"}:
+                k = ("addcmul", float(kw.get("value", 1.0)))  # type: ignore[arg-type]
+            elif f is Tensor.add_ and len(args) == 2 and not kw:
+                k = ("add", 1.0)
+        if k is not None and k == kind:
+            run.append(args)
+            continue
+        flush()
+        kind = k
+        if k is not None:
+            run.append(args)
+        else:
+            out.append((f, args, kw))
+    flush()
+    return out
