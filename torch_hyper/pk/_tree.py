@@ -18,11 +18,14 @@ plain reverse mode the plan plus the hand-derived adjoint of :mod:`torch_hyper.p
 
 The kernel therefore runs only over the moving joints, *level by level*: all joints with the
 same number of moving ancestors are processed together (parents gathered by index), so the
-number of torch ops grows with the depth of the tree, not with its number of frames. Fixed
-frames are one gathered product at the end. Layout is batch-last, ``(..., b)``, as in the serial
-kernel; the sample axis is processed in chunks that stay in cache (:data:`CHUNK` samples, and
+number of torch ops grows with the depth of the tree, not with its number of frames; runs of
+in-place multiply-adds are fused into single foreach calls. Layout is batch-last, ``(..., b)``,
+as in the serial kernel; the sample axis is processed in chunks (:data:`CHUNK` samples, and
 :data:`BACK_CHUNK` under reverse mode, whose backward reruns the forward chunk by chunk, so its
-memory is that of one chunk at any batch size). Forward AD and torch.func take the out-of-place
+memory is that of one chunk at any batch size). On wide chunks the forward without reverse mode
+runs one level at a time in one-level buffers that stay in cache, and copies each frame into the
+result as soon as its level is done (:mod:`torch_hyper.pk._tree_plan`). Forward AD and
+torch.func take the out-of-place
 twin on the whole block. Result blocks are reused across calls once the caller has dropped them
 (:func:`torch_hyper.pk._tree_pool.output_blocks`).
 """
@@ -49,11 +52,11 @@ __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 #: sample; 2048 keeps a chunk of the iiwa 7 at K = 4 in a few MB).
 CHUNK = 2048
 #: most samples per chunk under reverse mode (at most :data:`CHUNK` is used)
-BACK_CHUNK = 1024
+BACK_CHUNK = 512
 #: forward buffer bytes per chunk, and forward + backward under reverse mode (see
 #: :meth:`TreeKernel.lanes`)
 _PLAN_BYTES = 48 << 20
-_BACK_BYTES = 12 << 20
+_BACK_BYTES = 24 << 20
 
 
 def _skew3(a: Tensor) -> Tensor:
@@ -187,8 +190,8 @@ class TreeKernel:
         (and :data:`BACK_CHUNK`) and at least 64.
 
         Measured on the iiwa 7 (7 joints) and the 29-frame tree (24 joints), order 4, B = 1e4
-        (shared 2-core machine): 2048 and 512-1024 lanes forward, 1024 and 256 under reverse
-        mode were about the fastest (to the noise of that machine); this gives 2048 / 1024 and
+        (shared 2-core machine): 1024-2048 and 512 lanes forward, 512 and 256 under reverse
+        mode were about the fastest (to the noise of that machine); this gives 2048 / 512 and
         512 / 256.
         """
         nm, k = self.nm, order

@@ -3,21 +3,21 @@
 See :mod:`torch_hyper.pk._tree` for the algorithm (Theorem 2, eq. (48), along pk's frame tree,
 level by level); :meth:`torch_hyper.pk._tree.TreeKernel.run` is the out-of-place twin.
 
-Two orders of the same ops, chosen by the chunk width:
+Two orders of the same ops, chosen by the plan:
 
-* few lanes (``b < _LEVEL_LANES``): every stage over all moving joints at once (poses, then the
-  screws, increments and products), the fewest torch calls, since dispatch dominates;
-* many lanes: *one level at a time*, its poses, screws, increments ``A``, products ``H`` and
-  its frames' outputs, so that what a level writes is read again while it is still in cache
-  (over all joints at once each stage streams the whole chunk through memory).
+* ``keep=True`` (what the hand-derived backward of :mod:`torch_hyper.pk._tree_grad` reads) or
+  few lanes (``b < _LEVEL_LANES``, where dispatch dominates): every stage over all moving joints
+  at once (poses, screws, increments, products level by level, then every frame's output), the
+  fewest torch calls, every joint's values kept;
+* ``keep=False`` on wide chunks (the forward alone): poses and screws of all joints, then *one
+  level at a time* its increments ``A``, products ``H`` and frame outputs, in buffers one level
+  wide (``H`` of two levels, alternating), which stay in cache from level to level and chunk to
+  chunk; each frame is copied into the caller's result as soon as its level is done.
 
-Outputs are formed in the plan's own (K+1, F, 4, 4, b) buffer, whose bottom rows are set once,
-and copied into the caller's result level by level (that copy also writes the bottom rows).
-
-A plan built with ``keep=False`` (the forward without reverse mode, level by level) keeps only
-what later levels read: the increments, screws, products ``H`` (two levels, alternating) and
-outputs live in buffers one level wide, which stay in cache from chunk to chunk; ``keep=True``
-keeps every joint's values for the hand-derived backward (:mod:`torch_hyper.pk._tree_grad`).
+Outputs are formed in the plan's (K+1, F, 4, 4, b) buffer (one level of frames wide when
+``keep=False``), whose bottom rows are set once; the copy into the result writes them too, so a
+reused result block never keeps a caller's edits. Runs of in-place multiply-adds are fused into
+foreach calls (:func:`torch_hyper.pk._tree_pool.fuse`).
 """
 
 from __future__ import annotations
