@@ -14,7 +14,8 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       of the tree's longest serial path; tree path: the tree kernel on that serial path.
 
 Targets (issue 10): tree all within 2x of screw end (iiwa 7), the tree's all frames within 3x
-of its longest path, f+b within 3x of forward. Times are the minimum of interleaved repeats.
+of its longest path, f+b within 3x of forward. Times are the minimum of interleaved repeats
+(the kernel with its baselines; lift and jvp, much slower, in rounds of their own).
 
 Usage: python benchmarks/bench_pk.py [--sizes 1 101 10000] [--threads 1] [--quick]
 """
@@ -102,13 +103,16 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
     }
     if path is not None:
         fns["tree_path"] = lambda: thpk.forward_kinematics(path, qs)
+    refs = {}
     if not quick or b <= 101:
-        fns["lift_all"] = lambda: thpk.forward_kinematics(chain, q, method="lift")
-        fns["jvp_all"] = lambda: nested_jvp_derivatives(
+        refs["lift_all"] = lambda: thpk.forward_kinematics(chain, q, method="lift")
+        refs["jvp_all"] = lambda: nested_jvp_derivatives(
             lambda s: chain.forward_kinematics_tensor(qf(s), analytical_grad=False), t, ORDER
         )
-    # many rounds at small B: on a shared machine the minimum needs them to settle
-    best = interleaved_min(fns, rounds=40 if b <= 101 else 3, budget_s=30.0)
+    # the kernel and its baselines (the ratios' operands) interleaved among themselves, many
+    # rounds (on a shared machine the minimum needs them to settle); the slow references apart
+    best = interleaved_min(fns, rounds=60 if b <= 101 else 12, budget_s=40.0)
+    best.update(interleaved_min(refs, rounds=10 if b <= 101 else 2, budget_s=30.0))
     row: dict = {"robot": name, "B": b, "frames": chain._num_frames}
     for k, v in best.items():
         row[k] = fmt_time(v)

@@ -79,7 +79,6 @@ class _BackPlan:
             gh = buf(K, nm + 1, 3, 4, b)
             op(Tensor.zero_, gh)
         widest_run = max(f1 - f0 for f0, f1, _ in plan.runs)
-        tmp_o = buf(max(K, 1), widest_run, 3, 4, b)
         gp_tot = buf(widest_run, 3, 4, b)
         # 1. outputs: few lanes, all frames at once, gathered and scattered by anchor (fewest
         # ops); many lanes, run by run (consecutive anchors: distinct slots, views, no scatter)
@@ -93,14 +92,12 @@ class _BackPlan:
             gp = self.gout[0, f0:f1]
             if K:
                 gg, hf, pf = self.gout[1:, f0:f1], h[:, s0 : s0 + n], pose[f0:f1]
-                tm = tmp_o[:, :n]
-                # gP + sum_j H_j,r^T gG_j
-                op(torch.mul, hf[:, :, 0, :3, None, :], gg[:, :, 0, None, :, :], out=tm)
-                for r in (1, 2):
-                    op(Tensor.addcmul_, tm, hf[:, :, r, :3, None, :], gg[:, :, r, None, :, :])
+                # gP + sum_j H_j,r^T gG_j, accumulated (one fused call, no temporary)
                 tot = gp_tot[:n]
-                op(torch.sum, tm, 0, out=tot)
-                op(Tensor.add_, tot, gp)
+                op(Tensor.copy_, tot, gp)
+                for k in range(K):
+                    for r in range(3):
+                        op(Tensor.addcmul_, tot, hf[k, :, r, :3, None, :], gg[k, :, r, None])
                 gp = tot
                 # gH_a += gG P^T (P's bottom row [0 0 0 1])
                 ghf = gh[:, s0 : s0 + n]  # type: ignore[index]
@@ -284,11 +281,10 @@ class _BackPlan:
             gg = self.gout[1:]
             hf, tm = buf(K, nfr, 3, 4, b), buf(K, nfr, 3, 4, b)
             op(torch.index_select, plan.h, 1, idx, out=hf)
-            op(torch.mul, hf[:, :, 0, :3, None, :], gg[:, :, 0, None, :, :], out=tm)
-            for r in (1, 2):
-                op(Tensor.addcmul_, tm, hf[:, :, r, :3, None, :], gg[:, :, r, None, :, :])
-            op(torch.sum, tm, 0, out=tot)
-            op(Tensor.add_, tot, gp)
+            op(Tensor.copy_, tot, gp)
+            for k in range(K):
+                for r in range(3):
+                    op(Tensor.addcmul_, tot, hf[k, :, r, :3, None, :], gg[k, :, r, None])
             rot = tm[:, :, :, :3]
             op(torch.mul, gg[:, :, :, 0, None, :], pose[None, :, None, :, 0, :], out=rot)
             for j in (1, 2, 3):
