@@ -172,8 +172,17 @@ class _Plan:
             self.wc, self.jj = buf(nm, 3, 2, b), buf(nm, 3, 8, b)
             self.s, self.d = buf(K, nm, b), buf(K, nm, b)
             self.a = buf(K, widest if scratch else nm, 3, 4, b)
-            if scratch:  # H of the previous and of the current level, alternating
+            if scratch:
+                # H of the previous and of the current level, alternating, except where a
+                # level's joints continue the previous level's one to one: updated in place
                 self.hs = [buf(K, widest, 3, 4, b), buf(K, widest, 3, 4, b)]
+                self.hsel, self.inplace = [0], [False]
+                for li in range(1, len(kern.levels)):
+                    start = kern.levels[li - 1][0] + 1
+                    ps = [p - start for p in kern.level_parents[li]]
+                    same = ps == list(range(kern.levels[li - 1][1] + 1 - start))
+                    self.inplace.append(same)
+                    self.hsel.append(self.hsel[-1] if same else 1 - self.hsel[-1])
             else:
                 self.h = buf(K, nm + 1, 3, 4, b)
             self.hbuf = buf(K, widest, 3, 4, b)
@@ -304,7 +313,7 @@ class _Plan:
         """H of the slots of level ``li``, (K, width, 3, 4, b)."""
         i, j, _ = self._kern.levels[li]
         if self.scratch:
-            return self.hs[li % 2][:, : j - i]
+            return self.hs[self.hsel[li]][:, : j - i]
         return self.h[:, i + 1 : j + 1]
 
     def _products(self, op: Callable[..., None], li: int) -> None:
@@ -319,10 +328,27 @@ class _Plan:
             if not self.scratch:
                 op(Tensor.copy_, dst, al)
             return
+        cpu = dst.device.type == "cpu"
+        if self.scratch and self.inplace[li]:
+            # in place, as the serial kernel: H_m += H_p A_(m-p) for p downwards (H_p is read
+            # before it is updated), then H += A
+            dsts, xs, ys = [], [], []
+            for p in range(K - 1, 0, -1):
+                for c in range(3):
+                    dsts.append(dst[p:])
+                    xs.append(dst[p - 1, :, :, c, None, :])
+                    ys.append(al[: K - p, :, None, c])
+            if dsts and cpu:
+                op(torch._foreach_addcmul_, dsts, xs, ys)
+            else:
+                for args in zip(dsts, xs, ys):
+                    op(Tensor.addcmul_, *args)
+            op(Tensor.add_, dst, al)
+            return
         if self.scratch:  # parents: positions in the previous level
             start = kern.levels[li - 1][0] + 1
             ps = [p - start for p in kern.level_parents[li]]
-            prev = self.hs[(li - 1) % 2]
+            prev = self.hs[self.hsel[li - 1]]
             if ps == list(range(ps[0], ps[0] + len(ps))):
                 hp = prev[:, ps[0] : ps[0] + len(ps)]
             else:
@@ -342,7 +368,7 @@ class _Plan:
                 xs.append(hp[p, :, :, c, None, :])
                 ys.append(al[: K - p - 1, :, None, c])
         if dsts:  # one call: the CPU kernel runs the list in order
-            if dst.device.type == "cpu":
+            if cpu:
                 op(torch._foreach_addcmul_, dsts, xs, ys)
             else:
                 for args in zip(dsts, xs, ys):

@@ -24,30 +24,39 @@ except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: n
 
 
 def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
-    """Result blocks of ``shapes`` (dtype and device of ``like``): the previous call's blocks
-    when nothing outside this cache refers to their memory any more, else new ones.
+    """Result blocks of ``shapes`` (dtype and device of ``like``): an earlier call's blocks of
+    the same shapes when nothing outside this cache refers to their memory any more, else new
+    ones.
 
     Fresh memory is paid for in page faults on first touch, a large part of the cost at large
     B (all frames of the iiwa 7 at B = 1e4, order 4, are 57 MB: about 20 ms to fill fresh, 6 ms
     reused, on the 2-core test machine); a loop that drops each result before the next call
-    reuses it instead. A result still held anywhere (a view,
-    an autograd graph, a numpy array) keeps its storage's use count up and is never reused. At
-    most one set of blocks, of at most :data:`_POOL_BYTES`, is kept per kernel and thread.
+    reuses it instead. A result still held anywhere (a view, an autograd graph, a numpy array)
+    keeps its storage's use count up and is never reused. Per kernel and thread the sets of
+    the last :data:`_POOL_SETS` distinct shapes are kept (a loop that alternates, say, all
+    frames and one frame, or a forward and a forward + backward, reuses each), at most
+    :data:`_POOL_BYTES` in all, the most recent first.
     """
     key = (threading.get_ident(), like.dtype, like.device, tuple(shapes))
     pool = kern._out_pool
     got = pool.pop(key, None)
     if got is None or not all(_use_count(b) == _SOLE for b in got):
         got = [like.new_empty(s) for s in shapes]
-    for k in [k for k in pool if k[0] == key[0]]:
-        del pool[k]  # one set per thread
-    if sum(math.prod(s) for s in shapes) * like.element_size() <= _POOL_BYTES:
-        pool[key] = got
+    pool[key] = got  # most recent last
+    mine = [k for k in pool if k[0] == key[0]]
+    total = 0
+    for k in reversed(mine):  # keep the most recent sets within the budget
+        size = sum(b.numel() * b.element_size() for b in pool[k])
+        if total + size > _POOL_BYTES or mine.index(k) < len(mine) - _POOL_SETS:
+            del pool[k]
+        else:
+            total += size
     return got
 
 
-#: largest result (bytes) whose blocks are kept for reuse
-_POOL_BYTES = 256 << 20
+#: most bytes of result blocks kept for reuse per kernel and thread, and most sets of shapes
+_POOL_BYTES = 512 << 20
+_POOL_SETS = 3
 
 
 def chunking(batch: int, limit: int) -> tuple[int, int]:
