@@ -4,9 +4,9 @@
 the same style: buffers and a fixed list of ``out=``/in-place ops built once, replayed per chunk.
 It reads the forward plan's buffers (``_Plan.saved``) after the forward ran on the same chunk,
 so nothing is kept between forward and backward but the joint coefficients: the backward reruns
-the forward on each chunk (the last chunk of the forward is still in the buffers and is reused),
-and memory stays that of one chunk at any batch size. It walks the tree the other way, level by
-level from the leaves, with the adjoint of every step:
+the forward on each chunk (a forward of one chunk of few lanes is still in the buffers and is
+reused), and memory stays that of one chunk at any batch size. It walks the tree the other way,
+level by level from the leaves, with the adjoint of every step:
 
 * outputs ``P_f = T_a rel_f``, ``G_f = H_a P_f`` (eq. (39)): ``gT_a += gP rel^T``,
   ``gH_a += gG P^T``, ``gP += H_r^T gG``;
@@ -345,7 +345,8 @@ class TreeFunction(torch.autograd.Function):
     ``qc`` (K+1, B, n) -> one tensor (K+1, B, 4, 4) per frame (views of batch-last blocks, as
     the no-grad route returns). The forward runs the preallocated plan chunk by chunk and keeps
     only ``qc``; the backward reruns the forward in its own, smaller chunks (except the last
-    one when the chunks agree and it is still in the plan's buffers) and replays
+    one when the chunks agree and it is still in the plan's buffers: the forward of few lanes runs
+    the backward's own plan; wide ones run the forward-only level plan) and replays
     :class:`_BackPlan` on each. Per-frame outputs (not views of one stacked result) keep
     autograd from zero-filling the whole result once per frame.
     """
