@@ -131,6 +131,9 @@ class _BackPlan:
             for i, j, sel in levels:
                 n = j - i
                 ghi, al, gal = gh[:, i + 1 : j + 1], a[:, i:j], ga[:, i:j]
+                if i == 0:  # the first level's parent is the root, H = 0: H_i = A_i
+                    op(Tensor.copy_, gal, ghi)
+                    continue
                 if isinstance(sel, slice):
                     hp, ghp = h[:, sel], gh[:, sel]
                     op(Tensor.add_, ghp, ghi)
