@@ -85,7 +85,13 @@ class _BackPlan:
         gather_out = b < _WIDE and len(plan.runs) > 1
         if gather_out:
             self._gathered_outputs(op, kern, plan, gt, gh, buf)
-        for f0, f1, s0 in [] if gather_out else plan.runs:
+        # runs in pieces of a few frames: each piece's operands stay in cache across its ops
+        pieces = [
+            (g0, min(g0 + _PIECE, f1), s0 + g0 - f0)
+            for f0, f1, s0 in plan.runs
+            for g0 in range(f0, f1, _PIECE)
+        ]
+        for f0, f1, s0 in [] if gather_out else pieces:
             if s0 == 0:
                 continue  # a constant frame
             n = f1 - f0
@@ -327,8 +333,10 @@ def _contract(op: Any, out: Tensor, g: Tensor, m: Tensor, tmp: Tensor, b: int) -
                 op(Tensor.addcmul_, out, g[:, :, r, c], m[None, :, r, c])
 
 
-#: lanes from which :func:`_contract` avoids temporaries
+#: lanes from which :func:`_contract` avoids temporaries (and the outputs go run by run)
 _WIDE = 128
+#: frames per piece of a run in the outputs' adjoint
+_PIECE = 4
 
 
 def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor, zero: bool = False) -> None:
