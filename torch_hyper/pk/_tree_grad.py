@@ -334,7 +334,7 @@ def _contract(op: Any, out: Tensor, g: Tensor, m: Tensor, tmp: Tensor, b: int) -
 
 
 #: lanes from which :func:`_contract` avoids temporaries (and the outputs go run by run)
-_WIDE = 128
+_WIDE = 64
 #: frames per piece of a run in the outputs' adjoint
 _PIECE = 4
 
