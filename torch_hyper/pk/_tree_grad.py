@@ -402,9 +402,14 @@ class TreeFunction(torch.autograd.Function):
             if not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
                 plan.run_poses()
-            for f, gr in enumerate(grads):
-                if gr is not None:
-                    gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
+            if r == batch and len(grads) > 1 and all(gr is not None for gr in grads):
+                # one chunk, every frame: one stacked copy instead of one copy per frame
+                top = torch.stack([cast(Tensor, gr)[:, :, :3] for gr in grads], 1)
+                gout[..., :r].copy_(top.permute(0, 1, 3, 4, 2))
+            else:
+                for f, gr in enumerate(grads):
+                    if gr is not None:
+                        gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
             back.run()
             g[..., b0 : b0 + r].copy_(back.gq[..., :r])
         ctx.plan = None
