@@ -18,11 +18,14 @@ plain reverse mode the plan plus the hand-derived adjoint of :mod:`torch_hyper.p
 
 The kernel therefore runs only over the moving joints, *level by level*: all joints with the
 same number of moving ancestors are processed together (parents gathered by index), so the
-number of torch ops grows with the depth of the tree, not with its number of frames. Fixed
-frames are one gathered product at the end. Layout is batch-last, ``(..., b)``, as in the serial
-kernel; the sample axis is processed in chunks that stay in cache (:data:`CHUNK` samples, and
+number of torch ops grows with the depth of the tree, not with its number of frames; runs of
+in-place multiply-adds are fused into single foreach calls. Layout is batch-last, ``(..., b)``,
+as in the serial kernel; the sample axis is processed in chunks (:data:`CHUNK` samples, and
 :data:`BACK_CHUNK` under reverse mode, whose backward reruns the forward chunk by chunk, so its
-memory is that of one chunk at any batch size). Forward AD and torch.func take the out-of-place
+memory is that of one chunk at any batch size). On wide chunks the forward without reverse mode
+runs one level at a time in one-level buffers that stay in cache, and copies each frame into the
+result as soon as its level is done (:mod:`torch_hyper.pk._tree_plan`). Forward AD and
+torch.func take the out-of-place
 twin on the whole block. Result blocks are reused across calls once the caller has dropped them
 (:func:`torch_hyper.pk._tree_pool.output_blocks`).
 """
@@ -31,7 +34,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from typing import cast
 
 import pytorch_kinematics as pk
 import torch
@@ -39,6 +41,7 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from .._series import sin_1mcos_nilpotent
+from . import _tree_plan
 from ._tree_grad import TreeFunction
 from ._tree_plan import _Plan
 from ._tree_pool import chunking, output_blocks
@@ -49,11 +52,11 @@ __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 #: sample; 2048 keeps a chunk of the iiwa 7 at K = 4 in a few MB).
 CHUNK = 2048
 #: most samples per chunk under reverse mode (at most :data:`CHUNK` is used)
-BACK_CHUNK = 1024
+BACK_CHUNK = 512
 #: forward buffer bytes per chunk, and forward + backward under reverse mode (see
 #: :meth:`TreeKernel.lanes`)
 _PLAN_BYTES = 48 << 20
-_BACK_BYTES = 12 << 20
+_BACK_BYTES = 24 << 20
 
 
 def _skew3(a: Tensor) -> Tensor:
@@ -177,7 +180,7 @@ class TreeKernel:
         self.frame_anchor_slot = [slot[anchor[f]] for f in range(nf)]
         self.frame_rel = cast(torch.stack(rel)[:, :3])  # (nf, 3, 4)
         self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
-        self._plans: dict[tuple[int, int, tuple[int, ...], int], _Plan] = {}
+        self._plans: dict[tuple[int, int, tuple[int, ...], bool, int], _Plan] = {}
         self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
 
     def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
@@ -187,24 +190,29 @@ class TreeKernel:
         (and :data:`BACK_CHUNK`) and at least 64.
 
         Measured on the iiwa 7 (7 joints) and the 29-frame tree (24 joints), order 4, B = 1e4
-        (shared 2-core machine): 2048 and 512-1024 lanes forward, 1024 and 256 under reverse
-        mode were about the fastest (to the noise of that machine); this gives 2048 / 1024 and
+        (shared 2-core machine): 1024-2048 and 512 lanes forward, 512 and 256 under reverse
+        mode were about the fastest (to the noise of that machine); this gives 2048 / 512 and
         512 / 256.
         """
         nm, k = self.nm, order
         per_lane = (
-            2 * k * (nm + 1) * 12 + 3 * nm * 12 + 30 * nm + 3 * k * nm + (k + 1) * n_frames * 12
+            2 * k * (nm + 1) * 12 + 3 * nm * 12 + 30 * nm + 3 * k * nm + (k + 1) * n_frames * 16
         ) * self.x0.element_size()
         budget, cap = (_BACK_BYTES, min(CHUNK, BACK_CHUNK)) if backward else (_PLAN_BYTES, CHUNK)
         fit = max(64, budget // max(per_lane, 1))
         return min(cap, 1 << (fit.bit_length() - 1))
 
-    def plan(self, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
-        """Cached :class:`_Plan` for (order, chunk, frames) in this thread (a few kept)."""
-        key = (order, b, frames, threading.get_ident())
+    def plan(self, order: int, b: int, frames: tuple[int, ...], keep: bool = True) -> _Plan:
+        """Cached :class:`_Plan` for (order, chunk, frames, keep) in this thread (a few kept).
+
+        ``keep=False``: a forward-only plan (see :mod:`torch_hyper.pk._tree_plan`); where that
+        changes nothing (few lanes) the ``keep=True`` plan is returned.
+        """
+        keep = keep or b < _tree_plan._LEVEL_LANES or self.nm == 0
+        key = (order, b, frames, keep, threading.get_ident())
         plan = self._plans.pop(key, None)
         if plan is None:
-            plan = _Plan(self, order, b, frames)
+            plan = _Plan(self, order, b, frames, keep)
         self._plans[key] = plan  # most recent last
         while len(self._plans) > 4:
             self._plans.pop(next(iter(self._plans)))
@@ -407,33 +415,27 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         full = torch.cat([top, bottom], 2).permute(0, 1, 4, 2, 3)
         return [full[:, i] for i in range(nfr)]
     step, lanes = chunking(batch, kern.lanes(order, nfr))
-    # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the kernel
-    # writes its rows straight into it. Large results get one block per frame: a block above
-    # glibc's mmap threshold (32 MB) is fresh memory on every call, and its page faults cost
-    # more than the kinematics.
+    # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the plan
+    # copies every frame (bottom rows included) into it as soon as the frame is done. Large
+    # results get one block per frame: a block above glibc's mmap threshold (32 MB) is fresh
+    # memory on every call, and its page faults cost more than the kinematics.
     per_frame = nfr > 1 and (order + 1) * nfr * 16 * lanes * qc.element_size() > _ONE_BLOCK
     shapes = [(order + 1, 1 if per_frame else nfr, 4, 4, lanes)]
     if per_frame:
         shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
     blocks = output_blocks(kern, shapes, qc)
-    for blk in blocks:
-        blk[:, :, 3].zero_()
-        blk[0, :, 3, 3] = 1.0
     if batch > 0 and nfr > 0:
-        plan = kern.plan(order, step, tuple(frames))
+        plan = kern.plan(order, step, tuple(frames), keep=False)
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
-            if step <= _OWN_LANES and not per_frame:
-                plan.run(None)
-                blocks[0][:, :, :3, :, b0 : b0 + step].copy_(cast(Tensor, plan.own))
+            if per_frame:
+                plan.run(per_frame=[blk[:, 0, ..., b0 : b0 + step] for blk in blocks])
             else:
-                plan.run([blk[:, :, :3, :, b0 : b0 + step] for blk in blocks])
+                plan.run(blocks[0][..., b0 : b0 + step])
     views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
     return [v[:, i] for v in views for i in range(v.shape[1])]
 
 
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20
-#: chunks of at most this many samples are computed into the plan's own buffer and copied
-_OWN_LANES = 512

@@ -4,9 +4,9 @@
 the same style: buffers and a fixed list of ``out=``/in-place ops built once, replayed per chunk.
 It reads the forward plan's buffers (``_Plan.saved``) after the forward ran on the same chunk,
 so nothing is kept between forward and backward but the joint coefficients: the backward reruns
-the forward on each chunk (the last chunk of the forward is still in the buffers and is reused),
-and memory stays that of one chunk at any batch size. It walks the tree the other way, level by
-level from the leaves, with the adjoint of every step:
+the forward on each chunk (a forward of one chunk of few lanes is still in the buffers and is
+reused), and memory stays that of one chunk at any batch size. It walks the tree the other way,
+level by level from the leaves, with the adjoint of every step:
 
 * outputs ``P_f = T_a rel_f``, ``G_f = H_a P_f`` (eq. (39)): ``gT_a += gP rel^T``,
   ``gH_a += gG P^T``, ``gP += H_r^T gG``;
@@ -29,7 +29,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from ._tree_pool import chunking, output_blocks
+from ._tree_pool import chunking, fuse, output_blocks
 
 __all__ = ["TreeFunction"]
 
@@ -66,7 +66,7 @@ class _BackPlan:
             return  # no moving joint: the gradient is zero
         sv = plan.saved
         qm, x, tp_all = sv["qm"], sv["x"], sv["tp"]
-        pose = cast(Tensor, plan.own)[0]
+        pose = plan.own_top[0]
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
         revm = kern.rev.to(dt)
@@ -79,28 +79,31 @@ class _BackPlan:
             gh = buf(K, nm + 1, 3, 4, b)
             op(Tensor.zero_, gh)
         widest_run = max(f1 - f0 for f0, f1, _ in plan.runs)
-        tmp_o = buf(max(K, 1), widest_run, 3, 4, b)
         gp_tot = buf(widest_run, 3, 4, b)
         # 1. outputs: few lanes, all frames at once, gathered and scattered by anchor (fewest
         # ops); many lanes, run by run (consecutive anchors: distinct slots, views, no scatter)
         gather_out = b < _WIDE and len(plan.runs) > 1
         if gather_out:
             self._gathered_outputs(op, kern, plan, gt, gh, buf)
-        for f0, f1, s0 in [] if gather_out else plan.runs:
+        # runs in pieces of a few frames: each piece's operands stay in cache across its ops
+        pieces = [
+            (g0, min(g0 + _PIECE, f1), s0 + g0 - f0)
+            for f0, f1, s0 in plan.runs
+            for g0 in range(f0, f1, _PIECE)
+        ]
+        for f0, f1, s0 in [] if gather_out else pieces:
             if s0 == 0:
                 continue  # a constant frame
             n = f1 - f0
             gp = self.gout[0, f0:f1]
             if K:
                 gg, hf, pf = self.gout[1:, f0:f1], h[:, s0 : s0 + n], pose[f0:f1]
-                tm = tmp_o[:, :n]
-                # gP + sum_j H_j,r^T gG_j
-                op(torch.mul, hf[:, :, 0, :3, None, :], gg[:, :, 0, None, :, :], out=tm)
-                for r in (1, 2):
-                    op(Tensor.addcmul_, tm, hf[:, :, r, :3, None, :], gg[:, :, r, None, :, :])
+                # gP + sum_j H_j,r^T gG_j, accumulated (one fused call, no temporary)
                 tot = gp_tot[:n]
-                op(torch.sum, tm, 0, out=tot)
-                op(Tensor.add_, tot, gp)
+                op(Tensor.copy_, tot, gp)
+                for k in range(K):
+                    for r in range(3):
+                        op(Tensor.addcmul_, tot, hf[k, :, r, :3, None, :], gg[k, :, r, None])
                 gp = tot
                 # gH_a += gG P^T (P's bottom row [0 0 0 1])
                 ghf = gh[:, s0 : s0 + n]  # type: ignore[index]
@@ -134,6 +137,9 @@ class _BackPlan:
             for i, j, sel in levels:
                 n = j - i
                 ghi, al, gal = gh[:, i + 1 : j + 1], a[:, i:j], ga[:, i:j]
+                if i == 0:  # the first level's parent is the root, H = 0: H_i = A_i
+                    op(Tensor.copy_, gal, ghi)
+                    continue
                 if isinstance(sel, slice):
                     hp, ghp = h[:, sel], gh[:, sel]
                     op(Tensor.add_, ghp, ghi)
@@ -267,6 +273,7 @@ class _BackPlan:
         if not identity_joints:
             op(Tensor.zero_, self.gq)
             op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
+        self.ops = fuse(ops)
 
     def _gathered_outputs(
         self, op: Any, kern: Any, plan: Any, gt: Tensor, gh: Tensor | None, buf: Any
@@ -276,18 +283,17 @@ class _BackPlan:
         K, b = plan.order, plan.b
         nfr = plan.rel.shape[0]
         idx = torch.tensor(plan.anchors, dtype=torch.long, device=gt.device)
-        pose, gp = cast(Tensor, plan.own)[0], self.gout[0]
+        pose, gp = plan.own_top[0], self.gout[0]
         tot = buf(nfr, 3, 4, b)
         if K:
             gh = cast(Tensor, gh)
             gg = self.gout[1:]
             hf, tm = buf(K, nfr, 3, 4, b), buf(K, nfr, 3, 4, b)
             op(torch.index_select, plan.h, 1, idx, out=hf)
-            op(torch.mul, hf[:, :, 0, :3, None, :], gg[:, :, 0, None, :, :], out=tm)
-            for r in (1, 2):
-                op(Tensor.addcmul_, tm, hf[:, :, r, :3, None, :], gg[:, :, r, None, :, :])
-            op(torch.sum, tm, 0, out=tot)
-            op(Tensor.add_, tot, gp)
+            op(Tensor.copy_, tot, gp)
+            for k in range(K):
+                for r in range(3):
+                    op(Tensor.addcmul_, tot, hf[k, :, r, :3, None, :], gg[k, :, r, None])
             rot = tm[:, :, :, :3]
             op(torch.mul, gg[:, :, :, 0, None, :], pose[None, :, None, :, 0, :], out=rot)
             for j in (1, 2, 3):
@@ -327,8 +333,10 @@ def _contract(op: Any, out: Tensor, g: Tensor, m: Tensor, tmp: Tensor, b: int) -
                 op(Tensor.addcmul_, out, g[:, :, r, c], m[None, :, r, c])
 
 
-#: lanes from which :func:`_contract` avoids temporaries
-_WIDE = 128
+#: lanes from which :func:`_contract` avoids temporaries (and the outputs go run by run)
+_WIDE = 64
+#: frames per piece of a run in the outputs' adjoint
+_PIECE = 4
 
 
 def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor, zero: bool = False) -> None:
@@ -348,7 +356,8 @@ class TreeFunction(torch.autograd.Function):
     ``qc`` (K+1, B, n) -> one tensor (K+1, B, 4, 4) per frame (views of batch-last blocks, as
     the no-grad route returns). The forward runs the preallocated plan chunk by chunk and keeps
     only ``qc``; the backward reruns the forward in its own, smaller chunks (except the last
-    one when the chunks agree and it is still in the plan's buffers) and replays
+    one when the chunks agree and it is still in the plan's buffers: the forward of few lanes runs
+    the backward's own plan; wide ones run the forward-only level plan) and replays
     :class:`_BackPlan` on each. Per-frame outputs (not views of one stacked result) keep
     autograd from zero-filling the whole result once per frame.
     """
@@ -359,19 +368,13 @@ class TreeFunction(torch.autograd.Function):
         # forward chunks of the forward's size; the backward takes its own (smaller) ones
         step, lanes = chunking(batch, kern.lanes(order, len(frames)))
         blocks = output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
-        for blk in blocks:
-            blk[:, 3].zero_()
-            blk[0, 3, 3] = 1.0
         qb = qc.detach().permute(0, 2, 1)
-        plan = kern.plan(order, step, frames)
+        plan = kern.plan(order, step, frames, keep=False)
         b0 = 0
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
-            plan.run(None)
-            own = cast(Tensor, plan.own)
-            for f, blk in enumerate(blocks):
-                blk[:, :3, :, b0 : b0 + step].copy_(own[:, f])
+            plan.run(per_frame=[blk[..., b0 : b0 + step] for blk in blocks])
         ctx.save_for_backward(qc)
         ctx.set_materialize_grads(False)
         ctx.kern, ctx.frames, ctx.step = kern, frames, step
@@ -399,9 +402,14 @@ class TreeFunction(torch.autograd.Function):
             if not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
                 plan.run_poses()
-            for f, gr in enumerate(grads):
-                if gr is not None:
-                    gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
+            if r == batch and len(grads) > 1 and all(gr is not None for gr in grads):
+                # one chunk, every frame: one stacked copy instead of one copy per frame
+                top = torch.stack([cast(Tensor, gr)[:, :, :3] for gr in grads], 1)
+                gout[..., :r].copy_(top.permute(0, 1, 3, 4, 2))
+            else:
+                for f, gr in enumerate(grads):
+                    if gr is not None:
+                        gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
             back.run()
             g[..., b0 : b0 + r].copy_(back.gq[..., :r])
         ctx.plan = None

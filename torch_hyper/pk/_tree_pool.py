@@ -10,7 +10,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-__all__ = ["chunking", "output_blocks"]
+__all__ = ["chunking", "fuse", "output_blocks"]
 
 
 def _use_count(t: Tensor) -> int:
@@ -24,30 +24,39 @@ except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: n
 
 
 def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
-    """Result blocks of ``shapes`` (dtype and device of ``like``): the previous call's blocks
-    when nothing outside this cache refers to their memory any more, else new ones.
+    """Result blocks of ``shapes`` (dtype and device of ``like``): an earlier call's blocks of
+    the same shapes when nothing outside this cache refers to their memory any more, else new
+    ones.
 
     Fresh memory is paid for in page faults on first touch, a large part of the cost at large
     B (all frames of the iiwa 7 at B = 1e4, order 4, are 57 MB: about 20 ms to fill fresh, 6 ms
     reused, on the 2-core test machine); a loop that drops each result before the next call
-    reuses it instead. A result still held anywhere (a view,
-    an autograd graph, a numpy array) keeps its storage's use count up and is never reused. At
-    most one set of blocks, of at most :data:`_POOL_BYTES`, is kept per kernel and thread.
+    reuses it instead. A result still held anywhere (a view, an autograd graph, a numpy array)
+    keeps its storage's use count up and is never reused. Per kernel and thread the sets of
+    the last :data:`_POOL_SETS` distinct shapes are kept (a loop that alternates, say, all
+    frames and one frame, or a forward and a forward + backward, reuses each), at most
+    :data:`_POOL_BYTES` in all, the most recent first.
     """
     key = (threading.get_ident(), like.dtype, like.device, tuple(shapes))
     pool = kern._out_pool
     got = pool.pop(key, None)
     if got is None or not all(_use_count(b) == _SOLE for b in got):
         got = [like.new_empty(s) for s in shapes]
-    for k in [k for k in pool if k[0] == key[0]]:
-        del pool[k]  # one set per thread
-    if sum(math.prod(s) for s in shapes) * like.element_size() <= _POOL_BYTES:
-        pool[key] = got
+    pool[key] = got  # most recent last
+    mine = [k for k in pool if k[0] == key[0]]
+    total = 0
+    for k in reversed(mine):  # keep the most recent sets within the budget
+        size = sum(b.numel() * b.element_size() for b in pool[k])
+        if total + size > _POOL_BYTES or mine.index(k) < len(mine) - _POOL_SETS:
+            del pool[k]
+        else:
+            total += size
     return got
 
 
-#: largest result (bytes) whose blocks are kept for reuse
-_POOL_BYTES = 256 << 20
+#: most bytes of result blocks kept for reuse per kernel and thread, and most sets of shapes
+_POOL_BYTES = 512 << 20
+_POOL_SETS = 3
 
 
 def chunking(batch: int, limit: int) -> tuple[int, int]:
@@ -56,3 +65,51 @@ def chunking(batch: int, limit: int) -> tuple[int, int]:
     n_chunks = max(1, math.ceil(batch / limit))
     step = -(-batch // (16 * n_chunks)) * 16 if n_chunks > 1 else max(batch, 1)
     return step, step * n_chunks
+
+
+Op = tuple[object, tuple[object, ...], dict[str, object]]
+
+
+def fuse(ops: Sequence[Op]) -> list[Op]:
+    """Merge runs of consecutive in-place ``addcmul_`` (same ``value``) and tensor ``add_`` ops
+    of an op list into single ``torch._foreach_addcmul_`` / ``_foreach_add_`` calls.
+
+    On the CPU those run their list in order, one in-place op after the other (so an op may
+    read what an earlier one in the run wrote), and save about a microsecond of dispatch per
+    op, which is most of an op's cost at small batches. Other devices keep the list as it is.
+    """
+    out: list[Op] = []
+    kind: object = None
+    run: list[tuple[object, ...]] = []
+
+    def flush() -> None:
+        if len(run) == 1:
+            f = Tensor.addcmul_ if kind[0] == "addcmul" else Tensor.add_  # type: ignore[index]
+            kw = {} if kind[0] == "add" or kind[1] == 1.0 else {"value": kind[1]}  # type: ignore[index]
+            out.append((f, run[0], kw))
+        elif run:
+            cols = [list(c) for c in zip(*run)]
+            if kind[0] == "addcmul":  # type: ignore[index]
+                out.append((torch._foreach_addcmul_, tuple(cols), {"value": kind[1]}))  # type: ignore[index]
+            else:
+                out.append((torch._foreach_add_, tuple(cols), {}))
+        run.clear()
+
+    for f, args, kw in ops:
+        k: object = None
+        if all(isinstance(a, Tensor) and a.device.type == "cpu" for a in args):
+            if f is Tensor.addcmul_ and len(args) == 3 and set(kw) <= {"value"}:
+                k = ("addcmul", float(kw.get("value", 1.0)))  # type: ignore[arg-type]
+            elif f is Tensor.add_ and len(args) == 2 and not kw:
+                k = ("add", 1.0)
+        if k is not None and k == kind:
+            run.append(args)
+            continue
+        flush()
+        kind = k
+        if k is not None:
+            run.append(args)
+        else:
+            out.append((f, args, kw))
+    flush()
+    return out
