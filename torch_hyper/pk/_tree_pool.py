@@ -54,8 +54,10 @@ def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) ->
     return got
 
 
-#: most bytes of result blocks kept for reuse per kernel and thread, and most sets of shapes
-_POOL_BYTES = 512 << 20
+#: most bytes of result blocks kept for reuse per kernel and thread, and most sets of shapes.
+#: The bytes are memory a kernel keeps after its call returns: kept at the first release's
+#: 256 MB (a larger pool only helped loops that alternate several big shapes).
+_POOL_BYTES = 256 << 20
 _POOL_SETS = 3
 
 
