@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from ._plan import _cross_ops, _Fma, _run_cross, _run_cross_add
+from ._ops import _cross_ops, _Fma, _run_cross, _run_cross_add
 
 if TYPE_CHECKING:
     from ._plan import _Plan

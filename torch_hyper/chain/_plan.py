@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
+from ._ops import _ADD, _SET, _SUB, _cross_ops, _Fma, _run_cross, _series_ops, _toeplitz_ops
+
 if TYPE_CHECKING:
     from ._adjoint import _Adjoint
 
@@ -31,10 +33,14 @@ if TYPE_CHECKING:
 #: machine with 512 kB L2 per core and 8 MB L3.
 CHUNK = 2048
 
+#: below this many lanes (one chunk of a small batch) the op count dominates: the pose chain,
+#: the screws, the series and the product each run as one fused call (:class:`._ops._Fma`,
+#: destinations zeroed first) and the factors ``A_k`` of all joints as two ops. From it on the
+#: product runs joint by joint with its factor in cache.
+FUSE_LANES = 512
+
 # flat index of (w x) into [0, w1, w2, w3, -w1, -w2, -w3]
 _SKEW_INDEX = (0, 6, 2, 3, 0, 4, 5, 1, 0)
-
-_SET, _ADD, _SUB = 0, 1, 2
 
 
 def _skew(w: Tensor, dim: int = 0) -> Tensor:
@@ -118,6 +124,8 @@ class _Plan:
         self._shared: list[Tensor] = []
         #: tape slots of this plan (:func:`._pool.tape_slots`), each a plan sharing its scratch
         self.slots: list[_Plan] = []
+        self.one = torch.ones((), dtype=self.dtype, device=self.device)
+        self.fused = b < FUSE_LANES
         self.q = self._buf(order + 1, cst.n, b)
         self._build_local_factors()
         self._build_poses()
@@ -177,11 +185,17 @@ class _Plan:
         self.prev = self._scratch(n + 1, 3, 4, self.b)
         self.prev[0] = self.cst.base[:, :, None]
         self.b_ops = []
+        fused: list[tuple[Tensor, ...]] = []
         for k in range(1, n):
             t, xk, dst = self.prev[k], self.x[k], self.prev[k + 1]
             self.b_ops.append(
                 (dst, [(t[:, j, None, :], xk[j]) for j in range(3)], dst[:, 3], t[:, 3])
             )
+            fused += [(dst, t[:, j, None, :], xk[j]) for j in range(3)] + [
+                (dst[:, 3], t[:, 3], self.one)
+            ]
+        # the whole chain as one ordered call into the zeroed prev[2:]
+        self.b_fused = _Fma(fused)
 
     def _build_screws(self) -> None:
         """Stage C: current screws ``[J | J^2]`` (n, 3, 8, b); the zero diagonal of (w x) stays."""
@@ -209,6 +223,19 @@ class _Plan:
         self.ww_args = (wr[:, :, None, :], wr[:, None, :, :])
         self.ww_diag = torch.diagonal(self.ww, dim1=1, dim2=2)
         self.cross_wv = _cross_ops(jj[:, :, 7], wr, v)  # J^2 translation: w x v
+        # fused: wc, wr and jj zeroed, then every op of _run_screws in its order as dst += ...
+        one, revf = self.one, cst.revf[:, None, None]
+        ops: list[tuple[Any, ...]] = [(self.wc, x, y) for x, y in self.c_ops]
+        if not cst.all_revolute:
+            ops.append((wr, w, revf))
+        ops += [(dst, src, one, sign) for dst, src, sign in self.skew_ops]
+        ops += _cross_fma(self.cross_v)
+        if not cst.all_revolute:
+            ops.append((v, w, 1.0 - revf))
+        ops += [(self.ww, *self.ww_args), (self.ww_diag, one, one, -1.0)]
+        ops += _cross_fma(self.cross_wv)
+        self.c_zero = [self.wc, jj] + ([] if cst.all_revolute else [wr])
+        self.c_fused = _Fma(ops)
 
     def _build_series(self) -> None:
         """Stage D: ``sin(dq)`` in place over ``dq`` (``sb = q[1:]``), ``1 - cos(dq)`` in ``cb``.
@@ -221,6 +248,14 @@ class _Plan:
         eb = self._scratch(order, n, b) if order >= 5 else None
         self.zero = torch.zeros((), dtype=self.dtype, device=self.device)
         self.d_ops = _series_ops(self.sb, self.cb, eb)
+        # fused: every _SET target (in cb, eb) zeroed first, dst -= x as dst += -1 x 1
+        self.d_zero = [self.cb] + ([] if eb is None else [eb])
+        self.d_fused = _Fma(
+            [
+                (d, x, y, v) if how != _SUB else (d, x, self.one, -1.0)
+                for d, x, y, v, how in self.d_ops
+            ]
+        )
         pris = [k for k in range(n) if not cst.revolute[k]]
         self.pris_dq = self._scratch(order, len(pris), b) if pris else None
         self.pris_idx = torch.tensor(pris, dtype=torch.long, device=self.device)
@@ -326,6 +361,11 @@ class _Plan:
     def _run_poses(self) -> None:
         # B: P_k = P_(k-1) x_k (affine compose of top rows)
         self.prev[1].copy_(self.x[0])
+        if self.fused:
+            if self.b_fused:
+                self.prev[2:].zero_()
+                self.b_fused()
+            return
         for dst, terms, dst3, t3 in self.b_ops:
             torch.mul(terms[0][0], terms[0][1], out=dst)
             dst.addcmul_(*terms[1])
@@ -335,6 +375,11 @@ class _Plan:
     def _run_screws(self) -> None:
         # C: [w | c] = P_(k-1) [[u, p], [0, 1]], then J = [(w x) | c x w], J^2 = [w w^T - I | w x v]
         cst = self.cst
+        if self.fused:
+            for t in self.c_zero:
+                t.zero_()
+            self.c_fused()
+            return
         torch.mul(*self.c_ops[0], out=self.wc)
         for mat, fac in self.c_ops[1:]:
             self.wc.addcmul_(mat, fac)
@@ -354,7 +399,11 @@ class _Plan:
         # D: sin(dq) in place over dq, and 1 - cos(dq) (see _series_ops)
         if self.pris_dq is not None:
             torch.index_select(self.sb, 1, self.pris_idx, out=self.pris_dq)
-        for dst, x, y, value, how in self.d_ops:
+        if self.fused:
+            for t in self.d_zero:
+                t.zero_()
+            self.d_fused()
+        for dst, x, y, value, how in [] if self.fused else self.d_ops:
             if how == _SET and value == 1.0:
                 torch.mul(x, y, out=dst)
             elif how == _SET:  # addcmul from a zero scalar: cheaper than mul then mul_
@@ -386,106 +435,6 @@ class _Plan:
                 self.htape[k].copy_(self.h_rot)
 
 
-def _series_ops(
-    sb: Tensor, cb: Tensor, eb: Tensor | None
-) -> list[tuple[Tensor, Tensor, Tensor, float, int]]:
-    """Op list for ``s = sin x`` (in place over ``x`` in ``sb``) and ``d = 1 - cos x``.
-
-    The buffered form of :func:`torch_hyper._series.sin_1mcos_nilpotent` (same recurrence)::
-
-        s_m = x_m - sum_(i=1..m-2) (i/m) x_i d_(m-i),    d_m = (1/2) sum_(i+j=m) (s_i s_j + d_i d_j)
-
-    so ``s_1 = x_1``, ``s_2 = x_2`` and ``d_1 = 0`` cost nothing, and ``d`` needs no ``x``. Where a
-    later order still reads ``x_i`` (``3 <= i <= K-2``), ``e_i = x_i - s_i`` is kept in ``eb``.
-
-    Args:
-        sb: (K, n, b) holds x; becomes s. cb: (K, n, b) zeros; becomes d. eb: (K, n, b)
-            scratch, needed when K >= 5.
-
-    Returns:
-        ``(dst, x, y, value, how)``: ``dst = value x y`` (_SET), ``dst += value x y`` (_ADD) or
-        ``dst -= x`` (_SUB), in order.
-    """
-    order = sb.shape[0]
-    ops: list[tuple[Tensor, Tensor, Tensor, float, int]] = []
-
-    def xs(i: int) -> list[Tensor]:  # the parts of x_i
-        return [sb[i - 1]] if i <= 2 or eb is None else [sb[i - 1], eb[i - 1]]
-
-    for m in range(2, order + 1):
-        if m >= 3:
-            terms = [(xi, cb[m - i - 1], i / m) for i in range(1, m - 1) for xi in xs(i)]
-            if eb is not None and 3 <= m <= order - 2:
-                e = eb[m - 1]
-                ops.append((e, terms[0][0], terms[0][1], terms[0][2], _SET))
-                ops += [(e, x, y, v, _ADD) for x, y, v in terms[1:]]
-                ops.append((sb[m - 1], e, e, 1.0, _SUB))
-            else:
-                ops += [(sb[m - 1], x, y, -v, _ADD) for x, y, v in terms]
-        pairs = [(sb, i, m - i) for i in range(1, m // 2 + 1)]
-        pairs += [(cb, i, m - i) for i in range(2, m // 2 + 1)]
-        for t, (src, i, j) in enumerate(pairs):
-            v = 1.0 if i < j else 0.5
-            ops.append((cb[m - 1], src[i - 1], src[j - 1], v, _SET if t == 0 else _ADD))
-    return ops
-
-
-def _toeplitz_ops(
-    h: Tensor, ak: Tensor, order: int, support: Sequence[tuple[int, int, int]]
-) -> list[tuple[Tensor, Tensor, Tensor]]:
-    """Views for ``H_m += sum_p H_p A_(m-p)`` over the columns ``j`` of ``H_p`` (rows ``i0:i1``)."""
-    return [
-        (h[p:, i0:i1], h[p - 1, i0:i1, j, None, :], ak[: order - p, j, None])
-        for p in range(order - 1, 0, -1)
-        for j, i0, i1 in support
-    ]
-
-
-def _cross_ops(
-    out: Tensor, a: Tensor, b: Tensor
-) -> list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]:
-    """Views for ``out = a x b`` over axis 1 of (n, 3, b) tensors."""
-    return [
-        (out[:, i], a[:, (i + 1) % 3], b[:, (i + 2) % 3], a[:, (i + 2) % 3], b[:, (i + 1) % 3])
-        for i in range(3)
-    ]
-
-
-class _Fma:
-    """A fixed list of ``dst += x * y`` ops, run in order.
-
-    On the CPU one ``torch._foreach_addcmul_`` call runs them (its CPU kernel is an ordered
-    loop, so accumulating several ops into one buffer is safe) and saves about 0.4 us of
-    Python dispatch per op; elsewhere a Python loop keeps the order.
-    """
-
-    def __init__(self, ops: Sequence[tuple[Tensor, Tensor, Tensor]]) -> None:
-        self.ops = list(ops)
-        self.dst = [o[0] for o in self.ops]
-        self.xs = [o[1] for o in self.ops]
-        self.ys = [o[2] for o in self.ops]
-        self.fused = bool(self.ops) and all(o[0].device.type == "cpu" for o in self.ops)
-
-    def __bool__(self) -> bool:
-        return bool(self.ops)
-
-    def __call__(self) -> None:
-        if self.fused:
-            torch._foreach_addcmul_(self.dst, self.xs, self.ys)
-        else:
-            for dst, x, y in self.ops:
-                dst.addcmul_(x, y)
-
-
-def _run_cross(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> None:
-    """``out = a x b`` (set) from :func:`_cross_ops` views."""
-    for dst, a1, b2, a2, b1 in ops:
-        torch.mul(a1, b2, out=dst)
-        dst.addcmul_(a2, b1, value=-1.0)
-
-
-def _run_cross_add(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> None:
-    """``out += a x b`` from :func:`_cross_ops` views."""
-    for dst, a1, b2, a2, b1 in ops:
-        dst.addcmul_(a1, b2)
-        dst.addcmul_(a2, b1, value=-1.0)
+def _cross_fma(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> list[tuple[Any, ...]]:
+    """:func:`._ops._cross_ops` views as ``dst += a x b`` entries of an :class:`._ops._Fma`."""
+    return [t for dst, a1, b2, a2, b1 in ops for t in ((dst, a1, b2), (dst, a2, b1, -1.0))]
