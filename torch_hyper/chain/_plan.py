@@ -271,6 +271,9 @@ class _Plan:
         # the rotation blocks alone, for the tape of a rerun (:meth:`rerun_tape`): the rotation
         # block of H A needs only that of H (the bottom row of every A is zero)
         self.rot_only = self._product_ops(3)
+        if self.fused:
+            self.ak_all = self._scratch(n, order, 3, 4, b)
+            self._fused_ops: dict[tuple[int, bool, bool], _Fma] = {}
 
     def _product_ops(self, cols: int) -> tuple[Any, ...]:
         """``(h, ak, build, ops, ops_second)`` over the first ``cols`` columns of the blocks."""
@@ -299,7 +302,36 @@ class _Plan:
             rows = rot[:, j].nonzero().flatten().tolist()
             if rows:
                 support.append((j, rows[0], rows[-1] + 1))
+        self.support2 = support
         return h, ak, build, ops, _Fma(_toeplitz_ops(h, ak, order, support))
+
+    def _fused_product(self, cols: int, tape: bool, last: bool) -> _Fma:
+        """Stage E of a small chunk as one ordered call (``h``, ``ak_all``, ``htape`` zeroed).
+
+        The factors ``A_k`` of all joints first (two ops over all joints), then joint by joint
+        the tape entry ``H^(k-1)`` (``tape``), the Toeplitz terms and ``H += A_k``; ``last``
+        False leaves out the product of the last joint (the rerun of a tape).
+        """
+        key = (cols, tape, last)
+        if key not in self._fused_ops:
+            order, n, one, jj = self.order, self.cst.n, self.one, self.jj
+            h, akall = self.h[:, :, :cols], self.ak_all[:, :, :, :cols]
+            s_all = self.sb.permute(1, 0, 2)[:, :, None, None, :]
+            ops: list[tuple[Any, ...]] = [(akall, s_all, jj[:, None, :, :cols])]
+            if order > 1:  # order 1 of 1 - cos(dq) is zero
+                c_hi = self.cb.permute(1, 0, 2)[:, 1:, None, None, :]
+                ops.append((akall[:, 1:], c_hi, jj[:, None, :, 4 : 4 + cols]))
+            ops.append((h, akall[0], one))
+            full = [(j, 0, 3) for j in range(3)]
+            for k in range(1, n):
+                if tape:
+                    ops.append((self.htape[k - 1], self.h_rot, one))
+                if k < n - 1 or last:
+                    support = self.support2 if k == 1 else full
+                    ops += _toeplitz_ops(h, akall[k], order, support)
+                    ops.append((h, akall[k], one))
+            self._fused_ops[key] = _Fma(ops)
+        return self._fused_ops[key]
 
     # -- the forward ---------------------------------------------------------------------------
 
@@ -421,6 +453,13 @@ class _Plan:
         # E: h <- h (I + A_k), A_k = s J_k + c J_k^2 (eq. (48)); coefficient m gains
         # A_m + sum_(p=1..m-1) H_p A_(m-p). Bottom rows are zero, so H_p A needs only the 3x3
         # block of H_p; p runs downwards so that H_p is read before it is updated.
+        if self.fused:
+            self.h.zero_()
+            self.ak_all.zero_()
+            if tape:
+                self.htape.zero_()
+            self._fused_product(3 if ops is not None else 4, tape, ops is None)()
+            return
         h, ak, build, e_ops, e_ops_second = self.full if ops is None else ops
         order, n = self.order, self.cst.n
         # the tape alone (ops given) needs no product after joint n-1
