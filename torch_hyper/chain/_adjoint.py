@@ -130,6 +130,8 @@ class _Adjoint:
             self.gjj_ops = _Fma(
                 [(self.gjj, sd6[:, r], ga_all[:, r, None]) for r in range(1, order)]
             )
+            # G after each joint but the first, for the whole sweep as one ordered call
+            self.g_all = buf(max(n - 1, 0), order, 3, 4, b)
         else:
             self.ga, self.ak = buf(order, 3, 4, b), buf(order, 3, 4, b)
             self.tmp2 = buf(1)
@@ -186,6 +188,38 @@ class _Adjoint:
             self.e_steps.append(
                 (k, dst, jjk, sk, dk, jk, sdk, ga, ak, to_a[:1], to_g[:1], steps, rest, first)
             )
+        if self.batched:
+            self._build_fused_product()
+
+    def _build_fused_product(self) -> None:
+        """E of a small chunk as one ordered call into the zeroed ``ak_all``, ``ga_all``, ``g_all``.
+
+        The factors of all joints, then joint by joint (last first) ``dA_k = G + ...`` and
+        ``G' = G + ...`` with the same terms as the per-joint layout, each joint's ``G'`` in
+        its own slot of ``g_all`` (a zeroed destination instead of a copy).
+        """
+        p, order, n, one = self.p, self.order, self.n, self.p.one
+        ops: list[tuple[Any, ...]] = list(self.ak_ops)
+        srcs = [self.g_h] + [self.g_all[t] for t in range(n - 1)]
+        for t, k in enumerate(range(n - 1, -1, -1)):
+            src, ga, ak = srcs[t], self.ga_all[k], self.ak_all[k]
+            ops.append((ga, src, one))
+            if k == 0:
+                continue
+            dst = srcs[t + 1]
+            hk = p.htape[k - 1]
+            ops += [
+                (ga[: order - q], hk[q - 1, i, None, :, None, :], src[q:, i, None, :, :])
+                for q in range(1, order)
+                for i in range(3)
+            ]
+            ops.append((dst, src, one))
+            ops += [
+                (dst[: order - r, :, :3], src[r:, :, j, None, :], ak[r - 1, None, None, :, j, :])
+                for r in range(1, order)
+                for j in range(4)
+            ]
+        self.e_fused = _Fma(ops)
 
     def _build_series(self) -> None:
         """D: the correlation of the series' linearisation."""
@@ -253,6 +287,15 @@ class _Adjoint:
         for dst, src in self.sd_src:
             dst.copy_(src)
         batched, gjj = self.batched, self.gjj
+        if batched:
+            for t in (self.ak_all, self.ga_all, self.g_all):
+                t.zero_()
+            self.e_fused()
+            torch.mul(*self.dot_args, out=self.tmp2)
+            torch.sum(self.tmp2, dim=(3, 4), out=self.gsd)
+            torch.mul(*self.gjj_first, out=gjj)
+            self.gjj_ops()
+            return
         if batched:
             (a0, s0, j0), (a1, d1, j1) = self.ak_ops
             torch.mul(s0, j0, out=a0)
