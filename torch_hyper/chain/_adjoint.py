@@ -75,6 +75,8 @@ class _Adjoint:
             self._build_series()
             self._build_screws()
         self._build_poses()
+        if order > 0 and plan.fused:
+            self._build_fused_screws_poses()
 
     # -- construction --------------------------------------------------------------------------
 
@@ -270,6 +272,37 @@ class _Adjoint:
             to_x_fma = _Fma([(self.gx[k - 1], x, y) for x, y in to_x[1:]])
             self.b_ops.append((self.gx[k - 1], to_x[0], to_x_fma, to_t_fma, gt[:, 3], g[:, 3]))
 
+    def _build_fused_screws_poses(self) -> None:
+        """C and B of a small chunk as one ordered call into zeroed destinations.
+
+        The same terms as :meth:`_run_screws` and :meth:`_run_poses`, every set (``out=``,
+        copy) written as an accumulation into a destination zeroed first.
+        """
+        cst, one = self.p.cst, self.p.one
+        gj, gv, gc, gwr = self.g_j, self.gv, self.gc, self.gwr
+        g_ww = self.g_j2[:, :, :3]
+        ops: list[tuple[Any, ...]] = []
+        for dst, a, b in self.skew_ops:
+            ops += [(dst, a, one), (dst, b, one, -1.0)]
+        ops += [(self.sym, g_ww, one), (self.sym, g_ww.transpose(1, 2), one)]
+        ops += [(gwr, x, y) for x, y in self.outer_ops]
+        ops.append((gv, gj[:, :, 3], one))
+        for cross in (self.cross_gv, self.cross_gw_u, self.cross_gc, self.cross_gw_v):
+            ops += [t for d, a1, b2, a2, b1 in cross for t in ((d, a1, b2), (d, a2, b1, -1.0))]
+        zero = [gwr, self.sym, gv, gc, self.gprev[: self.n], self.gx]
+        if not cst.all_revolute:
+            revf = cst.revf[:, None, None]
+            ops += [(self.gw, gwr, revf), (self.gw, gv, 1.0 - revf)]
+            zero.append(self.gw)
+        vec = cst.vec
+        g_pk = self.gprev[: self.n]
+        ops.append((g_pk, self.gw[:, :, None, :], vec[:, None, :, 0, None]))
+        ops.append((g_pk, gc[:, :, None, :], vec[:, None, :, 1, None]))
+        for gxk, to_x0, to_x, to_t, gt3, g3 in self.b_ops:
+            ops += [(gxk, *to_x0), *to_x.ops, *to_t.ops, (gt3, g3, one)]
+        ops.append((self.gx[0], self.gprev[1], one))
+        self.cb_zero, self.cb_fused = zero, _Fma(ops)
+
     # -- the backward --------------------------------------------------------------------------
 
     def run(self) -> None:
@@ -277,6 +310,11 @@ class _Adjoint:
         if self.order > 0:
             self._run_product()
             self._run_series()
+            if self.p.fused:
+                torch._foreach_zero_(self.cb_zero)
+                self.cb_fused()
+                self._run_local_factors()
+                return
             self._run_screws()
         else:
             self.gprev[: self.n].zero_()
