@@ -415,7 +415,10 @@ class _Adjoint:
         p, cst, e = self.p, self.p.cst, self.e
         gq0 = self.gq[0]
         torch.bmm(self.xs, self.gx_flat, out=self.e_all)
-        torch.addcmul(e[0], e[0], p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
+        if p.fused:  # omc0 holds cos q
+            torch.mul(e[0], p.omc0, out=gq0)
+        else:
+            torch.addcmul(e[0], e[0], p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
         gq0.addcmul_(e[1], p.sin0)
         if not cst.all_revolute:
             gq0.add_(e[2])

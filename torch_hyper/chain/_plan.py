@@ -178,6 +178,14 @@ class _Plan:
         if not cst.all_revolute:
             self.a_ops.append((cst.x3[..., None], q0[:, None, None, :]))
         self.x_diag = torch.diagonal(self.x[:, :, :3], dim1=1, dim2=2)
+        # fused: x = ([I|0] + X2) + sin q X1 - cos q X2 + q X3, and ``omc0`` holds cos q
+        self.a_const = (cst.base + cst.x2 * cst.revf[:, None, None])[..., None].expand_as(self.x)
+        a_fused: list[tuple[Any, ...]] = []
+        if cst.any_revolute:
+            a_fused += [(self.x, *self.a_ops[0]), (self.x, *self.a_ops[1], -1.0)]
+        if not cst.all_revolute:
+            a_fused.append((self.x, *self.a_ops[-1]))
+        self.a_fused = _Fma(a_fused)
 
     def _build_poses(self) -> None:
         """Stage B: poses ``prev[k] = P_(k-1)`` (``prev[0] = I`` is set here once)."""
@@ -383,6 +391,10 @@ class _Plan:
         q0 = self.q[0]
         torch.sin(q0, out=self.sin0)
         torch.cos(q0, out=self.omc0)
+        if self.fused:  # omc0 holds cos q
+            self.x.copy_(self.a_const)
+            self.a_fused()
+            return
         self.omc0.neg_().add_(1.0)
         mat, fac = self.a_ops[0]
         torch.mul(mat, fac, out=self.x)
