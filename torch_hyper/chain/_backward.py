@@ -316,7 +316,8 @@ def theorem2_coeffs(
     """
     if qc.ndim != 3:
         raise ValueError(f"qc must have shape (K+1, B, n), got {tuple(qc.shape)}")
-    return _route(qc, axes, points, revolute, chunk, consts)
+    route = _route if torch.compiler.is_compiling() else _route_eager
+    return route(qc, axes, points, revolute, chunk, consts)
 
 
 def theorem2_state(
@@ -344,11 +345,11 @@ def theorem2_state(
     """
     if qc.ndim != 3:
         raise ValueError(f"qc must have shape (K+1, B, n), got {tuple(qc.shape)}")
-    return _route(qc, axes, points, revolute, None, consts, (home, bottom))
+    route = _route if torch.compiler.is_compiling() else _route_eager
+    return route(qc, axes, points, revolute, None, consts, (home, bottom))
 
 
-@torch.compiler.disable
-def _route(
+def _route_eager(
     qc: Tensor,
     axes: Tensor,
     points: Tensor,
@@ -372,6 +373,11 @@ def _route(
         hc, pose = _twin(qc, cst)
         return hc, pose if end is None else _end_pose(pose, *end)
     return _fast(qc, consts, _lanes(qc.shape[1], chunk), end)
+
+
+#: :func:`_route_eager` as a graph break under ``torch.compile`` (the plan's ``out=`` ops on
+#: preallocated buffers are not traceable); eager calls skip the wrapper (about 8 us a call)
+_route = torch.compiler.disable(_route_eager)
 
 
 def plain_poe(
