@@ -38,7 +38,9 @@ _Op = tuple[Tensor, Tensor, Tensor]
 #: from this many lanes on, the product's adjoint runs joint by joint in cache and the inner
 #: products ``<dA_r, [J | J^2]>`` as 12 fused multiply-adds straight into ``[ds | dd]`` (2.2x
 #: faster than a product temporary and a reduction at 2048 lanes); below it, where the op count
-#: dominates, the factors and contractions run once over all joints.
+#: dominates, the factors and contractions run once over all joints and the whole product
+#: sweep is one ordered fused call (:meth:`_Adjoint._build_fused_product`). The screw and pose
+#: sweeps are one fused call on a plan with ``fused`` set (``b < _plan.FUSE_LANES``).
 DOT_FMA_LANES = 512
 
 

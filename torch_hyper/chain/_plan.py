@@ -9,8 +9,10 @@ In eager torch building a view costs a few microseconds, as much as a multiply-a
 chunk, and a fresh output of more than 128 kB is a fresh mmap (page faults on first touch). So
 every buffer is allocated once per (chain, dtype, order, chunk size), every view the kernel
 needs is made once, and :meth:`_Plan.run` is only a sequence of ``out=``/in-place ops on them
-(about 135 per chunk at K=4, n=7). The hand-derived adjoint (:mod:`._adjoint`) reuses the
-same buffers.
+(about 135 per chunk at K=4, n=7). Below :data:`FUSE_LANES` lanes (a small batch, one chunk)
+the ops themselves dominate: each stage then runs as one ordered ``torch._foreach_addcmul_``
+call into destinations zeroed first (:class:`._ops._Fma`), about 35 dispatched calls per
+chunk. The hand-derived adjoint (:mod:`._adjoint`) reuses the same buffers.
 """
 
 from __future__ import annotations
