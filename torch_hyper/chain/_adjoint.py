@@ -238,6 +238,7 @@ class _Adjoint:
                 self.corr_ops.append(
                     (corr[:, : order - r], d_t[:, r - 1, None, :], gs[:, r:], -1.0)
                 )
+        self.corr_fused = _Fma(self.corr_ops)
 
     def _build_screws(self) -> None:
         """C: adjoints of the skew, outer and cross products of the current screws."""
@@ -373,7 +374,10 @@ class _Adjoint:
     def _run_series(self) -> None:
         p = self.p
         first = True
-        for tgt, x, y, value in self.corr_ops:
+        if p.fused:  # one call into the zeroed correlation
+            self.corr.zero_()
+            self.corr_fused()
+        for tgt, x, y, value in [] if p.fused else self.corr_ops:
             if first:  # the first op covers slots 0..K-2; slot K-1 stays zero
                 torch.mul(x, y, out=tgt)
                 first = False
