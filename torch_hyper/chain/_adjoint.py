@@ -135,7 +135,10 @@ class _Adjoint:
                 [(self.gjj, sd6[:, r], ga_all[:, r, None]) for r in range(1, order)]
             )
             # G after each joint but the first, for the whole sweep as one ordered call
-            self.g_all = buf(max(n - 1, 0), order, 3, 4, b)
+            # G as each joint receives it, by joint: g_k[n-1] is the input, joint k writes
+            # g_k[k-1]; dA = G + ... is then one add over all joints after the sweep
+            self.g_k = buf(n, order, 3, 4, b)
+            self.g_h = self.g_k[n - 1]
         else:
             self.ga, self.ak = buf(order, 3, 4, b), buf(order, 3, 4, b)
             self.tmp2 = buf(1)
@@ -196,21 +199,17 @@ class _Adjoint:
             self._build_fused_product()
 
     def _build_fused_product(self) -> None:
-        """E of a small chunk as one ordered call into the zeroed ``ak_all``, ``ga_all``, ``g_all``.
+        """E of a small chunk as one ordered call into the zeroed ``ak_all``, ``ga_all``, ``g_k``.
 
-        The factors of all joints, then joint by joint (last first) ``dA_k = G + ...`` and
-        ``G' = G + ...`` with the same terms as the per-joint layout, each joint's ``G'`` in
-        its own slot of ``g_all`` (a zeroed destination instead of a copy).
+        The factors of all joints, then joint by joint (last first) the terms of ``dA_k - G``
+        and ``G' = G + ...`` of the per-joint layout, each joint's ``G'`` in its own slot of
+        ``g_k`` (a zeroed destination instead of a copy); :meth:`_run_product` then adds
+        ``G`` to ``dA`` of all joints at once.
         """
         p, order, n, one = self.p, self.order, self.n, self.p.one
         ops: list[tuple[Any, ...]] = list(self.ak_ops)
-        srcs = [self.g_h] + [self.g_all[t] for t in range(n - 1)]
-        for t, k in enumerate(range(n - 1, -1, -1)):
-            src, ga, ak = srcs[t], self.ga_all[k], self.ak_all[k]
-            ops.append((ga, src, one))
-            if k == 0:
-                continue
-            dst = srcs[t + 1]
+        for k in range(n - 1, 0, -1):
+            src, dst, ga, ak = self.g_k[k], self.g_k[k - 1], self.ga_all[k], self.ak_all[k]
             hk = p.htape[k - 1]
             ops += [
                 (ga[: order - q], hk[q - 1, i, None, :, None, :], src[q:, i, None, :, :])
@@ -224,6 +223,7 @@ class _Adjoint:
                 for j in range(4)
             ]
         self.e_fused = _Fma(ops)
+        self.e_zero = [self.ak_all, self.ga_all, self.g_k[: n - 1]]
 
     def _build_series(self) -> None:
         """D: the correlation of the series' linearisation."""
@@ -329,9 +329,9 @@ class _Adjoint:
             dst.copy_(src)
         batched, gjj = self.batched, self.gjj
         if batched:
-            for t in (self.ak_all, self.ga_all, self.g_all):
-                t.zero_()
+            torch._foreach_zero_(self.e_zero)
             self.e_fused()
+            self.ga_all.add_(self.g_k)
             torch.mul(*self.dot_args, out=self.tmp2)
             torch.sum(self.tmp2, dim=(3, 4), out=self.gsd)
             torch.mul(*self.gjj_first, out=gjj)
