@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from ._plan import _cross_ops, _Fma, _run_cross, _run_cross_add
+from ._ops import _cross_ops, _Fma, _run_cross, _run_cross_add
 
 if TYPE_CHECKING:
     from ._plan import _Plan
@@ -38,7 +38,9 @@ _Op = tuple[Tensor, Tensor, Tensor]
 #: from this many lanes on, the product's adjoint runs joint by joint in cache and the inner
 #: products ``<dA_r, [J | J^2]>`` as 12 fused multiply-adds straight into ``[ds | dd]`` (2.2x
 #: faster than a product temporary and a reduction at 2048 lanes); below it, where the op count
-#: dominates, the factors and contractions run once over all joints.
+#: dominates, the factors and contractions run once over all joints and the whole product
+#: sweep is one ordered fused call (:meth:`_Adjoint._build_fused_product`). The screw and pose
+#: sweeps are one fused call on a plan with ``fused`` set (``b < _plan.FUSE_LANES``).
 DOT_FMA_LANES = 512
 
 
@@ -75,6 +77,8 @@ class _Adjoint:
             self._build_series()
             self._build_screws()
         self._build_poses()
+        if order > 0 and plan.fused:
+            self._build_fused_screws_poses()
 
     # -- construction --------------------------------------------------------------------------
 
@@ -130,6 +134,11 @@ class _Adjoint:
             self.gjj_ops = _Fma(
                 [(self.gjj, sd6[:, r], ga_all[:, r, None]) for r in range(1, order)]
             )
+            # G after each joint but the first, for the whole sweep as one ordered call
+            # G as each joint receives it, by joint: g_k[n-1] is the input, joint k writes
+            # g_k[k-1]; dA = G + ... is then one add over all joints after the sweep
+            self.g_k = buf(n, order, 3, 4, b)
+            self.g_h = self.g_k[n - 1]
         else:
             self.ga, self.ak = buf(order, 3, 4, b), buf(order, 3, 4, b)
             self.tmp2 = buf(1)
@@ -186,6 +195,35 @@ class _Adjoint:
             self.e_steps.append(
                 (k, dst, jjk, sk, dk, jk, sdk, ga, ak, to_a[:1], to_g[:1], steps, rest, first)
             )
+        if self.batched:
+            self._build_fused_product()
+
+    def _build_fused_product(self) -> None:
+        """E of a small chunk as one ordered call into the zeroed ``ak_all``, ``ga_all``, ``g_k``.
+
+        The factors of all joints, then joint by joint (last first) the terms of ``dA_k - G``
+        and ``G' = G + ...`` of the per-joint layout, each joint's ``G'`` in its own slot of
+        ``g_k`` (a zeroed destination instead of a copy); :meth:`_run_product` then adds
+        ``G`` to ``dA`` of all joints at once.
+        """
+        p, order, n, one = self.p, self.order, self.n, self.p.one
+        ops: list[tuple[Any, ...]] = list(self.ak_ops)
+        for k in range(n - 1, 0, -1):
+            src, dst, ga, ak = self.g_k[k], self.g_k[k - 1], self.ga_all[k], self.ak_all[k]
+            hk = p.htape[k - 1]
+            ops += [
+                (ga[: order - q], hk[q - 1, i, None, :, None, :], src[q:, i, None, :, :])
+                for q in range(1, order)
+                for i in range(3)
+            ]
+            ops.append((dst, src, one))
+            ops += [
+                (dst[: order - r, :, :3], src[r:, :, j, None, :], ak[r - 1, None, None, :, j, :])
+                for r in range(1, order)
+                for j in range(4)
+            ]
+        self.e_fused = _Fma(ops)
+        self.e_zero = [self.ak_all, self.ga_all, self.g_k[: n - 1]]
 
     def _build_series(self) -> None:
         """D: the correlation of the series' linearisation."""
@@ -200,6 +238,7 @@ class _Adjoint:
                 self.corr_ops.append(
                     (corr[:, : order - r], d_t[:, r - 1, None, :], gs[:, r:], -1.0)
                 )
+        self.corr_fused = _Fma(self.corr_ops)
 
     def _build_screws(self) -> None:
         """C: adjoints of the skew, outer and cross products of the current screws."""
@@ -236,6 +275,37 @@ class _Adjoint:
             to_x_fma = _Fma([(self.gx[k - 1], x, y) for x, y in to_x[1:]])
             self.b_ops.append((self.gx[k - 1], to_x[0], to_x_fma, to_t_fma, gt[:, 3], g[:, 3]))
 
+    def _build_fused_screws_poses(self) -> None:
+        """C and B of a small chunk as one ordered call into zeroed destinations.
+
+        The same terms as :meth:`_run_screws` and :meth:`_run_poses`, every set (``out=``,
+        copy) written as an accumulation into a destination zeroed first.
+        """
+        cst, one = self.p.cst, self.p.one
+        gj, gv, gc, gwr = self.g_j, self.gv, self.gc, self.gwr
+        g_ww = self.g_j2[:, :, :3]
+        ops: list[tuple[Any, ...]] = []
+        for dst, a, b in self.skew_ops:
+            ops += [(dst, a, one), (dst, b, one, -1.0)]
+        ops += [(self.sym, g_ww, one), (self.sym, g_ww.transpose(1, 2), one)]
+        ops += [(gwr, x, y) for x, y in self.outer_ops]
+        ops.append((gv, gj[:, :, 3], one))
+        for cross in (self.cross_gv, self.cross_gw_u, self.cross_gc, self.cross_gw_v):
+            ops += [t for d, a1, b2, a2, b1 in cross for t in ((d, a1, b2), (d, a2, b1, -1.0))]
+        zero = [gwr, self.sym, gv, gc, self.gprev[: self.n], self.gx]
+        if not cst.all_revolute:
+            revf = cst.revf[:, None, None]
+            ops += [(self.gw, gwr, revf), (self.gw, gv, 1.0 - revf)]
+            zero.append(self.gw)
+        vec = cst.vec
+        g_pk = self.gprev[: self.n]
+        ops.append((g_pk, self.gw[:, :, None, :], vec[:, None, :, 0, None]))
+        ops.append((g_pk, gc[:, :, None, :], vec[:, None, :, 1, None]))
+        for gxk, to_x0, to_x, to_t, gt3, g3 in self.b_ops:
+            ops += [(gxk, *to_x0), *to_x.ops, *to_t.ops, (gt3, g3, one)]
+        ops.append((self.gx[0], self.gprev[1], one))
+        self.cb_zero, self.cb_fused = zero, _Fma(ops)
+
     # -- the backward --------------------------------------------------------------------------
 
     def run(self) -> None:
@@ -243,6 +313,11 @@ class _Adjoint:
         if self.order > 0:
             self._run_product()
             self._run_series()
+            if self.p.fused:
+                torch._foreach_zero_(self.cb_zero)
+                self.cb_fused()
+                self._run_local_factors()
+                return
             self._run_screws()
         else:
             self.gprev[: self.n].zero_()
@@ -253,6 +328,15 @@ class _Adjoint:
         for dst, src in self.sd_src:
             dst.copy_(src)
         batched, gjj = self.batched, self.gjj
+        if batched:
+            torch._foreach_zero_(self.e_zero)
+            self.e_fused()
+            self.ga_all.add_(self.g_k)
+            torch.mul(*self.dot_args, out=self.tmp2)
+            torch.sum(self.tmp2, dim=(3, 4), out=self.gsd)
+            torch.mul(*self.gjj_first, out=gjj)
+            self.gjj_ops()
+            return
         if batched:
             (a0, s0, j0), (a1, d1, j1) = self.ak_ops
             torch.mul(s0, j0, out=a0)
@@ -290,7 +374,10 @@ class _Adjoint:
     def _run_series(self) -> None:
         p = self.p
         first = True
-        for tgt, x, y, value in self.corr_ops:
+        if p.fused:  # one call into the zeroed correlation
+            self.corr.zero_()
+            self.corr_fused()
+        for tgt, x, y, value in [] if p.fused else self.corr_ops:
             if first:  # the first op covers slots 0..K-2; slot K-1 stays zero
                 torch.mul(x, y, out=tgt)
                 first = False
@@ -334,7 +421,10 @@ class _Adjoint:
         p, cst, e = self.p, self.p.cst, self.e
         gq0 = self.gq[0]
         torch.bmm(self.xs, self.gx_flat, out=self.e_all)
-        torch.addcmul(e[0], e[0], p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
+        if p.fused:  # omc0 holds cos q
+            torch.mul(e[0], p.omc0, out=gq0)
+        else:
+            torch.addcmul(e[0], e[0], p.omc0, value=-1.0, out=gq0)  # cos q = 1 - (1 - cos q)
         gq0.addcmul_(e[1], p.sin0)
         if not cst.all_revolute:
             gq0.add_(e[2])
