@@ -422,13 +422,15 @@ def jax_time_worker(
 ) -> dict[str, float]:
     fn = make(task, "jax", size, dtype_name)
     fn()  # trace + compile
+    # wall time: XLA's runtime keeps helper threads busy even with one compute thread, so its
+    # process CPU time (about 2x its wall time on 2 cores) would overstate what a caller waits
     best = interleaved_min(
         {"jax": fn},
         rounds=7,
         budget_s=budget,
         loop_s=LOOP_S,
         windows=WINDOWS,
-        clock=_clock(threads),
+        clock=time.perf_counter,
     )
     return {"time_s": best["jax"]}
 
