@@ -9,7 +9,7 @@ shared with the benchmarks and examples).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor
@@ -55,3 +55,32 @@ def to_coeffs(derivs: Tensor) -> Tensor:
     k = derivs.shape[0]
     fact = torch.tensor([float(math.factorial(j)) for j in range(k)], dtype=derivs.dtype)
     return derivs / fact.reshape((-1,) + (1,) * (derivs.ndim - 1))
+
+
+def assert_grads_match_central(
+    loss: Callable[..., Tensor],
+    params: Sequence[Tensor],
+    grads: Sequence[Tensor],
+    *,
+    every: int = 1,
+    h: float = 1e-5,
+    rtol: float = 1e-6,
+) -> None:
+    """Check ``grads`` of ``loss(*params)`` against central differences (float64).
+
+    Every ``every``-th entry of each parameter is stepped by ``+-h`` (under no_grad, on detached
+    copies); each gradient entry must match within ``rtol * max(1, |fd|)``.
+    """
+    with torch.no_grad():
+        for which, grad in enumerate(grads):
+            base = [p.detach().clone() for p in params]
+            flat = base[which].view(-1)
+            for i in range(0, flat.numel(), every):
+                old = float(flat[i])
+                flat[i] = old + h
+                up = loss(*base)
+                flat[i] = old - h
+                down = loss(*base)
+                flat[i] = old
+                fd = (up - down) / (2 * h)
+                assert abs(float(grad.reshape(-1)[i]) - float(fd)) <= rtol * max(1.0, abs(fd))

@@ -15,23 +15,14 @@ import torch
 
 import torch_hyper as th
 import torch_hyper.chain._backward as backward
+from tests._chains import count_runs
+from tests._chains import random_chain as _chain
+from tests._chains import rel as _rel
 from torch_hyper._series import sin_1mcos_nilpotent
-from torch_hyper.chain import ScrewChain, theorem2_coeffs
+from torch_hyper.chain import theorem2_coeffs
 from torch_hyper.robots import iiwa7_paper
 
 F64 = torch.float64
-
-
-def _chain(n: int, seed: int, prismatic: tuple[int, ...] = (1,)) -> ScrewChain:
-    g = torch.Generator().manual_seed(seed)
-    types = ["prismatic" if k in prismatic else "revolute" for k in range(n)]
-    return ScrewChain(
-        torch.randn(n, 3, generator=g, dtype=F64), torch.randn(n, 3, generator=g, dtype=F64), types
-    )
-
-
-def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
-    return ((a - b).abs().max() / (1.0 + b.abs().max())).item()
 
 
 def _grads(chain, qc, wh, wp, route, chunk=None):
@@ -336,22 +327,7 @@ def test_last_chunk_in_place_after_the_forward(monkeypatch):
     wp = torch.randn(40, 3, 4, generator=gen, dtype=F64)
     ref = _grads(chain, qc, wh, wp, "twin")
     monkeypatch.setattr(backward, "SAVE_BYTES", 0)
-    runs = []
-    plan_cls = type(chain._consts(F64, torch.device("cpu"))[3].plan(3, 16))
-    orig = plan_cls.run
-
-    def counting_run(self, tape=False):
-        runs.append(tape)
-        return orig(self, tape)
-
-    orig_rerun = plan_cls.rerun_tape
-
-    def counting_rerun(self):
-        runs.append("rerun")
-        return orig_rerun(self)
-
-    monkeypatch.setattr(plan_cls, "run", counting_run)
-    monkeypatch.setattr(plan_cls, "rerun_tape", counting_rerun)
+    runs = count_runs(monkeypatch, chain, 3)
     fast = _grads(chain, qc, wh, wp, "fast", chunk=16)  # 3 chunks of 16 lanes
     assert _rel(fast, ref) < 1e-12
     # forward: 3 runs (the last taped); backward: reruns of the first two chunks only
@@ -370,14 +346,6 @@ def test_default_tape_policy_keeps_every_chunk_in_a_tape_slot(
     wh = torch.randn(5, batch, 3, 4, generator=gen, dtype=F64)
     wp = torch.randn(batch, 3, 4, generator=gen, dtype=F64)
     ref = _grads(chain, qc, wh, wp, "twin")
-    runs = []
-    plan_cls = type(chain._consts(F64, torch.device("cpu"))[3].plan(4, 16))
-    orig = plan_cls.run
-
-    def counting_run(self, tape=False):
-        runs.append(tape)
-        return orig(self, tape)
-
-    monkeypatch.setattr(plan_cls, "run", counting_run)
+    runs = count_runs(monkeypatch, chain, 4)  # forward runs and reruns alike
     assert _rel(_grads(chain, qc, wh, wp, "fast", chunk=chunk), ref) < 1e-12
     assert len(runs) == runs_expected

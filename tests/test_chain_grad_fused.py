@@ -14,21 +14,11 @@ import torch
 import torch_hyper.chain._adjoint as adjoint
 import torch_hyper.chain._backward as backward
 import torch_hyper.chain._plan as plan
-from torch_hyper.chain import ScrewChain, theorem2_coeffs
+from tests._chains import random_chain as _chain
+from tests._chains import rel as _rel
+from torch_hyper.chain import theorem2_coeffs
 
 F64 = torch.float64
-
-
-def _chain(n: int, seed: int, prismatic: tuple[int, ...]) -> ScrewChain:
-    g = torch.Generator().manual_seed(seed)
-    types = ["prismatic" if k in prismatic else "revolute" for k in range(n)]
-    return ScrewChain(
-        torch.randn(n, 3, generator=g, dtype=F64), torch.randn(n, 3, generator=g, dtype=F64), types
-    )
-
-
-def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
-    return ((a - b).abs().max() / (1.0 + b.abs().max())).item()
 
 
 @pytest.mark.parametrize("fuse", [True, False])

@@ -14,22 +14,13 @@ import pytest
 import torch
 
 import torch_hyper.chain._backward as backward
+from tests._chains import count_runs
+from tests._chains import random_chain as _chain
+from tests._chains import rel as _rel
 from torch_hyper.chain import ScrewChain, theorem2_coeffs
 from torch_hyper.chain._pool import held_bytes
 
 F64 = torch.float64
-
-
-def _chain(n: int, seed: int, prismatic: tuple[int, ...] = (1,)) -> ScrewChain:
-    g = torch.Generator().manual_seed(seed)
-    types = ["prismatic" if k in prismatic else "revolute" for k in range(n)]
-    return ScrewChain(
-        torch.randn(n, 3, generator=g, dtype=F64), torch.randn(n, 3, generator=g, dtype=F64), types
-    )
-
-
-def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
-    return ((a - b).abs().max() / (1.0 + b.abs().max())).item()
 
 
 class _Call:
@@ -55,26 +46,6 @@ class _Call:
         assert _rel(g, self.ref) < 1e-12
 
 
-def _count_runs(monkeypatch, chain):
-    runs = []
-    plan_cls = type(chain._consts(F64, torch.device("cpu"))[3].plan(4, 16))
-    orig = plan_cls.run
-
-    def counting_run(self, tape=False):
-        runs.append(tape)
-        return orig(self, tape)
-
-    orig_rerun = plan_cls.rerun_tape
-
-    def counting_rerun(self):
-        runs.append("rerun")
-        return orig_rerun(self)
-
-    monkeypatch.setattr(plan_cls, "run", counting_run)
-    monkeypatch.setattr(plan_cls, "rerun_tape", counting_rerun)
-    return runs
-
-
 def test_slots_reused_across_calls_of_different_batch_sizes():
     """Calls of 50, 100, 37 and 64 samples in chunks of 16 lanes share one plan's slots."""
     chain = _chain(5, seed=1, prismatic=(2,))
@@ -88,7 +59,7 @@ def test_budget_for_some_chunks_only(monkeypatch):
     chain = _chain(4, seed=2)
     probe = chain._consts(F64, torch.device("cpu"))[3].plan(4, 16)
     monkeypatch.setattr(backward, "SAVE_BYTES", 2 * probe.tape_nbytes)
-    runs = _count_runs(monkeypatch, chain)
+    runs = count_runs(monkeypatch, chain, 4)
     call = _Call(chain, 60, seed=3)
     assert len(runs) == 4  # the forward
     call.check()

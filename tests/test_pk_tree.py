@@ -13,6 +13,7 @@ import pytorch_kinematics as pk
 import torch
 
 import torch_hyper.pk as thpk
+from tests._refs import assert_grads_match_central
 from tests.pk_models import (
     MJCF_MODEL,
     SDF_MODEL,
@@ -131,20 +132,8 @@ def test_gradients_match_central_differences() -> None:
 
     val = loss(traj.theta, traj.amp)
     g_theta, g_amp = torch.autograd.grad(val, (traj.theta, traj.amp))
-    h = 1e-5
-    with torch.no_grad():  # the no-grad calls take the fast preallocated plan
-        for grad, which in ((g_theta, 0), (g_amp, 1)):
-            base = [traj.theta.detach().clone(), traj.amp.detach().clone()]
-            flat = base[which].view(-1)
-            for i in range(0, flat.numel(), 7):
-                old = float(flat[i])
-                flat[i] = old + h
-                up = loss(*base)
-                flat[i] = old - h
-                down = loss(*base)
-                flat[i] = old
-                fd = (up - down) / (2 * h)
-                assert abs(float(grad.reshape(-1)[i]) - float(fd)) <= 1e-6 * max(1.0, abs(fd))
+    # the no-grad calls take the fast preallocated plan
+    assert_grads_match_central(loss, (traj.theta, traj.amp), (g_theta, g_amp), every=7)
 
 
 def test_forward_mode_ad_through_the_kernel() -> None:

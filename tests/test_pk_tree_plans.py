@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 import torch_hyper.pk as thpk
+from tests._refs import assert_grads_match_central
 from tests.pk_models import (
     MJCF_MODEL,
     SDF_MODEL,
@@ -158,20 +159,8 @@ def test_level_plan_gradients_match_central_differences(level_plans: None) -> No
 
     val = loss(traj.theta, traj.amp)
     g_theta, g_amp = torch.autograd.grad(val, (traj.theta, traj.amp))
-    h = 1e-5
-    with torch.no_grad():  # the no-grad calls take the level plans
-        for grad, which in ((g_theta, 0), (g_amp, 1)):
-            base = [traj.theta.detach().clone(), traj.amp.detach().clone()]
-            flat = base[which].view(-1)
-            for i in range(0, flat.numel(), 5):
-                old = float(flat[i])
-                flat[i] = old + h
-                up = loss(*base)
-                flat[i] = old - h
-                down = loss(*base)
-                flat[i] = old
-                fd = (up - down) / (2 * h)
-                assert abs(float(grad.reshape(-1)[i]) - float(fd)) <= 1e-6 * max(1.0, abs(fd))
+    # the no-grad calls take the level plans
+    assert_grads_match_central(loss, (traj.theta, traj.amp), (g_theta, g_amp), every=5)
 
 
 def test_fuse_runs_ops_in_order_like_the_unfused_list() -> None:

@@ -352,14 +352,10 @@ class _Plan:
             tape: also record the rotation blocks of the partial products in ``self.htape``
                 (what the adjoint needs; n-1 extra copies).
         """
-        self.stamp = self.root.stamp = None  # the buffers no longer hold anyone's forward
-        self._run_local_factors()
-        self._run_poses()
-        if self.order == 0:
-            return
-        self._run_screws()
-        self._run_series()
-        self._run_product(tape)
+        self.stamp = None  # the buffers no longer hold anyone's forward (recompute: the root's)
+        self.recompute()
+        if self.order > 0:
+            self._run_product(tape)
 
     def recompute(self) -> None:
         """Stages A-D of :meth:`run` (all but the product), from ``self.q`` set again.
