@@ -167,8 +167,6 @@ def make_chain_task(method: str, size: int, dtype_name: str) -> Callable[[], obj
     if method == "jax":
         return _jax_chain(chain, t64, delta0, dtype_name)
     if method in ("fwd", "hyper", "twin"):
-        import torch_hyper.chain._backward as backward
-
         # d^j/dt^j of (1/2) sin 2t = 2^(j-1) sin(2t + j pi/2), as normalised coefficients
         waves = torch.stack(
             [2.0 ** (j - 1) * torch.sin(2 * t64 + j * math.pi / 2) for j in range(ORDER + 1)]
@@ -179,24 +177,7 @@ def make_chain_task(method: str, size: int, dtype_name: str) -> Callable[[], obj
             s = chain.hyper_state_coeffs(base * delta)
             return s.a(ORDER).pow(2).sum() + s.phi(ORDER).pow(2).sum()
 
-        if method == "fwd":
-
-            def fwd() -> object:
-                with torch.no_grad():
-                    return loss_of(delta0)
-
-            return fwd
-
-        delta = delta0.clone().requires_grad_(True)  # the user's parameter, made once
-
-        def grad() -> object:
-            backward.FAST_BACKWARD = method == "hyper"
-            try:
-                return torch.autograd.grad(loss_of(delta), delta)
-            finally:
-                backward.FAST_BACKWARD = True
-
-        return grad
+        return _timed_call(loss_of, delta0, method)
     fk = plain_fk_factory(
         torch, chain.axes.to(dtype), chain.points.to(dtype), torch.eye(4, dtype=dtype)
     )
@@ -275,7 +256,6 @@ def make_snap_task(task: str, method: str, dtype_name: str) -> Callable[[], obje
 
     import torch_hyper as th
     import torch_hyper.baselines
-    import torch_hyper.chain._backward as backward
 
     m, samples = SNAP_TASKS[task]
     dtype = getattr(torch, dtype_name)
@@ -293,24 +273,7 @@ def make_snap_task(task: str, method: str, dtype_name: str) -> Callable[[], obje
             state = chain.hyper_state(spline(t))
             return th.losses.snap_penalty(state, reduction="simpson", dt=dt)
 
-        if method == "fwd":
-
-            def fwd() -> object:
-                with torch.no_grad():
-                    return loss_of(ctrl0)
-
-            return fwd
-
-        ctrl = ctrl0.clone().requires_grad_(True)  # the user's parameter, made once
-
-        def grad() -> object:
-            backward.FAST_BACKWARD = method == "hyper"
-            try:
-                return torch.autograd.grad(loss_of(ctrl), ctrl)
-            finally:
-                backward.FAST_BACKWARD = True
-
-        return grad
+        return _timed_call(loss_of, ctrl0, method)
     home = chain.home.to(dtype)
     fk = plain_fk_factory(torch, chain.axes.to(dtype), chain.points.to(dtype), home)
 
@@ -375,6 +338,34 @@ def make(task: str, method: str, size: int, dtype_name: str) -> Callable[[], obj
     if task == "chain":
         return make_chain_task(method, size, dtype_name)
     return make_snap_task(task, method, dtype_name)
+
+
+def _timed_call(loss_of: Callable[[Any], Any], param0: Any, method: str) -> Callable[[], object]:
+    """The timed call of a torch method: the loss without grad (``fwd``), or loss and gradient
+    w.r.t. a parameter leaf made once outside the call (``hyper``: fast backward; ``twin``: the
+    autograd twin)."""
+    import torch
+
+    import torch_hyper.chain._backward as backward
+
+    if method == "fwd":
+
+        def fwd() -> object:
+            with torch.no_grad():
+                return loss_of(param0)
+
+        return fwd
+
+    param = param0.clone().requires_grad_(True)  # the user's parameter, made once
+
+    def grad() -> object:
+        backward.FAST_BACKWARD = method == "hyper"
+        try:
+            return torch.autograd.grad(loss_of(param), param)
+        finally:
+            backward.FAST_BACKWARD = True
+
+    return grad
 
 
 def methods_for(task: str) -> list[str]:

@@ -202,3 +202,24 @@ class Trajectory:
             s = torch.sin(self.omega * t.unsqueeze(-1) + self.phase + j * math.pi / 2)
             out.append(c + self.amp * self.omega**j * s / math.factorial(j))
         return torch.stack(out)
+
+
+def named_chain(name: str):  # -> pytorch_kinematics.Chain
+    """A test robot by name: ``iiwa7``, ``random0``-``random9``, ``branched``, ``mjcf``,
+    ``sdf`` or ``humanoid``, loaded by the exact loaders."""
+    import torch_hyper.pk as thpk
+    from torch_hyper.robots import iiwa7
+
+    if name == "iiwa7":
+        return iiwa7().chain
+    if name.startswith("random"):
+        return thpk.build_chain_from_urdf(random_tree_urdf(int(name[-1])))
+    if name == "branched":
+        return thpk.build_chain_from_urdf(branched_tree_urdf(0))
+    if name == "mjcf":
+        return thpk.build_chain_from_mjcf(MJCF_MODEL)
+    if name == "sdf":
+        return thpk.build_chain_from_sdf(SDF_MODEL)
+    if name == "humanoid":
+        return thpk.build_chain_from_mjcf("tests/data/humanoid/humanoid.xml")
+    raise KeyError(name)

@@ -15,34 +15,20 @@ import torch
 import torch_hyper.pk as thpk
 from tests._refs import assert_grads_match_central
 from tests.pk_models import (
-    MJCF_MODEL,
     SDF_MODEL,
     Trajectory,
     branched_tree_urdf,
+    named_chain,
     random_tree_urdf,
 )
 from torch_hyper import HyperTensor
 from torch_hyper.baselines import nested_jvp_derivatives
 from torch_hyper.pk import _tree, _tree_grad
-from torch_hyper.robots import iiwa7
 
 TIMES = torch.tensor([-0.7, 0.05, 0.6], dtype=torch.float64)
 
 
-def _chain(name: str) -> pk.Chain:
-    if name == "iiwa7":
-        return iiwa7().chain
-    if name.startswith("random"):
-        return thpk.build_chain_from_urdf(random_tree_urdf(int(name[-1])))
-    if name == "branched":
-        return thpk.build_chain_from_urdf(branched_tree_urdf(0))
-    if name == "mjcf":
-        return thpk.build_chain_from_mjcf(MJCF_MODEL)
-    if name == "sdf":
-        return thpk.build_chain_from_sdf(SDF_MODEL)
-    if name == "humanoid":
-        return thpk.build_chain_from_mjcf("tests/data/humanoid/humanoid.xml")
-    raise KeyError(name)
+_chain = named_chain
 
 
 def _close(got: torch.Tensor, ref: torch.Tensor, rtol: float, what: str) -> None:

@@ -20,34 +20,17 @@ from torch import Tensor
 import torch_hyper.pk as thpk
 from tests._refs import assert_grads_match_central
 from tests.pk_models import (
-    MJCF_MODEL,
-    SDF_MODEL,
     Trajectory,
-    branched_tree_urdf,
-    random_tree_urdf,
+    named_chain,
 )
 from torch_hyper import HyperTensor
 from torch_hyper.baselines import nested_jvp_derivatives
 from torch_hyper.pk import _tree, _tree_plan, _tree_pool
-from torch_hyper.robots import iiwa7
 
 TIMES = torch.linspace(-0.9, 0.8, 75, dtype=torch.float64)
 
 
-def _chain(name: str) -> pk.Chain:
-    if name == "iiwa7":
-        return iiwa7().chain
-    if name.startswith("random"):
-        return thpk.build_chain_from_urdf(random_tree_urdf(int(name[-1])))
-    if name == "branched":
-        return thpk.build_chain_from_urdf(branched_tree_urdf(0))
-    if name == "mjcf":
-        return thpk.build_chain_from_mjcf(MJCF_MODEL)
-    if name == "sdf":
-        return thpk.build_chain_from_sdf(SDF_MODEL)
-    if name == "humanoid":
-        return thpk.build_chain_from_mjcf("tests/data/humanoid/humanoid.xml")
-    raise KeyError(name)
+_chain = named_chain
 
 
 def _close(got: Tensor, ref: Tensor, rtol: float, what: str) -> None:

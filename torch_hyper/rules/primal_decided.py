@@ -7,6 +7,7 @@ one chosen), ``fmax``/``fmin`` ignore it (the other operand is chosen).
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from typing import Any
 
@@ -48,28 +49,24 @@ def where_method(input: Any, condition: Any, other: Any) -> HyperTensor:
     return where(condition, input, other)
 
 
-@implements(*ops("maximum"))
-def maximum(a: Any, b: Any) -> HyperTensor:
-    pa, pb = primal_of(a), primal_of(b)
-    return select(torch.as_tensor(pa >= pb) | _nan(a), a, b)
+def _extremum(name: str, keep_a: Callable[[Any, Any], Any], nan_from_a: bool) -> Callable:
+    """The rule of ``name``: ``a`` where ``keep_a(primal a, primal b)`` or where the NaN-deciding
+    input (``a`` for maximum/minimum, which propagate NaN; ``b`` for fmax/fmin, which ignore
+    it) is NaN, else ``b``: the whole series follows the primal's choice."""
+
+    @implements(*ops(name))
+    def rule(a: Any, b: Any) -> HyperTensor:
+        pa, pb = primal_of(a), primal_of(b)
+        return select(torch.as_tensor(keep_a(pa, pb)) | _nan(a if nan_from_a else b), a, b)
+
+    rule.__name__ = rule.__qualname__ = name
+    return rule
 
 
-@implements(*ops("minimum"))
-def minimum(a: Any, b: Any) -> HyperTensor:
-    pa, pb = primal_of(a), primal_of(b)
-    return select(torch.as_tensor(pa <= pb) | _nan(a), a, b)
-
-
-@implements(*ops("fmax"))
-def fmax(a: Any, b: Any) -> HyperTensor:
-    pa, pb = primal_of(a), primal_of(b)
-    return select(torch.as_tensor(pa >= pb) | _nan(b), a, b)
-
-
-@implements(*ops("fmin"))
-def fmin(a: Any, b: Any) -> HyperTensor:
-    pa, pb = primal_of(a), primal_of(b)
-    return select(torch.as_tensor(pa <= pb) | _nan(b), a, b)
+maximum = _extremum("maximum", operator.ge, True)
+minimum = _extremum("minimum", operator.le, True)
+fmax = _extremum("fmax", operator.ge, False)
+fmin = _extremum("fmin", operator.le, False)
 
 
 @implements(*ops("relu"), torch.nn.functional.relu)
