@@ -295,46 +295,65 @@ class _SquaredPointDerivative(torch.autograd.Function):
 
     ``coeffs`` (K+1, *B, 3, 4) is a hyper-state's stack (``h [r; 1]``, eqs. (45)-(46)), ``src``
     the point ``r`` (*B, 3) or (``from_pose``) the pose (*B, 4, 4) whose translation is ``r``.
+    The forward is three batched ops (:func:`_point_terms`); the backward writes the cotangent
+    of coefficient j straight into its slice of a zero stack.
     """
 
     @staticmethod
     def forward(  # type: ignore[override]
         ctx: Any, coeffs: Tensor, src: Tensor, weights: Tensor, j: int, from_pose: bool
     ) -> Tensor:
-        r1 = _homogeneous(src, from_pose)
-        d = torch.matmul(coeffs[j], r1.unsqueeze(-1)).squeeze(-1) * S.factorial(j)
+        value, wd, cj, r = _point_terms(coeffs, src, weights, j, from_pose)
         ctx.save_for_backward(coeffs, src, weights)
-        ctx.j, ctx.from_pose, ctx.d, ctx.r1 = j, from_pose, d, r1
-        return ((d * d).sum(-1) * weights).sum()
+        ctx.j, ctx.from_pose, ctx.wd, ctx.cj, ctx.r = j, from_pose, wd, cj, r
+        return value
 
     @staticmethod
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None]:
         coeffs, src, weights = ctx.saved_tensors
         j, from_pose = ctx.j, ctx.from_pose
-        f = S.factorial(j)
         if torch.is_grad_enabled():  # create_graph: recompute from the inputs, differentiably
-            r1 = _homogeneous(src, from_pose)
-            d = torch.matmul(coeffs[j], r1.unsqueeze(-1)).squeeze(-1) * f
+            _, wd, cj, r = _point_terms(coeffs, src, weights, j, from_pose)
         else:
-            d, r1 = ctx.d, ctx.r1
-        gd = d * (g * weights).unsqueeze(-1) * (2.0 * f)  # (*B, 3): cotangent of c_j [r; 1]
+            wd, cj, r = ctx.wd, ctx.cj, ctx.r
+        f = S.factorial(j)
+        gd = wd * (g * (2.0 * f * f))  # (Bf, 3, 1): cotangent of coeffs[j] [r; 1]
         g_coeffs = g_src = None
         if ctx.needs_input_grad[0]:
             g_coeffs = coeffs.new_zeros(coeffs.shape)
-            g_coeffs[j] = gd.unsqueeze(-1) * r1.unsqueeze(-2)
+            if torch.is_grad_enabled():  # differentiable writes (double backward)
+                g_coeffs[j] = torch.cat([gd * r.mT, gd], -1).view(coeffs.shape[1:])
+            else:
+                gj = g_coeffs[j].view(-1, 3, 4)
+                torch.mul(gd, r.mT, out=gj[..., :3])
+                gj[..., 3:] = gd
         if ctx.needs_input_grad[1]:
-            g_r = torch.matmul(gd.unsqueeze(-2), coeffs[j][..., :3]).squeeze(-2)
+            g_r = torch.bmm(cj[..., :3].mT, gd)  # (Bf, 3, 1)
             if from_pose:
                 g_src = src.new_zeros(src.shape)
-                g_src[..., :3, 3] = g_r
+                g_src[..., :3, 3] = g_r.view(src.shape[:-2] + (3,))
             else:
-                g_src = g_r
+                g_src = g_r.view(src.shape)
         return g_coeffs, g_src, None, None, None
 
 
-def _homogeneous(src: Tensor, from_pose: bool) -> Tensor:
-    """``[r; 1]`` (*B, 4) from a point (*B, 3) or a pose's translation column (*B, 4, 4)."""
-    return torch.nn.functional.pad(src[..., :3, 3] if from_pose else src, (0, 1), value=1.0)
+def _point_terms(
+    coeffs: Tensor, src: Tensor, weights: Tensor, j: int, from_pose: bool
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``(value, W d0, c_j, r)`` of :func:`squared_point_derivative_sum`, batch flattened.
+
+    ``d0 = c_j [r; 1] = C r + c`` (``c_j = [C | c]``, one ``baddbmm``) is the point's
+    coefficient j; ``value = (j!)^2 sum_b W_b |d0_b|^2``, a dot product of ``W d0`` and ``d0``.
+    ``c_j`` (Bf, 3, 4), ``r`` (Bf, 3, 1) and ``W d0`` (Bf, 3, 1) are views or fresh tensors.
+    """
+    cj = coeffs[j].reshape(-1, 3, 4)
+    r = (src[..., :3, 3] if from_pose else src).reshape(-1, 3, 1)
+    d0 = torch.baddbmm(cj[..., 3:], cj[..., :3], r)
+    batch = coeffs.shape[1:-2]
+    w = weights if weights.ndim == 0 else weights.expand(batch).reshape(-1, 1, 1)
+    wd = d0 * w
+    f = S.factorial(j)
+    return torch.dot(wd.view(-1), d0.view(-1)) * float(f * f), wd, cj, r
 
 
 def squared_derivative_sum(coeffs: Tensor, j: int, comp: Tensor | None, weights: Tensor) -> Tensor:
@@ -368,6 +387,8 @@ def squared_point_derivative_sum(
     Returns:
         0-d tensor, differentiable w.r.t. ``coeffs`` and ``src``.
     """
+    if not (torch.is_grad_enabled() and (coeffs.requires_grad or src.requires_grad)):
+        return _point_terms(coeffs, src, weights, j, from_pose)[0]  # nothing to record
     return _SquaredPointDerivative.apply(coeffs, src, weights, j, from_pose)
 
 
