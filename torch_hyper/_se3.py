@@ -21,6 +21,10 @@ from ._tensor import HyperTensor
 
 __all__ = ["HyperSE3", "vect"]
 
+#: elements of a coefficient stack from which :meth:`HyperSE3._coeff` unbinds it (order 4:
+#: about 1,100 samples)
+_UNBIND_MIN = 1 << 16
+
 
 def vect(m: Tensor) -> Tensor:
     """Axial vector of the skew part of a 3x3 matrix: ``vect((w x)) = w``.
@@ -71,6 +75,7 @@ class HyperSE3:
             )
         self._c = coeffs
         self._pose = pose
+        self._parts: tuple[Tensor, ...] | None = None
 
     # -- construction ------------------------------------------------------------------------
 
@@ -169,6 +174,27 @@ class HyperSE3:
 
     # -- invariants (derivatives, j! times coefficients) -------------------------------------
 
+    def _coeff(self, j: int) -> Tensor:
+        """(..., 3, 4) coefficient j of the stack, for the accessors of single orders.
+
+        Where autograd records the stack, every coefficient is taken from one ``unbind``, kept
+        with the state: the cotangents of all accessors of order j then meet on coefficient j
+        alone, and the stack's cotangent is assembled once (one ``stack``) instead of once per
+        accessor (a zero stack each, then their sum): at large batches that is most of the
+        memory traffic outside the chain's own backward. Elsewhere (no grad, small stacks, whose
+        five views cost more than the traffic saved, ``torch.func``, ``torch.compile``) a plain
+        select. The same values either way.
+        """
+        c = self._c
+        if not (torch.is_grad_enabled() and c.requires_grad) or c.numel() < _UNBIND_MIN:
+            return c[j]
+        if _traced(c):
+            return c[j]
+        parts = self._parts
+        if parts is None:
+            parts = self._parts = c.unbind(0)
+        return parts[j]
+
     def _check_j(self, j: int) -> None:
         if isinstance(j, bool) or not isinstance(j, int):
             raise TypeError(f"order index j must be an int, got {type(j).__name__}")
@@ -185,7 +211,7 @@ class HyperSE3:
             (..., 3, 3).
         """
         self._check_j(j)
-        return self._c[j, ..., :3] * S.factorial(j)
+        return self._coeff(j)[..., :3] * S.factorial(j)
 
     def a(self, j: int) -> Tensor:
         """Invariant vector ``a_j = r^(j) - Phi_j r`` (eqs. (4), (44)): a derivative.
@@ -197,7 +223,7 @@ class HyperSE3:
             (..., 3).
         """
         self._check_j(j)
-        return self._c[j, ..., 3] * S.factorial(j)
+        return self._coeff(j)[..., 3] * S.factorial(j)
 
     def invariants(self) -> tuple[Tensor, Tensor]:
         """All invariants at once (derivatives).
@@ -290,3 +316,9 @@ class HyperSE3:
 
     def __repr__(self) -> str:
         return f"HyperSE3(shape={tuple(self.shape)}, order={self.order}, dtype={self.dtype})"
+
+
+def _traced(t: Tensor) -> bool:
+    """Whether ``t`` is traced by ``torch.compile`` or wrapped by a ``torch.func`` transform
+    (then nothing is kept on the state: a plain select per accessor)."""
+    return torch.compiler.is_compiling() or torch._C._functorch.is_functorch_wrapped_tensor(t)
