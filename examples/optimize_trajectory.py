@@ -36,7 +36,17 @@ plain pose for ``exact``, the sampled FK for ``fd``; ``joint`` has none and call
 waypoint times) and the limit hinges from its own joint sample. The table's ``chain ms`` is the
 chain call alone (forward + backward); the rest of an iteration (spline, penalty, hinges,
 waypoint term, optimiser step) is the same kind of work for every method, so the difference in
-ms/iter between ``exact`` and ``fd`` is about the difference in chain ms.
+ms/iter between ``exact`` and ``fd`` is about the difference in chain ms. What each chain call
+computes on its grid: ``exact`` the order-4 hyper-state by Theorem 2 (coefficients 1..4 of the
+top rows of ``h``, eq. (48), and the plain pose) and its hand-derived adjoint; ``fd`` the plain
+pose alone (the same kernel at order 0) and its adjoint; ``joint`` the plain pose at the
+waypoint times. ``exact`` calls no FK besides its hyper-state and asks for the order the snap
+needs (4): the gap in chain ms is the cost of orders 1..4 in the kernel.
+
+The finite-difference snap needs a fine grid (its stencil error falls as dt^2, and it cannot
+reach the two samples at each end); the exact snap is exact at every sample, so its grid only
+has to carry Simpson's rule. ``--exact-samples`` gives the exact method a grid of its own
+(default: the shared ``--samples`` grid, so that by default every method sees the same grid).
 
 Usage::
 
@@ -202,8 +212,19 @@ PENALTIES = {
 }
 
 
+def samples_for(args: argparse.Namespace, penalty: str) -> int:
+    """Samples of the method's time grid: ``--samples``, or ``--exact-samples`` for ``exact``."""
+    if penalty == "exact" and args.exact_samples is not None:
+        return args.exact_samples
+    return args.samples
+
+
+def grid_for(pb: dict, args: argparse.Namespace, penalty: str) -> Grid:
+    return Grid(torch.linspace(0.0, pb["T"], samples_for(args, penalty), dtype=DTYPE), pb["t_way"])
+
+
 def make_loss(pb: dict, args: argparse.Namespace, penalty: str) -> Callable[[Tensor], Tensor]:
-    grid = Grid(torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE), pb["t_way"])
+    grid = grid_for(pb, args, penalty)
     pen = PENALTIES[penalty]
     robot = pb["robot"]
     chain = pb["chain"]
@@ -425,6 +446,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--duration", type=float, default=6.0, help="T [s]")
     ap.add_argument("--control-points", type=int, default=None)
     ap.add_argument("--samples", type=int, default=None, help="time grid (odd, Simpson)")
+    ap.add_argument(
+        "--exact-samples",
+        type=int,
+        default=None,
+        help="time grid of the exact method alone (odd; default: --samples, the shared grid)",
+    )
     ap.add_argument("--adam", type=int, default=None, help="Adam iterations")
     ap.add_argument("--lbfgs", type=int, default=None, help="L-BFGS iterations")
     ap.add_argument("--lr", type=float, default=0.01)
@@ -446,6 +473,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             setattr(args, k, v)
     if args.samples < 5 or args.samples % 2 == 0:
         ap.error("--samples must be odd and >= 5 (Simpson's rule, 4th differences)")
+    if args.exact_samples is not None and (args.exact_samples < 3 or args.exact_samples % 2 == 0):
+        ap.error("--exact-samples must be odd and >= 3 (Simpson's rule)")
     if args.control_points < 2 * PINNED + 1:
         ap.error(f"--control-points must be at least {2 * PINNED + 1}")
     return args
@@ -482,7 +511,10 @@ def main(argv: list[str] | None = None) -> int:
         _, per_eval, evals = optimise(pb, args, "nested-jvp", adam=n_jvp, lbfgs=0, progress=bar)
     timing["nested-jvp"] = (per_eval, evals)
     grid = Grid(torch.linspace(0.0, pb["T"], args.samples, dtype=DTYPE), pb["t_way"])
-    chain_ms = {name: chain_seconds(pb, grid, name, pb["free0"]) * 1e3 for name in methods}
+    chain_ms = {
+        name: chain_seconds(pb, grid_for(pb, args, name), name, pb["free0"]) * 1e3
+        for name in methods
+    }
     spline0 = BSpline(pb["full"](pb["free0"]), DEGREE, pb["T"])
     v_exact = float(exact_snap(pb, spline0, grid)[0])
     v_jvp = float(nested_jvp_snap(pb, spline0, grid)[0])
@@ -490,7 +522,9 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"iiwa 7, T = {pb['T']} s, {len(Q_WAY)} waypoints, septic B-spline "
         f"({args.control_points} control points, {args.control_points - 2 * PINNED} free), "
-        f"grid {args.samples}, Adam {args.adam} + L-BFGS {args.lbfgs}"
+        f"grid {args.samples}"
+        + (f" (exact: {args.exact_samples})" if args.exact_samples is not None else "")
+        + f", Adam {args.adam} + L-BFGS {args.lbfgs}"
     )
     print(f"nested-jvp penalty = exact penalty: {v_jvp:.10e} vs {v_exact:.10e}")
     head = (
@@ -531,6 +565,8 @@ def main(argv: list[str] | None = None) -> int:
     files = [] if no_plots else plot(results, pb["t_way"], args.out)
     doc = {
         "quick": args.quick,
+        "samples": args.samples,
+        "exact_samples": samples_for(args, "exact"),
         "results": rows,
         "nested_jvp_value": v_jvp,
         "exact_value": v_exact,

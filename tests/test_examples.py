@@ -44,3 +44,31 @@ def test_optimize_trajectory_runs_without_the_examples_extra(tmp_path):
     assert "pip install -e '.[examples]'" in r.stderr
     doc = json.loads(r.stdout.strip().splitlines()[-1][len("RESULT ") :])
     assert doc == json.loads((tmp_path / "results.json").read_text())
+
+
+def test_optimize_trajectory_exact_grid_of_its_own():
+    """``--exact-samples`` gives the exact method its own grid (the others keep ``--samples``);
+    its Simpson integral of the exact snap converges to the nested-jvp one on a fine grid."""
+    import importlib.util
+
+    import pytest
+    import torch
+
+    spec = importlib.util.spec_from_file_location("_opt_traj", EXAMPLES / "optimize_trajectory.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    args = mod.parse_args(["--quick", "--exact-samples", "21"])
+    pb = mod.build_problem(args)
+    assert mod.grid_for(pb, args, "exact").times.shape == (21,)
+    assert mod.grid_for(pb, args, "fd").times.shape == (args.samples,)
+    spline = mod.BSpline(pb["full"](pb["free0"]), mod.DEGREE, pb["T"])
+
+    def grid(n):
+        return mod.Grid(torch.linspace(0.0, pb["T"], n, dtype=mod.DTYPE), pb["t_way"])
+
+    with torch.no_grad():
+        ref = float(mod.nested_jvp_snap(pb, spline, grid(161))[0])
+        errs = [abs(float(mod.exact_snap(pb, spline, grid(n))[0]) - ref) for n in (21, 41, 81)]
+    assert errs[2] < errs[1] < errs[0] and errs[2] < 0.01 * ref
+    with pytest.raises(SystemExit):
+        mod.parse_args(["--quick", "--exact-samples", "20"])
