@@ -11,7 +11,7 @@ import math
 import pytest
 import torch
 
-from torch_hyper import HyperSE3, _se3
+from torch_hyper import HyperSE3, HyperTensor, _se3
 from torch_hyper import _quadrature as Q
 from torch_hyper import losses as L
 from torch_hyper.robots import iiwa7
@@ -235,3 +235,77 @@ def test_accessors_under_torch_func_and_compile_match_eager(unbind_always):
     leaf2 = c.clone().requires_grad_(True)
     got = torch.autograd.grad(compiled(leaf2), leaf2)[0]
     torch.testing.assert_close(got, eager, rtol=1e-12, atol=1e-12)
+
+
+# -- the fused joint-limit hinges -----------------------------------------------------------
+
+
+def _hinge_case(dtype, seed=4):
+    g = torch.Generator().manual_seed(seed)
+    c = torch.randn(4, 2, 9, 7, generator=g, dtype=torch.float64)
+    c[0] *= 2.0  # many samples past the position limits, on both sides
+    return c.to(dtype)
+
+
+HINGE_LIMITS = {
+    "position": (-torch.linspace(1.0, 2.0, 7), torch.linspace(0.5, 2.5, 7)),
+    "velocity": torch.full((7,), 1.5),
+    "acceleration": torch.linspace(1.0, 4.0, 7),
+    "jerk": torch.full((7,), 10.0),
+}
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize(
+    "kw",
+    [{"reduction": "mean"}, {"reduction": "simpson", "dt": 0.125, "time_dim": 1}],
+    ids=["mean", "simpson"],
+)
+def test_limit_hinges_without_grad_and_with_grad_equal_the_term_by_term_route(
+    monkeypatch, dtype, kw
+):
+    c = _hinge_case(dtype)
+    lims = {
+        k: (tuple(t.to(dtype) for t in v) if isinstance(v, tuple) else v.to(dtype))
+        for k, v in HINGE_LIMITS.items()
+    }
+
+    def loss(x):
+        return L.joint_limit_penalty(HyperTensor(x), **lims, **kw)
+
+    leaf = c.clone().requires_grad_(True)
+    fused = loss(leaf)
+    assert "_LimitHingesBackward" in _nodes(fused)
+    (g_fused,) = torch.autograd.grad(fused, leaf)
+    with torch.no_grad():
+        direct = loss(c)
+    assert direct.grad_fn is None
+    monkeypatch.setattr(L, "_fused_limits", lambda *a: None)
+    want = loss(leaf)
+    (g_want,) = torch.autograd.grad(want, leaf)
+    assert float(want) > 0 and float(g_want.abs().max()) > 0  # hinges active
+    _close(direct, want.detach(), dtype)
+    _close(fused.detach(), want.detach(), dtype)
+    _close(g_fused, g_want, dtype)
+
+
+def test_limit_hinges_of_one_order_limited_twice_add_up():
+    """Two limits on the same order (a direct call of the fused sum) are two hinges: value and
+    gradient equal the sum of the two calls with one limit each."""
+    c = _hinge_case(torch.float64).requires_grad_(True)
+    w = Q.sample_weights(c.shape[1:-1], "mean", None, None, 0, c.dtype, c.device)
+    a, b = torch.full((7,), 1.5, dtype=c.dtype), torch.linspace(0.5, 2.0, 7, dtype=c.dtype)
+    both = Q.limit_hinge_sum(c, None, [(1, a), (1, b)], w)
+    apart = Q.limit_hinge_sum(c, None, [(1, a)], w) + Q.limit_hinge_sum(c, None, [(1, b)], w)
+    _close(both.detach(), apart.detach(), c.dtype)
+    _close(torch.autograd.grad(both, c)[0], torch.autograd.grad(apart, c)[0], c.dtype)
+
+    def twice(x):
+        return Q.limit_hinge_sum(x, None, [(1, a), (1, b)], w)
+
+    # velocities with |d| in [2.2, 3]: both hinges active, away from their kinks (|d| = L <= 2)
+    g = torch.Generator().manual_seed(5)
+    x = torch.randn(2, 3, 7, generator=g, dtype=torch.float64)
+    x[1] = x[1].sign() * (2.2 + 0.8 * torch.rand(3, 7, generator=g, dtype=torch.float64))
+    assert torch.autograd.gradcheck(twice, (x.requires_grad_(True),))
+    assert torch.autograd.gradgradcheck(twice, (x,))

@@ -404,10 +404,10 @@ class _LimitHinges(torch.autograd.Function):
         limits: list[tuple[int, Tensor]],
         weights: Tensor,
     ) -> Tensor:
-        per, slopes = _hinge_terms(coeffs, bounds, limits)
+        sq, slopes = _hinge_terms(coeffs, bounds, limits, slopes=ctx.needs_input_grad[0])
         ctx.save_for_backward(coeffs, weights)
         ctx.bounds, ctx.limits, ctx.slopes = bounds, limits, slopes
-        return (per * weights).sum()
+        return _weighted_sum(sq, weights)
 
     @staticmethod
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, None, None, None]:
@@ -415,44 +415,66 @@ class _LimitHinges(torch.autograd.Function):
         if not ctx.needs_input_grad[0]:
             return None, None, None, None
         slopes = ctx.slopes
-        if torch.is_grad_enabled():  # create_graph: recompute from coeffs, differentiably
-            slopes = _hinge_terms(coeffs, ctx.bounds, ctx.limits)[1]
-        gw = (g * weights).unsqueeze(-1)
+        graph = torch.is_grad_enabled()
+        if graph:  # create_graph: recompute from coeffs, differentiably
+            slopes = _hinge_terms(coeffs, ctx.bounds, ctx.limits, slopes=True)[1]
+        gw = g * weights
+        gw = gw.unsqueeze(-1) if gw.ndim else gw
         gc = coeffs.new_zeros(coeffs.shape)
+        seen: set[int] = set()
         for j, slope in slopes:
-            gc[j] = slope * gw
+            if graph:  # differentiable writes
+                gc[j] = slope * gw if j not in seen else gc[j] + slope * gw
+            elif j not in seen:
+                torch.mul(slope, gw, out=gc[j])
+            else:  # the same order limited twice: the terms add
+                gc[j].addcmul_(slope, gw)
+            seen.add(j)
         return gc, None, None, None
 
 
 def _hinge_terms(
-    coeffs: Tensor, bounds: tuple[Tensor, Tensor] | None, limits: list[tuple[int, Tensor]]
+    coeffs: Tensor,
+    bounds: tuple[Tensor, Tensor] | None,
+    limits: list[tuple[int, Tensor]],
+    *,
+    slopes: bool,
 ) -> tuple[Tensor, list[tuple[int, Tensor]]]:
-    """(*B) per-sample sum of the squared hinges, and each term's derivative w.r.t. ``c_j``.
+    """(*B, n) sum of the squared hinges per sample and joint, and (with ``slopes``) each
+    term's derivative w.r.t. ``c_j``.
 
     The signed excess ``s = q - clamp(q, l, u)`` (zero inside) gives the position hinge
-    ``(|s| / (u - l))^2`` with derivative ``2 s / (u - l)^2``; with ``d = j! c_j`` the
-    derivative hinge ``relu(|d| - L)^2 / L^2`` has derivative ``2 j! relu(|d| - L) sign(d) / L^2``.
+    ``(s / (u - l))^2`` with derivative ``2 s / (u - l)^2``; with ``d = j! c_j`` the
+    derivative hinge ``x^2``, ``x = relu(|d| - L) / L``, has derivative
+    ``2 j! x sign(d) / L`` (``copysign(x, d)``: x is zero where d is).
     """
-    per: Tensor | None = None
-    slopes: list[tuple[int, Tensor]] = []
+    sq: Tensor | None = None
+    out: list[tuple[int, Tensor]] = []
     if bounds is not None:
         lo, hi = bounds
         q0 = coeffs[0]
-        inv = 1.0 / (hi - lo)
-        sc = (q0 - torch.clamp(q0, lo, hi)) * inv
-        per = (sc * sc).sum(-1)
-        slopes.append((0, sc * (2.0 * inv)))
+        span = hi - lo
+        u = (q0 - torch.clamp(q0, lo, hi)) / span
+        sq = u * u
+        if slopes:
+            out.append((0, u * (2.0 / span)))
     for j, lim in limits:
         f = S.factorial(j)
-        d = coeffs[j] * f
-        inv = 1.0 / lim
-        x = torch.relu(d.abs() - lim) * inv  # = relu(|d| / L - 1)
-        term = (x * x).sum(-1)
-        per = term if per is None else per + term
-        slopes.append((j, x * torch.sign(d) * (2.0 * f * inv)))
-    if per is None:
+        d = coeffs[j] if f == 1 else coeffs[j] * f
+        x = torch.relu(d.abs() - lim) / lim  # = relu(|d| / L - 1)
+        sq = x * x if sq is None else sq.addcmul(x, x)
+        if slopes:
+            out.append((j, torch.copysign(x, d) * ((2.0 * f) / lim)))
+    if sq is None:
         raise ValueError("internal: no limit term")
-    return per, slopes
+    return sq, out
+
+
+def _weighted_sum(sq: Tensor, weights: Tensor) -> Tensor:
+    """``sum_b W_b sum_k sq_(b,k)`` for per-sample weights (0-d, or one axis per batch axis)."""
+    if weights.ndim == 0:
+        return sq.sum() * weights
+    return (sq * weights.unsqueeze(-1)).sum()
 
 
 def limit_hinge_sum(
@@ -477,4 +499,6 @@ def limit_hinge_sum(
         0-d tensor, differentiable w.r.t. ``coeffs`` (twice: the backward is differentiable
         ops on ``coeffs``).
     """
+    if not (torch.is_grad_enabled() and coeffs.requires_grad):  # nothing to record
+        return _weighted_sum(_hinge_terms(coeffs, bounds, limits, slopes=False)[0], weights)
     return _LimitHinges.apply(coeffs, bounds, limits, weights)
