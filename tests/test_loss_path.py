@@ -309,3 +309,24 @@ def test_limit_hinges_of_one_order_limited_twice_add_up():
     x[1] = x[1].sign() * (2.2 + 0.8 * torch.rand(3, 7, generator=g, dtype=torch.float64))
     assert torch.autograd.gradcheck(twice, (x.requires_grad_(True),))
     assert torch.autograd.gradgradcheck(twice, (x,))
+
+
+@pytest.mark.parametrize("batch", [(), (1,), (3, 1, 2)])
+def test_point_penalty_on_other_batch_shapes_equals_the_op_by_op_route(op_by_op, batch):
+    c, p = _state(batch, 4, seed=11)
+    c.requires_grad_(True)
+    p.requires_grad_(True)
+    r = torch.randn((*batch, 3), generator=torch.Generator().manual_seed(12), dtype=c.dtype)
+    r.requires_grad_(True)
+    for point in (None, r):
+
+        def loss(point=point):
+            return L.snap_penalty(HyperSE3(c, p), point=point)
+
+        got = torch.autograd.grad(loss(), (c, p, r), allow_unused=True)
+        with op_by_op():
+            want = torch.autograd.grad(loss(), (c, p, r), allow_unused=True)
+        for a, b in zip(got, want, strict=True):
+            assert (a is None) == (b is None)
+            if a is not None:
+                _close(a, b, c.dtype)
