@@ -41,6 +41,15 @@ Usage::
     python benchmarks/bench_grad.py                     # B = 1, 101, 1e4, 1e5; float64, float32
     python benchmarks/bench_grad.py --quick             # B = 1, 101; float64; no RSS processes
     python benchmarks/bench_grad.py --sizes 1 101 10000 --dtypes float64 --threads 1
+    python benchmarks/bench_grad.py --breakdown --tasks snap16   # where the loss path's time goes
+
+``--breakdown`` (snap tasks; printed, not written to the results): the README pattern's
+forward + backward split into its parts by removing them one at a time, all variants timed
+interleaved in one process (the parts' times in the loop of the whole call, caches as they are
+there, which is more than each part timed alone): ``spline`` (B-spline basis contraction) =
+whole - (joint coefficients as the leaf); ``penalty`` (fused snap penalty) = that - (a one-entry
+loss instead of the penalty); ``wrapper`` (``ScrewChain.hyper_state`` around the kernel, and the
+one-entry loss) = that - ``kernel`` (``theorem2_state`` alone, given the penalty's cotangents).
 """
 
 from __future__ import annotations
@@ -295,6 +304,75 @@ def make_snap_task(task: str, method: str, dtype_name: str) -> Callable[[], obje
     return plain
 
 
+def breakdown_calls(task: str, dtype_name: str) -> dict[str, Callable[[], object]]:
+    """The variants of ``--breakdown`` for a snap task: name -> one forward + backward call."""
+    import torch
+
+    import torch_hyper as th
+    import torch_hyper.chain._backward as backward
+
+    m, samples = SNAP_TASKS[task]
+    dtype = getattr(torch, dtype_name)
+    chain = th.robots.iiwa7(dtype).screw_chain
+    s = torch.linspace(0.0, 2 * math.pi, m, dtype=dtype)[:, None]
+    ctrl = (0.4 * torch.sin(s + torch.arange(7, dtype=dtype))).requires_grad_(True)
+    dt = DURATION / (samples - 1)
+    t = th.variable(torch.linspace(0.0, DURATION, samples, dtype=dtype), order=ORDER)
+    qc = th.trajectory.BSpline(ctrl, degree=7, duration=DURATION)(t).coeffs.detach()
+    q = qc.clone().requires_grad_(True)
+    axes, points, home, consts = chain._consts(dtype, torch.device("cpu"))
+    bottom = chain._bottom_row(dtype, torch.device("cpu"))
+
+    def whole() -> object:
+        spline = th.trajectory.BSpline(ctrl, degree=7, duration=DURATION)
+        state = chain.hyper_state(spline(t))
+        return torch.autograd.grad(th.losses.snap_penalty(state, reduction="simpson", dt=dt), ctrl)
+
+    def no_spline() -> object:
+        state = chain.hyper_state(th.HyperTensor.from_coeffs(q))
+        return torch.autograd.grad(th.losses.snap_penalty(state, reduction="simpson", dt=dt), q)
+
+    def no_penalty() -> object:
+        state = chain.hyper_state(th.HyperTensor.from_coeffs(q))
+        return torch.autograd.grad(state.coeffs[ORDER, 0, 0, 3], q)
+
+    st = chain.hyper_state(th.HyperTensor.from_coeffs(q))
+    pen = th.losses.snap_penalty(st, reduction="simpson", dt=dt)
+    cot = torch.autograd.grad(pen, (st.coeffs, st.pose))
+
+    def kernel() -> object:
+        hc, pose = backward.theorem2_state(
+            q, axes, points, chain._revolute, home, bottom, consts=consts
+        )
+        return torch.autograd.grad((hc, pose), q, cot)
+
+    return {"whole": whole, "no_spline": no_spline, "no_penalty": no_penalty, "kernel": kernel}
+
+
+def run_breakdown(tasks: list[str], dtypes: list[str], budget: float, threads: int) -> None:
+    """``--breakdown``: print the split of the snap tasks' forward + backward (see the module
+    docstring)."""
+    for task in [t for t in tasks if t in SNAP_TASKS]:
+        for dtype_name in dtypes:
+            times = interleaved_min(
+                breakdown_calls(task, dtype_name),
+                rounds=9,
+                budget_s=budget,
+                loop_s=LOOP_S,
+                windows=WINDOWS,
+                clock=_clock(threads),
+            )
+            whole = times["whole"]
+            parts = {
+                "kernel": times["kernel"],
+                "wrapper": times["no_penalty"] - times["kernel"],
+                "penalty": times["no_spline"] - times["no_penalty"],
+                "spline": whole - times["no_spline"],
+            }
+            cells = ", ".join(f"{k} {fmt_time(v)} ({v / whole:.0%})" for k, v in parts.items())
+            print(f"{task} {dtype_name}: fwd+bwd {fmt_time(whole)} = {cells}", flush=True)
+
+
 def make_kernel_task(method: str, size: int, dtype_name: str) -> Callable[[], object]:
     """The chain part alone: ``theorem2_coeffs`` on random order-4 joint coefficients."""
     import torch
@@ -448,6 +526,11 @@ def main(argv: list[str] | None = None) -> int:
         "--jvp-max", type=int, default=10_000, help="largest B for nested jvp (slow, GBs)"
     )
     p.add_argument("--budget", type=float, default=4.0, help="timing budget per row [s]")
+    p.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="print where the snap tasks' forward + backward goes (spline, penalty, kernel)",
+    )
     p.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     p.add_argument("--jax-time", nargs=4, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -466,6 +549,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.quick:
         args.sizes, args.dtypes, args.no_rss = [1, 101], ["float64"], True
+    if args.breakdown:
+        print(describe())
+        run_breakdown(args.tasks, args.dtypes, args.budget, args.threads)
+        return 0
     print("bench_grad: order-4 loss, forward + backward (gradient w.r.t. trajectory parameters)")
     print(describe())
     rows: list[dict[str, Any]] = []
