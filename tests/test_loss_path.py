@@ -330,3 +330,24 @@ def test_point_penalty_on_other_batch_shapes_equals_the_op_by_op_route(op_by_op,
             assert (a is None) == (b is None)
             if a is not None:
                 _close(a, b, c.dtype)
+
+
+@pytest.mark.parametrize("j", range(1, 7))
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_derivative_penalty_without_grad_equals_the_op_by_op_route(op_by_op, j, dtype):
+    g = torch.Generator().manual_seed(13)
+    c = torch.randn(7, 2, 9, 7, generator=g, dtype=torch.float64).to(dtype)
+    comp = torch.linspace(0.5, 2.0, 7, dtype=dtype)
+    for w in (None, comp):
+
+        def loss(w=w):
+            kw = {"reduction": "simpson", "dt": 0.125, "time_dim": 1}
+            return L.derivative_penalty(HyperTensor(c), j, weights=w, **kw)
+
+        with op_by_op():
+            want = loss()
+        for ctx in (torch.no_grad, torch.inference_mode, torch.enable_grad):
+            with ctx():
+                got = loss()
+            assert got.grad_fn is None
+            _close(got, want, dtype)

@@ -268,11 +268,10 @@ class _SquaredDerivative(torch.autograd.Function):
     def forward(  # type: ignore[override]
         ctx: Any, coeffs: Tensor, comp: Tensor | None, weights: Tensor, j: int
     ) -> Tensor:
-        d = coeffs[j] * S.factorial(j)
-        sq = d * d if comp is None else d * d * comp
+        value, d = _derivative_terms(coeffs, comp, weights, j)
         ctx.save_for_backward(coeffs, comp, weights)
         ctx.j, ctx.d = j, d
-        return (sq.sum(-1) * weights).sum()
+        return value
 
     @staticmethod
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, None, None, None]:
@@ -288,6 +287,15 @@ class _SquaredDerivative(torch.autograd.Function):
         gc = coeffs.new_zeros(coeffs.shape)
         gc[j] = gd
         return gc, None, None, None
+
+
+def _derivative_terms(
+    coeffs: Tensor, comp: Tensor | None, weights: Tensor, j: int
+) -> tuple[Tensor, Tensor]:
+    """``(value, d)`` of :func:`squared_derivative_sum`, ``d = j! coeffs[j]``."""
+    d = coeffs[j] * S.factorial(j)
+    sq = d * d if comp is None else d * d * comp
+    return (sq.sum(-1) * weights).sum(), d
 
 
 class _SquaredPointDerivative(torch.autograd.Function):
@@ -368,6 +376,8 @@ def squared_derivative_sum(coeffs: Tensor, j: int, comp: Tensor | None, weights:
     Returns:
         0-d tensor, differentiable w.r.t. ``coeffs``.
     """
+    if not (torch.is_grad_enabled() and coeffs.requires_grad):
+        return _derivative_terms(coeffs, comp, weights, j)[0]  # nothing to record
     return _SquaredDerivative.apply(coeffs, comp, weights, j)
 
 

@@ -34,9 +34,10 @@ Rotational part (``rotation=``), weighted separately from the translational part
 Cost: in eager mode the translational term of :func:`motion_penalty` (and so :func:`jerk_penalty`
 / :func:`snap_penalty`), :func:`derivative_penalty` and :func:`joint_limit_penalty` each run as
 one autograd node on the plain coefficient stack (:mod:`torch_hyper._quadrature`; the same
-values, double backward included). Under ``torch.func`` transforms, forward-mode AD,
-``torch.compile``, for differentiated ``times``, limits or weights, or a point that must be
-broadcast, they are composed op by op.
+values, double backward included), or as plain ops with no node where nothing requires grad
+(``torch.no_grad``, inference mode, constant inputs). Under ``torch.func`` transforms,
+forward-mode AD, ``torch.compile``, for differentiated ``times``, limits or weights, or a point
+that must be broadcast, they are composed op by op.
 """
 
 from __future__ import annotations
