@@ -1,26 +1,33 @@
 """Hand-derived reverse mode of the frame-tree kernel (:mod:`torch_hyper.pk._tree`), planned.
 
-:class:`_BackPlan` is the adjoint of one chunk of :class:`~torch_hyper.pk._tree_plan._Plan`, in
-the same style: buffers and a fixed list of ``out=``/in-place ops built once, replayed per chunk.
-It reads the forward plan's buffers (``_Plan.saved``) after the forward ran on the same chunk,
-so nothing is kept between forward and backward but the joint coefficients: the backward reruns
-the forward on each chunk (a forward of one chunk of few lanes is still in the buffers and is
-reused), and memory stays that of one chunk at any batch size. It walks the tree the other way,
-level by level from the leaves, with the adjoint of every step:
+The adjoint has no reverse sweep of the forward's products. Every frame's output is a full hyper
+pose ``T_f(e) = H_a(e) P_f`` (``H_a`` the product of eq. (48) at the frame's anchor, ``P_f``
+its plain pose; eq. (39)), and joint i enters every frame below it through its own factor, so
+(everything commutes in the ring of truncated series; ``d/dq exp(S q) = S exp(S q)``)
 
-* outputs ``P_f = T_a rel_f``, ``G_f = H_a P_f`` (eq. (39)): ``gT_a += gP rel^T``,
-  ``gH_a += gG P^T``, ``gP += H_r^T gG``;
-* eq. (48) on the tree, ``H_i = H_p + A_i + sum H_p^a A_i^c``: ``gH_p += gH_i``,
-  ``gA_i += gH_i``, ``gH_p,r^a += gH_i^m (A^c)^T``, ``gA^c += H_p,r^a^T gH_i^m``;
-* ``A = s J + d J^2``, ``J = [w^ | v]``, ``J^2 = [w w^T - I | w x v]``, ``v = c x w``
-  (eq. (50)), ``[w | c] = T_p [u, p; 0, 1]``;
-* the sin / 1 - cos series of ``dq`` (reverse order of the recurrence of eq. (31));
-* poses ``T_i = T_p x_i``: ``gx_i = R_p^T gT_i``, ``gT_p += gT_i x_i^T``; ``x_i(q0)``.
+    dT_f / dq_(i,c) = Sh_i(e) T_f(e) e^c,        Sh_i = Ad_(H_p(i)(e)) J_i,
+
+with ``J_i = (w_i, v_i)`` the plain current screw (eq. (50)) and ``H_p(i)`` the product at the
+joint's parent slot: the joint's *hyper screw*, shared by all frames below it. With the
+cotangents ``G^f_m`` (m = 0..K, top 3x4 rows) the gradient is a pairing of series,
+
+    dL/dq_(i,c) = sum_(a=0..K-c) <W_(i,a+c), Sh_(i,a)>,
+
+where ``W_i`` sums over the frames below joint i the wrench series of
+``R^f_l = sum_(m>=l) G^f_m T^f_(m-l)^T``: ``tau = (R21 - R12, R02 - R20, R10 - R01)``,
+``f = R[:, 3]`` (so that ``<R, [w^ | v]> = tau.w + f.v``). Since ``T^f = H_a P_f``,
+``R^f_l = sum_m Gt^f_m H_a,(m-l)^T`` with ``Gt^f = G^f P_f^T``: the frames' ``Gt`` are summed
+per anchor slot first, the series product with ``H`` is taken once per slot, and the wrenches
+are summed over subtrees (reverse, level by level). Per chunk the backward therefore needs the
+plain poses of the frames, the products ``H`` of every slot and the plain screws, which it gets
+by rerunning the forward's poses, screws and products on the chunk (no sin / 1 - cos series
+adjoint, no factor adjoint). :class:`_BackPlan` is that adjoint in the buffer style of
+:class:`~torch_hyper.pk._tree_plan._Plan`: buffers and a fixed op list built once, replayed per
+chunk, so memory stays that of one chunk at any batch size.
 
 Checked against autograd through the out-of-place twin ``TreeKernel.run`` and against central
-differences (tests/test_pk_tree.py).
+differences (tests/test_pk_tree.py, tests/test_pk_tree_grad.py).
 """
-
 from __future__ import annotations
 
 from typing import Any, cast
@@ -39,8 +46,10 @@ class _BackPlan:
 
     Args:
         kern: the :class:`~torch_hyper.pk._tree.TreeKernel`.
-        plan: the forward :class:`~torch_hyper.pk._tree_plan._Plan` whose buffers are read;
-            its own output buffer ``plan.own`` must exist.
+        plan: the forward :class:`~torch_hyper.pk._tree_plan._Plan` (``keep=True``) whose
+            buffers are read after :meth:`~torch_hyper.pk._tree_plan._Plan.run_poses` ran on
+            the same chunk: frame poses ``own[0]``, products ``h`` (K, nm+1, 3, 4, b; slot 0,
+            the root, zero), screws ``w``, ``v`` (nm, 3, b).
 
     Attributes:
         gout: (K+1, F, 3, 4, b) gradient of the frames' top rows (filled by the caller).
@@ -64,251 +73,126 @@ class _BackPlan:
         self.gq = buf(K + 1, kern.n_joints, b)
         if nm == 0:
             return  # no moving joint: the gradient is zero
-        sv = plan.saved
-        qm, x, tp_all = sv["qm"], sv["x"], sv["tp"]
-        pose = plan.own_top[0]
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
-        revm = kern.rev.to(dt)
-        prism = 1.0 - revm
-        gt = buf(nm + 1, 3, 4, b)
-        op(Tensor.zero_, gt)
-        gh = None
         if K:
-            h = sv["h"]
-            gh = buf(K, nm + 1, 3, 4, b)
-            op(Tensor.zero_, gh)
-        widest_run = max(f1 - f0 for f0, f1, _ in plan.runs)
-        gp_tot = buf(widest_run, 3, 4, b)
-        # 1. outputs: few lanes, all frames at once, gathered and scattered by anchor (fewest
-        # ops); many lanes, run by run (consecutive anchors: distinct slots, views, no scatter)
-        gather_out = b < _WIDE and len(plan.runs) > 1
-        if gather_out:
-            self._gathered_outputs(op, kern, plan, gt, gh, buf)
-        # runs in pieces of a few frames: each piece's operands stay in cache across its ops
-        pieces = [
-            (g0, min(g0 + _PIECE, f1), s0 + g0 - f0)
-            for f0, f1, s0 in plan.runs
-            for g0 in range(f0, f1, _PIECE)
-        ]
-        for f0, f1, s0 in [] if gather_out else pieces:
-            if s0 == 0:
-                continue  # a constant frame
-            n = f1 - f0
-            gp = self.gout[0, f0:f1]
-            if K:
-                gg, hf, pf = self.gout[1:, f0:f1], h[:, s0 : s0 + n], pose[f0:f1]
-                # gP + sum_j H_j,r^T gG_j, accumulated (one fused call, no temporary)
-                tot = gp_tot[:n]
-                op(Tensor.copy_, tot, gp)
-                for k in range(K):
-                    for r in range(3):
-                        op(Tensor.addcmul_, tot, hf[k, :, r, :3, None, :], gg[k, :, r, None])
-                gp = tot
-                # gH_a += gG P^T (P's bottom row [0 0 0 1])
-                ghf = gh[:, s0 : s0 + n]  # type: ignore[index]
-                for j in range(4):
-                    op(
-                        Tensor.addcmul_,
-                        ghf[:, :, :, :3],
-                        gg[:, :, :, j, None, :],
-                        pf[None, :, None, :, j, :],
-                    )
-                op(Tensor.add_, ghf[:, :, :, 3], gg[:, :, :, 3])
-            dt_a = gt[s0 : s0 + n]
-            if plan.rel_eye[f0]:
-                op(Tensor.add_, dt_a, gp)
-            else:
-                rel = plan.rel[f0:f1]  # (n, 3, 4, 1)
-                for j in range(4):
-                    op(Tensor.addcmul_, dt_a[:, :, :3], gp[:, :, j, None, :], rel[:, None, :, j, :])
-                op(Tensor.add_, dt_a[:, :, 3], gp[:, :, 3])
-        levels = list(reversed(kern.levels))
-        widest = max(j - i for i, j, _ in kern.levels)
-        gathered = any(not isinstance(sel, slice) for _, _, sel in kern.levels)
-        if K:
-            a, s, d = sv["a"], sv["s"], sv["d"]
-            jm, j2, w, cp, v = sv["jm"], sv["j2"], sv["w"], sv["c"], sv["v"]
-            gh = cast(Tensor, gh)
-            ga = buf(K, nm, 3, 4, b)
-            hpb = buf(K, widest, 3, 4, b) if gathered else None
-            ghb = buf(K, widest, 3, 4, b) if gathered else None
-            # 2. eq. (48) backwards, level by level from the leaves
-            for i, j, sel in levels:
-                n = j - i
-                ghi, al, gal = gh[:, i + 1 : j + 1], a[:, i:j], ga[:, i:j]
-                if i == 0:  # the first level's parent is the root, H = 0: H_i = A_i
-                    op(Tensor.copy_, gal, ghi)
-                    continue
-                if isinstance(sel, slice):
-                    hp, ghp = h[:, sel], gh[:, sel]
-                    op(Tensor.add_, ghp, ghi)
-                else:
-                    hp, ghp = cast(Tensor, hpb)[:, :n], cast(Tensor, ghb)[:, :n]
-                    op(torch.index_select, h, 1, sel, out=hp)
-                    op(Tensor.copy_, ghp, ghi)
-                op(Tensor.copy_, gal, ghi)
-                for lag in range(K - 1):  # gH_p^p,r += gH^(p+1+lag) (A^lag)^T
-                    m = K - 1 - lag
-                    for k in range(4):
-                        op(
-                            Tensor.addcmul_,
-                            ghp[:m, :, :, :3],
-                            ghi[lag + 1 :, :, :, k, None, :],
-                            al[lag, :, None, :, k, :],
-                        )
-                for p in range(K - 1):  # gA^lag += H_p^p,r^T gH^(p+1+lag)
-                    for r in range(3):
-                        op(
-                            Tensor.addcmul_,
-                            gal[: K - 1 - p],
-                            hp[p, :, r, :3, None, :],
-                            ghi[p + 1 :, :, r, None, :, :],
-                        )
-                if not isinstance(sel, slice):
-                    op(Tensor.index_add_, gh, 1, sel, ghp)
-            # 3. A = s J + d J^2
-            tmp_a = buf(K, nm, 3, 4, b)
-            gs, gd = buf(K, nm, b), buf(K, nm, b)
-            gjj = buf(nm, 3, 8, b)  # [gJ | gJ^2]
-            _contract(op, gs, ga, jm, tmp_a, b)
-            op(torch.mul, ga[0], s[0, :, None, None, :], out=gjj[:, :, :4])
-            for m in range(1, K):
-                op(Tensor.addcmul_, gjj[:, :, :4], ga[m], s[m, :, None, None, :])
-            if K > 1:
-                _contract(op, gd, ga, j2, tmp_a, b)
-                op(torch.mul, ga[1], d[1, :, None, None, :], out=gjj[:, :, 4:])
-                for m in range(2, K):
-                    op(Tensor.addcmul_, gjj[:, :, 4:], ga[m], d[m, :, None, None, :])
-            # 4. J, J^2 from w, v; v = c x w; [w | c] from the parent pose
-            gw, gc = buf(nm, 3, b), buf(nm, 3, b)
-            gj, gv = gjj[:, :, :4], gjj[:, :, 3]
-            for e, (r0, c0, r1, c1) in enumerate(((2, 1, 1, 2), (0, 2, 2, 0), (1, 0, 0, 1))):
-                op(torch.sub, gj[:, r0, c0], gj[:, r1, c1], out=gw[:, e])
-            if K > 1:
-                g2, gz = gjj[:, :, 4:7], gjj[:, :, 7]
-                sym = buf(nm, 3, 3, b)
-                op(torch.add, g2, g2.transpose(1, 2), out=sym)
-                for k in range(3):
-                    op(Tensor.addcmul_, gw, sym[:, :, k], w[:, k, None, :])
-                _cross_acc(op, gw, v, gz)
-                _cross_acc(op, gv, gz, w)
-            _cross_acc(op, gc, w, gv, zero=True)
-            _cross_acc(op, gw, gv, cp)
-            if not kern.all_rev:  # prismatic screw (0, w): the raw direction went into v
-                op(Tensor.mul_, gw, revm[:, None, None])
-                op(Tensor.addcmul_, gw, gv, prism[:, None, None])
-                op(Tensor.mul_, gc, revm[:, None, None])
-            vec = kern.vec
-            gtp = buf(nm, 3, 4, b)
-            op(torch.mul, gw[:, :, None, :], vec[:, None, :, 0, None], out=gtp)
-            op(Tensor.addcmul_, gtp, gc[:, :, None, :], vec[:, None, :, 1, None])
-            slots: list[int] = []
-            for _, _, sel in kern.levels:
-                slots += (
-                    list(range(sel.start, sel.stop)) if isinstance(sel, slice) else sel.tolist()
+            h, w, v = plan.saved["h"], plan.saved["w"], plan.saved["v"]
+        else:  # the order-0 plan forms no screws: form them here from the parent poses
+            plan.wc, plan.jj = buf(nm, 3, 2, b), buf(nm, 3, 8, b)
+            plan._screws(op, 0, nm)
+            h, w, v = None, plan.wc[:, :, 0], plan.jj[:, :, 3]
+        # 1. Gt = G P^T of every frame (P's bottom row [0 0 0 1]), summed per anchor slot
+        gs = buf(K + 1, nm + 1, 3, 4, b)
+        op(Tensor.zero_, gs)
+        self._anchor_sums(op, plan, gs, buf)
+        # 2. wrench series per slot: R_l = Gt_l + sum_(j>=1) Gt_(l+j) H_j^T (3x3 block; the
+        # translation column is Gt_l's: H_j's bottom row is zero)
+        wr = buf(K + 1, nm + 1, 6, b)  # [tau | f]
+        rr = buf(K + 1, nm, 3, 3, b)
+        op(Tensor.copy_, rr, gs[:, 1:, :, :3])
+        for j in range(1, K + 1):
+            for k in range(4):
+                op(
+                    Tensor.addcmul_,
+                    rr[: K + 1 - j],
+                    gs[j:, 1:, :, k, None, :],
+                    cast(Tensor, h)[None, j - 1, 1:, None, :, k, :],
                 )
-            if slots == list(range(nm)):
-                op(Tensor.add_, gt[:nm], gtp)
-            else:
-                idx = torch.tensor(slots, dtype=torch.long, device=dev)
-                op(Tensor.index_add_, gt, 0, idx, gtp)
-            # 5. the series of sin(dq), 1 - cos(dq) backwards (the plan's recurrence, _tree_plan)
-            xq, gx = qm[1:], gqm[1:]
-            gs0 = buf(K, nm, b) if not kern.all_rev else None
-            if gs0 is not None:
-                op(Tensor.copy_, gs0, gs)
-            op(Tensor.zero_, gx)
-            for m in range(K, 0, -1):
-                if m >= 2:
-                    gdm = gd[m - 1]
-                    for i in range(1, m):
-                        op(Tensor.addcmul_, gx[i - 1], s[m - i - 1], gdm, value=i / m)
-                        op(Tensor.addcmul_, gs[m - i - 1], xq[i - 1], gdm, value=i / m)
-                gsm = gs[m - 1]
-                op(Tensor.add_, gx[m - 1], gsm)
-                for i in range(1, m - 1):
-                    op(Tensor.addcmul_, gx[i - 1], d[m - i - 1], gsm, value=-i / m)
-                    op(Tensor.addcmul_, gd[m - i - 1], xq[i - 1], gsm, value=-i / m)
-            if gs0 is not None:
-                op(Tensor.mul_, gx, revm[:, None])
-                op(Tensor.addcmul_, gx, gs0, prism[:, None])
-        # 6. poses backwards, T_i = T_p x_i
-        gloc = buf(nm, 3, 4, b)
-        gtb = buf(widest, 3, 4, b) if gathered else None
-        for i, j, sel in levels:
-            n = j - i
-            gti, tpl, xl, gl = gt[i + 1 : j + 1], tp_all[i:j], x[i:j], gloc[i:j]
-            op(torch.mul, tpl[:, 0, :3, None, :], gti[:, 0, None, :, :], out=gl)
-            for r in (1, 2):
-                op(Tensor.addcmul_, gl, tpl[:, r, :3, None, :], gti[:, r, None, :, :])
+        for e, (r0, c0, r1, c1) in enumerate(((2, 1, 1, 2), (0, 2, 2, 0), (1, 0, 0, 1))):
+            op(torch.sub, rr[:, :, r0, c0], rr[:, :, r1, c1], out=wr[:, 1:, e])
+        op(Tensor.copy_, wr[:, 1:, 3:], gs[:, 1:, :, 3])
+        # 3. subtree sums, from the leaves (the first level's parent is the root: not needed)
+        widest = max(j - i for i, j, _ in kern.levels)
+        wtmp = None
+        for i, j, sel in reversed(kern.levels[1:]):
             if isinstance(sel, slice):
-                dst = gt[sel]
-                for k in range(4):
-                    op(Tensor.addcmul_, dst[:, :, :3], gti[:, :, k, None, :], xl[:, None, :, k, :])
+                op(Tensor.add_, wr[:, sel], wr[:, i + 1 : j + 1])
+            else:  # index_add_ refuses a source inside its destination: through a copy
+                if wtmp is None:
+                    wtmp = buf(K + 1, widest, 6, b)
+                src = wtmp[:, : j - i]
+                op(Tensor.copy_, src, wr[:, i + 1 : j + 1])
+                op(Tensor.index_add_, wr, 1, sel, src)
+        wj = wr[:, 1:]  # (K+1, nm, 6, b): the wrench below each joint
+        # 4. pairing with the hyper screws; coefficient 0 of Sh_i is J_i = (w, v)
+        jv = (w, v)
+        for c in range(6):
+            src = jv[c // 3][None, :, c % 3]
+            if c == 0:
+                op(torch.mul, wj[:, :, 0], src, out=gqm)
             else:
-                dst = cast(Tensor, gtb)[:n]
-                op(torch.mul, gti[:, :, 0, None, :], xl[:, None, :, 0, :], out=dst[:, :, :3])
-                for k in (1, 2, 3):
-                    op(Tensor.addcmul_, dst[:, :, :3], gti[:, :, k, None, :], xl[:, None, :, k, :])
-                op(Tensor.zero_, dst[:, :, 3])
-            op(Tensor.add_, dst[:, :, 3], gti[:, :, 3])
-            if not isinstance(sel, slice):
-                op(Tensor.index_add_, gt, 0, sel, dst)
-        # x(q0) = C + sin q0 X1 + (1 - cos q0) X2 + q0 X3: dx/dq0 = cos X1 + sin X2 + X3
-        q0, gq0 = qm[0], gqm[0]
-        dx = buf(nm, 3, 4, b)
-        if kern.any_rev:
-            sc = buf(2, nm, b)
-            op(torch.cos, q0, out=sc[0])
-            op(torch.sin, q0, out=sc[1])
-            op(torch.mul, kern.x1[..., None], sc[0, :, None, None, :], out=dx)
-            op(Tensor.addcmul_, dx, kern.x2[..., None], sc[1, :, None, None, :])
-            if not kern.all_rev:
-                op(Tensor.add_, dx, kern.x3[..., None])
-        else:
-            op(Tensor.copy_, dx, kern.x3[..., None])
-        op(Tensor.mul_, dx, gloc)
-        op(torch.sum, dx, (1, 2), out=gq0)
+                op(Tensor.addcmul_, gqm, wj[:, :, c], src)
+        if K:
+            sh = self._hyper_screws(op, kern, h, w, v, buf)  # (K, nm, 6, b), coefficients 1..K
+            for a in range(1, K + 1):
+                for c in range(6):
+                    op(Tensor.addcmul_, gqm[: K + 1 - a], wj[a:, :, c], sh[None, a - 1, :, c])
         if not identity_joints:
             op(Tensor.zero_, self.gq)
             op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
         self.ops = fuse(ops)
 
-    def _gathered_outputs(
-        self, op: Any, kern: Any, plan: Any, gt: Tensor, gh: Tensor | None, buf: Any
-    ) -> None:
-        """Record step 1 for all frames at once (constant frames scatter into the unused
-        slot 0: their h is zero)."""
+    def _anchor_sums(self, op: Any, plan: Any, gs: Tensor, buf: Any) -> None:
+        """Record ``gs[:, a] += G^f P_f^T`` for every frame f of anchor slot a (a constant
+        frame's anchor is slot 0, the root, which nothing reads).
+
+        Few lanes: all frames at once, scattered by anchor (fewest ops); many lanes: run by run
+        (consecutive anchors: distinct slots, views, no scatter) in pieces of a few frames.
+        """
         K, b = plan.order, plan.b
-        nfr = plan.rel.shape[0]
-        idx = torch.tensor(plan.anchors, dtype=torch.long, device=gt.device)
-        pose, gp = plan.own_top[0], self.gout[0]
-        tot = buf(nfr, 3, 4, b)
-        if K:
-            gh = cast(Tensor, gh)
-            gg = self.gout[1:]
-            hf, tm = buf(K, nfr, 3, 4, b), buf(K, nfr, 3, 4, b)
-            op(torch.index_select, plan.h, 1, idx, out=hf)
-            op(Tensor.copy_, tot, gp)
-            for k in range(K):
-                for r in range(3):
-                    op(Tensor.addcmul_, tot, hf[k, :, r, :3, None, :], gg[k, :, r, None])
-            rot = tm[:, :, :, :3]
+        pose, gg = plan.own_top[0], self.gout
+        if b < _WIDE and len(plan.runs) > 1:
+            nfr = pose.shape[0]
+            idx = torch.tensor(plan.anchors, dtype=torch.long, device=gs.device)
+            gt = buf(K + 1, nfr, 3, 4, b)
+            rot = gt[:, :, :, :3]
             op(torch.mul, gg[:, :, :, 0, None, :], pose[None, :, None, :, 0, :], out=rot)
-            for j in (1, 2, 3):
-                op(Tensor.addcmul_, rot, gg[:, :, :, j, None, :], pose[None, :, None, :, j, :])
-            op(Tensor.copy_, tm[:, :, :, 3], gg[:, :, :, 3])
-            op(Tensor.index_add_, gh, 1, idx, tm)
+            for k in (1, 2, 3):
+                op(Tensor.addcmul_, rot, gg[:, :, :, k, None, :], pose[None, :, None, :, k, :])
+            op(Tensor.copy_, gt[:, :, :, 3], gg[:, :, :, 3])
+            op(Tensor.index_add_, gs, 1, idx, gt)
+            return
+        for f0, f1, s0 in plan.runs:
+            if s0 == 0:
+                continue
+            for g0 in range(f0, f1, _PIECE):
+                g1 = min(g0 + _PIECE, f1)
+                a0, n = s0 + g0 - f0, g1 - g0
+                dst, gf, pf = gs[:, a0 : a0 + n], gg[:, g0:g1], pose[g0:g1]
+                for k in range(4):
+                    op(
+                        Tensor.addcmul_,
+                        dst[:, :, :, :3],
+                        gf[:, :, :, k, None, :],
+                        pf[None, :, None, :, k, :],
+                    )
+                op(Tensor.add_, dst[:, :, :, 3], gf[:, :, :, 3])
+
+    @staticmethod
+    def _hyper_screws(op: Any, kern: Any, h: Tensor, w: Tensor, v: Tensor, buf: Any) -> Tensor:
+        """Record coefficients 1..K of every joint's hyper screw ``Sh = Ad_(H_p) J``,
+        (K, nm, 6, b): with ``Q_a``, ``t_a`` the rotation and translation blocks of coefficient a
+        of the parent's ``H`` (``Q_0 = I``, ``t_0 = 0``),
+        ``wh_a = Q_a w``, ``vh_a = Q_a v + sum_(j=1..a) t_j x wh_(a-j)``."""
+        K, nm, b = h.shape[0], kern.nm, h.shape[-1]
+        parents = [p for ps in kern.level_parents for p in ps]
+        if parents == list(range(nm)):
+            hp = h[:, :nm]
         else:
-            op(Tensor.copy_, tot, gp)
-        rel = plan.rel  # (F, 3, 4, 1), identity where the frame is its anchor
-        gtf = buf(nfr, 3, 4, b)
-        op(torch.mul, tot[:, :, 0, None, :], rel[:, None, :, 0, :], out=gtf[:, :, :3])
-        for j in (1, 2, 3):
-            op(Tensor.addcmul_, gtf[:, :, :3], tot[:, :, j, None, :], rel[:, None, :, j, :])
-        op(Tensor.copy_, gtf[:, :, 3], tot[:, :, 3])
-        op(Tensor.index_add_, gt, 0, idx, gtf)
+            hp = buf(K, nm, 3, 4, b)
+            idx = torch.tensor(parents, dtype=torch.long, device=h.device)
+            op(torch.index_select, h, 1, idx, out=hp)
+        sh = buf(K, nm, 6, b)
+        wh, vh = sh[:, :, :3], sh[:, :, 3:]
+        for dst, x in ((wh, w), (vh, v)):
+            op(torch.mul, hp[:, :, :, 0], x[None, :, None, 0], out=dst)
+            for k in (1, 2):
+                op(Tensor.addcmul_, dst, hp[:, :, :, k], x[None, :, None, k])
+        t = hp[:, :, :, 3]  # (K, nm, 3, b)
+        _cross_acc(op, vh, t, w[None].expand(K, nm, 3, b))  # j = a: t_a x w
+        for j in range(1, K):  # vh_a += t_j x wh_(a-j), a - j >= 1
+            _cross_acc(op, vh[j:], t[j - 1, None].expand(K - j, nm, 3, b), wh[: K - j])
+        return sh
 
     def run(self) -> None:
         """``gq`` from ``gout`` and the forward plan's buffers (same chunk)."""
@@ -316,38 +200,18 @@ class _BackPlan:
             f(*args, **kw)  # type: ignore[operator]
 
 
-def _contract(op: Any, out: Tensor, g: Tensor, m: Tensor, tmp: Tensor, b: int) -> None:
-    """Record ``out[k] = sum_(r, c) g[k, :, r, c] m[:, r, c]`` for (K, n, 3, 4, b) ``g``.
-
-    Few lanes: one product and one sum (fewest ops); many: twelve multiply-adds straight into
-    the small ``out``, without the (K, n, 3, 4, b) temporary that would leave the cache.
-    """
-    if b < _WIDE:
-        op(torch.mul, g, m[None], out=tmp)
-        op(torch.sum, tmp, (2, 3), out=out)
-        return
-    op(torch.mul, g[:, :, 0, 0], m[None, :, 0, 0], out=out)
-    for r in range(3):
-        for c in range(4):
-            if r or c:
-                op(Tensor.addcmul_, out, g[:, :, r, c], m[None, :, r, c])
-
-
-#: lanes from which :func:`_contract` avoids temporaries (and the outputs go run by run)
+#: lanes from which the frames' sums go run by run (fewer lanes: gathered and scattered)
 _WIDE = 64
-#: frames per piece of a run in the outputs' adjoint
+#: frames per piece of a run in step 1
 _PIECE = 4
 
 
-def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor, zero: bool = False) -> None:
-    """Record ``out += a x b`` (``out = a x b`` if ``zero``) over axis 1 of (n, 3, b) tensors."""
+def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor) -> None:
+    """Record ``out += a x b`` over axis -2 of (..., 3, b) tensors."""
     for i in range(3):
         j, k = (i + 1) % 3, (i + 2) % 3
-        if zero:
-            op(torch.mul, a[:, j], b[:, k], out=out[:, i])
-        else:
-            op(Tensor.addcmul_, out[:, i], a[:, j], b[:, k])
-        op(Tensor.addcmul_, out[:, i], a[:, k], b[:, j], value=-1.0)
+        op(Tensor.addcmul_, out[..., i, :], a[..., j, :], b[..., k, :])
+        op(Tensor.addcmul_, out[..., i, :], a[..., k, :], b[..., j, :], value=-1.0)
 
 
 class TreeFunction(torch.autograd.Function):
