@@ -180,6 +180,15 @@ class TreeKernel:
         self.frame_anchor_slot = [slot[anchor[f]] for f in range(nf)]
         self.frame_rel = cast(torch.stack(rel)[:, :3])  # (nf, 3, 4)
         self.frame_rel_is_eye = [bool(torch.equal(r, eye)) for r in rel]
+        # the backward from the outputs (:mod:`._tree_wrench`): each moving frame's pk parent
+        # frame and [S_R a, S_t; 0, 1] of its static offset S (T_f = T_parent S M_f(q))
+        self.joint_parent_frame = [parent[f] for f in moving]
+        vecp = torch.zeros(nm, 4, 2, dtype=torch.float64)
+        for i, f in enumerate(moving):
+            vecp[i, :3, 0] = static[f][:3, :3] @ axes[jidx[f]]
+            vecp[i, :3, 1] = static[f][:3, 3]
+            vecp[i, 3, 1] = 1.0
+        self.vec_parent = cast(vecp)
         self._plans: dict[tuple[int, int, tuple[int, ...], bool, int], _Plan] = {}
         self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
 

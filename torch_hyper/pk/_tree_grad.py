@@ -37,6 +37,7 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 
 from ._tree_pool import chunking, fuse, output_blocks
+from ._tree_wrench import output_adjoint, outputs_suffice
 
 __all__ = ["TreeFunction"]
 
@@ -219,11 +220,14 @@ class TreeFunction(torch.autograd.Function):
 
     ``qc`` (K+1, B, n) -> one tensor (K+1, B, 4, 4) per frame (views of batch-last blocks, as
     the no-grad route returns). The forward runs the preallocated plan chunk by chunk and keeps
-    only ``qc``; the backward reruns the forward in its own, smaller chunks (except the last
-    one when the chunks agree and it is still in the plan's buffers: the forward of few lanes runs
-    the backward's own plan; wide ones run the forward-only level plan) and replays
-    :class:`_BackPlan` on each. Per-frame outputs (not views of one stacked result) keep
-    autograd from zero-filling the whole result once per frame.
+    ``qc`` and its result blocks. Where the frames include every moving frame's parent frame
+    (:func:`._tree_wrench.outputs_suffice`) and the results were not edited in place since, the
+    backward reads them (:class:`._tree_wrench._OutputAdjoint`: no forward again). Otherwise
+    it reruns the forward in its own, smaller chunks (except the last one when the chunks agree
+    and it is still in the plan's buffers: the forward of few lanes runs the backward's own
+    plan; wide ones run the forward-only level plan) and replays :class:`_BackPlan` on each.
+    Either way memory is that of one chunk beyond the results. Per-frame outputs (not views of
+    one stacked result) keep autograd from zero-filling the whole result once per frame.
     """
 
     @staticmethod
@@ -243,6 +247,10 @@ class TreeFunction(torch.autograd.Function):
         ctx.set_materialize_grads(False)
         ctx.kern, ctx.frames, ctx.step = kern, frames, step
         ctx.plan, ctx.stamp, ctx.last = plan, plan.stamp, b0
+        # the blocks themselves (not the returned views: no reference cycle through the graph)
+        # and their versions, which an in-place edit of a result (even detached) changes
+        ctx.blocks = blocks if outputs_suffice(kern, frames) else None
+        ctx.versions = [blk._version for blk in blocks]
         return tuple(blk[..., :batch].permute(0, 3, 1, 2) for blk in blocks)
 
     @staticmethod
@@ -250,12 +258,24 @@ class TreeFunction(torch.autograd.Function):
     def backward(ctx: Any, *grads: Tensor | None) -> tuple[Tensor | None, None, None]:  # type: ignore[override]
         (qc,) = ctx.saved_tensors
         k1, batch, n = qc.shape
+        blocks, ctx.blocks = ctx.blocks, None
         if all(gr is None for gr in grads):
             return None, None, None
-        step = chunking(batch, ctx.kern.lanes(k1 - 1, len(ctx.frames), backward=True))[0]
-        plan = ctx.kern.plan(k1 - 1, step, ctx.frames)  # this thread's plan
-        back = plan.back_plan()
-        gout = back.gout
+        kern, frames = ctx.kern, ctx.frames
+        step = chunking(batch, kern.lanes(k1 - 1, len(frames), backward=True))[0]
+        plan, fresh = ctx.plan, False
+        if plan is not None and step >= batch and plan.b == step and not plan.by_level:
+            # one chunk, perhaps still in the buffers of this thread's plan: then nothing is
+            # rerun and the adjoint of _BackPlan is the cheaper one
+            plan = kern.plan(k1 - 1, step, frames)
+            fresh = plan is ctx.plan and plan.stamp == ctx.stamp
+        if blocks is not None and not fresh and [blk._version for blk in blocks] == ctx.versions:
+            adj = output_adjoint(kern, k1 - 1, step, frames)
+            gout = adj.gout[:, :, :, :3].transpose(2, 3)  # (K+1, F, 3, 4, b) views
+        else:
+            plan = kern.plan(k1 - 1, step, frames)  # this thread's plan
+            back, blocks = plan.back_plan(), None
+            gout = back.gout
         for f, gr in enumerate(grads):
             if gr is None:
                 gout[:, f].zero_()
@@ -263,7 +283,10 @@ class TreeFunction(torch.autograd.Function):
         g = qc.new_empty((k1, n, batch))
         for b0 in reversed(range(0, batch, step)):
             r = min(step, batch - b0)
-            if not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
+            if blocks is not None:
+                for f, blk in enumerate(blocks):
+                    adj.tt[:, f, :, :, :r].copy_(blk[:, :3, :, b0 : b0 + r].transpose(1, 2))
+            elif not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
                 plan.run_poses()
             if r == batch and len(grads) > 1 and all(gr is not None for gr in grads):
@@ -274,7 +297,8 @@ class TreeFunction(torch.autograd.Function):
                 for f, gr in enumerate(grads):
                     if gr is not None:
                         gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
-            back.run()
-            g[..., b0 : b0 + r].copy_(back.gq[..., :r])
+            done = adj if blocks is not None else back
+            done.run()
+            g[..., b0 : b0 + r].copy_(done.gq[..., :r])
         ctx.plan = None
         return g.permute(0, 2, 1), None, None

@@ -1,0 +1,194 @@
+"""Reverse mode of the frame-tree kernel read off its own outputs: no rerun of the forward.
+
+The adjoint of :mod:`torch_hyper.pk._tree_grad` needs, per chunk, the products ``H`` of every
+slot, which it gets by rerunning the forward. When the requested frames include the pk parent
+frame of every moving frame (all frames, the default of ``forward_kinematics``), the outputs
+themselves hold everything the adjoint needs, and the forward is not run again:
+
+* each frame's wrench series straight from its full hyper pose ``T^f`` (the output) and its
+  cotangent ``G^f`` (coefficients 0..K, top 3x4 rows):
+  ``R^f_l = sum_(m>=l) G^f_m T^f_(m-l)^T``, ``tau^f_l = sum_(m>=l) sum_n T^f_(m-l),n x G^f_m,n``
+  over the columns n, ``f^f_l = G^f_l[:, 3]`` (``T_b``'s bottom row is ``[0 0 0 delta_b0]``);
+* the frames' wrenches summed into their anchor slots, then over subtrees (leaves first);
+* every joint's hyper screw ``Sh_i = Ad_(T_p(e) S_i) (a_i, 0)`` (revolute) or ``(0, S_R a_i)``
+  (prismatic) from the full hyper pose ``T_p`` of its parent frame (an output) and the joint's
+  static offset ``S_i`` (``T_f = T_p S_i M_i(q_i)``): with ``[w | c](e) = T_p(e) [S_R a, S_t; 0,
+  1]`` the axis direction and point series, ``Sh = (w, c x w)`` (series products);
+* ``dL/dq_(i,c) = sum_(a=0..K-c) <W_(i,a+c), Sh_(i,a)>`` (see :mod:`._tree_grad`).
+
+:class:`_OutputAdjoint` records it in the buffer style of the forward plan (buffers and a fixed
+list of ops, replayed per chunk); the caller copies each chunk's outputs and cotangents in.
+Checked against autograd through the out-of-place twin ``TreeKernel.run`` and central
+differences (tests/test_pk_tree.py, tests/test_pk_tree_grad.py).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from ._tree_pool import fuse
+
+__all__ = ["output_adjoint", "outputs_suffice"]
+
+
+def outputs_suffice(kern: Any, frames: tuple[int, ...]) -> bool:
+    """Whether ``frames`` include the parent frame of every moving frame of ``kern``."""
+    have = set(frames)
+    return kern.nm > 0 and all(p in have for p in kern.joint_parent_frame)
+
+
+class _OutputAdjoint:
+    """Buffers and op list of the adjoint from the outputs, for chunks of ``b`` lanes.
+
+    Args:
+        kern: the :class:`~torch_hyper.pk._tree.TreeKernel` (with a moving joint).
+        order: K.
+        b: lanes per chunk.
+        frames: the frames of the forward (their parent frames included, see
+            :func:`outputs_suffice`).
+
+    Attributes:
+        tt: (K+1, F, 4, 3, b) the frames' hyper poses, top rows, column by column
+            (``tt[m, f, n, r] = T^f_m[r, n]``, filled by the caller): each column's three rows
+            are contiguous, so the ops below run over rows of 3 b values.
+        gout: (K+1, F, 4, 5, b) their cotangents, column by column, in rows 0..2 (filled by
+            the caller; rows 3, 4 repeat rows 0, 1 after :meth:`run`: cyclic row shifts as
+            views).
+        gq: (K+1, n, b) gradient of the joint coefficients (after :meth:`run`).
+    """
+
+    def __init__(self, kern: Any, order: int, b: int, frames: tuple[int, ...]) -> None:
+        dt, dev = kern.dtype, kern.device
+        K, nm, nfr = order, kern.nm, len(frames)
+        ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
+
+        def op(f: object, *args: object, **kw: object) -> None:
+            ops.append((f, args, kw))
+
+        def buf(*shape: int) -> Tensor:
+            return torch.zeros(shape, dtype=dt, device=dev)
+
+        self.tt = tt = buf(K + 1, nfr, 4, 3, b)
+        self.gout = g = buf(K + 1, nfr, 4, 5, b)
+        self.gq = buf(K + 1, kern.n_joints, b)
+        identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
+        gqm = self.gq if identity_joints else buf(K + 1, nm, b)
+        # 1. every frame's wrench series. Rows of ``wf``: tau in the cyclic order (tau_2, tau_0,
+        # tau_1), two rows of partial sums (tau_2, tau_0), then f; tau += t_n x g_n is
+        # tau_(r-1) += t_r g_(r+1), tau_(r+1) -= t_r g_(r+2) (all of one sign, then the other:
+        # each run is one fused call)
+        op(Tensor.copy_, g[:, :, :, 3:], g[:, :, :, :2])
+        wf = buf(K + 1, nfr, 8, b)
+        x = wf[:, :, :5]
+        op(Tensor.zero_, x)
+        for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
+            for lag in range(K + 1):
+                for n in range(4):
+                    op(
+                        Tensor.addcmul_,
+                        x[: K + 1 - lag, :, x0 : x0 + 3],
+                        tt[None, lag, :, n],
+                        g[lag:, :, n, g0 : g0 + 3],
+                        value=sign,
+                    )
+        op(Tensor.copy_, wf[:, :, 5:], g[:, :, 3, :3])
+        # 2. into the anchor slots (constant frames: slot 0, which nothing reads), then the
+        # partial sums folded in and the subtree sums from the leaves
+        wr = buf(K + 1, nm + 1, 8, b)
+        anchors = [kern.frame_anchor_slot[f] for f in frames]
+        op(Tensor.zero_, wr)
+        op(Tensor.index_add_, wr, 1, torch.tensor(anchors, dtype=torch.long, device=dev), wf)
+        op(Tensor.add_, wr[:, :, :2], wr[:, :, 3:5])
+        widest = max(j - i for i, j, _ in kern.levels)
+        wtmp = None
+        for i, j, sel in reversed(kern.levels[1:]):
+            if isinstance(sel, slice):
+                op(Tensor.add_, wr[:, sel], wr[:, i + 1 : j + 1])
+            else:  # index_add_ refuses a source inside its destination: through a copy
+                if wtmp is None:
+                    wtmp = buf(K + 1, widest, 8, b)
+                src = wtmp[:, : j - i]
+                op(Tensor.copy_, src, wr[:, i + 1 : j + 1])
+                op(Tensor.index_add_, wr, 1, sel, src)
+        wj = wr[:, 1:]  # (K+1, nm, 8, b): the wrench below each joint
+        # 3. hyper screws from the parent frames' hyper poses
+        pos: dict[int, int] = {}
+        for k, f in enumerate(frames):
+            pos.setdefault(f, k)
+        pp = [pos[p] for p in kern.joint_parent_frame]
+        if pp == list(range(pp[0], pp[0] + nm)):
+            tp = tt[:, pp[0] : pp[0] + nm]
+        else:
+            tp = buf(K + 1, nm, 4, 3, b)
+            op(torch.index_select, tt, 1, torch.tensor(pp, dtype=torch.long, device=dev), out=tp)
+        wc = buf(K + 1, nm, 2, 3, b)  # direction and point series [w | c] = T_p [S_R a, S_t; 0 1]
+        vec = kern.vec_parent[None, :, :, :, None, None]  # (1, nm, 4, 2, 1, 1)
+        op(torch.mul, tp[:, :, None, 0], vec[:, :, 0], out=wc)
+        for n in range(1, 4):
+            op(Tensor.addcmul_, wc, tp[:, :, None, n], vec[:, :, n])
+        w, cp = wc[:, :, 0], wc[:, :, 1]  # (K+1, nm, 3, b)
+        vh = buf(K + 1, nm, 3, b)  # revolute: v = c x w, as series
+        if kern.any_rev:
+            op(Tensor.zero_, vh)
+            for sign in (1.0, -1.0):
+                for lag in range(K + 1):  # vh_a += c_lag x w_(a-lag)
+                    for i in range(3):
+                        j, k = (i + 1) % 3, (i + 2) % 3
+                        if sign < 0:
+                            j, k = k, j
+                        op(
+                            Tensor.addcmul_,
+                            vh[lag:, :, i],
+                            cp[None, lag, :, j],
+                            w[: K + 1 - lag, :, k],
+                            value=sign,
+                        )
+        wh: Tensor | None = w
+        if not kern.all_rev:  # prismatic screws (0, w(e)): the raw direction goes into v
+            revm = kern.rev.to(dt)[:, None, None]
+            if kern.any_rev:
+                op(Tensor.mul_, vh, revm)
+                op(Tensor.addcmul_, vh, w, 1.0 - revm)
+                wh = buf(K + 1, nm, 3, b)
+                op(torch.mul, w, revm, out=wh)
+            else:
+                vh, wh = w, None
+        # 4. pairing: (row of wr, component of w or v)
+        pairs = [(5, 0), (6, 1), (7, 2)]
+        if wh is not None:
+            pairs = [(0, 2), (1, 0), (2, 1)] + pairs
+        first = True
+        for a in range(K + 1):
+            for r, c in pairs:
+                src = (vh if r >= 5 else wh)[None, a, :, c]  # type: ignore[index]
+                if first:
+                    op(torch.mul, wj[:, :, r], src, out=gqm)
+                    first = False
+                else:
+                    op(Tensor.addcmul_, gqm[: K + 1 - a], wj[a:, :, r], src)
+        if not identity_joints:
+            op(Tensor.zero_, self.gq)
+            op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
+        self.ops = fuse(ops)
+
+    def run(self) -> None:
+        """``gq`` from ``tt`` and ``gout`` (rows 0..2)."""
+        for f, args, kw in self.ops:
+            f(*args, **kw)  # type: ignore[operator]
+
+
+def output_adjoint(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _OutputAdjoint:
+    """The cached :class:`_OutputAdjoint` of (order, lanes, frames) in this thread (a few kept)."""
+    cache: dict[tuple[object, ...], _OutputAdjoint] = kern.__dict__.setdefault("_out_adjoints", {})
+    key = (order, b, frames, threading.get_ident())
+    adj = cache.pop(key, None)
+    if adj is None:
+        adj = _OutputAdjoint(kern, order, b, frames)
+    cache[key] = adj  # most recent last
+    while len(cache) > 4:
+        cache.pop(next(iter(cache)))
+    return adj
