@@ -28,6 +28,7 @@ chunk, so memory stays that of one chunk at any batch size.
 Checked against autograd through the out-of-place twin ``TreeKernel.run`` and against central
 differences (tests/test_pk_tree.py, tests/test_pk_tree_grad.py).
 """
+
 from __future__ import annotations
 
 from typing import Any, cast

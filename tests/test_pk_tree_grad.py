@@ -1,0 +1,232 @@
+"""Reverse mode of the frame-tree kernel (issue 10): the wrench adjoint, two ways.
+
+The backward reads the frames' hyper poses off the outputs when they hold every parent frame
+(:mod:`torch_hyper.pk._tree_wrench`), and otherwise reruns the forward per chunk
+(:class:`torch_hyper.pk._tree_grad._BackPlan`). Both are checked here where the tests of
+tests/test_pk_tree.py do not reach: every order 0..5 over several chunks, prismatic-only and
+revolute-only trees, fixed frames, joints shared by several frames (pk's joint indices, as a
+mimic joint with multiplier 1 would be), results edited in place, a second backward. References:
+autograd through the out-of-place twin ``TreeKernel.run``, nested ``torch.func.jvp`` through
+pk's real-valued FK and central differences in float64.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import pytest
+import pytorch_kinematics as pk
+import torch
+from torch import Tensor
+
+import torch_hyper.pk as thpk
+from tests._refs import assert_grads_match_central
+from tests.pk_models import Trajectory, named_chain
+from torch_hyper import HyperTensor
+from torch_hyper.baselines import nested_jvp_derivatives
+from torch_hyper.pk import _tree, _tree_grad, _tree_wrench
+
+#: a tree of prismatic joints only (and fixed frames): the adjoint's prismatic-only branch
+PRISMATIC_URDF = """<robot name="slides">
+  <link name="base"/><link name="a"/><link name="b"/><link name="c"/><link name="d"/>
+  <link name="tip"/>
+  <joint name="ja" type="prismatic"><parent link="base"/><child link="a"/>
+    <origin xyz="0.1 -0.2 0.3" rpy="0.4 -0.1 0.7"/><axis xyz="0.6 0 0.8"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+  <joint name="jb" type="prismatic"><parent link="a"/><child link="b"/>
+    <origin xyz="0.2 0.1 -0.1" rpy="-0.3 0.5 0.2"/><axis xyz="0 1 0"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+  <joint name="jc" type="fixed"><parent link="a"/><child link="c"/>
+    <origin xyz="0.0 0.3 0.2" rpy="0.1 0.2 0.3"/><axis xyz="0 0 0"/></joint>
+  <joint name="jd" type="prismatic"><parent link="c"/><child link="d"/>
+    <origin xyz="-0.1 0.2 0.1" rpy="0.3 -0.6 0.1"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
+  <joint name="jt" type="fixed"><parent link="d"/><child link="tip"/>
+    <origin xyz="0.05 0.0 0.1" rpy="0 0.2 0"/></joint>
+</robot>"""
+
+
+def _chain(name: str) -> pk.Chain:
+    if name == "prismatic":
+        return thpk.build_chain_from_urdf(PRISMATIC_URDF)
+    if name == "shared":  # two frames moved by one joint (as a mimic joint, multiplier 1)
+        chain = named_chain("random1")
+        ji = chain.joint_indices.clone()
+        f_src, f_dst = [f for f in range(chain._num_frames) if chain.joint_type_indices[f] != 0][:2]
+        ji[f_dst] = ji[f_src]
+        chain.joint_indices = ji
+        chain._joint_indices_clamped = ji.clamp(min=0)
+        return chain
+    return named_chain(name)
+
+
+def _close(got: Tensor, ref: Tensor, rtol: float, what: str) -> None:
+    scale = max(1.0, float(ref.abs().max()))
+    err = float((got - ref).abs().max())
+    assert err <= rtol * scale, f"{what}: error {err:.3e} (scale {scale:.3e})"
+
+
+@pytest.fixture
+def taken(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
+    """Counts the chunks each adjoint ran (``"outputs"``: from the results, ``"rerun"``)."""
+    seen: Counter[str] = Counter()
+    for cls, key in ((_tree_wrench._OutputAdjoint, "outputs"), (_tree_grad._BackPlan, "rerun")):
+        run = cls.run
+
+        def spy(self: object, run: object = run, key: str = key) -> None:
+            seen[key] += 1
+            run(self)  # type: ignore[operator]
+
+        monkeypatch.setattr(cls, "run", spy)
+    return seen
+
+
+def _twin_grad(kern: _tree.TreeKernel, qc: Tensor, frames: list[int], w: Tensor) -> Tensor:
+    top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), plain autograd
+    (g,) = torch.autograd.grad((top * w[..., :3, :].permute(0, 1, 3, 4, 2)).sum(), qc)
+    return g
+
+
+CHAINS = ["iiwa7", "random0", "random2", "branched", "mjcf", "sdf", "humanoid", "prismatic"]
+
+
+@pytest.mark.parametrize("name", [*CHAINS, "shared"])
+def test_backward_from_the_outputs_every_order_over_chunks(
+    name: str, taken: Counter[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # all frames, 75 samples in chunks of 32 (the last one short): the outputs route, against
+    # autograd through the twin, orders 0..5
+    monkeypatch.setattr(_tree, "CHUNK", 32)
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    frames = list(range(chain._num_frames))
+    g = torch.Generator().manual_seed(21)
+    for order in range(6):
+        qc = torch.randn(order + 1, 75, chain.n_joints, generator=g, dtype=torch.float64)
+        qc.requires_grad_(True)
+        w = torch.randn(order + 1, len(frames), 75, 4, 4, generator=g, dtype=torch.float64)
+        out = _tree.tree_transforms(kern, qc, frames)
+        (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
+        _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
+    assert taken["outputs"] == 6 * 3 and taken["rerun"] == 0
+
+
+@pytest.mark.parametrize("name", ["random0", "branched", "prismatic"])
+def test_one_chunk_takes_the_outputs_route_once_the_plan_ran_again(
+    name: str, taken: Counter[str]
+) -> None:
+    # a single chunk whose forward is still in the plan's buffers takes the rerun adjoint
+    # (with nothing to rerun); after another call on that plan it reads the outputs
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    frames = list(range(chain._num_frames))
+    g = torch.Generator().manual_seed(22)
+    qc = torch.randn(4, 9, chain.n_joints, generator=g, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(4, len(frames), 9, 4, 4, generator=g, dtype=torch.float64)
+    ref = _twin_grad(kern, qc, frames, w)
+    for other_call in (False, True):
+        out = _tree.tree_transforms(kern, qc, frames)
+        if other_call:
+            with torch.no_grad():
+                _tree.tree_transforms(kern, torch.randn_like(qc), frames)
+        (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
+        _close(got, ref, 1e-12, f"{name} other call {other_call}")
+    assert taken == Counter(rerun=1, outputs=1)
+
+
+def test_results_edited_in_place_fall_back_to_the_rerun(
+    taken: Counter[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the outputs route must not read a result the caller changed (here through a detached
+    # view): the gradient, a function of q alone, is still the twin's
+    monkeypatch.setattr(_tree, "CHUNK", 32)
+    chain = _chain("branched")
+    kern = _tree.tree_kernel(chain)
+    frames = list(range(chain._num_frames))
+    g = torch.Generator().manual_seed(23)
+    qc = torch.randn(5, 70, chain.n_joints, generator=g, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(5, len(frames), 70, 4, 4, generator=g, dtype=torch.float64)
+    out = _tree.tree_transforms(kern, qc, frames)
+    loss = sum((o * w[:, i]).sum() for i, o in enumerate(out))
+    out[3].detach()[2, 5:9].fill_(1e6)
+    (got,) = torch.autograd.grad(loss, qc)
+    _close(got, _twin_grad(kern, qc, frames, w), 1e-12, "edited results")
+    assert taken["outputs"] == 0 and taken["rerun"] == 3
+
+
+def test_a_second_backward_agrees_with_the_first(taken: Counter[str]) -> None:
+    chain = _chain("humanoid")
+    frames = list(range(chain._num_frames))
+    kern = _tree.tree_kernel(chain)
+    g = torch.Generator().manual_seed(24)
+    qc = torch.randn(4, 600, chain.n_joints, generator=g, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(4, len(frames), 600, 4, 4, generator=g, dtype=torch.float64)
+    out = _tree.tree_transforms(kern, qc, frames)
+    loss = sum((o * w[:, i]).sum() for i, o in enumerate(out))
+    (first,) = torch.autograd.grad(loss, qc, retain_graph=True)
+    (second,) = torch.autograd.grad(loss, qc)
+    ref = _twin_grad(kern, qc, frames, w)
+    _close(first, ref, 1e-12, "first")
+    _close(second, ref, 1e-12, "second")
+    assert taken["outputs"] > 0 and taken["rerun"] > 0  # the second has no results to read
+
+
+@pytest.mark.parametrize("name", ["prismatic", "shared"])
+def test_special_trees_forward_against_nested_jvp(name: str) -> None:
+    # the test trees above are what pk's own FK computes (every frame, orders 0..5)
+    chain = _chain(name)
+    traj = Trajectory.random(chain.n_joints, seed=8)
+    times = torch.tensor([-0.4, 0.3], dtype=torch.float64)
+    got = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(traj.coeffs(times, 5)))
+    ref = nested_jvp_derivatives(
+        lambda s: chain.forward_kinematics_tensor(traj(s), analytical_grad=False), times, 5
+    )
+    for k, v in got.items():
+        i = chain.frame_to_idx[k]
+        for j in range(6):
+            _close(v.derivative(j), ref[j][i], 1e-11, f"{name}/{k} derivative {j}")
+
+
+@pytest.mark.parametrize("name", ["prismatic", "shared", "mjcf"])
+def test_gradients_from_the_outputs_match_central_differences(
+    name: str, taken: Counter[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(_tree, "CHUNK", 16)
+    chain = _chain(name)
+    traj = Trajectory.random(chain.n_joints, seed=9, requires_grad=True)
+    times = torch.linspace(-0.8, 0.7, 40, dtype=torch.float64)
+    w = torch.linspace(0.5, 1.5, 16, dtype=torch.float64).reshape(4, 4)
+
+    def loss(theta: Tensor, amp: Tensor) -> Tensor:
+        tr = Trajectory(theta, amp, traj.omega, traj.phase)
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(tr.coeffs(times, 3)))
+        return sum(
+            (v.coeff(3) * w).sum() + (v.coeff(1) ** 2).sum() + v.coeff(0)[:, :3, 3].sum()
+            for v in out.values()
+        )
+
+    val = loss(traj.theta, traj.amp)
+    g_theta, g_amp = torch.autograd.grad(val, (traj.theta, traj.amp))
+    assert taken["outputs"] == 3
+    assert_grads_match_central(loss, (traj.theta, traj.amp), (g_theta, g_amp), every=3)
+
+
+def test_frame_subsets_take_the_rerun_and_match_the_twin(
+    taken: Counter[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # without every parent frame among the results the backward reruns the forward
+    monkeypatch.setattr(_tree, "CHUNK", 32)
+    chain = _chain("branched")
+    kern = _tree.tree_kernel(chain)
+    nf = chain._num_frames
+    frames = [nf - 1, 3, nf - 1, 11]
+    assert not _tree_wrench.outputs_suffice(kern, tuple(frames))
+    g = torch.Generator().manual_seed(25)
+    for order in (1, 3, 5):
+        qc = torch.randn(order + 1, 50, chain.n_joints, generator=g, dtype=torch.float64)
+        qc.requires_grad_(True)
+        w = torch.randn(order + 1, len(frames), 50, 4, 4, generator=g, dtype=torch.float64)
+        out = _tree.tree_transforms(kern, qc, frames)
+        (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
+        _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"order {order}")
+    assert taken["outputs"] == 0 and taken["rerun"] == 3 * 2
