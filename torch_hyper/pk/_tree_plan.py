@@ -92,6 +92,8 @@ class _Plan:
         const = [f for f in range(nfr) if anchors[f] == 0]
         #: where frame f's result is: (buffer, index) per stage (see :meth:`run`)
         self.pos = list(range(nfr))
+        #: by level, per moving frame: the operands of ``G_j = H_j T_f`` (see :meth:`run`)
+        self.direct: dict[int, tuple[Tensor, ...]] = {}
         if self.scratch:
             widest_f = max(
                 [sum(1 for f in range(nfr) if i < anchors[f] <= j) for i, j, _ in kern.levels]
@@ -412,6 +414,12 @@ class _Plan:
                     h0 = self._kern.levels[li][0] + 1
                     hf = self._level_h(li)[:, a0 - h0 : a0 - h0 + n]
                 g = own[1:, k0 : k0 + n]
+                if li is not None:
+                    for i in range(n):
+                        hi, pi = hf[:, i], pose[i]
+                        cols = [hi[:, :, c, None, :] for c in range(3)]
+                        rows = [pi[None, None, c] for c in range(3)]
+                        self.direct[g0 + i] = (*cols, *rows, hi[:, :, 3])
                 gop(torch.mul, hf[:, :, :, 0, None, :], pose[None, :, None, 0], out=g)
                 gop(Tensor.addcmul_, g, hf[:, :, :, 1, None, :], pose[None, :, None, 1])
                 gop(Tensor.addcmul_, g, hf[:, :, :, 2, None, :], pose[None, :, None, 2])
@@ -445,16 +453,19 @@ class _Plan:
         """
         self.stamp += 1
         pos = self.pos
+        # by level into per-frame results: G = H T straight into the result (no copy of it)
+        direct = self.by_level and per_frame is not None and bool(self.direct)
         for ops, gops, frames, src in self.stages:
             for f, args, kw in ops:
                 f(*args, **kw)  # type: ignore[operator]
-            for f, args, kw in gops:
-                f(*args, **kw)  # type: ignore[operator]
+            if not direct:
+                for f, args, kw in gops:
+                    f(*args, **kw)  # type: ignore[operator]
             if not self.by_level or not frames:
                 continue
             if per_frame is not None:
                 for fr in frames:
-                    per_frame[fr].copy_(src[:, pos[fr]])
+                    self._write(per_frame[fr], src, fr)
             elif dest is not None:
                 for g0, g1 in _ranges(frames):
                     dest[:, g0:g1].copy_(src[:, pos[g0] : pos[g0] + g1 - g0])
@@ -464,6 +475,25 @@ class _Plan:
                     d.copy_(self.own[:, fr])
             elif dest is not None:
                 dest.copy_(self.own)
+
+    def _write(self, dest: Tensor, src: Tensor, fr: int) -> None:
+        """Frame ``fr``'s hyper transform into ``dest`` (K+1, 4, 4, b): the pose (bottom row
+        included) from ``src``, coefficients 1..K ``G_j = H_j T_f`` formed in place there
+        (their bottom rows zero), or all of it copied from ``src`` (a frame without a moving
+        ancestor)."""
+        ops = self.direct.get(fr)
+        k = self.pos[fr]
+        if ops is None:
+            dest.copy_(src[:, k])
+            return
+        h0, h1, h2, p0, p1, p2, t = ops
+        dest[0].copy_(src[0, k])
+        g = dest[1:, :3]
+        torch.mul(h0, p0, out=g)
+        g.addcmul_(h1, p1)
+        g.addcmul_(h2, p2)
+        g[:, :, 3].add_(t)
+        dest[1:, 3].zero_()
 
 
 def _ranges(fs: Sequence[int]) -> list[tuple[int, int]]:
