@@ -230,3 +230,25 @@ def test_frame_subsets_take_the_rerun_and_match_the_twin(
         (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
         _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"order {order}")
     assert taken["outputs"] == 0 and taken["rerun"] == 3 * 2
+
+
+@pytest.mark.parametrize("name", ["iiwa7", "branched", "humanoid"])
+def test_outputs_route_with_frames_reordered_and_repeated(
+    name: str, taken: Counter[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # every frame, in reverse order and with repeats: the frames without a moving ancestor
+    # are not at the ends, the parents are gathered, several results share an anchor
+    monkeypatch.setattr(_tree, "CHUNK", 32)
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    nf = chain._num_frames
+    frames = [*reversed(range(nf)), nf - 1, 0, nf // 2]
+    g = torch.Generator().manual_seed(26)
+    for order in (0, 2, 5):
+        qc = torch.randn(order + 1, 40, chain.n_joints, generator=g, dtype=torch.float64)
+        qc.requires_grad_(True)
+        w = torch.randn(order + 1, len(frames), 40, 4, 4, generator=g, dtype=torch.float64)
+        out = _tree.tree_transforms(kern, qc, frames)
+        (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
+        _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
+    assert taken["outputs"] == 3 * 2 and taken["rerun"] == 0

@@ -77,12 +77,19 @@ class _OutputAdjoint:
         self.gq = buf(K + 1, kern.n_joints, b)
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
-        # 1. every frame's wrench series. Rows of ``wf``: tau in the cyclic order (tau_2, tau_0,
-        # tau_1), two rows of partial sums (tau_2, tau_0), then f; tau += t_n x g_n is
+        # 1. every frame's wrench series (frames without a moving ancestor left out where they
+        # lie outside a range of the others). Rows of ``wf``: tau in the cyclic order (tau_2,
+        # tau_0, tau_1), two rows of partial sums (tau_2, tau_0), then f; tau += t_n x g_n is
         # tau_(r-1) += t_r g_(r+1), tau_(r+1) -= t_r g_(r+2) (all of one sign, then the other:
         # each run is one fused call)
-        op(Tensor.copy_, g[:, :, :, 3:], g[:, :, :, :2])
-        wf = buf(K + 1, nfr, 8, b)
+        anchors = [kern.frame_anchor_slot[f] for f in frames]
+        moved = [k for k in range(nfr) if anchors[k] != 0]
+        lo, hi = (moved[0], moved[-1] + 1) if moved else (0, 0)
+        if hi - lo != len(moved):
+            lo, hi = 0, nfr
+        gm, tm = g[:, lo:hi], tt[:, lo:hi]
+        op(Tensor.copy_, gm[:, :, :, 3:], gm[:, :, :, :2])
+        wf = buf(K + 1, hi - lo, 8, b)
         x = wf[:, :, :5]
         op(Tensor.zero_, x)
         for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
@@ -91,17 +98,22 @@ class _OutputAdjoint:
                     op(
                         Tensor.addcmul_,
                         x[: K + 1 - lag, :, x0 : x0 + 3],
-                        tt[None, lag, :, n],
-                        g[lag:, :, n, g0 : g0 + 3],
+                        tm[None, lag, :, n],
+                        gm[lag:, :, n, g0 : g0 + 3],
                         value=sign,
                     )
-        op(Tensor.copy_, wf[:, :, 5:], g[:, :, 3, :3])
-        # 2. into the anchor slots (constant frames: slot 0, which nothing reads), then the
-        # partial sums folded in and the subtree sums from the leaves
+        op(Tensor.copy_, wf[:, :, 5:], gm[:, :, 3, :3])
+        # 2. into the anchor slots (runs of consecutive anchors as views; slot 0, the root,
+        # is never read), then the partial sums folded in and the subtree sums from the leaves
         wr = buf(K + 1, nm + 1, 8, b)
-        anchors = [kern.frame_anchor_slot[f] for f in frames]
         op(Tensor.zero_, wr)
-        op(Tensor.index_add_, wr, 1, torch.tensor(anchors, dtype=torch.long, device=dev), wf)
+        k0 = lo
+        for k in range(lo + 1, hi + 1):
+            if k == hi or anchors[k] != anchors[k - 1] + 1:
+                a0, n = anchors[k0], k - k0
+                if a0 != 0:
+                    op(Tensor.add_, wr[:, a0 : a0 + n], wf[:, k0 - lo : k - lo])
+                k0 = k
         op(Tensor.add_, wr[:, :, :2], wr[:, :, 3:5])
         widest = max(j - i for i, j, _ in kern.levels)
         wtmp = None
