@@ -14,19 +14,21 @@ constant. The hyper transform of a frame is ``g~_f = h_f T_f`` (eq. (39)).
 Three implementations of the same algorithm: :class:`torch_hyper.pk._tree_plan._Plan`
 (preallocated buffers, a prebuilt list of ``out=``/in-place ops; no autograd), the out-of-place
 :meth:`TreeKernel.run` (followed by every AD mode; used for forward AD and torch.func), and for
-plain reverse mode the plan plus the hand-derived adjoint of :mod:`torch_hyper.pk._tree_grad`.
+plain reverse mode the plan plus a hand-derived adjoint without a reverse sweep of the
+products (the wrench form of :mod:`torch_hyper.pk._tree_grad`), read off the results when they
+hold every parent frame (:mod:`torch_hyper.pk._tree_wrench`), else with a rerun of the forward.
 
 The kernel therefore runs only over the moving joints, *level by level*: all joints with the
 same number of moving ancestors are processed together (parents gathered by index), so the
 number of torch ops grows with the depth of the tree, not with its number of frames; runs of
 in-place multiply-adds are fused into single foreach calls. Layout is batch-last, ``(..., b)``,
 as in the serial kernel; the sample axis is processed in chunks (:data:`CHUNK` samples, and
-:data:`BACK_CHUNK` under reverse mode, whose backward reruns the forward chunk by chunk, so its
-memory is that of one chunk at any batch size). On wide chunks the forward without reverse mode
-runs one level at a time in one-level buffers that stay in cache, and copies each frame into the
-result as soon as its level is done (:mod:`torch_hyper.pk._tree_plan`). Forward AD and
-torch.func take the out-of-place
-twin on the whole block. Result blocks are reused across calls once the caller has dropped them
+:data:`BACK_CHUNK` in the backward, which works chunk by chunk from the results or a rerun of
+the forward, so its memory is that of one chunk beyond the results at any batch size). On wide
+chunks the forward runs one level at a time in one-level buffers that stay in cache, and writes
+each frame into the result as soon as its level is done (:mod:`torch_hyper.pk._tree_plan`).
+Forward AD and torch.func take the out-of-place twin on the whole block. Result blocks are
+reused across calls once the caller has dropped them
 (:func:`torch_hyper.pk._tree_pool.output_blocks`).
 """
 
@@ -195,7 +197,7 @@ class TreeKernel:
     def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
         """Samples per chunk for this kernel: a power of two whose buffers stay near the
         cache (about :data:`_PLAN_BYTES` of forward buffers, :data:`_BACK_BYTES` under
-        reverse mode, whose backward adds about 1.5 times as much), at most :data:`CHUNK`
+        reverse mode, whose backward adds about as much again), at most :data:`CHUNK`
         (and :data:`BACK_CHUNK`) and at least 64.
 
         Measured on the iiwa 7 (7 joints) and the 29-frame tree (24 joints), order 4, B = 1e4

@@ -5,19 +5,22 @@ level by level); :meth:`torch_hyper.pk._tree.TreeKernel.run` is the out-of-place
 
 Two orders of the same ops, chosen by the plan:
 
-* ``keep=True`` (what the hand-derived backward of :mod:`torch_hyper.pk._tree_grad` reads) or
+* ``keep=True`` (what the rerun adjoint of :mod:`torch_hyper.pk._tree_grad` reads) or
   few lanes (``b < _LEVEL_LANES``, where dispatch dominates): every stage over all moving joints
   at once (poses, screws, increments, products level by level, then every frame's output), the
   fewest torch calls, every joint's values kept;
 * ``keep=False`` on wide chunks (the forward alone): poses and screws of all joints, then *one
   level at a time* its increments ``A``, products ``H`` and frame outputs, in buffers one level
   wide (``H`` of two levels, alternating), which stay in cache from level to level and chunk to
-  chunk; each frame is copied into the caller's result as soon as its level is done.
+  chunk; each frame goes into the caller's result as soon as its level is done.
 
 Outputs are formed in the plan's (K+1, F, 4, 4, b) buffer (one level of frames wide when
-``keep=False``), whose bottom rows are set once; the copy into the result writes them too, so a
-reused result block never keeps a caller's edits. Runs of in-place multiply-adds are fused into
-foreach calls (:func:`torch_hyper.pk._tree_pool.fuse`).
+``keep=False``), whose bottom rows are set once, and copied into the result; into per-frame
+results, a level plan copies only the poses and forms ``G_j = H_j T_f`` straight in the result
+(the result is written once, not written to the buffer, read and written again). Either way
+every entry of the result is written, so a reused result block never keeps a caller's edits.
+Runs of in-place multiply-adds are fused into foreach calls
+(:func:`torch_hyper.pk._tree_pool.fuse`).
 """
 
 from __future__ import annotations
