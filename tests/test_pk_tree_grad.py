@@ -252,3 +252,29 @@ def test_outputs_route_with_frames_reordered_and_repeated(
         (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
         _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
     assert taken["outputs"] == 3 * 2 and taken["rerun"] == 0
+
+
+@pytest.mark.parametrize("subset", [False, True])
+def test_cotangents_the_same_for_every_sample(
+    subset: bool, taken: Counter[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a sum over the samples hands the backward stride-0 cotangents (written once, not per
+    # chunk); mixed with dense ones and unused results, on both routes
+    monkeypatch.setattr(_tree, "CHUNK", 32)
+    chain = _chain("random2")
+    kern = _tree.tree_kernel(chain)
+    nf = chain._num_frames
+    frames = [nf - 1, 2, nf - 1] if subset else list(range(nf))
+    g = torch.Generator().manual_seed(27)
+    qc = torch.randn(4, 70, chain.n_joints, generator=g, dtype=torch.float64, requires_grad=True)
+    wv = torch.randn(4, len(frames), 1, 4, 4, generator=g, dtype=torch.float64)
+    dense = torch.randn(4, 70, 4, 4, generator=g, dtype=torch.float64)
+    out = _tree.tree_transforms(kern, qc, frames)
+    loss = sum((o.sum(1, keepdim=True) * wv[:, i]).sum() for i, o in enumerate(out) if i != 1)
+    loss = loss + (out[-1] * dense).sum()
+    (got,) = torch.autograd.grad(loss, qc)
+    w = wv.expand(4, len(frames), 70, 4, 4).clone()
+    w[:, 1] = 0.0
+    w[:, -1] += dense
+    _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"subset {subset}")
+    assert taken["rerun" if subset else "outputs"] == 3

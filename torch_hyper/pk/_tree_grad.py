@@ -277,9 +277,14 @@ class TreeFunction(torch.autograd.Function):
             plan = kern.plan(k1 - 1, step, frames)  # this thread's plan
             back, blocks = plan.back_plan(), None
             gout = back.gout
+        # cotangents the same for every sample (stride 0, e.g. from a sum): written once
+        same = [gr is not None and gr.stride(1) == 0 for gr in grads]
         for f, gr in enumerate(grads):
             if gr is None:
                 gout[:, f].zero_()
+            elif same[f]:
+                gout[:, f].copy_(gr[:, :1, :3, :].permute(0, 2, 3, 1))
+        chunked = [f for f, gr in enumerate(grads) if gr is not None and not same[f]]
         qb = qc.detach().permute(0, 2, 1)
         g = qc.new_empty((k1, n, batch))
         for b0 in reversed(range(0, batch, step)):
@@ -290,14 +295,14 @@ class TreeFunction(torch.autograd.Function):
             elif not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
                 plan.run_poses()
-            if r == batch and len(grads) > 1 and all(gr is not None for gr in grads):
+            if r == batch and len(chunked) == len(grads) > 1:
                 # one chunk, every frame: one stacked copy instead of one copy per frame
                 top = torch.stack([cast(Tensor, gr)[:, :, :3] for gr in grads], 1)
                 gout[..., :r].copy_(top.permute(0, 1, 3, 4, 2))
             else:
-                for f, gr in enumerate(grads):
-                    if gr is not None:
-                        gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
+                for f in chunked:
+                    gr = cast(Tensor, grads[f])
+                    gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
             done = adj if blocks is not None else back
             done.run()
             g[..., b0 : b0 + r].copy_(done.gq[..., :r])
