@@ -227,8 +227,10 @@ class TreeFunction(torch.autograd.Function):
     it reruns the forward in its own, smaller chunks (except the last one when the chunks agree
     and it is still in the plan's buffers: the forward of few lanes runs the backward's own
     plan; wide ones run the forward-only level plan) and replays :class:`_BackPlan` on each.
-    Either way memory is that of one chunk beyond the results. Per-frame outputs (not views of
-    one stacked result) keep autograd from zero-filling the whole result once per frame.
+    Either way memory is that of one chunk beyond the results (which, on the first route, the
+    graph keeps until its backward ran, even where the caller dropped them). Per-frame outputs
+    (not views of one stacked result) keep autograd from zero-filling the whole result once per
+    frame.
     """
 
     @staticmethod
