@@ -238,7 +238,9 @@ class TreeFunction(torch.autograd.Function):
         order, batch = qc.shape[0] - 1, qc.shape[1]
         # forward chunks of the forward's size; the backward takes its own (smaller) ones
         step, lanes = chunking(batch, kern.lanes(order, len(frames)))
-        blocks = output_blocks(kern, [(order + 1, 4, 4, lanes)] * len(frames), qc)
+        # the no-grad route's per-frame block shape: both routes share one reusable set
+        shape = (order + 1, 1, 4, 4, lanes)
+        blocks = [blk[:, 0] for blk in output_blocks(kern, [shape] * len(frames), qc)]
         qb = qc.detach().permute(0, 2, 1)
         plan = kern.plan(order, step, frames, keep=False)
         b0 = 0
