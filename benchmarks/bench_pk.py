@@ -7,7 +7,8 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
 
   tree all / tree end: ``torch_hyper.pk.forward_kinematics`` (the frame-tree kernel), all frames
       and the end frame only;
-  tree f+b: the same, all frames, forward plus backward of a scalar of all coefficients;
+  tree f+b: the same, all frames, forward plus backward of a scalar of all coefficients (the
+      backward reads the frames' results, which hold every parent frame: no rerun);
   lift all: ``forward_kinematics(..., method="lift")``, pk's own FK on HyperTensors;
   jvp all: nested ``torch.func.jvp`` (4 levels) through pk's real FK, all frames;
   screw end: ``ScrewChain.hyper_state`` (Theorem 2, serial kernel) of the end frame (iiwa 7) or
