@@ -193,6 +193,8 @@ class TreeKernel:
         self.vec_parent = cast(vecp)
         self._plans: dict[tuple[int, int, tuple[int, ...], bool, int], _Plan] = {}
         self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
+        #: backward plans from the results (:func:`._tree_wrench.output_adjoint`)
+        self._out_adjoints: dict[tuple[object, ...], object] = {}
 
     def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
         """Samples per chunk for this kernel: a power of two whose buffers stay near the

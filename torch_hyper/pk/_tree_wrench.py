@@ -195,7 +195,7 @@ class _OutputAdjoint:
 
 def output_adjoint(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _OutputAdjoint:
     """The cached :class:`_OutputAdjoint` of (order, lanes, frames) in this thread (a few kept)."""
-    cache: dict[tuple[object, ...], _OutputAdjoint] = kern.__dict__.setdefault("_out_adjoints", {})
+    cache = kern._out_adjoints
     key = (order, b, frames, threading.get_ident())
     adj = cache.pop(key, None)
     if adj is None:
