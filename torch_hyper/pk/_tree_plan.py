@@ -5,19 +5,22 @@ level by level); :meth:`torch_hyper.pk._tree.TreeKernel.run` is the out-of-place
 
 Two orders of the same ops, chosen by the plan:
 
-* ``keep=True`` (what the hand-derived backward of :mod:`torch_hyper.pk._tree_grad` reads) or
+* ``keep=True`` (what the rerun adjoint of :mod:`torch_hyper.pk._tree_grad` reads) or
   few lanes (``b < _LEVEL_LANES``, where dispatch dominates): every stage over all moving joints
   at once (poses, screws, increments, products level by level, then every frame's output), the
   fewest torch calls, every joint's values kept;
 * ``keep=False`` on wide chunks (the forward alone): poses and screws of all joints, then *one
   level at a time* its increments ``A``, products ``H`` and frame outputs, in buffers one level
   wide (``H`` of two levels, alternating), which stay in cache from level to level and chunk to
-  chunk; each frame is copied into the caller's result as soon as its level is done.
+  chunk; each frame goes into the caller's result as soon as its level is done.
 
 Outputs are formed in the plan's (K+1, F, 4, 4, b) buffer (one level of frames wide when
-``keep=False``), whose bottom rows are set once; the copy into the result writes them too, so a
-reused result block never keeps a caller's edits. Runs of in-place multiply-adds are fused into
-foreach calls (:func:`torch_hyper.pk._tree_pool.fuse`).
+``keep=False``), whose bottom rows are set once, and copied into the result; into per-frame
+results, a level plan copies only the poses and forms ``G_j = H_j T_f`` straight in the result
+(the result is written once, not written to the buffer, read and written again). Either way
+every entry of the result is written, so a reused result block never keeps a caller's edits.
+Runs of in-place multiply-adds are fused into foreach calls
+(:func:`torch_hyper.pk._tree_pool.fuse`).
 """
 
 from __future__ import annotations
@@ -92,6 +95,8 @@ class _Plan:
         const = [f for f in range(nfr) if anchors[f] == 0]
         #: where frame f's result is: (buffer, index) per stage (see :meth:`run`)
         self.pos = list(range(nfr))
+        #: by level, per moving frame: the operands of ``G_j = H_j T_f`` (see :meth:`run`)
+        self.direct: dict[int, tuple[Tensor, ...]] = {}
         if self.scratch:
             widest_f = max(
                 [sum(1 for f in range(nfr) if i < anchors[f] <= j) for i, j, _ in kern.levels]
@@ -412,6 +417,12 @@ class _Plan:
                     h0 = self._kern.levels[li][0] + 1
                     hf = self._level_h(li)[:, a0 - h0 : a0 - h0 + n]
                 g = own[1:, k0 : k0 + n]
+                if li is not None:
+                    for i in range(n):
+                        hi, pi = hf[:, i], pose[i]
+                        cols = [hi[:, :, c, None, :] for c in range(3)]
+                        rows = [pi[None, None, c] for c in range(3)]
+                        self.direct[g0 + i] = (*cols, *rows, hi[:, :, 3])
                 gop(torch.mul, hf[:, :, :, 0, None, :], pose[None, :, None, 0], out=g)
                 gop(Tensor.addcmul_, g, hf[:, :, :, 1, None, :], pose[None, :, None, 1])
                 gop(Tensor.addcmul_, g, hf[:, :, :, 2, None, :], pose[None, :, None, 2])
@@ -445,16 +456,19 @@ class _Plan:
         """
         self.stamp += 1
         pos = self.pos
+        # by level into per-frame results: G = H T straight into the result (no copy of it)
+        direct = self.by_level and per_frame is not None and bool(self.direct)
         for ops, gops, frames, src in self.stages:
             for f, args, kw in ops:
                 f(*args, **kw)  # type: ignore[operator]
-            for f, args, kw in gops:
-                f(*args, **kw)  # type: ignore[operator]
+            if not direct:
+                for f, args, kw in gops:
+                    f(*args, **kw)  # type: ignore[operator]
             if not self.by_level or not frames:
                 continue
             if per_frame is not None:
                 for fr in frames:
-                    per_frame[fr].copy_(src[:, pos[fr]])
+                    self._write(per_frame[fr], src, fr)
             elif dest is not None:
                 for g0, g1 in _ranges(frames):
                     dest[:, g0:g1].copy_(src[:, pos[g0] : pos[g0] + g1 - g0])
@@ -464,6 +478,25 @@ class _Plan:
                     d.copy_(self.own[:, fr])
             elif dest is not None:
                 dest.copy_(self.own)
+
+    def _write(self, dest: Tensor, src: Tensor, fr: int) -> None:
+        """Frame ``fr``'s hyper transform into ``dest`` (K+1, 4, 4, b): the pose (bottom row
+        included) from ``src``, coefficients 1..K ``G_j = H_j T_f`` formed in place there
+        (their bottom rows zero), or all of it copied from ``src`` (a frame without a moving
+        ancestor)."""
+        ops = self.direct.get(fr)
+        k = self.pos[fr]
+        if ops is None:
+            dest.copy_(src[:, k])
+            return
+        h0, h1, h2, p0, p1, p2, t = ops
+        dest[0].copy_(src[0, k])
+        g = dest[1:, :3]
+        torch.mul(h0, p0, out=g)
+        g.addcmul_(h1, p1)
+        g.addcmul_(h2, p2)
+        g[:, :, 3].add_(t)
+        dest[1:, 3].zero_()
 
 
 def _ranges(fs: Sequence[int]) -> list[tuple[int, int]]:
