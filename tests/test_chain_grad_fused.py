@@ -28,7 +28,7 @@ F64 = torch.float64
 def test_layouts_match_the_twin(fuse, batched, order, prismatic, monkeypatch):
     """Values, gradients, a second backward (rerun of the tape) and several chunks (slots)."""
     monkeypatch.setattr(plan, "FUSE_LANES", 1 << 30 if fuse else 0)
-    monkeypatch.setattr(adjoint, "DOT_FMA_LANES", 0 if not batched else 1 << 30)
+    monkeypatch.setattr(adjoint, "FUSE_LANES", 1 << 30 if batched else 0)
     chain = _chain(5, seed=order, prismatic=prismatic)  # fresh chain: fresh plans
     axes, points, _, consts = chain._consts(F64, torch.device("cpu"))
     gen = torch.Generator().manual_seed(order)

@@ -131,6 +131,7 @@ def _forward_chunks(
 
 def _backward_chunks(
     qc: Tensor,
+    hc: Tensor,
     consts: _ChainConsts,
     lanes: int,
     slots: list[_Plan],
@@ -141,9 +142,10 @@ def _backward_chunks(
     """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk, last chunk first.
 
     A chunk's tape comes from its slot (``slots[c]``, when it still holds this call's forward:
-    ``.stamp is stamp``, and belongs to this thread's plan), from the root plan's buffers when
-    they still hold the forward's last chunk, or from a rerun (:meth:`._plan._Plan.rerun_tape`)
-    in the root plan.
+    ``.stamp is stamp``, and belongs to this thread's plan; the plain poses and screws are
+    recomputed), from the root plan's buffers when they still hold the forward's last chunk,
+    or from a rerun (:meth:`._plan._Plan.rerun_tape`) in the root plan. ``hc`` (K+1, B, 3, 4)
+    is the forward's result: the adjoint reads ``H`` of every chunk but the one in place.
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
@@ -156,11 +158,13 @@ def _backward_chunks(
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
         p = plan
-        if c == len(starts) - 1 and stamp is not None and plan.stamp is stamp:
+        in_place = c == len(starts) - 1 and stamp is not None and plan.stamp is stamp
+        if in_place:
             plan.stamp = None  # the forward's last chunk is still in the buffers: used once
         elif c < len(slots) and slots[c].root is plan and slots[c].stamp is stamp:
             # the slot (of this thread's plan) holds this chunk's partial products: recompute
-            # the cheap stages in the shared buffers; the slot stays valid for a second backward
+            # the plain poses and screws in the shared buffers; the slot stays valid for a
+            # second backward
             p = slots[c]
             p.q.copy_(qc[:, b0:b1].permute(0, 2, 1))
             p.recompute()
@@ -168,17 +172,22 @@ def _backward_chunks(
             plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
             plan.rerun_tape()
         adj = adjoint_of(p)
-        if r == batch == p.b:  # one chunk filling the plan: no slicing (small batches)
+        whole = r == batch == p.b  # one chunk filling the plan: no slicing (small batches)
+        if whole:
             if order > 0:
                 adj.g_h.copy_(g_hc[1:].permute(0, 2, 3, 1))
+                if not in_place:
+                    adj.h_in.copy_(hc[1:].permute(0, 2, 3, 1))
             adj.g_pose.copy_(g_pose.permute(1, 2, 0))
-            adj.run()
+            adj.run(in_place)
             gq.copy_(adj.gq.permute(0, 2, 1))
             continue
         if order > 0:
             adj.g_h[..., :r].copy_(g_hc[1:, b0:b1].permute(0, 2, 3, 1))
+            if not in_place:
+                adj.h_in[..., :r].copy_(hc[1:, b0:b1].permute(0, 2, 3, 1))
         adj.g_pose[..., :r].copy_(g_pose[b0:b1].permute(1, 2, 0))
-        adj.run()
+        adj.run(in_place)
         gq[:, b0:b1] = adj.gq[..., :r].permute(0, 2, 1)
     return gq
 
@@ -202,14 +211,14 @@ class _Theorem2(torch.autograd.Function):
         hc, pose, slots = _forward_chunks(qc, consts, lanes, stamp)
         if end is not None:
             pose = _end_pose(pose, *end)
-        ctx.save_for_backward(qc)
+        ctx.save_for_backward(qc, hc)
         ctx.consts, ctx.lanes, ctx.slots, ctx.stamp = consts, lanes, slots, stamp
         ctx.end = end
         return hc, pose
 
     @staticmethod
     def backward(ctx: Any, g_hc: Tensor, g_pose: Tensor) -> tuple[Tensor | None, None, None, None]:
-        (qc,) = ctx.saved_tensors
+        qc, hc_out = ctx.saved_tensors
         consts: _ChainConsts = ctx.consts
         end: tuple[Tensor | None, Tensor] | None = ctx.end
         if torch.is_grad_enabled():
@@ -227,7 +236,9 @@ class _Theorem2(torch.autograd.Function):
             # pose = [top @ home; bottom]: the cotangent of top is (g @ home^T)[:3] (the whole
             # product: one flat matrix product, as the autograd of the separate ops formed it)
             g_pose = (g_pose if end[0] is None else g_pose @ end[0].mT)[:, :3]
-        gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.slots, g_hc, g_pose, ctx.stamp)
+        gq = _backward_chunks(
+            qc.detach(), hc_out, consts, ctx.lanes, ctx.slots, g_hc, g_pose, ctx.stamp
+        )
         return gq, None, None, None
 
 

@@ -130,3 +130,53 @@ def _run_cross_add(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> 
     for dst, a1, b2, a2, b1 in ops:
         dst.addcmul_(a1, b2)
         dst.addcmul_(a2, b1, value=-1.0)
+
+
+class _Program:
+    """An ordered list of ``dst = x * y`` (set) and ``dst += value * x * y`` ops, two layouts.
+
+    ``fused`` (small chunks, where the op count dominates): every set destination is zeroed
+    (:attr:`zero`, one ``_foreach_zero_`` call, which the caller may merge with others) and all
+    ops run as one ordered :class:`_Fma`. Otherwise (long chunks, where a memset of a large
+    buffer costs as much as an op) a set is an ``out=`` multiply (a copy when ``y`` is the
+    scalar ``one``) and each run of accumulations between sets is one :class:`_Fma`.
+
+    Args:
+        ops: ``(dst, x, y, value, is_set)``; a set has ``value`` 1.
+        fused: the layout.
+        one: the scalar one of the plan (marks a copy).
+    """
+
+    def __init__(self, ops: Sequence[tuple[Any, ...]], fused: bool, one: Tensor) -> None:
+        for op in ops:
+            if op[4] and op[3] != 1.0:
+                raise ValueError("a set op of a _Program has value 1")
+        self.fused = fused
+        self.zero = [op[0] for op in ops if op[4]] if fused else []
+        self.steps: list[Any] = []
+        if fused:
+            self.steps.append(_Fma([op[:4] for op in ops]))
+            return
+        run: list[tuple[Any, ...]] = []
+        for dst, x, y, value, is_set in ops:
+            if is_set:
+                if run:
+                    self.steps.append(_Fma(run))
+                    run = []
+                self.steps.append((dst, x, None if y is one else y))
+            else:
+                run.append((dst, x, y, value))
+        if run:
+            self.steps.append(_Fma(run))
+
+    def __call__(self, zeroed: bool = False) -> None:
+        """Run the ops (``zeroed``: the caller has zeroed :attr:`zero` already)."""
+        if self.zero and not zeroed:
+            torch._foreach_zero_(self.zero)
+        for step in self.steps:
+            if isinstance(step, _Fma):
+                step()
+            elif step[2] is None:
+                step[0].copy_(step[1])
+            else:
+                torch.mul(step[1], step[2], out=step[0])

@@ -110,11 +110,13 @@ class _Plan:
     Buffers (n joints, order K, b lanes): ``q`` (K+1, n, b) input; ``x`` (n, 3, 4, b) local
     factors; ``prev`` (n+1, 3, 4, b) poses ``P_(k-1)``; ``jj`` (n, 3, 8, b) current screws
     ``[J_k | J_k^2]``; ``sb``/``cb`` (K, n, b) the series of ``sin dq``/``1 - cos dq``; ``h``
-    (K, 3, 4, b) the result; ``htape`` (n-1, K, 3, 3, b) the rotation blocks of the partial
-    products, written only by ``run(tape=True)`` for the adjoint.
+    (K, 3, 4, b) the result; ``htape`` (n-1, K, 3, 4, b) the partial products ``H^(1..n-1)``
+    (rotation and translation blocks of coefficients 1..K), written only by ``run(tape=True)``
+    and :meth:`rerun_tape` for the adjoint.
 
     A tape slot (``root`` given, :mod:`._pool`) owns only ``q`` and ``htape`` and shares all
-    other buffers with its root plan; its backward first runs :meth:`recompute`.
+    other buffers with its root plan; its backward first runs :meth:`recompute` (the plain
+    poses and screws, all the adjoint reads besides the tape and the result).
     """
 
     def __init__(self, cst: _ChainConsts, order: int, b: int, root: _Plan | None = None) -> None:
@@ -135,9 +137,9 @@ class _Plan:
         #: who ran the forward now held in the buffers (set by the caller after a taped run,
         #: cleared by every run): lets a backward use the buffers in place, see ._backward
         self.stamp: object | None = None
+        self._build_screws()  # order 0 too: the adjoint pairs its wrench with the screws
         if order == 0:
             return
-        self._build_screws()
         self._build_series()
         self._build_product()
 
@@ -233,15 +235,18 @@ class _Plan:
         self.ww_args = (wr[:, :, None, :], wr[:, None, :, :])
         self.ww_diag = torch.diagonal(self.ww, dim1=1, dim2=2)
         self.cross_wv = _cross_ops(jj[:, :, 7], wr, v)  # J^2 translation: w x v
-        # fused: wc, wr and jj zeroed, then every op of _run_screws in its order as dst += ...
+        # fused: wc, wr and jj zeroed, then every op of _run_screws in its order as dst += ...;
+        # the plain screws (w, v) first: alone they are what the adjoint reads (recompute)
         one, revf = self.one, cst.revf[:, None, None]
         ops: list[tuple[Any, ...]] = [(self.wc, x, y) for x, y in self.c_ops]
         if not cst.all_revolute:
             ops.append((wr, w, revf))
-        ops += [(dst, src, one, sign) for dst, src, sign in self.skew_ops]
         ops += _cross_fma(self.cross_v)
         if not cst.all_revolute:
             ops.append((v, w, 1.0 - revf))
+        self.c_plain_zero = [self.wc, v] + ([] if cst.all_revolute else [wr])
+        self.c_plain_fused = _Fma(ops)
+        ops += [(dst, src, one, sign) for dst, src, sign in self.skew_ops]
         ops += [(self.ww, *self.ww_args), (self.ww_diag, one, one, -1.0)]
         ops += _cross_fma(self.cross_wv)
         self.c_zero = [self.wc, jj] + ([] if cst.all_revolute else [wr])
@@ -275,29 +280,25 @@ class _Plan:
         order, n, b = self.order, self.cst.n, self.b
         self.h = self._scratch(order, 3, 4, b)
         self.ak = self._scratch(order, 3, 4, b)
-        self.htape = self._buf(max(n - 1, 0), order, 3, 3, b)
-        self.h_rot = self.h[:, :, :3]
-        self.full = self._product_ops(4)
-        # the rotation blocks alone, for the tape of a rerun (:meth:`rerun_tape`): the rotation
-        # block of H A needs only that of H (the bottom row of every A is zero)
-        self.rot_only = self._product_ops(3)
+        self.htape = self._buf(max(n - 1, 0), order, 3, 4, b)
+        self.full = self._product_ops()
         if self.fused:
             self.ak_all = self._scratch(n, order, 3, 4, b)
-            self._fused_ops: dict[tuple[int, bool, bool], _Fma] = {}
+            self._fused_ops: dict[tuple[bool, bool], _Fma] = {}
 
-    def _product_ops(self, cols: int) -> tuple[Any, ...]:
-        """``(h, ak, build, ops, ops_second)`` over the first ``cols`` columns of the blocks."""
+    def _product_ops(self) -> tuple[Any, ...]:
+        """``(h, ak, build, ops, ops_second)``: the views of the joint-by-joint product."""
         cst, order, n, jj = self.cst, self.order, self.cst.n, self.jj
-        h, ak = self.h[:, :, :cols], self.ak[:, :, :cols]
+        h, ak = self.h, self.ak
         # (dst, s_k, J_k, dst[1:], c_k[1:], J_k^2): order 1 of 1 - cos(dq) is zero, skipped
         build = [
             (
                 dst,
                 self.sb[:, k, None, None, :],
-                jj[k, None, :, :cols],
+                jj[k, None, :, :4],
                 dst[1:],
                 self.cb[1:, k, None, None, :],
-                jj[k, None, :, 4 : 4 + cols],
+                jj[k, None, :, 4:],
             )
             for k, dst in enumerate([h] + [ak] * (n - 1))
         ]
@@ -315,27 +316,27 @@ class _Plan:
         self.support2 = support
         return h, ak, build, ops, _Fma(_toeplitz_ops(h, ak, order, support))
 
-    def _fused_product(self, cols: int, tape: bool, last: bool) -> _Fma:
+    def _fused_product(self, tape: bool, last: bool) -> _Fma:
         """Stage E of a small chunk as one ordered call (``h``, ``ak_all``, ``htape`` zeroed).
 
         The factors ``A_k`` of all joints first (two ops over all joints), then joint by joint
         the tape entry ``H^(k-1)`` (``tape``), the Toeplitz terms and ``H += A_k``; ``last``
         False leaves out the product of the last joint (the rerun of a tape).
         """
-        key = (cols, tape, last)
+        key = (tape, last)
         if key not in self._fused_ops:
             order, n, one, jj = self.order, self.cst.n, self.one, self.jj
-            h, akall = self.h[:, :, :cols], self.ak_all[:, :, :, :cols]
+            h, akall = self.h, self.ak_all
             s_all = self.sb.permute(1, 0, 2)[:, :, None, None, :]
-            ops: list[tuple[Any, ...]] = [(akall, s_all, jj[:, None, :, :cols])]
+            ops: list[tuple[Any, ...]] = [(akall, s_all, jj[:, None, :, :4])]
             if order > 1:  # order 1 of 1 - cos(dq) is zero
                 c_hi = self.cb.permute(1, 0, 2)[:, 1:, None, None, :]
-                ops.append((akall[:, 1:], c_hi, jj[:, None, :, 4 : 4 + cols]))
+                ops.append((akall[:, 1:], c_hi, jj[:, None, :, 4:]))
             ops.append((h, akall[0], one))
             full = [(j, 0, 3) for j in range(3)]
             for k in range(1, n):
                 if tape:
-                    ops.append((self.htape[k - 1], self.h_rot, one))
+                    ops.append((self.htape[k - 1], h, one))
                 if k < n - 1 or last:
                     support = self.support2 if k == 1 else full
                     ops += _toeplitz_ops(h, akall[k], order, support)
@@ -349,40 +350,51 @@ class _Plan:
         """Compute from ``self.q``; results in ``self.h`` (K, 3, 4, b) and ``self.prev[n]``.
 
         Args:
-            tape: also record the rotation blocks of the partial products in ``self.htape``
-                (what the adjoint needs; n-1 extra copies).
+            tape: also record the partial products ``H^(1..n-1)`` in ``self.htape`` (what the
+                adjoint needs besides the plain poses and screws; n-1 extra copies). At order 0
+                the plain screws are then computed too (the forward itself needs no screws).
         """
         self.stamp = None  # the buffers no longer hold anyone's forward (recompute: the root's)
-        self.recompute()
-        if self.order > 0:
-            self._run_product(tape)
-
-    def recompute(self) -> None:
-        """Stages A-D of :meth:`run` (all but the product), from ``self.q`` set again.
-
-        The backward of a tape slot: the slot keeps only ``q`` and ``htape`` (the product is
-        the expensive stage), the rest of what the adjoint reads is recomputed in the shared
-        buffers. Clears the root plan's stamp (its buffers are overwritten).
-        """
         self.root.stamp = None
         self._run_local_factors()
         self._run_poses()
         if self.order == 0:
+            if tape:
+                self._run_plain_screws()
             return
         self._run_screws()
         self._run_series()
+        self._run_product(tape)
+
+    def recompute(self) -> None:
+        """The plain stages of :meth:`run`, from ``self.q`` set again: the backward of a slot.
+
+        Local factors, plain poses ``P_k`` and the plain current screws ``(w_k, v_k)`` (stages
+        A, B and the first half of C): with the slot's tape ``htape`` and the result ``H`` that
+        is all the adjoint reads. Neither ``[J | J^2]`` nor the series nor the product are
+        recomputed. Clears the root plan's stamp (its buffers are overwritten).
+        """
+        self.root.stamp = None
+        self._run_local_factors()
+        self._run_poses()
+        self._run_plain_screws()
 
     def rerun_tape(self) -> None:
         """What the adjoint reads, from ``self.q``: a backward's rerun of a chunk's forward.
 
-        :meth:`recompute` and the rotation blocks of the partial products ``H^(1..n-1)`` in
-        ``htape``; no result (``h`` is left partial), a quarter fewer multiply-adds than
-        ``run(tape=True)`` and no product for the last joint.
+        :meth:`run` with the tape, except the product of the last joint (``H`` itself is not
+        needed: the caller has the forward's result), so ``h`` is left partial.
         """
         self.stamp = None
-        self.recompute()
-        if self.order > 0:
-            self._run_product(True, self.rot_only)
+        self.root.stamp = None
+        self._run_local_factors()
+        self._run_poses()
+        if self.order == 0:
+            self._run_plain_screws()
+            return
+        self._run_screws()
+        self._run_series()
+        self._run_product(True, last=False)
 
     def _run_local_factors(self) -> None:
         # A: x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3
@@ -414,25 +426,32 @@ class _Plan:
             dst.addcmul_(*terms[2])
             dst3.add_(t3)
 
-    def _run_screws(self) -> None:
-        # C: [w | c] = P_(k-1) [[u, p], [0, 1]], then J = [(w x) | c x w], J^2 = [w w^T - I | w x v]
+    def _run_plain_screws(self) -> None:
+        # C, first half: [w | c] = P_(k-1) [[u, p], [0, 1]], the plain screw (w revf, v)
         cst = self.cst
         if self.fused:
-            for t in self.c_zero:
-                t.zero_()
-            self.c_fused()
+            torch._foreach_zero_(self.c_plain_zero)
+            self.c_plain_fused()
             return
         torch.mul(*self.c_ops[0], out=self.wc)
         for mat, fac in self.c_ops[1:]:
             self.wc.addcmul_(mat, fac)
         if not cst.all_revolute:
             torch.mul(self.w_all, cst.revf[:, None, None], out=self.wr)
-        for dst, src, sign in self.skew_ops:
-            torch.mul(src, sign, out=dst)
         _run_cross(self.cross_v)
         if not cst.all_revolute:
             # prismatic screw (0, w): J = [0 | w]; its J^2 term has a zero series
             self.v.addcmul_(self.w_all, (1.0 - cst.revf)[:, None, None])
+
+    def _run_screws(self) -> None:
+        # C: the plain screws, then J = [(w x) | c x w], J^2 = [w w^T - I | w x v]
+        if self.fused:
+            torch._foreach_zero_(self.c_zero)
+            self.c_fused()
+            return
+        self._run_plain_screws()
+        for dst, src, sign in self.skew_ops:
+            torch.mul(src, sign, out=dst)
         torch.mul(*self.ww_args, out=self.ww)
         self.ww_diag.sub_(1.0)  # (w x)^2 = w w^T - I for a unit w
         _run_cross(self.cross_wv)
@@ -459,21 +478,21 @@ class _Plan:
             self.sb[:, self.pris_idx] = self.pris_dq
             self.cb[:, self.pris_idx] = 0.0
 
-    def _run_product(self, tape: bool, ops: tuple[Any, ...] | None = None) -> None:
+    def _run_product(self, tape: bool, last: bool = True) -> None:
         # E: h <- h (I + A_k), A_k = s J_k + c J_k^2 (eq. (48)); coefficient m gains
         # A_m + sum_(p=1..m-1) H_p A_(m-p). Bottom rows are zero, so H_p A needs only the 3x3
-        # block of H_p; p runs downwards so that H_p is read before it is updated.
+        # block of H_p; p runs downwards so that H_p is read before it is updated. ``last``
+        # False: no product for the last joint (a rerun of the tape alone).
         if self.fused:
             self.h.zero_()
             self.ak_all.zero_()
             if tape:
                 self.htape.zero_()
-            self._fused_product(3 if ops is not None else 4, tape, ops is None)()
+            self._fused_product(tape, last)()
             return
-        h, ak, build, e_ops, e_ops_second = self.full if ops is None else ops
+        h, ak, build, e_ops, e_ops_second = self.full
         order, n = self.order, self.cst.n
-        # the tape alone (ops given) needs no product after joint n-1
-        for k, (dst, s, jm, dst_hi, c_hi, j2) in enumerate(build if ops is None else build[:-1]):
+        for k, (dst, s, jm, dst_hi, c_hi, j2) in enumerate(build if last else build[:-1]):
             torch.mul(s, jm, out=dst)
             if order > 1:
                 dst_hi.addcmul_(c_hi, j2)
@@ -481,7 +500,7 @@ class _Plan:
                 (e_ops if k > 1 else e_ops_second)()
                 h.add_(ak)
             if tape and k < n - 1:
-                self.htape[k].copy_(self.h_rot)
+                self.htape[k].copy_(h)
 
 
 def _cross_fma(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> list[tuple[Any, ...]]:
