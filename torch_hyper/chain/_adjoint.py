@@ -52,20 +52,18 @@ FUSE_LANES = 512
 
 
 class _Adjoint:
-    """Backward workspace of one :class:`._plan._Plan` (reads the plan's forward buffers).
+    """Backward workspace of one :class:`._plan._Plan` (reads the plan's tape).
 
     Inputs are written by the caller into ``g_h`` (K, 3, 4, b) and ``g_pose`` (3, 4, b), and,
     unless the plan's ``h`` holds the chunk's result, ``H`` into ``h_in`` (K, 3, 4, b); after
-    :meth:`run` the cotangent of ``plan.q`` is in ``gq`` (K+1, n, b). The plan's buffers must
-    hold the chunk's plain poses and screws and its tape (``run(tape=True)``, or
-    :meth:`._plan._Plan.recompute` of a slot, or :meth:`._plan._Plan.rerun_tape`).
+    :meth:`run` the cotangent of ``plan.q`` is in ``gq`` (K+1, n, b). The plan's tape
+    (``sh_tape``, ``pose_tape``) must hold the chunk's forward (``run(tape=True)`` or
+    :meth:`._plan._Plan.rerun_tape`).
 
     Buffers: ``hx``/``gx`` (K+2, 5, 4, b) the series ``[I | 0], H_1..H_K, P_n`` and
     ``0, G_1..G_K, g_P`` with rows 0, 1, 2, 0, 1; ``tauk`` (K+1, 3, 4, b) the column crosses
     of ``tau_l`` before their sum; ``rc`` (6, K, 3, b) the terms of the ``- Q^T G`` correction
-    of ``W_0``; ``wr`` (2, K+1, 3, b) the wrenches ``(tau, f)``; ``sh`` (n, K+1, 2, 5, b) the
-    hyper screws ``(wh, vh)`` (rows 3, 4 of ``wh`` repeat 0, 1); ``t5`` (n-1, K, 5, b) the
-    tape's translations, rows repeated; ``acc`` (K+1, n, 2, 3, b) the pairing before its sum.
+    of ``W_0`` before theirs; ``wr`` (2, K+1, 3, b) the wrenches ``(tau, f)``.
     """
 
     def __init__(self, plan: _Plan, root: _Adjoint | None = None) -> None:
@@ -86,9 +84,6 @@ class _Adjoint:
         self.rc = buf(6, order, 3, b)
         self.rc_sum = buf(6, b)
         self.wr = buf(2, order + 1, 3, b)
-        self.sh = buf(n, order + 1, 2, 5, b)
-        self.t5 = buf(max(n - 1, 0), order, 5, b)
-        self.acc = buf(order + 1, n, 2, 3, b)
         self._build()
 
     def _buf(self, *shape: int) -> Tensor:
@@ -101,9 +96,9 @@ class _Adjoint:
         return out
 
     def _build(self) -> None:
-        """The two programs (wrench and hyper screws; pairing) and the views between them."""
-        p, order, n, one = self.p, self.order, self.n, self.p.one
-        hx, gx, tauk, rc, sh, t5 = self.hx, self.gx, self.tauk, self.rc, self.sh, self.t5
+        """The two programs: the wrench's terms, and the pairing with the hyper screws."""
+        p, order, one = self.p, self.order, self.p.one
+        hx, gx, tauk, rc = self.hx, self.gx, self.tauk, self.rc
         ops: list[tuple[Any, ...]] = []
         # 1. tau_l: column crosses H_s[:, k] x G_(l+s)[:, k], s = 0..K (the first sets tauk)
         for s in range(order + 1):
@@ -124,35 +119,18 @@ class _Adjoint:
             ops.append((rc[3:], q.permute(2, 0, 1, 3), gx[None, 1 : order + 1, :3, 3], 1.0, True))
             # f_l = gamma_l (the last column of G_l) for l >= 1
             ops.append((self.wr[1, 1:], gx[1 : order + 1, :3, 3], one, 1.0, True))
-        # 2. hyper screws: a = 0 the plain screw, then Q_a [w | v], rows of wh repeated, and
-        # vh_a += t_b x wh_(a-b); the first joint's terms a >= 1 stay zero (never written)
-        ops.append((sh[:, 0, 0, :3], p.wr, one, 1.0, True))
-        ops.append((sh[:, 0, 1, :3], p.v, one, 1.0, True))
-        if n > 1 and order > 0:
-            tape, wv = p.htape, sh[1:, 0, :, :3]
-            for j in range(3):
-                qj, wvj = tape[:, :, None, :, j], wv[:, None, :, None, j]
-                ops.append((sh[1:, 1:, :, :3], qj, wvj, 1.0, j == 0))
-            ops.append((t5[:, :, :3], tape[:, :, :, 3], one, 1.0, True))
-            ops.append((t5[:, :, 3:], tape[:, :, :2, 3], one, 1.0, True))
-        ops.append((sh[:, :, 0, 3:], sh[:, :, 0, :2], one, 1.0, True))
-        if n > 1:
-            for b in range(1, order + 1):
-                dst, w = sh[1:, b:, 1, :3], sh[1:, : order + 1 - b, 0]
-                tb = t5[:, b - 1, None]
-                ops.append((dst, tb[:, :, 1:4], w[:, :, 2:5], 1.0, False))
-                ops.append((dst, tb[:, :, 2:5], w[:, :, 1:4], -1.0, False))
         fused = p.b < FUSE_LANES
         self.first = _Program(ops, fused, one)
-        # 3. the pairing: acc_c += W_(a+c) * Sh_a, summed over the 6 components after
-        wr = self.wr.permute(1, 0, 2, 3)  # (K+1, 2, 3, b)
+        # 3. the pairing gq_c = sum_a W_(a+c) . Sh_a, component by component
+        sh, wr = p.sh_tape, self.wr
         pair = [
-            (self.acc[: order + 1 - a], wr[a:, None], sh[None, :, a, :, :3], 1.0, a == 0)
+            (self.gq[: order + 1 - a], wr[c, a:, i, None], sh[None, :, a, c, i], 1.0, a + c + i == 0)
             for a in range(order + 1)
+            for c in range(2)
+            for i in range(3)
         ]
         self.second = _Program(pair, fused, one)
         self.zero = self.first.zero + self.second.zero
-        self.acc_flat = self.acc.flatten(2, 3)
 
     # -- the backward --------------------------------------------------------------------------
 
@@ -166,7 +144,7 @@ class _Adjoint:
         p, order, hx, gx = self.p, self.order, self.hx, self.gx
         if order > 0 and h_from_plan:
             self.h_in.copy_(p.h)
-        self.p_in.copy_(p.prev[self.n])
+        self.p_in.copy_(p.pose_tape)
         hx[1:, 3:].copy_(hx[1:, :2])
         gx[1:, 3:].copy_(gx[1:, :2])
         if self.zero:
@@ -181,7 +159,6 @@ class _Adjoint:
         else:
             wr[1, 0].copy_(gx[order + 1, :3, 3])
         self.second(zeroed=True)
-        torch.sum(self.acc_flat, 2, out=self.gq)
 
 
 def adjoint_of(plan: _Plan) -> _Adjoint:

@@ -162,12 +162,9 @@ def _backward_chunks(
         if in_place:
             plan.stamp = None  # the forward's last chunk is still in the buffers: used once
         elif c < len(slots) and slots[c].root is plan and slots[c].stamp is stamp:
-            # the slot (of this thread's plan) holds this chunk's partial products: recompute
-            # the plain poses and screws in the shared buffers; the slot stays valid for a
+            # the slot (of this thread's plan) holds this chunk's tape; it stays valid for a
             # second backward
             p = slots[c]
-            p.q.copy_(qc[:, b0:b1].permute(0, 2, 1))
-            p.recompute()
         else:
             plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
             plan.rerun_tape()

@@ -24,7 +24,17 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from ._ops import _ADD, _SET, _SUB, _cross_ops, _Fma, _run_cross, _series_ops, _toeplitz_ops
+from ._ops import (
+    _ADD,
+    _SET,
+    _SUB,
+    _cross_ops,
+    _Fma,
+    _Program,
+    _run_cross,
+    _series_ops,
+    _toeplitz_ops,
+)
 
 if TYPE_CHECKING:
     from ._adjoint import _Adjoint
@@ -130,7 +140,7 @@ class _Plan:
         self.slots: list[_Plan] = []
         self.one = torch.ones((), dtype=self.dtype, device=self.device)
         self.fused = b < FUSE_LANES
-        self.q = self._buf(order + 1, cst.n, b)
+        self.q = self._scratch(order + 1, cst.n, b)
         self._build_local_factors()
         self._build_poses()
         self._adjoint: _Adjoint | None = None
@@ -138,13 +148,15 @@ class _Plan:
         #: cleared by every run): lets a backward use the buffers in place, see ._backward
         self.stamp: object | None = None
         self._build_screws()  # order 0 too: the adjoint pairs its wrench with the screws
+        self._build_tape()
         if order == 0:
             return
         self._build_series()
         self._build_product()
+        self._build_hyper_screws()
 
     def _buf(self, *shape: int) -> Tensor:
-        """A buffer of this plan's own: ``q`` and the partial products ``htape``."""
+        """A buffer of this plan's own: the tape (``sh_tape``, ``pose_tape``)."""
         out = torch.zeros(shape, dtype=self.dtype, device=self.device)
         self._own.append(out)
         return out
@@ -152,8 +164,7 @@ class _Plan:
     def _scratch(self, *shape: int) -> Tensor:
         """A buffer shared with the root plan (allocated in the same order).
 
-        The adjoint reads some of them (poses, screws, series): :meth:`recompute` rewrites them
-        from ``q`` for a tape slot before its backward.
+        The adjoint reads none of them but ``h`` (the result) of the root's own last chunk.
         """
         if self.root is self:
             out = torch.zeros(shape, dtype=self.dtype, device=self.device)
@@ -280,11 +291,44 @@ class _Plan:
         order, n, b = self.order, self.cst.n, self.b
         self.h = self._scratch(order, 3, 4, b)
         self.ak = self._scratch(order, 3, 4, b)
-        self.htape = self._buf(max(n - 1, 0), order, 3, 4, b)
+        # the partial products H^(1..n-1), for the hyper screws of a fused plan (batched)
+        self.htape = self._scratch(max(n - 1, 0) if self.fused else 0, order, 3, 4, b)
         self.full = self._product_ops()
         if self.fused:
             self.ak_all = self._scratch(n, order, 3, 4, b)
             self._fused_ops: dict[tuple[bool, bool], _Fma] = {}
+
+    def _build_tape(self) -> None:
+        """The tape: hyper screws ``sh_tape`` (n, K+1, 2, 3, b) and ``pose_tape`` (3, 4, b).
+
+        ``sh_tape[k, a] = (wh, vh)`` is coefficient ``a`` of the hyper screw
+        ``Ad_(H^(k)(e)) J_k`` of joint k (0-based; ``H^(k)`` the product of the joints before
+        it, coefficient 0 the plain screw ``(w revf, v)``, the first joint's higher ones zero);
+        ``pose_tape`` is ``P_n``. With the result ``H`` that is all the adjoint reads (see
+        :mod:`._adjoint`), so a slot's backward recomputes nothing.
+        """
+        n, order, b, one = self.cst.n, self.order, self.b, self.one
+        self.sh_tape = self._buf(n, order + 1, 2, 3, self.b)
+        self.pose_tape = self._buf(3, 4, b)
+        ops = [
+            (self.sh_tape[:, 0, 0], self.wr, one, 1.0, True),
+            (self.sh_tape[:, 0, 1], self.v, one, 1.0, True),
+            (self.pose_tape, self.prev[n], one, 1.0, True),
+        ]
+        self.plain_tape = _Program(ops, self.fused, one)
+
+    def _build_hyper_screws(self) -> None:
+        """Views of ``sh_tape[k, 1:]`` from ``H^(k)``: all joints at once from ``htape`` after
+        the product (fused plans), or joint by joint from ``h`` during it (the others)."""
+        n, one, sh = self.cst.n, self.one, self.sh_tape
+        if self.fused:
+            ops = _hyper_screw_ops(sh[1:], self.htape) if n > 1 else []
+            self.sh_all = _Program(ops, True, one)
+        else:
+            self.sh_joint = [
+                _Program(_hyper_screw_ops(sh[k : k + 1], self.h[None]), False, one)
+                for k in range(1, n)
+            ]
 
     def _product_ops(self) -> tuple[Any, ...]:
         """``(h, ak, build, ops, ops_second)``: the views of the joint-by-joint product."""
@@ -350,37 +394,26 @@ class _Plan:
         """Compute from ``self.q``; results in ``self.h`` (K, 3, 4, b) and ``self.prev[n]``.
 
         Args:
-            tape: also record the partial products ``H^(1..n-1)`` in ``self.htape`` (what the
-                adjoint needs besides the plain poses and screws; n-1 extra copies). At order 0
-                the plain screws are then computed too (the forward itself needs no screws).
+            tape: also record the tape (``sh_tape``, ``pose_tape``; see :meth:`_build_tape`)
+                for the adjoint: the hyper screws cost about a quarter of the forward.
         """
-        self.stamp = None  # the buffers no longer hold anyone's forward (recompute: the root's)
+        self.stamp = None  # the buffers no longer hold anyone's forward
         self.root.stamp = None
         self._run_local_factors()
         self._run_poses()
         if self.order == 0:
             if tape:
                 self._run_plain_screws()
+                self.plain_tape()
             return
         self._run_screws()
+        if tape:
+            self.plain_tape()
         self._run_series()
         self._run_product(tape)
 
-    def recompute(self) -> None:
-        """The plain stages of :meth:`run`, from ``self.q`` set again: the backward of a slot.
-
-        Local factors, plain poses ``P_k`` and the plain current screws ``(w_k, v_k)`` (stages
-        A, B and the first half of C): with the slot's tape ``htape`` and the result ``H`` that
-        is all the adjoint reads. Neither ``[J | J^2]`` nor the series nor the product are
-        recomputed. Clears the root plan's stamp (its buffers are overwritten).
-        """
-        self.root.stamp = None
-        self._run_local_factors()
-        self._run_poses()
-        self._run_plain_screws()
-
     def rerun_tape(self) -> None:
-        """What the adjoint reads, from ``self.q``: a backward's rerun of a chunk's forward.
+        """The tape alone, from ``self.q``: a backward's rerun of a chunk's forward.
 
         :meth:`run` with the tape, except the product of the last joint (``H`` itself is not
         needed: the caller has the forward's result), so ``h`` is left partial.
@@ -391,8 +424,10 @@ class _Plan:
         self._run_poses()
         if self.order == 0:
             self._run_plain_screws()
+            self.plain_tape()
             return
         self._run_screws()
+        self.plain_tape()
         self._run_series()
         self._run_product(True, last=False)
 
@@ -489,6 +524,8 @@ class _Plan:
             if tape:
                 self.htape.zero_()
             self._fused_product(tape, last)()
+            if tape:
+                self.sh_all()
             return
         h, ak, build, e_ops, e_ops_second = self.full
         order, n = self.order, self.cst.n
@@ -500,7 +537,32 @@ class _Plan:
                 (e_ops if k > 1 else e_ops_second)()
                 h.add_(ak)
             if tape and k < n - 1:
-                self.htape[k].copy_(h)
+                self.sh_joint[k]()  # h = H^(k+1): the hyper screw of joint k+1
+
+
+def _hyper_screw_ops(sh: Tensor, hp: Tensor) -> list[tuple[Any, ...]]:
+    """:class:`._ops._Program` ops: coefficients 1..K of ``Ad_(H(e)) J`` into ``sh[:, 1:]``.
+
+    ``wh_a = Q_a w`` and ``vh_a = Q_a v + sum_(b=1..a) t_b x wh_(a-b)`` (``Ad`` of a series,
+    coefficient-wise; ``Q_a``/``t_a`` the rotation/translation of coefficient ``a`` of ``H``).
+
+    Args:
+        sh: (m, K+1, 2, 3, b) hyper screws of m joints; ``sh[:, 0]`` holds their ``(w, v)``.
+        hp: (m, K, 3, 4, b) coefficients 1..K of their partial products ``H``.
+    """
+    order = hp.shape[1]
+    wv = sh[:, 0]
+    ops: list[tuple[Any, ...]] = [
+        (sh[:, 1:], hp[:, :, None, :, j], wv[:, None, :, None, j], 1.0, j == 0) for j in range(3)
+    ]
+    for b in range(1, order + 1):
+        t, wh = hp[:, b - 1, :, 3], sh[:, : order + 1 - b, 0]
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            dst = sh[:, b:, 1, i]
+            ops.append((dst, t[:, j, None], wh[:, :, k], 1.0, False))
+            ops.append((dst, t[:, k, None], wh[:, :, j], -1.0, False))
+    return ops
 
 
 def _cross_fma(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> list[tuple[Any, ...]]:
