@@ -61,8 +61,8 @@ class _Adjoint:
     :meth:`._plan._Plan.rerun_tape`).
 
     Buffers: ``hx``/``gx`` (K+2, 5, 4, b) the series ``[I | 0], H_1..H_K, P_n`` and
-    ``0, G_1..G_K, g_P`` with rows 0, 1, 2, 0, 1; ``tauk`` (K+1, 3, 4, b) the column crosses
-    of ``tau_l`` before their sum; ``rc`` (6, K, 3, b) the terms of the ``- Q^T G`` correction
+    ``0, G_1..G_K, g_P`` with rows 0, 1, 2, 0, 1; ``tauk`` (max(K, 1), 3, 4, b) the column crosses
+    of ``tau_l`` (l < K) before their sum; ``rc`` (6, K, 3, b) the terms of the ``- Q^T G`` correction
     of ``W_0`` before theirs; ``wr`` (2, K+1, 3, b) the wrenches ``(tau, f)``.
     """
 
@@ -80,7 +80,7 @@ class _Adjoint:
         hx[0, 3:5] = hx[0, 0:2]  # H_0 = [I | 0]; G_0 = 0 (never written)
         self.g_h, self.g_pose = gx[1 : order + 1, :3], gx[order + 1, :3]
         self.h_in, self.p_in = hx[1 : order + 1, :3], hx[order + 1, :3]
-        self.tauk = buf(order + 1, 3, 4, b)
+        self.tauk = buf(max(order, 1), 3, 4, b)
         self.rc = buf(6, order, 3, b)
         self.rc_sum = buf(6, b)
         self.wr = buf(2, order + 1, 3, b)
@@ -96,18 +96,20 @@ class _Adjoint:
         return out
 
     def _build(self) -> None:
-        """The two programs: the wrench's terms, and the pairing with the hyper screws."""
-        p, order, one = self.p, self.order, self.p.one
-        hx, gx, tauk, rc = self.hx, self.gx, self.tauk, self.rc
+        """Three programs: the wrench's terms, its assembly after the sums, the pairing."""
+        p, order, n, one = self.p, self.order, self.n, self.p.one
+        hx, gx, tauk, rc, wr = self.hx, self.gx, self.tauk, self.rc, self.wr
         ops: list[tuple[Any, ...]] = []
-        # 1. tau_l: column crosses H_s[:, k] x G_(l+s)[:, k], s = 0..K (the first sets tauk)
-        for s in range(order + 1):
+        # 1. tau_l, l < K: column crosses H_s[:, k] x G_(l+s)[:, k], s = 1..K (s = 0, H_0 = I,
+        # adds the axial vector of G_l itself: in the assembly); the first op sets tauk
+        for s in range(1, order + 1):
             h, g = hx[s, None], gx[s : order + 1]
-            ops.append((tauk[: order + 1 - s], h[:, 1:4], g[:, 2:5], 1.0, s == 0))
+            ops.append((tauk[: order + 1 - s], h[:, 1:4], g[:, 2:5], 1.0, s == 1))
             ops.append((tauk[: order + 1 - s], h[:, 2:5], g[:, 1:4], -1.0, False))
         pn, gp = hx[order + 1], gx[order + 1]  # g_P P_n^T joins W_0
-        ops.append((tauk[0], pn[1:4], gp[2:5], 1.0, False))
+        ops.append((tauk[0], pn[1:4], gp[2:5], 1.0, order == 0))
         ops.append((tauk[0], pn[2:5], gp[1:4], -1.0, False))
+        post: list[tuple[Any, ...]] = []
         if order > 0:
             # - Q_m^T G_m: axial vector - sum_k Gr[k, :] x Q[k, :] (crosses of rows) ...
             q, gr = hx[1 : order + 1, :3, :3], gx[1 : order + 1, :3, :3]
@@ -118,19 +120,36 @@ class _Adjoint:
             # ... and last column - Q_m^T gamma_m (subtracted after the sum)
             ops.append((rc[3:], q.permute(2, 0, 1, 3), gx[None, 1 : order + 1, :3, 3], 1.0, True))
             # f_l = gamma_l (the last column of G_l) for l >= 1
-            ops.append((self.wr[1, 1:], gx[1 : order + 1, :3, 3], one, 1.0, True))
+            ops.append((wr[1, 1:], gx[1 : order + 1, :3, 3], one, 1.0, True))
+            # 2. assembly: tau_l += axial(G_l) = G_l[i+2, i+1] - G_l[i+1, i+2] (tau_K has
+            # nothing else), the corrections of W_0
+            for i in range(3):
+                j, k = (i + 1) % 3, i + 2
+                post.append((wr[0, order, i], gx[order, k, j], one, 1.0, True))
+                if order > 1:
+                    post.append((wr[0, 1:order, i], gx[1:order, k, j], one, 1.0, False))
+                post.append((wr[0, 1:, i], gx[1 : order + 1, i + 1, k % 3], one, -1.0, False))
+            post.append((wr[0, 0], self.rc_sum[:3], one, 1.0, False))
+            post.append((wr[1, 0], gp[:3, 3], one, 1.0, True))
+            post.append((wr[1, 0], self.rc_sum[3:], one, -1.0, False))
+        else:
+            post.append((wr[1, 0], gp[:3, 3], one, 1.0, True))
         fused = p.b < FUSE_LANES
         self.first = _Program(ops, fused, one)
-        # 3. the pairing gq_c = sum_a W_(a+c) . Sh_a, component by component
-        sh, wr = p.sh_tape, self.wr
+        self.post = _Program(post, fused, one)
+        # 3. the pairing gq_c = sum_a W_(a+c) . Sh_a, component by component (the first
+        # joint's hyper screw is its plain screw alone)
+        sh, gq = p.sh_tape, self.gq
         pair = [
-            (self.gq[: order + 1 - a], wr[c, a:, i, None], sh[None, :, a, c, i], 1.0, a + c + i == 0)
+            (gq[: order + 1 - a, a > 0 :], wr[c, a:, i, None], sh[None, a > 0 :, a, c, i])
+            + (1.0, a + c + i == 0)
             for a in range(order + 1)
             for c in range(2)
             for i in range(3)
+            if a == 0 or n > 1
         ]
         self.second = _Program(pair, fused, one)
-        self.zero = self.first.zero + self.second.zero
+        self.zero = self.first.zero + self.post.zero + self.second.zero
 
     # -- the backward --------------------------------------------------------------------------
 
@@ -150,14 +169,10 @@ class _Adjoint:
         if self.zero:
             torch._foreach_zero_(self.zero)
         self.first(zeroed=True)
-        wr = self.wr
-        torch.sum(self.tauk, 2, out=wr[0])
+        torch.sum(self.tauk, 2, out=self.wr[0, : max(order, 1)])
         if order > 0:
             torch.sum(self.rc.flatten(1, 2), 1, out=self.rc_sum)
-            wr[0, 0].add_(self.rc_sum[:3])
-            torch.sub(gx[order + 1, :3, 3], self.rc_sum[3:], out=wr[1, 0])
-        else:
-            wr[1, 0].copy_(gx[order + 1, :3, 3])
+        self.post(zeroed=True)
         self.second(zeroed=True)
 
 
