@@ -83,7 +83,15 @@ class _Adjoint:
         self.tauk = buf(max(order, 1), 3, 4, b)
         self.rc = buf(6, order, 3, b)
         self.rc_sum = buf(6, b)
-        self.wr = buf(2, order + 1, 3, b)
+        # the wrenches, rows 3, 4 repeating 0, 1 for the sweep's crosses
+        self.wr5 = buf(2, order + 1, 5, b)
+        self.wr = self.wr5[:, :, :3]
+        # long chunks without a tape (beyond the slots' budget) take the sweep instead
+        self.can_sweep = not plan.fused
+        if self.can_sweep:
+            self.ws = buf(n, 2, 5, b)
+            self.u1 = buf(2, max(order, 1), 5, b)
+            self.u2 = buf(2, max(order - 1, 1), 3, b)
         self._build()
 
     def _buf(self, *shape: int) -> Tensor:
@@ -137,6 +145,9 @@ class _Adjoint:
         fused = p.b < FUSE_LANES
         self.first = _Program(ops, fused, one)
         self.post = _Program(post, fused, one)
+        self.zero = self.first.zero + self.post.zero
+        if self.can_sweep:
+            self._build_sweep()
         # 3. the pairing gq_c = sum_a W_(a+c) . Sh_a, component by component (the first
         # joint's hyper screw is its plain screw alone)
         sh, gq = p.sh_tape, self.gq
@@ -149,21 +160,70 @@ class _Adjoint:
             if a == 0 or n > 1
         ]
         self.second = _Program(pair, fused, one)
-        self.zero = self.first.zero + self.post.zero + self.second.zero
+        self.zero += self.second.zero
+
+    def _build_sweep(self) -> None:
+        """3'. (long chunks) The pairing as a sweep of ``Y_k = Ad*_(H^(k)) W`` over the joints.
+
+        ``gq_(k, c) = Y_(k, c) . J_k`` and ``Y_(k+1) = Ad*_(E_k) Y_k`` with the local factor
+        ``E_k = exp(J_k dq_k(e))``: ``Ad*_E = I + s ad_J^T + d (ad_J^T)^2`` (``s``, ``d`` the
+        series of ``sin dq``, ``1 - cos dq``; a prismatic joint has ``s = dq``, ``d = 0``,
+        ``w = 0``), ``ad_J^T (tau, f) = (tau x w + f x v, f x w)``, and in the wrench index
+        the series products are correlations, ``Y_l += sum_j s_j (ad^T Y)_(l+j) + ...``.
+        Everything a joint touches, (K+1, 2, 5, b) a few times, stays in cache.
+        """
+        p, order, n, one = self.p, self.order, self.n, self.p.one
+        y, ws, u1, u2, gq = self.wr5, self.ws, self.u1, self.u2, self.gq
+        self.ws_copy = _Program(
+            [
+                (ws[:, 0, :3], p.wr, one, 1.0, True),
+                (ws[:, 1, :3], p.v, one, 1.0, True),
+                (ws[:, :, 3:], ws[:, :, :2], one, 1.0, True),
+            ],
+            False,
+            one,
+        )
+
+        def cross(dst: Tensor, a: Tensor, b: Tensor, first: bool) -> list[tuple[Any, ...]]:
+            # dst (+)= a x b over rows, a (m, 5, b) and b (5, b) with rows 0, 1, 2, 0, 1
+            return [(dst, a[:, 1:4], b[2:5], 1.0, first), (dst, a[:, 2:5], b[1:4], -1.0, False)]
+
+        ops: list[tuple[Any, ...]] = []
+        for k in range(n):
+            w5, v5 = ws[k, 0], ws[k, 1]
+            pair = [(gq[:, k], y[0, :, i], w5[i]) for i in range(3)]
+            pair += [(gq[:, k], y[1, :, i], v5[i]) for i in range(3)]
+            ops += [(*t, 1.0, i == 0) for i, t in enumerate(pair)]
+            if k == n - 1 or order == 0:
+                continue
+            ops.append((y[:, 1:, 3:], y[:, 1:, :2], one, 1.0, True))
+            ops += cross(u1[0, :, :3], y[0, 1:], w5, True) + cross(u1[0, :, :3], y[1, 1:], v5, False)
+            ops += cross(u1[1, :, :3], y[1, 1:], w5, True)
+            if order > 1:
+                ops.append((u1[:, 1:, 3:], u1[:, 1:, :2], one, 1.0, True))
+                ops += cross(u2[0], u1[0, 1:], w5, True) + cross(u2[0], u1[1, 1:], v5, False)
+                ops += cross(u2[1], u1[1, 1:], w5, True)
+            for j in range(1, order + 1):
+                ops.append((y[:, : order + 1 - j, :3], p.sb[j - 1, k], u1[:, j - 1 :, :3], 1.0, False))
+            for j in range(2, order + 1):
+                ops.append((y[:, : order + 1 - j, :3], p.cb[j - 1, k], u2[:, j - 2 :], 1.0, False))
+        self.sweep_prog = _Program(ops, False, one)
 
     # -- the backward --------------------------------------------------------------------------
 
-    def run(self, h_from_plan: bool = True) -> None:
+    def run(self, h_from_plan: bool = True, sweep: bool = False) -> None:
         """Cotangent of ``plan.q`` into ``self.gq`` from ``g_h``, ``g_pose`` (and ``h_in``).
 
         Args:
             h_from_plan: take ``H`` from the plan's ``h`` (its forward's result still there);
                 otherwise the caller has written it into ``h_in``.
+            sweep: (long chunks) pair by the sweep, reading the plan's buffers after
+                :meth:`._plan._Plan.recompute` instead of the tape.
         """
         p, order, hx, gx = self.p, self.order, self.hx, self.gx
         if order > 0 and h_from_plan:
             self.h_in.copy_(p.h)
-        self.p_in.copy_(p.pose_tape)
+        self.p_in.copy_(p.prev[self.n] if sweep else p.pose_tape)
         hx[1:, 3:].copy_(hx[1:, :2])
         gx[1:, 3:].copy_(gx[1:, :2])
         if self.zero:
@@ -173,7 +233,11 @@ class _Adjoint:
         if order > 0:
             torch.sum(self.rc.flatten(1, 2), 1, out=self.rc_sum)
         self.post(zeroed=True)
-        self.second(zeroed=True)
+        if sweep:
+            self.ws_copy()
+            self.sweep_prog()
+        else:
+            self.second(zeroed=True)
 
 
 def adjoint_of(plan: _Plan) -> _Adjoint:

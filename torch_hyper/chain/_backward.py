@@ -157,7 +157,7 @@ def _backward_chunks(
         b0 = starts[c]
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
-        p = plan
+        p, sweep = plan, False
         in_place = c == len(starts) - 1 and stamp is not None and plan.stamp is stamp
         if in_place:
             plan.stamp = None  # the forward's last chunk is still in the buffers: used once
@@ -167,7 +167,11 @@ def _backward_chunks(
             p = slots[c]
         else:
             plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
-            plan.rerun_tape()
+            if plan.fused:
+                plan.rerun_tape()
+            else:  # long chunks: the sweep adjoint needs no tape, only a quarter of a forward
+                plan.recompute()
+                sweep = True
         adj = adjoint_of(p)
         whole = r == batch == p.b  # one chunk filling the plan: no slicing (small batches)
         if whole:
@@ -176,7 +180,7 @@ def _backward_chunks(
                 if not in_place:
                     adj.h_in.copy_(hc[1:].permute(0, 2, 3, 1))
             adj.g_pose.copy_(g_pose.permute(1, 2, 0))
-            adj.run(in_place)
+            adj.run(in_place, sweep)
             gq.copy_(adj.gq.permute(0, 2, 1))
             continue
         if order > 0:
@@ -184,7 +188,7 @@ def _backward_chunks(
             if not in_place:
                 adj.h_in[..., :r].copy_(hc[1:, b0:b1].permute(0, 2, 3, 1))
         adj.g_pose[..., :r].copy_(g_pose[b0:b1].permute(1, 2, 0))
-        adj.run(in_place)
+        adj.run(in_place, sweep)
         gq[:, b0:b1] = adj.gq[..., :r].permute(0, 2, 1)
     return gq
 

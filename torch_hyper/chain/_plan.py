@@ -431,6 +431,22 @@ class _Plan:
         self._run_series()
         self._run_product(True, last=False)
 
+    def recompute(self) -> None:
+        """What the sweep adjoint of a chunk without a tape reads, from ``self.q`` set again.
+
+        Local factors, plain poses (``P_n`` in ``prev[n]``), the plain current screws
+        ``(w_k, v_k)`` and the series ``sin dq``/``1 - cos dq`` (stages A, B, the first half
+        of C, D): no ``[J | J^2]``, no product (about a quarter of a forward). Clears the root
+        plan's stamp.
+        """
+        self.stamp = None
+        self.root.stamp = None
+        self._run_local_factors()
+        self._run_poses()
+        self._run_plain_screws()
+        if self.order > 0:
+            self._run_series()
+
     def _run_local_factors(self) -> None:
         # A: x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3
         q0 = self.q[0]
