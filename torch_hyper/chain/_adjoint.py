@@ -151,14 +151,26 @@ class _Adjoint:
         # 3. the pairing gq_c = sum_a W_(a+c) . Sh_a, component by component (the first
         # joint's hyper screw is its plain screw alone)
         sh, gq = p.sh_tape, self.gq
-        pair = [
-            (gq[: order + 1 - a, a > 0 :], wr[c, a:, i, None], sh[None, a > 0 :, a, c, i])
-            + (1.0, a + c + i == 0)
-            for a in range(order + 1)
-            for c in range(2)
-            for i in range(3)
-            if a == 0 or n > 1
-        ]
+        self.acc: Tensor | None = None
+        if fused:
+            # few ops: acc_(c, k) = sum_a W_(a+c) * Sh_(k, a) (6-vectors), then one sum
+            self.acc = acc = self._buf(order + 1, n, 2, 3, p.b)
+            wt = self.wr.permute(1, 0, 2, 3)  # (K+1, 2, 3, b)
+            pair = [
+                (acc[: order + 1 - a, a > 0 :], wt[a:, None], sh[None, a > 0 :, a], 1.0, a == 0)
+                for a in range(order + 1)
+                if a == 0 or n > 1
+            ]
+            self.acc_flat = acc.flatten(2, 3)
+        else:
+            pair = [
+                (gq[: order + 1 - a, a > 0 :], wr[c, a:, i, None], sh[None, a > 0 :, a, c, i])
+                + (1.0, a + c + i == 0)
+                for a in range(order + 1)
+                for c in range(2)
+                for i in range(3)
+                if a == 0 or n > 1
+            ]
         self.second = _Program(pair, fused, one)
         self.zero += self.second.zero
 
@@ -238,6 +250,8 @@ class _Adjoint:
             self.sweep_prog()
         else:
             self.second(zeroed=True)
+            if self.acc is not None:
+                torch.sum(self.acc_flat, 2, out=self.gq)
 
 
 def adjoint_of(plan: _Plan) -> _Adjoint:
