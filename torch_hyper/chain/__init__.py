@@ -4,7 +4,9 @@ Modules, one concern each:
 
 * :mod:`._screw`: :class:`ScrewChain`, the user-facing chain (validation, plain FK, routes).
 * :mod:`._plan`: the chain constants and the preallocated, chunked Theorem-2 plan (forward).
-* :mod:`._adjoint`: the hand-derived adjoint of the plan (reverse mode, same buffers).
+* :mod:`._adjoint`: the hand-derived "wrench" adjoint of the plan (reverse mode).
+* :mod:`._pool`: the bounded pool of tape slots of the fast backward.
+* :mod:`._ops`: op lists of the plan and the adjoint (fused ordered calls).
 * :mod:`._backward`: :func:`theorem2_coeffs`: routing between the plan, its
   ``autograd.Function`` and the autograd twin; :func:`plain_poe`.
 * :mod:`._reference`: the out-of-place autograd twin and the HyperTensor POE route.

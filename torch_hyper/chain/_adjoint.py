@@ -1,35 +1,45 @@
 """Hand-derived adjoint (reverse mode) of the buffered Theorem-2 plan: the "wrench" form.
 
-No reverse sweep: the cotangent of every joint coefficient is a pairing of one
-joint-independent series of wrenches with that joint's "hyper screw". Notation: series in the
-nilpotent ``e`` with coefficients 0..K, products truncated at K (a commutative ring, so the
-SE(3) identities hold coefficient-wise); plain poses ``P_k`` and current screws
-``J_k = Ad_(P_(k-1)) S_k = (w_k, v_k)`` (eqs. (49)-(50); revolute ``w = R u``, ``v = c x w``,
-prismatic ``w = 0``, ``v = R u``); the product ``H = prod_k exp(J_k dq_k(e))`` (eq. (48)) and
-its partial products ``H^(k)`` of joints 1..k (``H^(0) = I``).
+No reverse sweep of the truncated product: the cotangent of every joint coefficient is a
+pairing of one joint-independent series of wrenches with that joint's "hyper screw".
+Notation: series in the nilpotent ``e`` with coefficients 0..K, products truncated at K (a
+commutative ring, so the SE(3) identities hold coefficient-wise); plain poses ``P_k`` and
+current screws ``J_k = Ad_(P_(k-1)) S_k = (w_k, v_k)`` (eqs. (49)-(50); revolute ``w = R u``,
+``v = c x w``, prismatic ``w = 0``, ``v = R u``); local factors ``E_k = exp(J_k dq_k(e))``
+(eq. (51)), the product ``H = E_1 ... E_n`` (eq. (48)) and its partial products ``H^(k)``
+of the joints before joint k (``H^(1) = I``).
 
-Since ``d/dq exp(J q) = J exp(J q)`` and the ring commutes, moving coefficient c of joint i
-gives ``dH = Jh_i(e) H(e) e^c`` with the hyper screw ``Jh_i = Ad_(H^(i-1)(e)) J_i`` (a series
-of twists), and for c = 0 (``q0`` moves ``P_n`` and the screws) ``dH = Jh_i H - H J_i``,
-``dP_n = J_i P_n``. With ``G_m = dL/dH_m`` (top 3x4 rows, m = 1..K) and ``g_P = dL/dP_n``:
+Since ``d/dq exp(J q) = J exp(J q)`` and the ring commutes, moving coefficient c of joint k
+gives ``dH = Jh_k(e) H(e) e^c`` with the hyper screw ``Jh_k = Ad_(H^(k)(e)) J_k`` (a series of
+twists), and for c = 0 (``q0`` also moves ``P_n`` and the later screws) ``dH = Jh_k H - H J_k``,
+``dP_n = J_k P_n``. With ``G_m = dL/dH_m`` (top 3x4 rows, m = 1..K) and ``g_P = dL/dP_n``:
 
-1. ``R_l = sum_(m=l..K) G_m H_(m-l)^T`` (``H_0 = I``), ``R_0 -= sum_m (Q_m^T G_m)`` (the
-   ``- H J_i`` term, ``Q_m`` the rotation block of ``H_m``), ``R_0 += g_P P_n^T``; its wrench
-   ``W_l = (tau_l, f_l)`` with ``tau`` the axial vector of the 3x3 block's antisymmetric part
-   and ``f`` the last column, so that ``<R, [(w x) | v]> = tau . w + f . v``. The axial
-   vector of ``X Y^T`` is ``sum_k Y[:, k] x X[:, k]``: crosses of columns, no 3x3 products.
-2. Per joint, from the tape's ``H^(i-1)`` (rotation ``Q_a``, translation ``t_a``):
-   ``wh_a = Q_a w_i``, ``vh_a = Q_a v_i + sum_(b=1..a) t_b x wh_(a-b)`` (``Ad`` of a series;
-   ``Jh_(i,0) = J_i``, the first joint's higher terms are zero).
-3. ``dL/dq_(i,c) = sum_(a=0..K-c) tau_(a+c) . wh_(i,a) + f_(a+c) . vh_(i,a)``: a correlation
-   in the series index.
+1. The wrench series. ``R_l = sum_(m=l..K) G_m H_(m-l)^T`` (``H_0 = I``), and in ``R_0`` also
+   ``- sum_m Q_m^T G_m`` (the ``- H J_k`` term; ``Q_m``, ``t_m`` the rotation and translation
+   blocks of ``H_m``) and ``g_P P_n^T``; ``W_l = (tau_l, f_l)`` with ``tau`` the axial vector
+   of the antisymmetric part of the 3x3 block and ``f`` the last column, so that
+   ``<R, [(w x) | v]> = tau . w + f . v``. The axial vector of ``X Y^T`` is
+   ``sum_k Y[:, k] x X[:, k]``: crosses of columns, no 3x3 products; ``f_l = G_l[:, 3]``.
+2. The hyper screws, on the forward's tape (:meth:`._plan._Plan._build_tape`):
+   ``wh_a = Q_a w_k``, ``vh_a = Q_a v_k + sum_(b=1..a) t_b x wh_(a-b)`` with ``Q``, ``t`` those
+   of ``H^(k)`` (``Ad`` of a series; ``Jh_(k,0) = J_k``, the first joint's higher terms zero).
+3. The pairing ``dL/dq_(k,c) = sum_(a=0..K-c) tau_(a+c) . wh_(k,a) + f_(a+c) . vh_(k,a)``, a
+   correlation in the series index, all joints at once.
 
-About 220 multiply-adds per joint and lane at K = 4 (the forward: about 500), all joints at
-once. What it reads: the plan's plain poses (``P_n``) and screws (:meth:`._plan._Plan.recompute`),
-the partial products ``htape`` (written by the forward, or rerun) and the result ``H`` (the
-forward's output, or the plan's ``h``). Cross products run on copies whose rows are 0, 1, 2,
-0, 1, so that ``a x b`` is two multiply-adds over rows ``1:4`` and ``2:5``. Only the joint
-coefficients are differentiated; the chain geometry is a constant here.
+About 220 multiply-adds per joint and lane at K = 4 (the forward's product: about 500).
+
+Long chunks beyond the tape slots' budget (:mod:`._pool`) have no tape; rather than rerun the
+forward they take the same pairing as a forward sweep of wrenches (:meth:`_Adjoint._build_sweep`):
+``sum_a W_(a+c) . Jh_(k,a) = Y_(k,c) . J_k`` with ``Y_k = Ad*_(H^(k)) W`` (in the wrench index,
+series products become correlations), ``Y_1 = W`` and ``Y_(k+1) = Ad*_(E_k) Y_k``, where
+``Ad*_E = I + s ad_J^T + d (ad_J^T)^2`` (``s``, ``d`` the series of ``sin dq``, ``1 - cos dq``
+the plan already forms; ``ad_J^3 = -ad_J`` for a unit zero-pitch screw, ``s = dq``, ``d = 0``
+for a prismatic one). It needs only the plan's plain stages and series
+(:meth:`._plan._Plan.recompute`, about a quarter of a forward), no partial products.
+
+Cross products run on copies whose rows are 0, 1, 2, 0, 1, so that ``a x b`` is two
+multiply-adds over rows ``1:4`` and ``2:5``. Only the joint coefficients are differentiated;
+the chain geometry is a constant here.
 """
 
 from __future__ import annotations
@@ -58,12 +68,16 @@ class _Adjoint:
     unless the plan's ``h`` holds the chunk's result, ``H`` into ``h_in`` (K, 3, 4, b); after
     :meth:`run` the cotangent of ``plan.q`` is in ``gq`` (K+1, n, b). The plan's tape
     (``sh_tape``, ``pose_tape``) must hold the chunk's forward (``run(tape=True)`` or
-    :meth:`._plan._Plan.rerun_tape`).
+    :meth:`._plan._Plan.rerun_tape`), or (``run(sweep=True)``, long chunks) its buffers the
+    chunk's :meth:`._plan._Plan.recompute`.
 
     Buffers: ``hx``/``gx`` (K+2, 5, 4, b) the series ``[I | 0], H_1..H_K, P_n`` and
-    ``0, G_1..G_K, g_P`` with rows 0, 1, 2, 0, 1; ``tauk`` (max(K, 1), 3, 4, b) the column crosses
-    of ``tau_l`` (l < K) before their sum; ``rc`` (6, K, 3, b) the terms of the ``- Q^T G`` correction
-    of ``W_0`` before theirs; ``wr`` (2, K+1, 3, b) the wrenches ``(tau, f)``.
+    ``0, G_1..G_K, g_P`` with rows 0, 1, 2, 0, 1; ``tauk`` (max(K, 1), 3, 4, b) the column
+    crosses of ``tau_l`` (l < K) before their sum; ``rc`` (6, K, 3, b) the terms of the
+    ``- Q^T G`` correction of ``W_0`` before theirs; ``wr5`` (2, K+1, 5, b) the wrenches
+    ``(tau, f)`` (``wr`` its rows 0..2; the sweep's ``Y_k``, rows repeated); ``acc``
+    (K+1, n, 2, 3, b) the fused pairing before its sum; ``ws``, ``u1``, ``u2`` the sweep's
+    screws (rows repeated), ``ad^T Y`` and ``(ad^T)^2 Y``.
     """
 
     def __init__(self, plan: _Plan, root: _Adjoint | None = None) -> None:
@@ -209,14 +223,18 @@ class _Adjoint:
             if k == n - 1 or order == 0:
                 continue
             ops.append((y[:, 1:, 3:], y[:, 1:, :2], one, 1.0, True))
-            ops += cross(u1[0, :, :3], y[0, 1:], w5, True) + cross(u1[0, :, :3], y[1, 1:], v5, False)
+            ops += cross(u1[0, :, :3], y[0, 1:], w5, True) + cross(
+                u1[0, :, :3], y[1, 1:], v5, False
+            )
             ops += cross(u1[1, :, :3], y[1, 1:], w5, True)
             if order > 1:
                 ops.append((u1[:, 1:, 3:], u1[:, 1:, :2], one, 1.0, True))
                 ops += cross(u2[0], u1[0, 1:], w5, True) + cross(u2[0], u1[1, 1:], v5, False)
                 ops += cross(u2[1], u1[1, 1:], w5, True)
             for j in range(1, order + 1):
-                ops.append((y[:, : order + 1 - j, :3], p.sb[j - 1, k], u1[:, j - 1 :, :3], 1.0, False))
+                ops.append(
+                    (y[:, : order + 1 - j, :3], p.sb[j - 1, k], u1[:, j - 1 :, :3], 1.0, False)
+                )
             for j in range(2, order + 1):
                 ops.append((y[:, : order + 1 - j, :3], p.cb[j - 1, k], u2[:, j - 2 :], 1.0, False))
         self.sweep_prog = _Program(ops, False, one)

@@ -5,13 +5,15 @@
 * no AD at all: the preallocated plan (:class:`._plan._Plan`), chunk by chunk;
 * reverse-mode autograd on ``qc`` only (the optimiser / training case): :class:`_Theorem2`,
   an ``autograd.Function`` whose forward is the same chunked plan and whose backward is the
-  hand-derived adjoint :class:`._adjoint._Adjoint`, also chunked, so memory stays bounded at
-  any batch size. The tape of the forward's last chunk (plain poses, current screws, the
-  sin/1-cos series and the partial products) stays in the plan's buffers; the other chunks
-  run in tape slots of a pool kept across calls (:mod:`._pool`, at most :data:`SAVE_BYTES` in
-  all) that keep their partial products (the rest is recomputed in the backward, cheaper than
-  a round trip through memory); chunks beyond the budget rerun the tape alone
-  (:meth:`._plan._Plan.rerun_tape`). Under
+  hand-derived "wrench" adjoint :class:`._adjoint._Adjoint` (no reverse sweep: a
+  joint-independent wrench series paired with each joint's hyper screw), also chunked, so
+  memory stays bounded at any batch size. The forward's tape of a chunk is the hyper screws
+  ``Ad_(H^(k)) J_k`` and the plain end pose; the last chunk's stays in the plan's buffers, the
+  other chunks run in tape slots of a pool kept across calls (:mod:`._pool`, at most
+  :data:`SAVE_BYTES` in all), whose backward recomputes nothing. Chunks beyond the budget
+  recompute the plain stages and take the adjoint's sweep form (long chunks, no product
+  rerun) or rerun the tape (:meth:`._plan._Plan.rerun_tape`, short chunks). The result ``H``
+  is read back from the forward's output. Under
   ``create_graph=True`` (a Hessian-vector product, a gradient penalty) the backward instead
   differentiates the autograd twin, so double backward is exact too (at the twin's cost);
 * anything else (the chain geometry requiring grad, forward-mode duals, ``torch.func``
@@ -42,13 +44,11 @@ __all__ = [
 ]
 
 #: largest number of bytes all tape slots (:mod:`._pool`) hold together: the forward of a
-#: chunk with a slot writes its tape there, chunks beyond it rerun their tape in the backward
-#: (:meth:`._plan._Plan.rerun_tape`, memory bounded). The slots are kept for the next call.
-#: 64 MB: a slot holds ``q`` and the partial products, 4 MB per 2000 lanes at order 4, n = 7
-#: in float64: all chunks of B = 1e4, 16 of the 50 of B = 1e5 (float32: 32), keeping the
-#: peak memory growth of B = 1e5 near 260 MB. (Measured on a 2-core machine: a slot saves
-#: 0-7% of forward + backward over the rerun of the tape, the writing and reading back of
-#: the partial products costing almost as much as recomputing them.)
+#: chunk with a slot writes its tape there; chunks beyond it recompute the plain stages in the
+#: backward (memory bounded). The slots are kept for the next call. 64 MB: a slot holds the
+#: hyper screws and the plain end pose, ``(6 n (K+1) + 12) b`` values: 3.6 MB per 2000 lanes at
+#: order 4, n = 7 in float64: all chunks of B = 1e4, 18 of the 50 of B = 1e5 (float32: 36),
+#: keeping the peak memory growth of B = 1e5 well under 300 MB.
 SAVE_BYTES = 64 * 2**20
 
 #: obsolete, kept for compatibility (no effect): tapes are no longer copied, see :mod:`._pool`

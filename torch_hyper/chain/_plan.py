@@ -12,7 +12,8 @@ needs is made once, and :meth:`_Plan.run` is only a sequence of ``out=``/in-plac
 (about 135 per chunk at K=4, n=7). Below :data:`FUSE_LANES` lanes (a small batch, one chunk)
 the ops themselves dominate: each stage then runs as one ordered ``torch._foreach_addcmul_``
 call into destinations zeroed first (:class:`._ops._Fma`), about 35 dispatched calls per
-chunk. The hand-derived adjoint (:mod:`._adjoint`) reuses the same buffers.
+chunk. With ``tape=True`` the forward also records what the hand-derived adjoint
+(:mod:`._adjoint`) reads: the hyper screws of the joints and the plain end pose.
 """
 
 from __future__ import annotations
@@ -120,13 +121,14 @@ class _Plan:
     Buffers (n joints, order K, b lanes): ``q`` (K+1, n, b) input; ``x`` (n, 3, 4, b) local
     factors; ``prev`` (n+1, 3, 4, b) poses ``P_(k-1)``; ``jj`` (n, 3, 8, b) current screws
     ``[J_k | J_k^2]``; ``sb``/``cb`` (K, n, b) the series of ``sin dq``/``1 - cos dq``; ``h``
-    (K, 3, 4, b) the result; ``htape`` (n-1, K, 3, 4, b) the partial products ``H^(1..n-1)``
-    (rotation and translation blocks of coefficients 1..K), written only by ``run(tape=True)``
-    and :meth:`rerun_tape` for the adjoint.
+    (K, 3, 4, b) the result. The tape, written only by ``run(tape=True)`` and
+    :meth:`rerun_tape` for the adjoint (:meth:`_build_tape`): ``sh_tape`` (n, K+1, 2, 3, b)
+    the hyper screws ``Ad_(H^(k)(e)) J_k`` and ``pose_tape`` (3, 4, b) the plain pose
+    ``P_n``; short chunks (``fused``) form the hyper screws of all joints at once from the
+    partial products ``htape`` (n-1, K, 3, 4, b, scratch), long ones joint by joint from ``h``.
 
-    A tape slot (``root`` given, :mod:`._pool`) owns only ``q`` and ``htape`` and shares all
-    other buffers with its root plan; its backward first runs :meth:`recompute` (the plain
-    poses and screws, all the adjoint reads besides the tape and the result).
+    A tape slot (``root`` given, :mod:`._pool`) owns only the tape and shares all other
+    buffers with its root plan: its backward reads the tape and recomputes nothing.
     """
 
     def __init__(self, cst: _ChainConsts, order: int, b: int, root: _Plan | None = None) -> None:

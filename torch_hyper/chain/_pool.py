@@ -1,15 +1,16 @@
 """A bounded pool of tape slots for the fast backward (:mod:`._backward`).
 
-The backward of a chunk needs the forward's tape of that chunk (plain poses, current screws, the
-sin/1-cos series, the partial products). A tape slot is a :class:`._plan._Plan` that owns only
-those buffers and shares every scratch buffer with its root plan, so the forward of a chunk
-writes its tape straight into the slot (no copy) and the slot's adjoint reads it in place.
+The backward of a chunk needs the forward's tape of that chunk (the hyper screws of the joints
+and the plain end pose, :meth:`._plan._Plan._build_tape`). A tape slot is a
+:class:`._plan._Plan` that owns only those buffers and shares every scratch buffer with its
+root plan, so the forward of a chunk writes its tape straight into the slot (no copy) and the
+slot's adjoint reads it in place.
 
 Slots are allocated once and kept for the next call of the same plan: a fresh allocation of
-several MB is a fresh mmap whose page faults cost about as much as the rerun of the chunk's
-forward that the slot saves. The bytes held by all slots of all plans stay within a budget
+several MB is a fresh mmap whose page faults cost about as much as the recomputation that the
+slot saves. The bytes held by all slots of all plans stay within a budget
 (``SAVE_BYTES`` of :mod:`._backward`): a plan asking for more takes them from the plans used
-least recently; chunks without a slot rerun their forward in the backward.
+least recently; chunks without a slot recompute in the backward.
 """
 
 from __future__ import annotations
