@@ -211,8 +211,9 @@ class _Adjoint:
         )
 
         def cross(dst: Tensor, a: Tensor, b: Tensor, first: bool) -> list[tuple[Any, ...]]:
-            # dst (+)= a x b over rows, a (m, 5, b) and b (5, b) with rows 0, 1, 2, 0, 1
-            return [(dst, a[:, 1:4], b[2:5], 1.0, first), (dst, a[:, 2:5], b[1:4], -1.0, False)]
+            # dst (+)= a x b over the rows (second last axis), rows 0, 1, 2, 0, 1 in a and b
+            a1, a2, b1, b2 = a[..., 1:4, :], a[..., 2:5, :], b[..., 1:4, :], b[..., 2:5, :]
+            return [(dst, a1, b2, 1.0, first), (dst, a2, b1, -1.0, False)]
 
         ops: list[tuple[Any, ...]] = []
         for k in range(n):
@@ -223,14 +224,12 @@ class _Adjoint:
             if k == n - 1 or order == 0:
                 continue
             ops.append((y[:, 1:, 3:], y[:, 1:, :2], one, 1.0, True))
-            ops += cross(u1[0, :, :3], y[0, 1:], w5, True) + cross(
-                u1[0, :, :3], y[1, 1:], v5, False
-            )
-            ops += cross(u1[1, :, :3], y[1, 1:], w5, True)
+            # ad^T (tau, f) = (tau x w, f x w) + (f x v, 0), for tau and f at once
+            ops += cross(u1[:, :, :3], y[:, 1:], w5, True)
+            ops += cross(u1[0, :, :3], y[1, 1:], v5, False)
             if order > 1:
                 ops.append((u1[:, 1:, 3:], u1[:, 1:, :2], one, 1.0, True))
-                ops += cross(u2[0], u1[0, 1:], w5, True) + cross(u2[0], u1[1, 1:], v5, False)
-                ops += cross(u2[1], u1[1, 1:], w5, True)
+                ops += cross(u2, u1[:, 1:], w5, True) + cross(u2[0], u1[1, 1:], v5, False)
             for j in range(1, order + 1):
                 ops.append(
                     (y[:, : order + 1 - j, :3], p.sb[j - 1, k], u1[:, j - 1 :, :3], 1.0, False)
