@@ -1,9 +1,10 @@
 """The fused small-chunk layout of the Theorem-2 plan and its adjoint (issue 9, small batches).
 
 Below ``FUSE_LANES`` lanes the plan runs its stages as ordered ``_foreach_addcmul_`` calls into
-zeroed buffers and the adjoint its product, screw and pose sweeps likewise. Both layouts, and
-their mixes with the adjoint's per-joint product layout, are checked against the out-of-place
-autograd twin (values and gradients of every coefficient), on every route of a chunk's tape.
+zeroed buffers and the adjoint its programs (wrench, pairing) likewise. Both layouts, and
+their mixes with the adjoint's set-first layout of long chunks (and its sweep, for plans that
+are not fused), are checked against the out-of-place autograd twin (values and gradients of
+every coefficient), on every route of a chunk's tape.
 """
 
 from __future__ import annotations

@@ -127,7 +127,7 @@ def test_slots_every_order_and_float32(order):
 @pytest.mark.parametrize("order", [1, 2, 4, 6])
 @pytest.mark.parametrize("prismatic", [(), (0,), (0, 2, 3)])
 def test_rerun_route_joint_mixes(order, prismatic, monkeypatch):
-    """No slots (budget 0): every chunk but the last reruns its tape (rotation blocks only, no
+    """No slots (budget 0): every chunk but the last reruns its tape (hyper screws, no
     last joint) in the backward; all-revolute and prismatic-first chains, every order."""
     monkeypatch.setattr(backward, "SAVE_BYTES", 0)
     chain = _chain(4, seed=order, prismatic=prismatic)
