@@ -154,3 +154,26 @@ def test_tape_holds_hyper_screws_and_pose_at_slot_boundaries(fused, order, monke
         assert _rel(p.sh_tape[..., :r], want_sh[..., lanes]) < 1e-12
         assert _rel(p.pose_tape[..., :r], want_pose[lanes].permute(1, 2, 0)) < 1e-12
         assert p.sh_tape.data_ptr() != root.sh_tape.data_ptr() or p is root
+
+
+@pytest.mark.parametrize("order", [1, 4, 6])
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_sweep_of_long_chunks_without_slots(order, dtype, monkeypatch):
+    """Long chunks (not fused) beyond the slot budget take the sweep: 7 joints, two prismatic,
+    2 chunks of 608 lanes (the last short), float64 and float32 against the float64 twin."""
+    monkeypatch.setattr(backward, "SAVE_BYTES", 0)
+    chain = _chain(7, seed=order, prismatic=(0, 4))
+    qc, wh, wp = _problem(chain, order, 1200, seed=order)
+    qc = 0.5 * qc
+    ref = _grad(chain, qc, wh, wp, "twin")
+    low = [t.to(dtype) for t in (qc, wh, wp)]
+    calls = []
+    orig = plan_mod._Plan.recompute
+    monkeypatch.setattr(plan_mod._Plan, "recompute", lambda self: calls.append(1) or orig(self))
+    fast = _grad(chain, *low, "fast", chunk=1024)
+    assert len(calls) == 1  # the first chunk (the last is in place)
+    lanes = backward._lanes(1200, 1024)
+    assert (
+        lanes == 608 and not chain._consts(dtype, torch.device("cpu"))[3].plan(order, lanes).fused
+    )
+    assert _rel(fast.double(), ref) < (1e-12 if dtype == F64 else 2e-5)
