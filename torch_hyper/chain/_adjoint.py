@@ -94,7 +94,10 @@ class _Adjoint:
         hx[0, 3:5] = hx[0, 0:2]  # H_0 = [I | 0]; G_0 = 0 (never written)
         self.g_h, self.g_pose = gx[1 : order + 1, :3], gx[order + 1, :3]
         self.h_in, self.p_in = hx[1 : order + 1, :3], hx[order + 1, :3]
-        self.tauk = buf(max(order, 1), 3, 4, b)
+        self.fused = b < FUSE_LANES  # the programs' layout (see FUSE_LANES)
+        # fused: the axial vector of G_l itself as the column crosses with H_0 = I (two ops
+        # rather than nine, the arithmetic free), so tauk holds l = 0..K
+        self.tauk = buf(order + 1 if self.fused else max(order, 1), 3, 4, b)
         self.rc = buf(6, order, 3, b)
         self.rc_sum = buf(6, b)
         # the wrenches, rows 3, 4 repeating 0, 1 for the sweep's crosses
@@ -122,14 +125,16 @@ class _Adjoint:
         p, order, n, one = self.p, self.order, self.n, self.p.one
         hx, gx, tauk, rc, wr = self.hx, self.gx, self.tauk, self.rc, self.wr
         ops: list[tuple[Any, ...]] = []
-        # 1. tau_l, l < K: column crosses H_s[:, k] x G_(l+s)[:, k], s = 1..K (s = 0, H_0 = I,
-        # adds the axial vector of G_l itself: in the assembly); the first op sets tauk
-        for s in range(1, order + 1):
+        # 1. tau_l: column crosses H_s[:, k] x G_(l+s)[:, k], s = 1..K (s = 0, H_0 = I, adds
+        # the axial vector of G_l itself: in the assembly, or here when fused); the first op
+        # sets tauk
+        s0 = 0 if self.fused else 1
+        for s in range(s0, order + 1):
             h, g = hx[s, None], gx[s : order + 1]
-            ops.append((tauk[: order + 1 - s], h[:, 1:4], g[:, 2:5], 1.0, s == 1))
+            ops.append((tauk[: order + 1 - s], h[:, 1:4], g[:, 2:5], 1.0, s == s0))
             ops.append((tauk[: order + 1 - s], h[:, 2:5], g[:, 1:4], -1.0, False))
         pn, gp = hx[order + 1], gx[order + 1]  # g_P P_n^T joins W_0
-        ops.append((tauk[0], pn[1:4], gp[2:5], 1.0, order == 0))
+        ops.append((tauk[0], pn[1:4], gp[2:5], 1.0, order < s0))
         ops.append((tauk[0], pn[2:5], gp[1:4], -1.0, False))
         post: list[tuple[Any, ...]] = []
         if order > 0:
@@ -145,7 +150,7 @@ class _Adjoint:
             ops.append((wr[1, 1:], gx[1 : order + 1, :3, 3], one, 1.0, True))
             # 2. assembly: tau_l += axial(G_l) = G_l[i+2, i+1] - G_l[i+1, i+2] (tau_K has
             # nothing else), the corrections of W_0
-            for i in range(3):
+            for i in range(3 if s0 else 0):
                 j, k = (i + 1) % 3, i + 2
                 post.append((wr[0, order, i], gx[order, k, j], one, 1.0, True))
                 if order > 1:
@@ -156,7 +161,7 @@ class _Adjoint:
             post.append((wr[1, 0], self.rc_sum[3:], one, -1.0, False))
         else:
             post.append((wr[1, 0], gp[:3, 3], one, 1.0, True))
-        fused = p.b < FUSE_LANES
+        fused = self.fused
         self.first = _Program(ops, fused, one)
         self.post = _Program(post, fused, one)
         self.zero = self.first.zero + self.post.zero
@@ -258,7 +263,7 @@ class _Adjoint:
         if self.zero:
             torch._foreach_zero_(self.zero)
         self.first(zeroed=True)
-        torch.sum(self.tauk, 2, out=self.wr[0, : max(order, 1)])
+        torch.sum(self.tauk, 2, out=self.wr[0, : self.tauk.shape[0]])
         if order > 0:
             torch.sum(self.rc.flatten(1, 2), 1, out=self.rc_sum)
         self.post(zeroed=True)
