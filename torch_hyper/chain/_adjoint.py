@@ -72,8 +72,8 @@ class _Adjoint:
     chunk's :meth:`._plan._Plan.recompute`.
 
     Buffers: ``hx``/``gx`` (K+2, 5, 4, b) the series ``[I | 0], H_1..H_K, P_n`` and
-    ``0, G_1..G_K, g_P`` with rows 0, 1, 2, 0, 1; ``tauk`` (max(K, 1), 3, 4, b) the column
-    crosses of ``tau_l`` (l < K) before their sum; ``rc`` (6, K, 3, b) the terms of the
+    ``0, G_1..G_K, g_P`` with rows 0, 1, 2, 0, 1; ``tauk`` (K+1 fused, else max(K, 1); 3, 4, b)
+    the column crosses of ``tau_l`` before their sum; ``rc`` (6, K, 3, b) the terms of the
     ``- Q^T G`` correction of ``W_0`` before theirs; ``wr5`` (2, K+1, 5, b) the wrenches
     ``(tau, f)`` (``wr`` its rows 0..2; the sweep's ``Y_k``, rows repeated); ``acc``
     (K+1, n, 2, 3, b) the fused pairing before its sum; ``ws``, ``u1``, ``u2`` the sweep's

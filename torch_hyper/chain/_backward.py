@@ -142,10 +142,12 @@ def _backward_chunks(
     """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk, last chunk first.
 
     A chunk's tape comes from its slot (``slots[c]``, when it still holds this call's forward:
-    ``.stamp is stamp``, and belongs to this thread's plan; the plain poses and screws are
-    recomputed), from the root plan's buffers when they still hold the forward's last chunk,
-    or from a rerun (:meth:`._plan._Plan.rerun_tape`) in the root plan. ``hc`` (K+1, B, 3, 4)
-    is the forward's result: the adjoint reads ``H`` of every chunk but the one in place.
+    ``.stamp is stamp``, and belongs to this thread's plan; nothing is recomputed), from the
+    root plan's buffers when they still hold the forward's last chunk, or, in the root plan,
+    from a rerun (:meth:`._plan._Plan.rerun_tape`, short chunks) or a recomputation of the
+    plain stages for the adjoint's sweep (:meth:`._plan._Plan.recompute`, long chunks).
+    ``hc`` (K+1, B, 3, 4) is the forward's result: the adjoint reads ``H`` of every chunk but
+    the one in place.
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
