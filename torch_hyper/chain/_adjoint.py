@@ -125,6 +125,14 @@ class _Adjoint:
         p, order, n, one = self.p, self.order, self.n, self.p.one
         hx, gx, tauk, rc, wr = self.hx, self.gx, self.tauk, self.rc, self.wr
         ops: list[tuple[Any, ...]] = []
+        # fused, reading the tape (no sweep): the inputs' copies join the first call
+        self.fold = self.fused and not self.can_sweep
+        if self.fold:
+            ops += [
+                (self.p_in, p.pose_tape, one, 1.0, True),
+                (hx[1:, 3:], hx[1:, :2], one, 1.0, True),
+                (gx[1:, 3:], gx[1:, :2], one, 1.0, True),
+            ]
         # 1. tau_l: column crosses H_s[:, k] x G_(l+s)[:, k], s = 1..K (s = 0, H_0 = I, adds
         # the axial vector of G_l itself: in the assembly, or here when fused); the first op
         # sets tauk
@@ -257,9 +265,10 @@ class _Adjoint:
         p, order, hx, gx = self.p, self.order, self.hx, self.gx
         if order > 0 and h_from_plan:
             self.h_in.copy_(p.h)
-        self.p_in.copy_(p.prev[self.n] if sweep else p.pose_tape)
-        hx[1:, 3:].copy_(hx[1:, :2])
-        gx[1:, 3:].copy_(gx[1:, :2])
+        if not self.fold:
+            self.p_in.copy_(p.prev[self.n] if sweep else p.pose_tape)
+            hx[1:, 3:].copy_(hx[1:, :2])
+            gx[1:, 3:].copy_(gx[1:, :2])
         if self.zero:
             torch._foreach_zero_(self.zero)
         self.first(zeroed=True)
