@@ -1,9 +1,10 @@
 """The fused small-chunk layout of the Theorem-2 plan and its adjoint (issue 9, small batches).
 
 Below ``FUSE_LANES`` lanes the plan runs its stages as ordered ``_foreach_addcmul_`` calls into
-zeroed buffers and the adjoint its product, screw and pose sweeps likewise. Both layouts, and
-their mixes with the adjoint's per-joint product layout, are checked against the out-of-place
-autograd twin (values and gradients of every coefficient), on every route of a chunk's tape.
+zeroed buffers and the adjoint its programs (wrench, pairing) likewise. Both layouts, and
+their mixes with the adjoint's set-first layout of long chunks (and its sweep, for plans that
+are not fused), are checked against the out-of-place autograd twin (values and gradients of
+every coefficient), on every route of a chunk's tape.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ F64 = torch.float64
 def test_layouts_match_the_twin(fuse, batched, order, prismatic, monkeypatch):
     """Values, gradients, a second backward (rerun of the tape) and several chunks (slots)."""
     monkeypatch.setattr(plan, "FUSE_LANES", 1 << 30 if fuse else 0)
-    monkeypatch.setattr(adjoint, "DOT_FMA_LANES", 0 if not batched else 1 << 30)
+    monkeypatch.setattr(adjoint, "FUSE_LANES", 1 << 30 if batched else 0)
     chain = _chain(5, seed=order, prismatic=prismatic)  # fresh chain: fresh plans
     axes, points, _, consts = chain._consts(F64, torch.device("cpu"))
     gen = torch.Generator().manual_seed(order)

@@ -5,13 +5,15 @@
 * no AD at all: the preallocated plan (:class:`._plan._Plan`), chunk by chunk;
 * reverse-mode autograd on ``qc`` only (the optimiser / training case): :class:`_Theorem2`,
   an ``autograd.Function`` whose forward is the same chunked plan and whose backward is the
-  hand-derived adjoint :class:`._adjoint._Adjoint`, also chunked, so memory stays bounded at
-  any batch size. The tape of the forward's last chunk (plain poses, current screws, the
-  sin/1-cos series and the partial products) stays in the plan's buffers; the other chunks
-  run in tape slots of a pool kept across calls (:mod:`._pool`, at most :data:`SAVE_BYTES` in
-  all) that keep their partial products (the rest is recomputed in the backward, cheaper than
-  a round trip through memory); chunks beyond the budget rerun the tape alone
-  (:meth:`._plan._Plan.rerun_tape`). Under
+  hand-derived "wrench" adjoint :class:`._adjoint._Adjoint` (no reverse sweep: a
+  joint-independent wrench series paired with each joint's hyper screw), also chunked, so
+  memory stays bounded at any batch size. The forward's tape of a chunk is the hyper screws
+  ``Ad_(H^(k)) J_k`` and the plain end pose; the last chunk's stays in the plan's buffers, the
+  other chunks run in tape slots of a pool kept across calls (:mod:`._pool`, at most
+  :data:`SAVE_BYTES` in all), whose backward recomputes nothing. Chunks beyond the budget
+  recompute the plain stages and take the adjoint's sweep form (long chunks, no product
+  rerun) or rerun the tape (:meth:`._plan._Plan.rerun_tape`, short chunks). The result ``H``
+  is read back from the forward's output. Under
   ``create_graph=True`` (a Hessian-vector product, a gradient penalty) the backward instead
   differentiates the autograd twin, so double backward is exact too (at the twin's cost);
 * anything else (the chain geometry requiring grad, forward-mode duals, ``torch.func``
@@ -42,13 +44,11 @@ __all__ = [
 ]
 
 #: largest number of bytes all tape slots (:mod:`._pool`) hold together: the forward of a
-#: chunk with a slot writes its tape there, chunks beyond it rerun their tape in the backward
-#: (:meth:`._plan._Plan.rerun_tape`, memory bounded). The slots are kept for the next call.
-#: 64 MB: a slot holds ``q`` and the partial products, 4 MB per 2000 lanes at order 4, n = 7
-#: in float64: all chunks of B = 1e4, 16 of the 50 of B = 1e5 (float32: 32), keeping the
-#: peak memory growth of B = 1e5 near 260 MB. (Measured on a 2-core machine: a slot saves
-#: 0-7% of forward + backward over the rerun of the tape, the writing and reading back of
-#: the partial products costing almost as much as recomputing them.)
+#: chunk with a slot writes its tape there; chunks beyond it recompute the plain stages in the
+#: backward (memory bounded). The slots are kept for the next call. 64 MB: a slot holds the
+#: hyper screws and the plain end pose, ``(6 n (K+1) + 12) b`` values: 3.6 MB per 2000 lanes at
+#: order 4, n = 7 in float64: all chunks of B = 1e4, 18 of the 50 of B = 1e5 (float32: 36),
+#: keeping the peak memory growth of B = 1e5 well under 300 MB.
 SAVE_BYTES = 64 * 2**20
 
 #: obsolete, kept for compatibility (no effect): tapes are no longer copied, see :mod:`._pool`
@@ -131,6 +131,7 @@ def _forward_chunks(
 
 def _backward_chunks(
     qc: Tensor,
+    hc: Tensor,
     consts: _ChainConsts,
     lanes: int,
     slots: list[_Plan],
@@ -141,9 +142,12 @@ def _backward_chunks(
     """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk, last chunk first.
 
     A chunk's tape comes from its slot (``slots[c]``, when it still holds this call's forward:
-    ``.stamp is stamp``, and belongs to this thread's plan), from the root plan's buffers when
-    they still hold the forward's last chunk, or from a rerun (:meth:`._plan._Plan.rerun_tape`)
-    in the root plan.
+    ``.stamp is stamp``, and belongs to this thread's plan; nothing is recomputed), from the
+    root plan's buffers when they still hold the forward's last chunk, or, in the root plan,
+    from a rerun (:meth:`._plan._Plan.rerun_tape`, short chunks) or a recomputation of the
+    plain stages for the adjoint's sweep (:meth:`._plan._Plan.recompute`, long chunks).
+    ``hc`` (K+1, B, 3, 4) is the forward's result: the adjoint reads ``H`` of every chunk but
+    the one in place.
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
@@ -155,30 +159,38 @@ def _backward_chunks(
         b0 = starts[c]
         b1 = min(b0 + plan.b, batch)
         r = b1 - b0
-        p = plan
-        if c == len(starts) - 1 and stamp is not None and plan.stamp is stamp:
+        p, sweep = plan, False
+        in_place = c == len(starts) - 1 and stamp is not None and plan.stamp is stamp
+        if in_place:
             plan.stamp = None  # the forward's last chunk is still in the buffers: used once
         elif c < len(slots) and slots[c].root is plan and slots[c].stamp is stamp:
-            # the slot (of this thread's plan) holds this chunk's partial products: recompute
-            # the cheap stages in the shared buffers; the slot stays valid for a second backward
+            # the slot (of this thread's plan) holds this chunk's tape; it stays valid for a
+            # second backward
             p = slots[c]
-            p.q.copy_(qc[:, b0:b1].permute(0, 2, 1))
-            p.recompute()
         else:
             plan.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
-            plan.rerun_tape()
+            if plan.fused:
+                plan.rerun_tape()
+            else:  # long chunks: the sweep adjoint needs no tape, only a quarter of a forward
+                plan.recompute()
+                sweep = True
         adj = adjoint_of(p)
-        if r == batch == p.b:  # one chunk filling the plan: no slicing (small batches)
+        whole = r == batch == p.b  # one chunk filling the plan: no slicing (small batches)
+        if whole:
             if order > 0:
                 adj.g_h.copy_(g_hc[1:].permute(0, 2, 3, 1))
+                if not in_place:
+                    adj.h_in.copy_(hc[1:].permute(0, 2, 3, 1))
             adj.g_pose.copy_(g_pose.permute(1, 2, 0))
-            adj.run()
+            adj.run(in_place, sweep)
             gq.copy_(adj.gq.permute(0, 2, 1))
             continue
         if order > 0:
             adj.g_h[..., :r].copy_(g_hc[1:, b0:b1].permute(0, 2, 3, 1))
+            if not in_place:
+                adj.h_in[..., :r].copy_(hc[1:, b0:b1].permute(0, 2, 3, 1))
         adj.g_pose[..., :r].copy_(g_pose[b0:b1].permute(1, 2, 0))
-        adj.run()
+        adj.run(in_place, sweep)
         gq[:, b0:b1] = adj.gq[..., :r].permute(0, 2, 1)
     return gq
 
@@ -202,14 +214,14 @@ class _Theorem2(torch.autograd.Function):
         hc, pose, slots = _forward_chunks(qc, consts, lanes, stamp)
         if end is not None:
             pose = _end_pose(pose, *end)
-        ctx.save_for_backward(qc)
+        ctx.save_for_backward(qc, hc)
         ctx.consts, ctx.lanes, ctx.slots, ctx.stamp = consts, lanes, slots, stamp
         ctx.end = end
         return hc, pose
 
     @staticmethod
     def backward(ctx: Any, g_hc: Tensor, g_pose: Tensor) -> tuple[Tensor | None, None, None, None]:
-        (qc,) = ctx.saved_tensors
+        qc, hc_out = ctx.saved_tensors
         consts: _ChainConsts = ctx.consts
         end: tuple[Tensor | None, Tensor] | None = ctx.end
         if torch.is_grad_enabled():
@@ -227,7 +239,9 @@ class _Theorem2(torch.autograd.Function):
             # pose = [top @ home; bottom]: the cotangent of top is (g @ home^T)[:3] (the whole
             # product: one flat matrix product, as the autograd of the separate ops formed it)
             g_pose = (g_pose if end[0] is None else g_pose @ end[0].mT)[:, :3]
-        gq = _backward_chunks(qc.detach(), consts, ctx.lanes, ctx.slots, g_hc, g_pose, ctx.stamp)
+        gq = _backward_chunks(
+            qc.detach(), hc_out, consts, ctx.lanes, ctx.slots, g_hc, g_pose, ctx.stamp
+        )
         return gq, None, None, None
 
 

@@ -12,7 +12,8 @@ needs is made once, and :meth:`_Plan.run` is only a sequence of ``out=``/in-plac
 (about 135 per chunk at K=4, n=7). Below :data:`FUSE_LANES` lanes (a small batch, one chunk)
 the ops themselves dominate: each stage then runs as one ordered ``torch._foreach_addcmul_``
 call into destinations zeroed first (:class:`._ops._Fma`), about 35 dispatched calls per
-chunk. The hand-derived adjoint (:mod:`._adjoint`) reuses the same buffers.
+chunk. With ``tape=True`` the forward also records what the hand-derived adjoint
+(:mod:`._adjoint`) reads: the hyper screws of the joints and the plain end pose.
 """
 
 from __future__ import annotations
@@ -24,7 +25,17 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from ._ops import _ADD, _SET, _SUB, _cross_ops, _Fma, _run_cross, _series_ops, _toeplitz_ops
+from ._ops import (
+    _ADD,
+    _SET,
+    _SUB,
+    _cross_ops,
+    _Fma,
+    _Program,
+    _run_cross,
+    _series_ops,
+    _toeplitz_ops,
+)
 
 if TYPE_CHECKING:
     from ._adjoint import _Adjoint
@@ -110,11 +121,14 @@ class _Plan:
     Buffers (n joints, order K, b lanes): ``q`` (K+1, n, b) input; ``x`` (n, 3, 4, b) local
     factors; ``prev`` (n+1, 3, 4, b) poses ``P_(k-1)``; ``jj`` (n, 3, 8, b) current screws
     ``[J_k | J_k^2]``; ``sb``/``cb`` (K, n, b) the series of ``sin dq``/``1 - cos dq``; ``h``
-    (K, 3, 4, b) the result; ``htape`` (n-1, K, 3, 3, b) the rotation blocks of the partial
-    products, written only by ``run(tape=True)`` for the adjoint.
+    (K, 3, 4, b) the result. The tape, written only by ``run(tape=True)`` and
+    :meth:`rerun_tape` for the adjoint (:meth:`_build_tape`): ``sh_tape`` (n, K+1, 2, 3, b)
+    the hyper screws ``Ad_(H^(k)(e)) J_k`` and ``pose_tape`` (3, 4, b) the plain pose
+    ``P_n``; short chunks (``fused``) form the hyper screws of all joints at once from the
+    partial products ``htape`` (n-1, K, 3, 4, b, scratch), long ones joint by joint from ``h``.
 
-    A tape slot (``root`` given, :mod:`._pool`) owns only ``q`` and ``htape`` and shares all
-    other buffers with its root plan; its backward first runs :meth:`recompute`.
+    A tape slot (``root`` given, :mod:`._pool`) owns only the tape and shares all other
+    buffers with its root plan: its backward reads the tape and recomputes nothing.
     """
 
     def __init__(self, cst: _ChainConsts, order: int, b: int, root: _Plan | None = None) -> None:
@@ -128,21 +142,23 @@ class _Plan:
         self.slots: list[_Plan] = []
         self.one = torch.ones((), dtype=self.dtype, device=self.device)
         self.fused = b < FUSE_LANES
-        self.q = self._buf(order + 1, cst.n, b)
+        self.q = self._scratch(order + 1, cst.n, b)
         self._build_local_factors()
         self._build_poses()
         self._adjoint: _Adjoint | None = None
         #: who ran the forward now held in the buffers (set by the caller after a taped run,
         #: cleared by every run): lets a backward use the buffers in place, see ._backward
         self.stamp: object | None = None
+        self._build_screws()  # order 0 too: the adjoint pairs its wrench with the screws
+        self._build_tape()
         if order == 0:
             return
-        self._build_screws()
         self._build_series()
         self._build_product()
+        self._build_hyper_screws()
 
     def _buf(self, *shape: int) -> Tensor:
-        """A buffer of this plan's own: ``q`` and the partial products ``htape``."""
+        """A buffer of this plan's own: the tape (``sh_tape``, ``pose_tape``)."""
         out = torch.zeros(shape, dtype=self.dtype, device=self.device)
         self._own.append(out)
         return out
@@ -150,8 +166,7 @@ class _Plan:
     def _scratch(self, *shape: int) -> Tensor:
         """A buffer shared with the root plan (allocated in the same order).
 
-        The adjoint reads some of them (poses, screws, series): :meth:`recompute` rewrites them
-        from ``q`` for a tape slot before its backward.
+        The adjoint reads none of them but ``h`` (the result) of the root's own last chunk.
         """
         if self.root is self:
             out = torch.zeros(shape, dtype=self.dtype, device=self.device)
@@ -233,15 +248,18 @@ class _Plan:
         self.ww_args = (wr[:, :, None, :], wr[:, None, :, :])
         self.ww_diag = torch.diagonal(self.ww, dim1=1, dim2=2)
         self.cross_wv = _cross_ops(jj[:, :, 7], wr, v)  # J^2 translation: w x v
-        # fused: wc, wr and jj zeroed, then every op of _run_screws in its order as dst += ...
+        # fused: wc, wr and jj zeroed, then every op of _run_screws in its order as dst += ...;
+        # the plain screws (w, v) first: alone they are what the adjoint reads (recompute)
         one, revf = self.one, cst.revf[:, None, None]
         ops: list[tuple[Any, ...]] = [(self.wc, x, y) for x, y in self.c_ops]
         if not cst.all_revolute:
             ops.append((wr, w, revf))
-        ops += [(dst, src, one, sign) for dst, src, sign in self.skew_ops]
         ops += _cross_fma(self.cross_v)
         if not cst.all_revolute:
             ops.append((v, w, 1.0 - revf))
+        self.c_plain_zero = [self.wc, v] + ([] if cst.all_revolute else [wr])
+        self.c_plain_fused = _Fma(ops)
+        ops += [(dst, src, one, sign) for dst, src, sign in self.skew_ops]
         ops += [(self.ww, *self.ww_args), (self.ww_diag, one, one, -1.0)]
         ops += _cross_fma(self.cross_wv)
         self.c_zero = [self.wc, jj] + ([] if cst.all_revolute else [wr])
@@ -275,29 +293,58 @@ class _Plan:
         order, n, b = self.order, self.cst.n, self.b
         self.h = self._scratch(order, 3, 4, b)
         self.ak = self._scratch(order, 3, 4, b)
-        self.htape = self._buf(max(n - 1, 0), order, 3, 3, b)
-        self.h_rot = self.h[:, :, :3]
-        self.full = self._product_ops(4)
-        # the rotation blocks alone, for the tape of a rerun (:meth:`rerun_tape`): the rotation
-        # block of H A needs only that of H (the bottom row of every A is zero)
-        self.rot_only = self._product_ops(3)
+        # the partial products H^(1..n-1), for the hyper screws of a fused plan (batched)
+        self.htape = self._scratch(max(n - 1, 0) if self.fused else 0, order, 3, 4, b)
+        self.full = self._product_ops()
         if self.fused:
             self.ak_all = self._scratch(n, order, 3, 4, b)
-            self._fused_ops: dict[tuple[int, bool, bool], _Fma] = {}
+            self._fused_ops: dict[tuple[bool, bool], _Fma] = {}
 
-    def _product_ops(self, cols: int) -> tuple[Any, ...]:
-        """``(h, ak, build, ops, ops_second)`` over the first ``cols`` columns of the blocks."""
+    def _build_tape(self) -> None:
+        """The tape: hyper screws ``sh_tape`` (n, K+1, 2, 3, b) and ``pose_tape`` (3, 4, b).
+
+        ``sh_tape[k, a] = (wh, vh)`` is coefficient ``a`` of the hyper screw
+        ``Ad_(H^(k)(e)) J_k`` of joint k (0-based; ``H^(k)`` the product of the joints before
+        it, coefficient 0 the plain screw ``(w revf, v)``, the first joint's higher ones zero);
+        ``pose_tape`` is ``P_n``. With the result ``H`` that is all the adjoint reads (see
+        :mod:`._adjoint`), so a slot's backward recomputes nothing.
+        """
+        n, order, b, one = self.cst.n, self.order, self.b, self.one
+        self.sh_tape = self._buf(n, order + 1, 2, 3, self.b)
+        self.pose_tape = self._buf(3, 4, b)
+        ops = [
+            (self.sh_tape[:, 0, 0], self.wr, one, 1.0, True),
+            (self.sh_tape[:, 0, 1], self.v, one, 1.0, True),
+            (self.pose_tape, self.prev[n], one, 1.0, True),
+        ]
+        self.plain_tape = _Program(ops, self.fused, one)
+
+    def _build_hyper_screws(self) -> None:
+        """Views of ``sh_tape[k, 1:]`` from ``H^(k)``: all joints at once from ``htape`` after
+        the product (fused plans), or joint by joint from ``h`` during it (the others)."""
+        n, one, sh = self.cst.n, self.one, self.sh_tape
+        if self.fused:
+            ops = _hyper_screw_ops(sh[1:], self.htape) if n > 1 else []
+            self.sh_all = _Program(ops, True, one)
+        else:
+            self.sh_joint = [
+                _Program(_hyper_screw_ops(sh[k : k + 1], self.h[None]), False, one)
+                for k in range(1, n)
+            ]
+
+    def _product_ops(self) -> tuple[Any, ...]:
+        """``(h, ak, build, ops, ops_second)``: the views of the joint-by-joint product."""
         cst, order, n, jj = self.cst, self.order, self.cst.n, self.jj
-        h, ak = self.h[:, :, :cols], self.ak[:, :, :cols]
+        h, ak = self.h, self.ak
         # (dst, s_k, J_k, dst[1:], c_k[1:], J_k^2): order 1 of 1 - cos(dq) is zero, skipped
         build = [
             (
                 dst,
                 self.sb[:, k, None, None, :],
-                jj[k, None, :, :cols],
+                jj[k, None, :, :4],
                 dst[1:],
                 self.cb[1:, k, None, None, :],
-                jj[k, None, :, 4 : 4 + cols],
+                jj[k, None, :, 4:],
             )
             for k, dst in enumerate([h] + [ak] * (n - 1))
         ]
@@ -315,27 +362,27 @@ class _Plan:
         self.support2 = support
         return h, ak, build, ops, _Fma(_toeplitz_ops(h, ak, order, support))
 
-    def _fused_product(self, cols: int, tape: bool, last: bool) -> _Fma:
+    def _fused_product(self, tape: bool, last: bool) -> _Fma:
         """Stage E of a small chunk as one ordered call (``h``, ``ak_all``, ``htape`` zeroed).
 
         The factors ``A_k`` of all joints first (two ops over all joints), then joint by joint
         the tape entry ``H^(k-1)`` (``tape``), the Toeplitz terms and ``H += A_k``; ``last``
         False leaves out the product of the last joint (the rerun of a tape).
         """
-        key = (cols, tape, last)
+        key = (tape, last)
         if key not in self._fused_ops:
             order, n, one, jj = self.order, self.cst.n, self.one, self.jj
-            h, akall = self.h[:, :, :cols], self.ak_all[:, :, :, :cols]
+            h, akall = self.h, self.ak_all
             s_all = self.sb.permute(1, 0, 2)[:, :, None, None, :]
-            ops: list[tuple[Any, ...]] = [(akall, s_all, jj[:, None, :, :cols])]
+            ops: list[tuple[Any, ...]] = [(akall, s_all, jj[:, None, :, :4])]
             if order > 1:  # order 1 of 1 - cos(dq) is zero
                 c_hi = self.cb.permute(1, 0, 2)[:, 1:, None, None, :]
-                ops.append((akall[:, 1:], c_hi, jj[:, None, :, 4 : 4 + cols]))
+                ops.append((akall[:, 1:], c_hi, jj[:, None, :, 4:]))
             ops.append((h, akall[0], one))
             full = [(j, 0, 3) for j in range(3)]
             for k in range(1, n):
                 if tape:
-                    ops.append((self.htape[k - 1], self.h_rot, one))
+                    ops.append((self.htape[k - 1], h, one))
                 if k < n - 1 or last:
                     support = self.support2 if k == 1 else full
                     ops += _toeplitz_ops(h, akall[k], order, support)
@@ -349,40 +396,58 @@ class _Plan:
         """Compute from ``self.q``; results in ``self.h`` (K, 3, 4, b) and ``self.prev[n]``.
 
         Args:
-            tape: also record the rotation blocks of the partial products in ``self.htape``
-                (what the adjoint needs; n-1 extra copies).
+            tape: also record the tape (``sh_tape``, ``pose_tape``; see :meth:`_build_tape`)
+                for the adjoint: the hyper screws cost about a quarter of the forward.
         """
-        self.stamp = None  # the buffers no longer hold anyone's forward (recompute: the root's)
-        self.recompute()
-        if self.order > 0:
-            self._run_product(tape)
-
-    def recompute(self) -> None:
-        """Stages A-D of :meth:`run` (all but the product), from ``self.q`` set again.
-
-        The backward of a tape slot: the slot keeps only ``q`` and ``htape`` (the product is
-        the expensive stage), the rest of what the adjoint reads is recomputed in the shared
-        buffers. Clears the root plan's stamp (its buffers are overwritten).
-        """
+        self.stamp = None  # the buffers no longer hold anyone's forward
         self.root.stamp = None
         self._run_local_factors()
         self._run_poses()
         if self.order == 0:
+            if tape:
+                self._run_plain_screws()
+                self.plain_tape()
             return
         self._run_screws()
+        if tape:
+            self.plain_tape()
         self._run_series()
+        self._run_product(tape)
 
     def rerun_tape(self) -> None:
-        """What the adjoint reads, from ``self.q``: a backward's rerun of a chunk's forward.
+        """The tape alone, from ``self.q``: a backward's rerun of a chunk's forward.
 
-        :meth:`recompute` and the rotation blocks of the partial products ``H^(1..n-1)`` in
-        ``htape``; no result (``h`` is left partial), a quarter fewer multiply-adds than
-        ``run(tape=True)`` and no product for the last joint.
+        :meth:`run` with the tape, except the product of the last joint (``H`` itself is not
+        needed: the caller has the forward's result), so ``h`` is left partial.
         """
         self.stamp = None
-        self.recompute()
+        self.root.stamp = None
+        self._run_local_factors()
+        self._run_poses()
+        if self.order == 0:
+            self._run_plain_screws()
+            self.plain_tape()
+            return
+        self._run_screws()
+        self.plain_tape()
+        self._run_series()
+        self._run_product(True, last=False)
+
+    def recompute(self) -> None:
+        """What the sweep adjoint of a chunk without a tape reads, from ``self.q`` set again.
+
+        Local factors, plain poses (``P_n`` in ``prev[n]``), the plain current screws
+        ``(w_k, v_k)`` and the series ``sin dq``/``1 - cos dq`` (stages A, B, the first half
+        of C, D): no ``[J | J^2]``, no product (about a quarter of a forward). Clears the root
+        plan's stamp.
+        """
+        self.stamp = None
+        self.root.stamp = None
+        self._run_local_factors()
+        self._run_poses()
+        self._run_plain_screws()
         if self.order > 0:
-            self._run_product(True, self.rot_only)
+            self._run_series()
 
     def _run_local_factors(self) -> None:
         # A: x_k = [I|0] + sin q X1 + (1 - cos q) X2 + q X3
@@ -414,25 +479,32 @@ class _Plan:
             dst.addcmul_(*terms[2])
             dst3.add_(t3)
 
-    def _run_screws(self) -> None:
-        # C: [w | c] = P_(k-1) [[u, p], [0, 1]], then J = [(w x) | c x w], J^2 = [w w^T - I | w x v]
+    def _run_plain_screws(self) -> None:
+        # C, first half: [w | c] = P_(k-1) [[u, p], [0, 1]], the plain screw (w revf, v)
         cst = self.cst
         if self.fused:
-            for t in self.c_zero:
-                t.zero_()
-            self.c_fused()
+            torch._foreach_zero_(self.c_plain_zero)
+            self.c_plain_fused()
             return
         torch.mul(*self.c_ops[0], out=self.wc)
         for mat, fac in self.c_ops[1:]:
             self.wc.addcmul_(mat, fac)
         if not cst.all_revolute:
             torch.mul(self.w_all, cst.revf[:, None, None], out=self.wr)
-        for dst, src, sign in self.skew_ops:
-            torch.mul(src, sign, out=dst)
         _run_cross(self.cross_v)
         if not cst.all_revolute:
             # prismatic screw (0, w): J = [0 | w]; its J^2 term has a zero series
             self.v.addcmul_(self.w_all, (1.0 - cst.revf)[:, None, None])
+
+    def _run_screws(self) -> None:
+        # C: the plain screws, then J = [(w x) | c x w], J^2 = [w w^T - I | w x v]
+        if self.fused:
+            torch._foreach_zero_(self.c_zero)
+            self.c_fused()
+            return
+        self._run_plain_screws()
+        for dst, src, sign in self.skew_ops:
+            torch.mul(src, sign, out=dst)
         torch.mul(*self.ww_args, out=self.ww)
         self.ww_diag.sub_(1.0)  # (w x)^2 = w w^T - I for a unit w
         _run_cross(self.cross_wv)
@@ -459,21 +531,23 @@ class _Plan:
             self.sb[:, self.pris_idx] = self.pris_dq
             self.cb[:, self.pris_idx] = 0.0
 
-    def _run_product(self, tape: bool, ops: tuple[Any, ...] | None = None) -> None:
+    def _run_product(self, tape: bool, last: bool = True) -> None:
         # E: h <- h (I + A_k), A_k = s J_k + c J_k^2 (eq. (48)); coefficient m gains
         # A_m + sum_(p=1..m-1) H_p A_(m-p). Bottom rows are zero, so H_p A needs only the 3x3
-        # block of H_p; p runs downwards so that H_p is read before it is updated.
+        # block of H_p; p runs downwards so that H_p is read before it is updated. ``last``
+        # False: no product for the last joint (a rerun of the tape alone).
         if self.fused:
             self.h.zero_()
             self.ak_all.zero_()
             if tape:
                 self.htape.zero_()
-            self._fused_product(3 if ops is not None else 4, tape, ops is None)()
+            self._fused_product(tape, last)()
+            if tape:
+                self.sh_all()
             return
-        h, ak, build, e_ops, e_ops_second = self.full if ops is None else ops
+        h, ak, build, e_ops, e_ops_second = self.full
         order, n = self.order, self.cst.n
-        # the tape alone (ops given) needs no product after joint n-1
-        for k, (dst, s, jm, dst_hi, c_hi, j2) in enumerate(build if ops is None else build[:-1]):
+        for k, (dst, s, jm, dst_hi, c_hi, j2) in enumerate(build if last else build[:-1]):
             torch.mul(s, jm, out=dst)
             if order > 1:
                 dst_hi.addcmul_(c_hi, j2)
@@ -481,7 +555,32 @@ class _Plan:
                 (e_ops if k > 1 else e_ops_second)()
                 h.add_(ak)
             if tape and k < n - 1:
-                self.htape[k].copy_(self.h_rot)
+                self.sh_joint[k]()  # h = H^(k+1): the hyper screw of joint k+1
+
+
+def _hyper_screw_ops(sh: Tensor, hp: Tensor) -> list[tuple[Any, ...]]:
+    """:class:`._ops._Program` ops: coefficients 1..K of ``Ad_(H(e)) J`` into ``sh[:, 1:]``.
+
+    ``wh_a = Q_a w`` and ``vh_a = Q_a v + sum_(b=1..a) t_b x wh_(a-b)`` (``Ad`` of a series,
+    coefficient-wise; ``Q_a``/``t_a`` the rotation/translation of coefficient ``a`` of ``H``).
+
+    Args:
+        sh: (m, K+1, 2, 3, b) hyper screws of m joints; ``sh[:, 0]`` holds their ``(w, v)``.
+        hp: (m, K, 3, 4, b) coefficients 1..K of their partial products ``H``.
+    """
+    order = hp.shape[1]
+    wv = sh[:, 0]
+    ops: list[tuple[Any, ...]] = [
+        (sh[:, 1:], hp[:, :, None, :, j], wv[:, None, :, None, j], 1.0, j == 0) for j in range(3)
+    ]
+    for b in range(1, order + 1):
+        t, wh = hp[:, b - 1, :, 3], sh[:, : order + 1 - b, 0]
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            dst = sh[:, b:, 1, i]
+            ops.append((dst, t[:, j, None], wh[:, :, k], 1.0, False))
+            ops.append((dst, t[:, k, None], wh[:, :, j], -1.0, False))
+    return ops
 
 
 def _cross_fma(ops: list[tuple[Tensor, Tensor, Tensor, Tensor, Tensor]]) -> list[tuple[Any, ...]]:
