@@ -51,12 +51,14 @@ The values are the same on every path (to rounding).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
 
 from .. import _series as S
-from ._cauchy import cauchy_pair_dot, rotate_series
+from ._adjoint import rnea_adjoint
+from ._cauchy import _wrapped, cauchy_pair_dot, rotate_series
 
 __all__ = ["RneaConsts", "rnea_coeffs", "mass_matrix_coeffs"]
 
@@ -71,6 +73,11 @@ GRAD_CHUNK = 16384
 # in one batch over the joints (op count dominates there); longer chunks per body (memory
 # traffic dominates). iiwa 7 at B = 101: fwd+bwd ~35% faster; at B = 1e4 batched is slower.
 BATCH_BODIES = 8192
+# Samples per chunk of the hand-written adjoint (``_RneaAdjointed``): it keeps only the
+# operands of the bilinear steps, so cache-sized chunks as in the plain forward.
+ADJOINT_CHUNK = 4096
+# The hand-written adjoint of a whole chunk for revolute chains (False: autograd of the ops).
+USE_ADJOINT = True
 
 
 @dataclass(frozen=True)
@@ -231,21 +238,91 @@ def _net_wrench(
 
 
 # ---------------------------------------------------------------------------------- kernel
-def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
-    """RNEA on one chunk: qc (K+1, n, B) -> (K-1, n, B) torque coefficients."""
+def _const_tensors(cst: RneaConsts) -> list[Tensor]:
+    return [x for x in vars(cst).values() if isinstance(x, Tensor)]
+
+
+def _adjoint_applies(qc: Tensor, cst: RneaConsts) -> bool:
+    """Whether autograd records ``qc`` and the hand-written chunk adjoint can replace it:
+    revolute joints only, constants that need no gradient, no torch.func transform."""
+    return (
+        USE_ADJOINT
+        and torch.is_grad_enabled()
+        and qc.requires_grad
+        and all(cst.revolute)
+        and not _wrapped(qc)
+        and not any(x.requires_grad for x in _const_tensors(cst))
+    )
+
+
+class _RneaAdjointed(torch.autograd.Function):
+    """Steps 2-5 of one revolute chunk as one node: (qd, trig) -> torques, with the adjoint of
+    ``_adjoint.py``. Under ``create_graph`` the backward records the plain ops instead (the
+    same formulation by autograd: double backward is exact)."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, qd: Tensor, trig: Tensor, cst: RneaConsts, gravity: bool
+    ) -> Tensor:
+        save: dict[str, list[Tensor]] = {"x": []}
+        tau = _rnea_series(qd, None, trig, cst, gravity, save)
+        ctx.save_for_backward(qd, trig)
+        ctx.operands = save
+        ctx.cst, ctx.gravity = cst, gravity
+        ctx.batch_bodies = qd.shape[1] * qd.shape[2] <= BATCH_BODIES
+        return tau
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:  # type: ignore[override]
+        qd, trig = ctx.saved_tensors
+        if torch.is_grad_enabled():  # create_graph: a differentiable backward
+            need = [x for x, nd in zip((qd, trig), ctx.needs_input_grad[:2]) if nd]
+            with torch.enable_grad():
+                tau = _rnea_series(qd, None, trig, ctx.cst, ctx.gravity)
+            grads = iter(torch.autograd.grad(tau, need, g, create_graph=True))
+            gq, gt = (next(grads) if nd else None for nd in ctx.needs_input_grad[:2])
+            return gq, gt, None, None
+        gq, gt = rnea_adjoint(g, trig, ctx.operands, ctx.cst, ctx.batch_bodies)
+        ctx.operands = None
+        return gq, gt, None, None
+
+
+def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool, adjoint: bool = False) -> Tensor:
+    """RNEA on one chunk: qc (K+1, n, B) -> (K-1, n, B) torque coefficients (``adjoint``:
+    through :class:`_RneaAdjointed`, see :func:`_adjoint_applies`)."""
     order = qc.shape[0] - 1
-    lo = order - 1  # order of velocities
-    fo = order - 2  # order of forces and torques
-    n, b = qc.shape[1], qc.shape[2]
-    dtype, device = qc.dtype, qc.device
     qd = S.derivative_series(qc)  # (K, n, B): order K-1
     qpos = qc[:order]  # position series to order K-1
+    # the sine / cosine series of all joints at once (one set of series ops instead of n)
+    trig = _sin_omc(qpos) if any(cst.revolute) else None
+    if adjoint and trig is not None:
+        out: Tensor = _RneaAdjointed.apply(qd, trig, cst, gravity)
+        return out
+    return _rnea_series(qd, qpos, trig, cst, gravity)
+
+
+def _rnea_series(
+    qd: Tensor,
+    qpos: Tensor | None,
+    trig_all: Tensor | None,
+    cst: RneaConsts,
+    gravity: bool,
+    save: dict[str, list[Tensor]] | None = None,
+) -> Tensor:
+    """Steps 2-5 on one chunk: qd, qpos (L+1, n, B), trig_all (L+1, 2, n, B) or None.
+
+    Returns (L, n, B) torque coefficients. ``save``: lists that receive, per body, the
+    operands the hand-written adjoint (``_adjoint.py``) needs (revolute chains only).
+    """
+    lo = qd.shape[0] - 1  # order of velocities
+    fo = lo - 1  # order of forces and torques
+    n, b = qd.shape[1], qd.shape[2]
+    dtype, device = qd.dtype, qd.device
     # per-joint series by unbind (its backward is one stack; indexing qd[:, i] costs a zero
     # tensor of the whole stack per joint)
     qd_j = qd.unbind(1)
-    qpos_j = qpos.unbind(1)
-    # the sine / cosine series of all joints at once (one set of series ops instead of n)
-    trig_j = _sin_omc(qpos).unbind(2) if any(cst.revolute) else ()
+    qpos_j = qpos.unbind(1) if qpos is not None else ()  # needed for prismatic joints only
+    trig_j = trig_all.unbind(2) if trig_all is not None else ()
     zeros3 = torch.zeros((lo + 1, 3, b), dtype=dtype, device=device)
     g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
     g_const = S.constant(g_base[:, None].expand(3, b), lo)
@@ -269,20 +346,23 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
             # the fixed base: no motion, constant gravity
             w = zeros3
             v = zeros3
-            g = _rot_t_apply(g_const[:, None], trig, cst, i)[:, 0]
+            x_in = g_const[:, None]
+            g = _rot_t_apply(x_in, trig, cst, i)[:, 0]
         else:
             wp, vp, gp = ws[p], vs[p], gs[p]
             if r_series is None:
                 vr = vp + torch.matmul(cst.neg_skew_r[i], wp)  # v_p + w_p x r
             else:
                 vr = vp + _cross_series(wp, r_series)
-            x = _rot_t_apply(torch.stack([wp, vr, gp], 1), trig, cst, i)
-            w, v, g = x.unbind(1)
+            x_in = torch.stack([wp, vr, gp], 1)
+            w, v, g = _rot_t_apply(x_in, trig, cst, i).unbind(1)
         axis_qd = a[None, :, None] * qd_j[i][:, None, :]
         if cst.revolute[i]:
             w = w + axis_qd
         else:
             v = v + axis_qd
+        if save is not None:
+            save["x"].append(x_in)
         trigs.append(trig)
         poss.append(r_series)
         ws.append(w)
@@ -301,6 +381,8 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
             for i in range(n)
         ]
 
+    if save is not None:
+        save["w"], save["v"], save["nf"] = ws, vs, nf  # nf: final once the loop below has run
     taus: list[Tensor] = [zeros3[: fo + 1, 0]] * n
     for i in range(n - 1, -1, -1):
         fn = nf[i]
@@ -341,11 +423,15 @@ def rnea_coeffs(qc: Tensor, cst: RneaConsts, *, gravity: bool = True) -> Tensor:
     """
     bsz = qc.shape[1]
     x = qc.permute(0, 2, 1)  # (K+1, n, B): batch last
-    step = GRAD_CHUNK if torch.is_grad_enabled() and qc.requires_grad else CHUNK
+    adjoint = _adjoint_applies(qc, cst)
+    if adjoint:
+        step = ADJOINT_CHUNK
+    else:
+        step = GRAD_CHUNK if torch.is_grad_enabled() and qc.requires_grad else CHUNK
     outs = []
     for start in range(0, max(bsz, 1), step):
         chunk = x[:, :, start : start + step].contiguous()
-        outs.append(_rnea_chunk(chunk, cst, gravity))
+        outs.append(_rnea_chunk(chunk, cst, gravity, adjoint))
     out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
     return out.permute(0, 2, 1)
 
