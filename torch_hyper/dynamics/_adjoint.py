@@ -27,12 +27,11 @@ armature) and the sine/cosine series ``trig`` of every rotation; the caller diff
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import functools
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
-
-from ._cauchy import _rotate_adjoint
 
 if TYPE_CHECKING:
     from ._rnea import RneaConsts
@@ -40,12 +39,69 @@ if TYPE_CHECKING:
 __all__ = ["rnea_adjoint"]
 
 
+# Operands with at most this many elements per coefficient take the gathered form of each
+# correlation (all coefficient pairs in one batched op; op count dominates there), longer ones
+# a loop over the pairs with in-place accumulation (memory traffic dominates).
+SMALL = 4096
+
+
+@functools.lru_cache(maxsize=64)
+def _pairs(order: int, device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
+    """Index pairs (p, q) with p + q <= order, and their sums."""
+    p, q = zip(*[(p, q) for p in range(order + 1) for q in range(order + 1 - p)])
+    pi = torch.tensor(p, device=device)
+    qi = torch.tensor(q, device=device)
+    return pi, qi, pi + qi
+
+
+def _rotation_adjoint(hm: Tensor, x: Tensor, trig: Tensor) -> tuple[Tensor, Tensor]:
+    """Adjoint of a joint rotation ``y = m x + sum_k trig_k (M_k x)`` (``_cauchy._rotate``).
+
+    Args:
+        hm: (L+1, R, 3, 3, B) the images of the output gradient g, on axis -3:
+            ``[m^T g; M_0^T g; M_1^T g]``; its first image is overwritten (it holds the result).
+        x: (L+1, R, 3, B) the rotation's input series.
+        trig: (L+1, 2, B) the two scalar series.
+
+    Returns:
+        (gx, gt): (L+1, R, 3, B) ``gx_q = m^T g_q + sum_p sum_k trig_p[k] M_k^T g_(p+q)`` and
+        (L+1, 2, B) ``gt_p[k] = sum_q <M_k^T g_(p+q), x_q>`` (sum over R and components).
+    """
+    order = hm.shape[0] - 1
+    gx = hm[:, :, 0]
+    h = hm[:, :, 1:]  # (L+1, R, 2, 3, B)
+    if x[0].numel() <= SMALL:
+        pi, qi, si = _pairs(order, hm.device)
+        hs = h.index_select(0, si)
+        prod = (hs * x.index_select(0, qi).unsqueeze(2)).sum((1, 3))  # (pairs, 2, B)
+        gt = prod.new_zeros((order + 1,) + prod.shape[1:]).index_add_(0, pi, prod)
+        tp = trig.index_select(0, pi)[:, None, :, None, :]
+        gx = gx.index_add(0, qi, (hs * tp).sum(2))
+        return gx, gt
+    gt = hm.new_empty((order + 1, 2, hm.shape[-1]))
+    for p in range(order + 1):
+        for k in range(2):
+            buf = h[p, :, k] * x[0]
+            for q in range(1, order + 1 - p):
+                buf.addcmul_(h[p + q, :, k], x[q])
+            torch.sum(buf, (0, 1), out=gt[p, k])
+    t0, t1 = trig.unbind(1)
+    for q in range(order + 1):
+        acc = gx[q]
+        for p in range(order + 1 - q):
+            acc.addcmul_(h[p + q, :, 0], t0[p])
+            acc.addcmul_(h[p + q, :, 1], t1[p])
+    return gx, gt
+
+
 def _rolls(x: Tensor) -> tuple[Tensor, Tensor]:
     """Cyclic component shifts over axis -2: ``(x_(c+1), x_(c+2))`` for ``c`` = 0, 1, 2."""
     return x.roll(-1, -2), x.roll(1, -2)
 
 
-def _cross_corr(out: Tensor, x: tuple[Tensor, Tensor], g: tuple[Tensor, Tensor], sign: float):
+def _cross_corr(
+    out: Tensor, x: tuple[Tensor, Tensor], g: tuple[Tensor, Tensor], sign: float
+) -> None:
     """``out_p += sign * sum_q x_q x g_(p+q)`` (cross products over axis -2), p = 0..len(out)-1.
 
     ``x``, ``g``: the two cyclic shifts of the series (``_rolls``), at least len(out)
@@ -62,17 +118,15 @@ def _cross_corr(out: Tensor, x: tuple[Tensor, Tensor], g: tuple[Tensor, Tensor],
 
 
 def net_wrench_adjoint(
-    gnf: Tensor, w: Tensor, v: Tensor, spatial: Tensor, gravity_wrench: Tensor
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Adjoint of ``_rnea._net_wrench`` w.r.t. (w, v, g).
+    out: Tensor, gnf: Tensor, w: Tensor, v: Tensor, spatial: Tensor, gravity_wrench: Tensor
+) -> None:
+    """Adjoint of ``_rnea._net_wrench`` w.r.t. (w, v, g), written into ``out``.
 
     Args:
+        out: (lo+1, *J, 3, 3, B) receives ``[gw, gv, gg]`` on axis -3 (lo = fo + 1).
         gnf: (fo+1, *J, 2, 3, B) gradient of the net wrench ``[f; n]``.
-        w, v: (lo+1, *J, 3, B) the body velocity series (lo = fo + 1).
+        w, v: (lo+1, *J, 3, B) the body velocity series.
         spatial: (*J, 6, 6); gravity_wrench: (*J, 6, 3).
-
-    Returns:
-        (gw, gv, gg), each (lo+1, *J, 3, B).
     """
     fo = gnf.shape[0] - 1
     gf, gn = gnf.unbind(-3)
@@ -91,22 +145,18 @@ def net_wrench_adjoint(
     _cross_corr(g_ang, r_w, r_gn, -1.0)
     _cross_corr(g_lin, r_v, r_gn, -1.0)
     _cross_corr(g_lin, r_w, r_gf, -1.0)
-    gw = torch.matmul(spatial[..., :3].mT, gmom)
-    gv = torch.matmul(spatial[..., 3:].mT, gmom)
+    gwv = out[..., :2, :, :].flatten(-3, -2)  # (lo+1, *J, 6, B) view: [gw; gv]
+    gwv.copy_(torch.matmul(spatial.mT, gmom))
+    gw, gv, gg = out.unbind(-3)
     _cross_corr(gw[: fo + 1], r_ang, r_gn, 1.0)
     _cross_corr(gw[: fo + 1], r_lin, r_gf, 1.0)
     _cross_corr(gv[: fo + 1], r_lin, r_gn, 1.0)
-    gg = torch.zeros_like(w)
-    torch.matmul(-gravity_wrench.mT, gdmom, out=gg[: fo + 1])
-    return gw, gv, gg
+    gg[fo + 1 :].zero_()
+    gg[: fo + 1].copy_(torch.matmul(-gravity_wrench.mT, gdmom))
 
 
 def rnea_adjoint(
-    gtau: Tensor,
-    trig_all: Tensor,
-    saved: dict[str, list[Tensor]],
-    cst: RneaConsts,
-    batch_bodies: bool,
+    gtau: Tensor, trig_all: Tensor, saved: dict[str, Any], cst: RneaConsts, gravity: bool
 ) -> tuple[Tensor, Tensor]:
     """Gradients of a revolute series-RNEA chunk w.r.t. its joint-rate and rotation series.
 
@@ -115,9 +165,10 @@ def rnea_adjoint(
         trig_all: (lo+1, 2, n, B) the rotation series (``-sin q``, ``1 - cos q``), lo = fo+1.
         saved: the forward's operands (``_rnea._rnea_series(save=...)``): per body ``x`` the
             rotation input (lo+1, 3 or 1, 3, B), ``w``, ``v`` (lo+1, 3, B), ``nf`` the final
-            net wrench (fo+1, 2, 3, B).
+            net wrench (fo+1, 2, 3, B); ``wv_all`` the stacked (w, v) when the forward
+            computed the wrenches batched over the bodies.
         cst: model constants (every joint revolute).
-        batch_bodies: whether the net wrenches were computed batched over the bodies.
+        gravity: whether the forward included gravity.
 
     Returns:
         (gqd, gtrig): (lo+1, n, B) w.r.t. ``qd = D(q)`` and (lo+1, 2, n, B) w.r.t. ``trig_all``.
@@ -126,73 +177,56 @@ def rnea_adjoint(
     lo = fo + 1
     n, b = gtau.shape[1], gtau.shape[2]
     gtau = gtau.contiguous()
-    gqd = gtau.new_zeros((lo + 1, n, b))
     gtrig = gtau.new_zeros((lo + 1, 2, n, b))
     xs, nfs = saved["x"], saved["nf"]
 
     # 1. the backward pass, parents first (a parent's wrench gradient is complete before its
-    # children read it)
-    gnf: list[Tensor] = []
+    # children read it): tau_i = a_i . n_i, then the transposed push to the parent
+    gnf = gtau.new_zeros((fo + 1, n, 2, 3, b))
+    gnf[:, :, 1] = cst.axis[None, :, :, None] * gtau[:, :, None, :]
     for i in range(n):
-        a = cst.axis[i]
-        gn = gtau.new_zeros((fo + 1, 2, 3, b))
-        gn[:, 1] = a[None, :, None] * gtau[:, i, None, :]  # tau_i = a . n_i
-        if cst.use_damping:
-            gqd[: fo + 1, i].add_(gtau[:, i], alpha=float(cst.damping[i]))
-        if cst.use_armature:
-            k = torch.arange(1, fo + 2, dtype=gtau.dtype, device=gtau.device)[:, None]
-            gqd[1 : fo + 2, i].addcmul_(gtau[:, i], k, value=float(cst.armature[i]))
         p = cst.parent[i]
-        if p >= 0:
-            grf, grn = gnf[p].unbind(1)
-            t0, t1 = cst.bwd_tree[i, :3], cst.bwd_tree[i, 3:]
-            gy = torch.stack(
-                [torch.matmul(t0.mT, grf) + torch.matmul(t1.mT, grn), torch.matmul(t0.mT, grn)],
-                1,
-            )
-            m_uu = torch.cat([-cst.bwd_axis[i, :3], cst.bwd_axis[i, 3:]])
-            gx, gt = _rotate_adjoint(gy, nfs[i], trig_all[: fo + 1, :, i], None, m_uu, (True, True))
-            assert gx is not None and gt is not None
-            gn += gx
-            gtrig[: fo + 1, :, i] += gt
-        gnf.append(gn)
+        if p < 0:
+            continue
+        hm = torch.matmul(cst.adj_bwd[i], gnf[:, p].flatten(1, 2))  # (fo+1, 18, B)
+        gx, gt = _rotation_adjoint(
+            hm.unflatten(1, (2, 3, 3)), nfs[i], trig_all[: fo + 1, :, i]
+        )
+        gnf[:, i] += gx
+        gtrig[: fo + 1, :, i] += gt
 
     # 2. the net wrenches
-    ws, vs = saved["w"], saved["v"]
-    if batch_bodies:
-        gw_all, gv_all, gg_all = net_wrench_adjoint(
-            torch.stack(gnf, 1), torch.stack(ws, 1), torch.stack(vs, 1), cst.spatial,
-            cst.gravity_wrench,
-        )
-        gws, gvs, ggs = list(gw_all.unbind(1)), list(gv_all.unbind(1)), list(gg_all.unbind(1))
+    gvel = gtau.new_empty((lo + 1, n, 3, 3, b))  # [gw, gv, gg] per body
+    if "wv_all" in saved:
+        w_all, v_all = saved["wv_all"]
+        net_wrench_adjoint(gvel, gnf, w_all, v_all, cst.spatial, cst.gravity_wrench)
     else:
-        gws, gvs, ggs = [], [], []
         for i in range(n):
-            gw, gv, gg = net_wrench_adjoint(
-                gnf[i], ws[i], vs[i], cst.spatial[i], cst.gravity_wrench[i]
+            net_wrench_adjoint(
+                gvel[:, i], gnf[:, i], saved["w"][i], saved["v"][i], cst.spatial[i],
+                cst.gravity_wrench[i],
             )
-            gws.append(gw)
-            gvs.append(gv)
-            ggs.append(gg)
 
     # 3. the forward pass, children first
+    g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
     for i in range(n - 1, -1, -1):
-        a = cst.axis[i]
-        gw, gv, gg = gws[i], gvs[i], ggs[i]
-        gqd[:, i] += (gw * a[None, :, None]).sum(1)  # w_i += a qd_i
         p = cst.parent[i]
         trig = trig_all[:, :, i]
-        m_y, m_uu = cst.fwd[i, :3], cst.fwd[i, 3:]
-        if p < 0:  # the base: w = v = 0, only gravity is rotated
-            _, gt = _rotate_adjoint(gg[:, None], xs[i], trig, m_y, m_uu, (False, True))
-        else:
-            gy = torch.stack([gw, gv, gg], 1)
-            gx, gt = _rotate_adjoint(gy, xs[i], trig, m_y, m_uu, (True, True))
-            assert gx is not None
-            gwp, gvr, ggp = gx.unbind(1)
-            gws[p] = gws[p] + gwp + torch.matmul(cst.neg_skew_r[i].mT, gvr)  # v_p + w_p x r
-            gvs[p] = gvs[p] + gvr
-            ggs[p] = ggs[p] + ggp
-        assert gt is not None
+        gi = gvel[:, i]
+        if p < 0:  # the base: w = v = 0 and a constant gravity, gt_k = <M_k^T gg, g_base>
+            u = torch.matmul(cst.fwd[i, 3:], g_base).reshape(2, 3)
+            gtrig[:, :, i] += torch.matmul(u, gi[:, 2])
+            continue
+        hm = torch.matmul(cst.adj_fwd[i], gi)  # (lo+1, 3, 9, B)
+        gx, gt = _rotation_adjoint(hm.unflatten(2, (3, 3)), xs[i], trig)
         gtrig[:, :, i] += gt
+        gp = gvel[:, p]
+        gp += gx
+        gp[:, 0] += torch.matmul(cst.neg_skew_r[i].mT, gx[:, 1])  # v_p + w_p x r
+    gqd = torch.matmul(cst.axis[:, None, :], gvel[:, :, 0]).squeeze(-2)  # w_i += a_i qd_i
+    if cst.use_damping:
+        gqd[: fo + 1] += gtau * cst.damping[:, None]
+    if cst.use_armature:
+        k = torch.arange(1, fo + 2, dtype=gtau.dtype, device=gtau.device)[:, None, None]
+        gqd[1 : fo + 2] += gtau * k * cst.armature[:, None]
     return gqd, gtrig

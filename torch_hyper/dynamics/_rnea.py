@@ -108,6 +108,10 @@ class RneaConsts:
         neg_skew_r: (n, 3, 3) ``-[r]x``: ``w x r = -[r]x w``.
         spatial: (n, 6, 6) spatial inertia ``[[I_o, [h]x], [-[h]x, m I]]`` acting on ``[w; v]``.
         gravity_wrench: (n, 6, 3) ``[[h]x; m I]``: the wrench of gravity is ``-gravity_wrench g``.
+        adj_fwd: (n, 9, 3) ``[R_tree; -R_tree A; R_tree A^2]``: the transposes of ``fwd``'s
+            blocks (the images of a gradient in the adjoint of ``R^T x``, ``_adjoint.py``).
+        adj_bwd: (n, 18, 6) ``[[E R_tree^T, E ([r]x R_tree)^T], [0, E R_tree^T]]`` with
+            ``E = [I; A; A^2]``: the gradient images of the push ``(R f, R n + r x R f)``.
     """
 
     parent: tuple[int, ...]
@@ -131,6 +135,8 @@ class RneaConsts:
     neg_skew_r: Tensor
     spatial: Tensor
     gravity_wrench: Tensor
+    adj_fwd: Tensor
+    adj_bwd: Tensor
 
 
 def skew(v: Tensor) -> Tensor:
@@ -159,6 +165,7 @@ def derived_constants(
     sh = skew(first_moment)
     eye = torch.eye(3, dtype=rot_tree.dtype).expand_as(a)
     m_eye = mass[:, None, None] * eye
+    e_img = torch.cat([eye, a, a2], 1)  # (n, 9, 3)
     return {
         "rot_axis": rot_tree @ a,
         "rot_axis2": rot_tree @ a2,
@@ -168,6 +175,14 @@ def derived_constants(
         "neg_skew_r": -sr,
         "spatial": torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1),
         "gravity_wrench": torch.cat([sh, m_eye], 1),
+        "adj_fwd": torch.cat([rot_tree, -rot_tree @ a, rot_tree @ a2], 1),
+        "adj_bwd": torch.cat(
+            [
+                torch.cat([e_img @ rt, e_img @ (sr @ rot_tree).mT], 2),
+                torch.cat([torch.zeros_like(e_img), e_img @ rt], 2),
+            ],
+            1,
+        ),
     }
 
 
@@ -264,12 +279,11 @@ class _RneaAdjointed(torch.autograd.Function):
     def forward(  # type: ignore[override]
         ctx: Any, qd: Tensor, trig: Tensor, cst: RneaConsts, gravity: bool
     ) -> Tensor:
-        save: dict[str, list[Tensor]] = {"x": []}
+        save: dict[str, Any] = {"x": []}
         tau = _rnea_series(qd, None, trig, cst, gravity, save)
         ctx.save_for_backward(qd, trig)
         ctx.operands = save
         ctx.cst, ctx.gravity = cst, gravity
-        ctx.batch_bodies = qd.shape[1] * qd.shape[2] <= BATCH_BODIES
         return tau
 
     @staticmethod
@@ -282,7 +296,7 @@ class _RneaAdjointed(torch.autograd.Function):
             grads = iter(torch.autograd.grad(tau, need, g, create_graph=True))
             gq, gt = (next(grads) if nd else None for nd in ctx.needs_input_grad[:2])
             return gq, gt, None, None
-        gq, gt = rnea_adjoint(g, trig, ctx.operands, ctx.cst, ctx.batch_bodies)
+        gq, gt = rnea_adjoint(g, trig, ctx.operands, ctx.cst, ctx.gravity)
         ctx.operands = None
         return gq, gt, None, None
 
@@ -307,7 +321,7 @@ def _rnea_series(
     trig_all: Tensor | None,
     cst: RneaConsts,
     gravity: bool,
-    save: dict[str, list[Tensor]] | None = None,
+    save: dict[str, Any] | None = None,
 ) -> Tensor:
     """Steps 2-5 on one chunk: qd, qpos (L+1, n, B), trig_all (L+1, 2, n, B) or None.
 
@@ -375,6 +389,8 @@ def _rnea_series(
     if n * b <= BATCH_BODIES:
         w_all, v_all, g_all = (torch.stack(x, 1) for x in (ws, vs, gs))  # (L+1, n, 3, B)
         nf = list(_net_wrench(w_all, v_all, g_all, cst.spatial, cst.gravity_wrench, fo).unbind(1))
+        if save is not None:
+            save["wv_all"] = (w_all, v_all)
     else:
         nf = [
             _net_wrench(ws[i], vs[i], gs[i], cst.spatial[i], cst.gravity_wrench[i], fo)
