@@ -58,7 +58,7 @@ def _rotation_adjoint(hm: Tensor, x: Tensor, trig: Tensor) -> tuple[Tensor, Tens
     """Adjoint of a joint rotation ``y = m x + sum_k trig_k (M_k x)`` (``_cauchy._rotate``).
 
     Args:
-        hm: (L+1, R, 3, 3, B) the images of the output gradient g, on axis -3:
+        hm: (L+1, 3, R, 3, B) the images of the output gradient g on axis 1:
             ``[m^T g; M_0^T g; M_1^T g]``; its first image is overwritten (it holds the result).
         x: (L+1, R, 3, B) the rotation's input series.
         trig: (L+1, 2, B) the two scalar series.
@@ -68,29 +68,29 @@ def _rotation_adjoint(hm: Tensor, x: Tensor, trig: Tensor) -> tuple[Tensor, Tens
         (L+1, 2, B) ``gt_p[k] = sum_q <M_k^T g_(p+q), x_q>`` (sum over R and components).
     """
     order = hm.shape[0] - 1
-    gx = hm[:, :, 0]
-    h = hm[:, :, 1:]  # (L+1, R, 2, 3, B)
+    gx = hm[:, 0]
+    h = hm[:, 1:]  # (L+1, 2, R, 3, B)
     if x[0].numel() <= SMALL:
         pi, qi, si = _pairs(order, hm.device)
         hs = h.index_select(0, si)
-        prod = (hs * x.index_select(0, qi).unsqueeze(2)).sum((1, 3))  # (pairs, 2, B)
+        prod = (hs * x.index_select(0, qi).unsqueeze(1)).flatten(2, 3).sum(2)  # (pairs, 2, B)
         gt = prod.new_zeros((order + 1,) + prod.shape[1:]).index_add_(0, pi, prod)
-        tp = trig.index_select(0, pi)[:, None, :, None, :]
-        gx = gx.index_add(0, qi, (hs * tp).sum(2))
-        return gx, gt
+        tp = trig.index_select(0, pi)[:, :, None, None, :]
+        terms = torch.addcmul(hs[:, 0] * tp[:, 0], hs[:, 1], tp[:, 1])
+        return gx.index_add(0, qi, terms), gt
     gt = hm.new_empty((order + 1, 2, hm.shape[-1]))
     for p in range(order + 1):
         for k in range(2):
-            buf = h[p, :, k] * x[0]
+            buf = h[p, k] * x[0]
             for q in range(1, order + 1 - p):
-                buf.addcmul_(h[p + q, :, k], x[q])
+                buf.addcmul_(h[p + q, k], x[q])
             torch.sum(buf, (0, 1), out=gt[p, k])
     t0, t1 = trig.unbind(1)
     for q in range(order + 1):
         acc = gx[q]
         for p in range(order + 1 - q):
-            acc.addcmul_(h[p + q, :, 0], t0[p])
-            acc.addcmul_(h[p + q, :, 1], t1[p])
+            acc.addcmul_(h[p + q, 0], t0[p])
+            acc.addcmul_(h[p + q, 1], t1[p])
     return gx, gt
 
 
@@ -190,7 +190,7 @@ def rnea_adjoint(
             continue
         hm = torch.matmul(cst.adj_bwd[i], gnf[:, p].flatten(1, 2))  # (fo+1, 18, B)
         gx, gt = _rotation_adjoint(
-            hm.unflatten(1, (2, 3, 3)), nfs[i], trig_all[: fo + 1, :, i]
+            hm.unflatten(1, (3, 2, 3)), nfs[i], trig_all[: fo + 1, :, i]
         )
         gnf[:, i] += gx
         gtrig[: fo + 1, :, i] += gt
@@ -217,8 +217,8 @@ def rnea_adjoint(
             u = torch.matmul(cst.fwd[i, 3:], g_base).reshape(2, 3)
             gtrig[:, :, i] += torch.matmul(u, gi[:, 2])
             continue
-        hm = torch.matmul(cst.adj_fwd[i], gi)  # (lo+1, 3, 9, B)
-        gx, gt = _rotation_adjoint(hm.unflatten(2, (3, 3)), xs[i], trig)
+        hm = torch.matmul(cst.adj_fwd[i], gi[:, None])  # (lo+1, 3 images, 3, 3, B)
+        gx, gt = _rotation_adjoint(hm, xs[i], trig)
         gtrig[:, :, i] += gt
         gp = gvel[:, p]
         gp += gx

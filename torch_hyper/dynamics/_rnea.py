@@ -108,10 +108,12 @@ class RneaConsts:
         neg_skew_r: (n, 3, 3) ``-[r]x``: ``w x r = -[r]x w``.
         spatial: (n, 6, 6) spatial inertia ``[[I_o, [h]x], [-[h]x, m I]]`` acting on ``[w; v]``.
         gravity_wrench: (n, 6, 3) ``[[h]x; m I]``: the wrench of gravity is ``-gravity_wrench g``.
-        adj_fwd: (n, 9, 3) ``[R_tree; -R_tree A; R_tree A^2]``: the transposes of ``fwd``'s
-            blocks (the images of a gradient in the adjoint of ``R^T x``, ``_adjoint.py``).
+        adj_fwd: (n, 3, 1, 3, 3) ``[R_tree; -R_tree A; R_tree A^2]``: the transposes of
+            ``fwd``'s blocks (the images of a gradient in the adjoint of ``R^T x``,
+            ``_adjoint.py``).
         adj_bwd: (n, 18, 6) ``[[E R_tree^T, E ([r]x R_tree)^T], [0, E R_tree^T]]`` with
-            ``E = [I; A; A^2]``: the gradient images of the push ``(R f, R n + r x R f)``.
+            ``E = [I; A; A^2]``, rows ordered (image, f/n, component): the gradient images of
+            the push ``(R f, R n + r x R f)``.
     """
 
     parent: tuple[int, ...]
@@ -165,7 +167,7 @@ def derived_constants(
     sh = skew(first_moment)
     eye = torch.eye(3, dtype=rot_tree.dtype).expand_as(a)
     m_eye = mass[:, None, None] * eye
-    e_img = torch.cat([eye, a, a2], 1)  # (n, 9, 3)
+    e_img = torch.stack([eye, a, a2], 1)  # (n, 3, 3, 3)
     return {
         "rot_axis": rot_tree @ a,
         "rot_axis2": rot_tree @ a2,
@@ -175,14 +177,15 @@ def derived_constants(
         "neg_skew_r": -sr,
         "spatial": torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1),
         "gravity_wrench": torch.cat([sh, m_eye], 1),
-        "adj_fwd": torch.cat([rot_tree, -rot_tree @ a, rot_tree @ a2], 1),
-        "adj_bwd": torch.cat(
+        "adj_fwd": torch.stack([rot_tree, -rot_tree @ a, rot_tree @ a2], 1)[:, :, None],
+        # rows ordered (image, f/n, component)
+        "adj_bwd": torch.stack(
             [
-                torch.cat([e_img @ rt, e_img @ (sr @ rot_tree).mT], 2),
-                torch.cat([torch.zeros_like(e_img), e_img @ rt], 2),
+                torch.cat([e_img @ rt[:, None], e_img @ (sr @ rot_tree).mT[:, None]], 3),
+                torch.cat([torch.zeros_like(e_img), e_img @ rt[:, None]], 3),
             ],
-            1,
-        ),
+            2,
+        ).flatten(1, 3),
     }
 
 
