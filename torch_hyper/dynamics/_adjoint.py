@@ -58,7 +58,7 @@ def _rotation_adjoint(hm: Tensor, x: Tensor, trig: Tensor) -> tuple[Tensor, Tens
     """Adjoint of a joint rotation ``y = m x + sum_k trig_k (M_k x)`` (``_cauchy._rotate``).
 
     Args:
-        hm: (L+1, 3, R, 3, B) the images of the output gradient g on axis 1:
+        hm: (L+1, 3, R, 3, B) the images of the output gradient g on axis 1 (any strides):
             ``[m^T g; M_0^T g; M_1^T g]``; its first image is overwritten (it holds the result).
         x: (L+1, R, 3, B) the rotation's input series.
         trig: (L+1, 2, B) the two scalar series.
@@ -217,7 +217,9 @@ def rnea_adjoint(
             u = torch.matmul(cst.fwd[i, 3:], g_base).reshape(2, 3)
             gtrig[:, :, i] += torch.matmul(u, gi[:, 2])
             continue
-        hm = torch.matmul(cst.adj_fwd[i], gi[:, None])  # (lo+1, 3 images, 3, 3, B)
+        # (lo+1, 3 images, 3, 3, B) as a view of one (9, 3) GEMM's output (a broadcast
+        # batched matmul straight into this layout is ~1.7x slower)
+        hm = torch.matmul(cst.adj_fwd[i], gi).unflatten(2, (3, 3)).transpose(1, 2)
         gx, gt = _rotation_adjoint(hm, xs[i], trig)
         gtrig[:, :, i] += gt
         gp = gvel[:, p]

@@ -108,7 +108,7 @@ class RneaConsts:
         neg_skew_r: (n, 3, 3) ``-[r]x``: ``w x r = -[r]x w``.
         spatial: (n, 6, 6) spatial inertia ``[[I_o, [h]x], [-[h]x, m I]]`` acting on ``[w; v]``.
         gravity_wrench: (n, 6, 3) ``[[h]x; m I]``: the wrench of gravity is ``-gravity_wrench g``.
-        adj_fwd: (n, 3, 1, 3, 3) ``[R_tree; -R_tree A; R_tree A^2]``: the transposes of
+        adj_fwd: (n, 9, 3) ``[R_tree; -R_tree A; R_tree A^2]``: the transposes of
             ``fwd``'s blocks (the images of a gradient in the adjoint of ``R^T x``,
             ``_adjoint.py``).
         adj_bwd: (n, 18, 6) ``[[E R_tree^T, E ([r]x R_tree)^T], [0, E R_tree^T]]`` with
@@ -177,7 +177,7 @@ def derived_constants(
         "neg_skew_r": -sr,
         "spatial": torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1),
         "gravity_wrench": torch.cat([sh, m_eye], 1),
-        "adj_fwd": torch.stack([rot_tree, -rot_tree @ a, rot_tree @ a2], 1)[:, :, None],
+        "adj_fwd": torch.cat([rot_tree, -rot_tree @ a, rot_tree @ a2], 1),
         # rows ordered (image, f/n, component)
         "adj_bwd": torch.stack(
             [
