@@ -118,41 +118,46 @@ def _cross_corr(
 
 
 def net_wrench_adjoint(
-    out: Tensor, gnf: Tensor, w: Tensor, v: Tensor, spatial: Tensor, gravity_wrench: Tensor
-) -> None:
-    """Adjoint of ``_rnea._net_wrench`` w.r.t. (w, v, g), written into ``out``.
+    gnf: Tensor, w: Tensor, v: Tensor, mom: Tensor, adj_wrench: Tensor
+) -> Tensor:
+    """Adjoint of ``_rnea._net_wrench`` w.r.t. (w, v, g).
 
     Args:
-        out: (lo+1, *J, 3, 3, B) receives ``[gw, gv, gg]`` on axis -3 (lo = fo + 1).
         gnf: (fo+1, *J, 2, 3, B) gradient of the net wrench ``[f; n]``.
-        w, v: (lo+1, *J, 3, B) the body velocity series.
-        spatial: (*J, 6, 6); gravity_wrench: (*J, 6, 3).
+        w, v: (lo+1, *J, 3, B) the body velocity series (lo = fo + 1).
+        mom: (lo+1, *J, 6, B) the momentum ``[L; P]`` the forward computed.
+        adj_wrench: (*J, 9, 12) (``RneaConsts.adj_wrench``).
+
+    Returns:
+        (lo+1, *J, 3, 3, B): ``[gw, gv, gg]`` on axis -3.
     """
     fo = gnf.shape[0] - 1
     gf, gn = gnf.unbind(-3)
-    gdmom = torch.cat([gn, gf], -2)  # the gradient of D(momentum) - gravity_wrench g
-    mom = torch.matmul(spatial[..., :3], w) + torch.matmul(spatial[..., 3:], v)
-    ang, lin = mom[: fo + 1].split(3, -2)
+    # one operand for the final GEMM: [gradient of the momentum; of its derivative (slots
+    # 0..fo; the top slot zero)]
+    gin = gnf.new_empty(mom.shape[:-2] + (12, mom.shape[-1]))
+    gmom, gdmom = gin[..., :6, :], gin[..., 6:, :]
+    gdmom[: fo + 1, ..., :3, :] = gn
+    gdmom[: fo + 1, ..., 3:, :] = gf
+    gdmom[fo + 1 :].zero_()
     # D's adjoint: slot m+1 of the momentum gets (m+1) times slot m of its derivative
     scale = torch.arange(1, fo + 2, dtype=gnf.dtype, device=gnf.device)
-    gmom = torch.empty_like(mom)
     gmom[0].zero_()
-    torch.mul(gdmom, scale.reshape((-1,) + (1,) * (gdmom.ndim - 1)), out=gmom[1:])
+    torch.mul(gdmom[: fo + 1], scale.reshape((-1,) + (1,) * (gdmom.ndim - 1)), out=gmom[1:])
     g_ang, g_lin = gmom[: fo + 1].split(3, -2)
+    ang, lin = mom[: fo + 1].split(3, -2)
     r_w, r_v, r_ang, r_lin = (_rolls(x[: fo + 1]) for x in (w, v, ang, lin))
     r_gn, r_gf = _rolls(gn), _rolls(gf)
     # n = ... + w x L + v x P, f = ... + w x P
     _cross_corr(g_ang, r_w, r_gn, -1.0)
     _cross_corr(g_lin, r_v, r_gn, -1.0)
     _cross_corr(g_lin, r_w, r_gf, -1.0)
-    gwv = out[..., :2, :, :].flatten(-3, -2)  # (lo+1, *J, 6, B) view: [gw; gv]
-    gwv.copy_(torch.matmul(spatial.mT, gmom))
-    gw, gv, gg = out.unbind(-3)
+    out = torch.matmul(adj_wrench, gin).unflatten(-2, (3, 3))
+    gw, gv = out[..., 0, :, :], out[..., 1, :, :]
     _cross_corr(gw[: fo + 1], r_ang, r_gn, 1.0)
     _cross_corr(gw[: fo + 1], r_lin, r_gf, 1.0)
     _cross_corr(gv[: fo + 1], r_lin, r_gn, 1.0)
-    gg[fo + 1 :].zero_()
-    gg[: fo + 1].copy_(torch.matmul(-gravity_wrench.mT, gdmom))
+    return out
 
 
 def rnea_adjoint(
@@ -164,9 +169,9 @@ def rnea_adjoint(
         gtau: (fo+1, n, B) gradient of the torque series.
         trig_all: (lo+1, 2, n, B) the rotation series (``-sin q``, ``1 - cos q``), lo = fo+1.
         saved: the forward's operands (``_rnea._rnea_series(save=...)``): per body ``x`` the
-            rotation input (lo+1, 3 or 1, 3, B), ``w``, ``v`` (lo+1, 3, B), ``nf`` the final
-            net wrench (fo+1, 2, 3, B); ``wv_all`` the stacked (w, v) when the forward
-            computed the wrenches batched over the bodies.
+            rotation input (lo+1, 3 or 1, 3, B) and ``nf`` the final net wrench
+            (fo+1, 2, 3, B); ``wrench_in`` the ``(w, v, momentum)`` of each net-wrench call,
+            one per body or (``batched``) one for all bodies stacked on axis 1.
         cst: model constants (every joint revolute).
         gravity: whether the forward included gravity.
 
@@ -196,23 +201,20 @@ def rnea_adjoint(
         gtrig[: fo + 1, :, i] += gt
 
     # 2. the net wrenches
-    gvel = gtau.new_empty((lo + 1, n, 3, 3, b))  # [gw, gv, gg] per body
-    if "wv_all" in saved:
-        w_all, v_all = saved["wv_all"]
-        net_wrench_adjoint(gvel, gnf, w_all, v_all, cst.spatial, cst.gravity_wrench)
+    wrench_in = saved["wrench_in"]
+    if saved["batched"]:  # the forward's wrenches batched over the bodies
+        gvel = list(net_wrench_adjoint(gnf, *wrench_in[0], cst.adj_wrench).unbind(1))
     else:
-        for i in range(n):
-            net_wrench_adjoint(
-                gvel[:, i], gnf[:, i], saved["w"][i], saved["v"][i], cst.spatial[i],
-                cst.gravity_wrench[i],
-            )
+        gvel = [
+            net_wrench_adjoint(gnf[:, i], *wrench_in[i], cst.adj_wrench[i]) for i in range(n)
+        ]
 
     # 3. the forward pass, children first
     g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
     for i in range(n - 1, -1, -1):
         p = cst.parent[i]
         trig = trig_all[:, :, i]
-        gi = gvel[:, i]
+        gi = gvel[i]  # [gw, gv, gg] (lo+1, 3, 3, B)
         if p < 0:  # the base: w = v = 0 and a constant gravity, gt_k = <M_k^T gg, g_base>
             u = torch.matmul(cst.fwd[i, 3:], g_base).reshape(2, 3)
             gtrig[:, :, i] += torch.matmul(u, gi[:, 2])
@@ -222,10 +224,11 @@ def rnea_adjoint(
         hm = torch.matmul(cst.adj_fwd[i], gi).unflatten(2, (3, 3)).transpose(1, 2)
         gx, gt = _rotation_adjoint(hm, xs[i], trig)
         gtrig[:, :, i] += gt
-        gp = gvel[:, p]
+        gp = gvel[p]
         gp += gx
         gp[:, 0] += torch.matmul(cst.neg_skew_r[i].mT, gx[:, 1])  # v_p + w_p x r
-    gqd = torch.matmul(cst.axis[:, None, :], gvel[:, :, 0]).squeeze(-2)  # w_i += a_i qd_i
+    gw_all = torch.stack([x[:, 0] for x in gvel], 1)  # (lo+1, n, 3, B)
+    gqd = torch.matmul(cst.axis[:, None, :], gw_all).squeeze(-2)  # w_i += a_i qd_i
     if cst.use_damping:
         gqd[: fo + 1] += gtau * cst.damping[:, None]
     if cst.use_armature:

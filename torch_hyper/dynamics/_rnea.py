@@ -108,6 +108,8 @@ class RneaConsts:
         neg_skew_r: (n, 3, 3) ``-[r]x``: ``w x r = -[r]x w``.
         spatial: (n, 6, 6) spatial inertia ``[[I_o, [h]x], [-[h]x, m I]]`` acting on ``[w; v]``.
         gravity_wrench: (n, 6, 3) ``[[h]x; m I]``: the wrench of gravity is ``-gravity_wrench g``.
+        adj_wrench: (n, 9, 12) ``[[spatial^T, 0], [0, -gravity_wrench^T]]``: the gradients
+            ``[w; v; g]`` from those of the momentum and of its derivative.
         adj_fwd: (n, 9, 3) ``[R_tree; -R_tree A; R_tree A^2]``: the transposes of
             ``fwd``'s blocks (the images of a gradient in the adjoint of ``R^T x``,
             ``_adjoint.py``).
@@ -137,6 +139,7 @@ class RneaConsts:
     neg_skew_r: Tensor
     spatial: Tensor
     gravity_wrench: Tensor
+    adj_wrench: Tensor
     adj_fwd: Tensor
     adj_bwd: Tensor
 
@@ -168,6 +171,8 @@ def derived_constants(
     eye = torch.eye(3, dtype=rot_tree.dtype).expand_as(a)
     m_eye = mass[:, None, None] * eye
     e_img = torch.stack([eye, a, a2], 1)  # (n, 3, 3, 3)
+    spatial = torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1)
+    gw = torch.cat([sh, m_eye], 1)
     return {
         "rot_axis": rot_tree @ a,
         "rot_axis2": rot_tree @ a2,
@@ -175,8 +180,15 @@ def derived_constants(
         "bwd_axis": torch.cat([a, a2], 1),
         "bwd_tree": torch.cat([rot_tree, sr @ rot_tree], 1),
         "neg_skew_r": -sr,
-        "spatial": torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1),
-        "gravity_wrench": torch.cat([sh, m_eye], 1),
+        "spatial": spatial,
+        "gravity_wrench": gw,
+        "adj_wrench": torch.cat(
+            [
+                torch.cat([spatial.mT, torch.zeros_like(spatial)], 2),
+                torch.cat([torch.zeros_like(gw.mT), -gw.mT], 2),
+            ],
+            1,
+        ),
         "adj_fwd": torch.cat([rot_tree, -rot_tree @ a, rot_tree @ a2], 1),
         # rows ordered (image, f/n, component)
         "adj_bwd": torch.stack(
@@ -237,14 +249,23 @@ def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple
 
 
 def _net_wrench(
-    w: Tensor, v: Tensor, g: Tensor, spatial: Tensor, gravity_wrench: Tensor, fo: int
+    w: Tensor,
+    v: Tensor,
+    g: Tensor,
+    spatial: Tensor,
+    gravity_wrench: Tensor,
+    fo: int,
+    save: list[tuple[Tensor, Tensor, Tensor]] | None = None,
 ) -> Tensor:
     """Step 3-4: the net wrench ``[f; n]`` of bodies from their velocity and gravity series.
 
     w, v, g: (L+1, *J, 3, B) (``*J``: no axis, or a joint axis); spatial (*J, 6, 6);
-    gravity_wrench (*J, 6, 3). Returns (fo+1, *J, 2, 3, B), fo = L-1.
+    gravity_wrench (*J, 6, 3). Returns (fo+1, *J, 2, 3, B), fo = L-1. ``save`` receives
+    ``(w, v, momentum)`` for the hand-written adjoint.
     """
     mom = torch.matmul(spatial[..., :3], w) + torch.matmul(spatial[..., 3:], v)  # [L; P]
+    if save is not None:
+        save.append((w, v, mom))
     ang, lin = mom.split(3, -2)
     tr = slice(0, fo + 1)
     wt, vt = w[tr], v[tr]
@@ -389,19 +410,25 @@ def _rnea_series(
     # spatial momentum and net wrench [f_i; n_i] (M+1, 2, 3, B) per body, accumulated in the
     # backward pass; for short chunks all bodies at once (the joint axis a batch axis of every
     # op: n times fewer ops and autograd nodes), for long ones per body (cache-sized operands)
-    if n * b <= BATCH_BODIES:
+    wrench_in = None if save is None else save.setdefault("wrench_in", [])
+    batched = n * b <= BATCH_BODIES
+    if save is not None:
+        save["batched"] = batched
+    if batched:
         w_all, v_all, g_all = (torch.stack(x, 1) for x in (ws, vs, gs))  # (L+1, n, 3, B)
-        nf = list(_net_wrench(w_all, v_all, g_all, cst.spatial, cst.gravity_wrench, fo).unbind(1))
-        if save is not None:
-            save["wv_all"] = (w_all, v_all)
+        nf = list(
+            _net_wrench(
+                w_all, v_all, g_all, cst.spatial, cst.gravity_wrench, fo, wrench_in
+            ).unbind(1)
+        )
     else:
         nf = [
-            _net_wrench(ws[i], vs[i], gs[i], cst.spatial[i], cst.gravity_wrench[i], fo)
+            _net_wrench(ws[i], vs[i], gs[i], cst.spatial[i], cst.gravity_wrench[i], fo, wrench_in)
             for i in range(n)
         ]
 
     if save is not None:
-        save["w"], save["v"], save["nf"] = ws, vs, nf  # nf: final once the loop below has run
+        save["nf"] = nf  # final once the loop below has run
     taus: list[Tensor] = [zeros3[: fo + 1, 0]] * n
     for i in range(n - 1, -1, -1):
         fn = nf[i]
