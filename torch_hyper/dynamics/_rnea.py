@@ -320,8 +320,8 @@ class _RneaAdjointed(torch.autograd.Function):
             grads = iter(torch.autograd.grad(tau, need, g, create_graph=True))
             gq, gt = (next(grads) if nd else None for nd in ctx.needs_input_grad[:2])
             return gq, gt, None, None
+        # (the operands stay on ctx: a retained graph may run this backward again)
         gq, gt = rnea_adjoint(g, trig, ctx.operands, ctx.cst, ctx.gravity)
-        ctx.operands = None
         return gq, gt, None, None
 
 
