@@ -55,10 +55,11 @@ def _count_adjoint(monkeypatch) -> list[int]:
     return calls
 
 
-def _layout(monkeypatch, layout: str, chunk: int) -> None:
+def _layout(monkeypatch, layout: str, chunk: int, dtype: torch.dtype = torch.float64) -> None:
     """Chunks of ``chunk`` samples; "gathered": short-operand correlations and wrenches batched
     over the bodies; "loop": the long-operand loops and per-body wrenches."""
-    monkeypatch.setattr(_rnea, "ADJOINT_CHUNK", chunk)
+    # ADJOINT_CHUNK counts float64 samples (float32: twice as many)
+    monkeypatch.setattr(_rnea, "ADJOINT_CHUNK", chunk * torch.finfo(dtype).bits // 64)
     if layout == "gathered":
         monkeypatch.setattr(_adjoint, "SMALL", 10**9)
         monkeypatch.setattr(_rnea, "BATCH_BODIES", 10**9)
@@ -91,7 +92,7 @@ def test_adjoint_matches_autograd_and_central_differences(
     qc = (0.7 * torch.randn(order + 1, 11, n, generator=gen, dtype=torch.float64)).to(dtype)
     w = torch.randn(order - 1, 11, n, generator=gen, dtype=torch.float64).to(dtype)
     calls = _count_adjoint(monkeypatch)
-    _layout(monkeypatch, layout, 4)  # 11 samples: chunks of 4, 4, 3
+    _layout(monkeypatch, layout, 4, dtype)  # 11 samples: chunks of 4, 4, 3
     g_ref = _grad(model, qc, w, adjoint=False)
     assert calls[0] == 0
     g_adj = _grad(model, qc, w, adjoint=True)

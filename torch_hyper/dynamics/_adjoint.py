@@ -94,18 +94,18 @@ def _rotation_adjoint(hm: Tensor, x: Tensor, trig: Tensor) -> tuple[Tensor, Tens
     return gx, gt
 
 
-def _rolls(x: Tensor) -> tuple[Tensor, Tensor]:
-    """Cyclic component shifts over axis -2: ``(x_(c+1), x_(c+2))`` for ``c`` = 0, 1, 2."""
-    return x.roll(-1, -2), x.roll(1, -2)
-
-
 def _cross_corr(
-    out: Tensor, x: tuple[Tensor, Tensor], g: tuple[Tensor, Tensor], sign: float
+    out: Tensor,
+    x: tuple[Tensor, Tensor],
+    g: tuple[Tensor, Tensor],
+    signs: tuple[float, float],
 ) -> None:
-    """``out_p += sign * sum_q x_q x g_(p+q)`` (cross products over axis -2), p = 0..len(out)-1.
+    """``out_p += s_1 sum_q x1_q g2_(p+q) + s_2 sum_q x2_q g1_(p+q)``, p = 0..len(out)-1.
 
-    ``x``, ``g``: the two cyclic shifts of the series (``_rolls``), at least len(out)
-    coefficients each; ``(x x g)_c = x_(c+1) g_(c+2) - x_(c+2) g_(c+1)``.
+    With ``x = (x_(c+1), x_(c+2))`` and ``g = (g_(c+1), g_(c+2))`` (cyclic component shifts on
+    axis -2) and signs ``(s, -s)`` this is ``s sum_q x_q x g_(p+q)`` (cross products:
+    ``(x x g)_c = x_(c+1) g_(c+2) - x_(c+2) g_(c+1)``). Both operands have at least len(out)
+    coefficients.
     """
     x1, x2 = x
     g1, g2 = g
@@ -113,19 +113,21 @@ def _cross_corr(
     for p in range(top + 1):
         acc = out[p]
         for q in range(top - p + 1):
-            acc.addcmul_(x1[q], g2[p + q], value=sign)
-            acc.addcmul_(x2[q], g1[p + q], value=-sign)
+            acc.addcmul_(x1[q], g2[p + q], value=signs[0])
+            acc.addcmul_(x2[q], g1[p + q], value=signs[1])
 
 
 def net_wrench_adjoint(
-    gnf: Tensor, w: Tensor, v: Tensor, mom: Tensor, adj_wrench: Tensor
+    gnf: Tensor, mom: Tensor, ab: Tensor, ba: Tensor, adj_wrench: Tensor
 ) -> Tensor:
     """Adjoint of ``_rnea._net_wrench`` w.r.t. (w, v, g).
 
     Args:
         gnf: (fo+1, *J, 2, 3, B) gradient of the net wrench ``[f; n]``.
-        w, v: (lo+1, *J, 3, B) the body velocity series (lo = fo + 1).
-        mom: (lo+1, *J, 6, B) the momentum ``[L; P]`` the forward computed.
+        mom: (lo+1, *J, 6, B) the momentum ``[L; P]`` the forward computed (lo = fo + 1).
+        ab, ba: (fo+1, 2, 3, *J, 3, B) the forward's shifted cross-product operands
+            (``_rnea._cross_series``): ``ab[:, s, 0 / 1]`` the shifts of w / v, ``ba[:, 0, 0 / 1]``
+            ``L / P`` shifted to ``c+2`` and ``ba[:, 1, 0 / 1]`` minus their shift to ``c+1``.
         adj_wrench: (*J, 9, 12) (``RneaConsts.adj_wrench``).
 
     Returns:
@@ -145,18 +147,19 @@ def net_wrench_adjoint(
     gmom[0].zero_()
     torch.mul(gdmom[: fo + 1], scale.reshape((-1,) + (1,) * (gdmom.ndim - 1)), out=gmom[1:])
     g_ang, g_lin = gmom[: fo + 1].split(3, -2)
-    ang, lin = mom[: fo + 1].split(3, -2)
-    r_w, r_v, r_ang, r_lin = (_rolls(x[: fo + 1]) for x in (w, v, ang, lin))
-    r_gn, r_gf = _rolls(gn), _rolls(gf)
+    r_w, r_v = (ab[:, 0, 0], ab[:, 1, 0]), (ab[:, 0, 1], ab[:, 1, 1])
+    r_ang, r_lin = (ba[:, 1, 0], ba[:, 0, 0]), (ba[:, 1, 1], ba[:, 0, 1])  # first one negated
+    r_gn = (gn.roll(-1, -2), gn.roll(1, -2))
+    r_gf = (gf.roll(-1, -2), gf.roll(1, -2))
     # n = ... + w x L + v x P, f = ... + w x P
-    _cross_corr(g_ang, r_w, r_gn, -1.0)
-    _cross_corr(g_lin, r_v, r_gn, -1.0)
-    _cross_corr(g_lin, r_w, r_gf, -1.0)
+    _cross_corr(g_ang, r_w, r_gn, (-1.0, 1.0))
+    _cross_corr(g_lin, r_v, r_gn, (-1.0, 1.0))
+    _cross_corr(g_lin, r_w, r_gf, (-1.0, 1.0))
     out = torch.matmul(adj_wrench, gin).unflatten(-2, (3, 3))
     gw, gv = out[..., 0, :, :], out[..., 1, :, :]
-    _cross_corr(gw[: fo + 1], r_ang, r_gn, 1.0)
-    _cross_corr(gw[: fo + 1], r_lin, r_gf, 1.0)
-    _cross_corr(gv[: fo + 1], r_lin, r_gn, 1.0)
+    _cross_corr(gw[: fo + 1], r_ang, r_gn, (-1.0, -1.0))
+    _cross_corr(gw[: fo + 1], r_lin, r_gf, (-1.0, -1.0))
+    _cross_corr(gv[: fo + 1], r_lin, r_gn, (-1.0, -1.0))
     return out
 
 
@@ -170,7 +173,7 @@ def rnea_adjoint(
         trig_all: (lo+1, 2, n, B) the rotation series (``-sin q``, ``1 - cos q``), lo = fo+1.
         saved: the forward's operands (``_rnea._rnea_series(save=...)``): per body ``x`` the
             rotation input (lo+1, 3 or 1, 3, B) and ``nf`` the final net wrench
-            (fo+1, 2, 3, B); ``wrench_in`` the ``(w, v, momentum)`` of each net-wrench call,
+            (fo+1, 2, 3, B); ``wrench_in`` the ``[momentum, ab, ba]`` of each net-wrench call,
             one per body or (``batched``) one for all bodies stacked on axis 1.
         cst: model constants (every joint revolute).
         gravity: whether the forward included gravity.

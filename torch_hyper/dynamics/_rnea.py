@@ -73,8 +73,9 @@ GRAD_CHUNK = 16384
 # in one batch over the joints (op count dominates there); longer chunks per body (memory
 # traffic dominates). iiwa 7 at B = 101: fwd+bwd ~35% faster; at B = 1e4 batched is slower.
 BATCH_BODIES = 8192
-# Samples per chunk of the hand-written adjoint (``_RneaAdjointed``): it keeps only the
-# operands of the bilinear steps, so cache-sized chunks as in the plain forward.
+# Samples per chunk of the hand-written adjoint (``_RneaAdjointed``) in float64 (float32: twice
+# as many, the same bytes), split into equal chunks: it keeps only the operands of the bilinear
+# steps, so cache-sized chunks as in the plain forward (iiwa 7, B = 1e4: 4096 / 8192 best).
 ADJOINT_CHUNK = 4096
 # The hand-written adjoint of a whole chunk for revolute chains (False: autograd of the ops).
 USE_ADJOINT = True
@@ -209,12 +210,18 @@ def derived_constants(
 # cyclic index shifts: a x b = a[1,2,0] * b[2,0,1] - a[2,0,1] * b[1,2,0]
 
 
-def _cross_series(a: Tensor, b: Tensor) -> Tensor:
-    """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series."""
+def _cross_series(a: Tensor, b: Tensor, save: list[Tensor] | None = None) -> Tensor:
+    """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series.
+
+    ``save`` receives the shifted operands ``ab = [a_(c+1), a_(c+2)]`` and
+    ``ba = [b_(c+2), -b_(c+1)]`` (stacked on axis 1) for the hand-written adjoint.
+    """
     # cyclic shifts by roll (its backward is a roll; index_select's scatters into zeros):
     # roll(-1) gives the components (y, z, x), roll(1) gives (z, x, y)
     ab = torch.stack([a.roll(-1, -2), a.roll(1, -2)], 1)
     ba = torch.stack([b.roll(1, -2), -b.roll(-1, -2)], 1)
+    if save is not None:
+        save += [ab, ba]
     return cauchy_pair_dot(ab, ba, 1)
 
 
@@ -255,21 +262,25 @@ def _net_wrench(
     spatial: Tensor,
     gravity_wrench: Tensor,
     fo: int,
-    save: list[tuple[Tensor, Tensor, Tensor]] | None = None,
+    save: list[list[Tensor]] | None = None,
 ) -> Tensor:
     """Step 3-4: the net wrench ``[f; n]`` of bodies from their velocity and gravity series.
 
     w, v, g: (L+1, *J, 3, B) (``*J``: no axis, or a joint axis); spatial (*J, 6, 6);
     gravity_wrench (*J, 6, 3). Returns (fo+1, *J, 2, 3, B), fo = L-1. ``save`` receives
-    ``(w, v, momentum)`` for the hand-written adjoint.
+    ``[momentum, ab, ba]`` (``_cross_series``'s shifted operands) for the hand-written adjoint.
     """
     mom = torch.matmul(spatial[..., :3], w) + torch.matmul(spatial[..., 3:], v)  # [L; P]
+    kept = None
     if save is not None:
-        save.append((w, v, mom))
+        kept = [mom]
+        save.append(kept)
     ang, lin = mom.split(3, -2)
     tr = slice(0, fo + 1)
     wt, vt = w[tr], v[tr]
-    prods = _cross_series(torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1))
+    prods = _cross_series(
+        torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1), kept
+    )
     dmom = S.derivative_series(mom) - torch.matmul(gravity_wrench, g[tr])
     dn, df = dmom.split(3, -2)
     p0, p1, p2 = prods.unbind(1)
@@ -471,7 +482,8 @@ def rnea_coeffs(qc: Tensor, cst: RneaConsts, *, gravity: bool = True) -> Tensor:
     x = qc.permute(0, 2, 1)  # (K+1, n, B): batch last
     adjoint = _adjoint_applies(qc, cst)
     if adjoint:
-        step = ADJOINT_CHUNK
+        most = max(1, ADJOINT_CHUNK * 8 // qc.element_size())
+        step = -(-bsz // -(-bsz // most)) if bsz else 1  # ceil(B / number of chunks)
     else:
         step = GRAD_CHUNK if torch.is_grad_enabled() and qc.requires_grad else CHUNK
     outs = []
