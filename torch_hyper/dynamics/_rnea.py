@@ -487,9 +487,10 @@ def rnea_coeffs(qc: Tensor, cst: RneaConsts, *, gravity: bool = True) -> Tensor:
     else:
         step = GRAD_CHUNK if torch.is_grad_enabled() and qc.requires_grad else CHUNK
     outs = []
-    for start in range(0, max(bsz, 1), step):
-        chunk = x[:, :, start : start + step].contiguous()
-        outs.append(_rnea_chunk(chunk, cst, gravity, adjoint))
+    # chunks by split: its backward is one cat (a slice's backward writes a zero tensor of the
+    # whole batch per chunk: quadratic in B, at B = 1e5 it doubled the backward)
+    for chunk in x.split(step, -1) if bsz else (x,):
+        outs.append(_rnea_chunk(chunk.contiguous(), cst, gravity, adjoint))
     out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
     return out.permute(0, 2, 1)
 
