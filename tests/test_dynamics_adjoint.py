@@ -83,9 +83,7 @@ def _grad(model, qc: torch.Tensor, w: torch.Tensor, adjoint: bool, gravity: bool
 @pytest.mark.parametrize("which", list(MODELS))
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 @pytest.mark.parametrize("order", [2, 3, 4, 5, 6])
-def test_adjoint_matches_autograd_and_central_differences(
-    monkeypatch, order, dtype, which, layout
-):
+def test_adjoint_matches_autograd_and_central_differences(monkeypatch, order, dtype, which, layout):
     model = MODELS[which](dtype)
     n = model.dof
     gen = torch.Generator().manual_seed(100 + order)
@@ -159,7 +157,9 @@ def test_adjoint_second_order_is_exact(monkeypatch, order):
     def hvp(adjoint: bool) -> torch.Tensor:
         monkeypatch.setattr(_rnea, "USE_ADJOINT", adjoint)
         x = qc.clone().requires_grad_(True)
-        (g,) = torch.autograd.grad((model.inverse_dynamics_coeffs(x) * w).sum(), x, create_graph=True)
+        (g,) = torch.autograd.grad(
+            (model.inverse_dynamics_coeffs(x) * w).sum(), x, create_graph=True
+        )
         (h,) = torch.autograd.grad((g * v).sum(), x)
         return h
 
@@ -185,7 +185,7 @@ def test_adjoint_falls_back_for_prismatic_joints(monkeypatch):
     h = 1e-6
     d = torch.randn(qc.shape, generator=gen, dtype=torch.float64)
     with torch.no_grad():
-        fd = (model.inverse_dynamics_coeffs(qc + h * d) - model.inverse_dynamics_coeffs(qc - h * d))
+        fd = model.inverse_dynamics_coeffs(qc + h * d) - model.inverse_dynamics_coeffs(qc - h * d)
     np.testing.assert_allclose((g * d).sum().item(), ((fd * w).sum() / (2 * h)).item(), rtol=1e-7)
 
 

@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 
 if TYPE_CHECKING:
-    from ._rnea import RneaConsts
+    from ._consts import RneaConsts
 
 __all__ = ["rnea_adjoint"]
 
@@ -197,20 +197,20 @@ def rnea_adjoint(
         if p < 0:
             continue
         hm = torch.matmul(cst.adj_bwd[i], gnf[:, p].flatten(1, 2))  # (fo+1, 18, B)
-        gx, gt = _rotation_adjoint(
-            hm.unflatten(1, (3, 2, 3)), nfs[i], trig_all[: fo + 1, :, i]
-        )
+        gx, gt = _rotation_adjoint(hm.unflatten(1, (3, 2, 3)), nfs[i], trig_all[: fo + 1, :, i])
         gnf[:, i] += gx
         gtrig[: fo + 1, :, i] += gt
 
     # 2. the net wrenches
     wrench_in = saved["wrench_in"]
     if saved["batched"]:  # the forward's wrenches batched over the bodies
-        gvel = list(net_wrench_adjoint(gnf, *wrench_in[0], cst.adj_wrench).unbind(1))
+        mom, ab, ba = wrench_in[0]
+        gvel = list(net_wrench_adjoint(gnf, mom, ab, ba, cst.adj_wrench).unbind(1))
     else:
-        gvel = [
-            net_wrench_adjoint(gnf[:, i], *wrench_in[i], cst.adj_wrench[i]) for i in range(n)
-        ]
+        gvel = []
+        for i in range(n):
+            mom, ab, ba = wrench_in[i]
+            gvel.append(net_wrench_adjoint(gnf[:, i], mom, ab, ba, cst.adj_wrench[i]))
 
     # 3. the forward pass, children first
     g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
