@@ -117,17 +117,12 @@ def _cross_corr(
             acc.addcmul_(x2[q], g1[p + q], value=signs[1])
 
 
-def net_wrench_adjoint(
-    gnf: Tensor, mom: Tensor, ab: Tensor, ba: Tensor, adj_wrench: Tensor
-) -> Tensor:
+def net_wrench_adjoint(gnf: Tensor, kept: list[Tensor], adj_wrench: Tensor) -> Tensor:
     """Adjoint of ``_rnea._net_wrench`` w.r.t. (w, v, g).
 
     Args:
         gnf: (fo+1, *J, 2, 3, B) gradient of the net wrench ``[f; n]``.
-        mom: (lo+1, *J, 6, B) the momentum ``[L; P]`` the forward computed (lo = fo + 1).
-        ab, ba: (fo+1, 2, 3, *J, 3, B) the forward's shifted cross-product operands
-            (``_rnea._cross_series``): ``ab[:, s, 0 / 1]`` the shifts of w / v, ``ba[:, 0, 0 / 1]``
-            ``L / P`` shifted to ``c+2`` and ``ba[:, 1, 0 / 1]`` minus their shift to ``c+1``.
+        kept: ``[w, v]``, (lo+1, *J, 3, B) each: the body velocity series (lo = fo + 1).
         adj_wrench: (*J, 9, 12) (``RneaConsts.adj_wrench``).
 
     Returns:
@@ -137,7 +132,7 @@ def net_wrench_adjoint(
     gf, gn = gnf.unbind(-3)
     # one operand for the final GEMM: [gradient of the momentum; of its derivative (slots
     # 0..fo; the top slot zero)]
-    gin = gnf.new_empty(mom.shape[:-2] + (12, mom.shape[-1]))
+    gin = gnf.new_empty((fo + 2,) + gnf.shape[1:-3] + (12, gnf.shape[-1]))
     gmom, gdmom = gin[..., :6, :], gin[..., 6:, :]
     gdmom[: fo + 1, ..., :3, :] = gn
     gdmom[: fo + 1, ..., 3:, :] = gf
@@ -147,19 +142,24 @@ def net_wrench_adjoint(
     gmom[0].zero_()
     torch.mul(gdmom[: fo + 1], scale.reshape((-1,) + (1,) * (gdmom.ndim - 1)), out=gmom[1:])
     g_ang, g_lin = gmom[: fo + 1].split(3, -2)
-    r_w, r_v = (ab[:, 0, 0], ab[:, 1, 0]), (ab[:, 0, 1], ab[:, 1, 1])
-    r_ang, r_lin = (ba[:, 1, 0], ba[:, 0, 0]), (ba[:, 1, 1], ba[:, 0, 1])  # first one negated
-    r_gn = (gn.roll(-1, -2), gn.roll(1, -2))
-    r_gf = (gf.roll(-1, -2), gf.roll(1, -2))
+    # the momentum's first fo+1 slots (the cross products are truncated there), recomputed
+    # rather than kept: keeping it and the shifted operands doubled the memory the forward
+    # holds, for no gain in time (iiwa 7, B = 1e4 and 1e5)
+    w, v = (x[: fo + 1] for x in kept)
+    spatial = adj_wrench[..., :6, :6].mT
+    ang, lin = (torch.matmul(spatial[..., :3], w) + torch.matmul(spatial[..., 3:], v)).split(3, -2)
+    r_w, r_v, r_ang, r_lin, r_gn, r_gf = (
+        (x.roll(-1, -2), x.roll(1, -2)) for x in (w, v, ang, lin, gn, gf)
+    )
     # n = ... + w x L + v x P, f = ... + w x P
     _cross_corr(g_ang, r_w, r_gn, (-1.0, 1.0))
     _cross_corr(g_lin, r_v, r_gn, (-1.0, 1.0))
     _cross_corr(g_lin, r_w, r_gf, (-1.0, 1.0))
     out = torch.matmul(adj_wrench, gin).unflatten(-2, (3, 3))
     gw, gv = out[..., 0, :, :], out[..., 1, :, :]
-    _cross_corr(gw[: fo + 1], r_ang, r_gn, (-1.0, -1.0))
-    _cross_corr(gw[: fo + 1], r_lin, r_gf, (-1.0, -1.0))
-    _cross_corr(gv[: fo + 1], r_lin, r_gn, (-1.0, -1.0))
+    _cross_corr(gw[: fo + 1], r_ang, r_gn, (1.0, -1.0))
+    _cross_corr(gw[: fo + 1], r_lin, r_gf, (1.0, -1.0))
+    _cross_corr(gv[: fo + 1], r_lin, r_gn, (1.0, -1.0))
     return out
 
 
@@ -173,7 +173,7 @@ def rnea_adjoint(
         trig_all: (lo+1, 2, n, B) the rotation series (``-sin q``, ``1 - cos q``), lo = fo+1.
         saved: the forward's operands (``_rnea._rnea_series(save=...)``): per body ``x`` the
             rotation input (lo+1, 3 or 1, 3, B) and ``nf`` the final net wrench
-            (fo+1, 2, 3, B); ``wrench_in`` the ``[momentum, ab, ba]`` of each net-wrench call,
+            (fo+1, 2, 3, B); ``wrench_in`` the ``[w, v]`` of each net-wrench call,
             one per body or (``batched``) one for all bodies stacked on axis 1.
         cst: model constants (every joint revolute).
         gravity: whether the forward included gravity.
@@ -204,13 +204,9 @@ def rnea_adjoint(
     # 2. the net wrenches
     wrench_in = saved["wrench_in"]
     if saved["batched"]:  # the forward's wrenches batched over the bodies
-        mom, ab, ba = wrench_in[0]
-        gvel = list(net_wrench_adjoint(gnf, mom, ab, ba, cst.adj_wrench).unbind(1))
+        gvel = list(net_wrench_adjoint(gnf, wrench_in[0], cst.adj_wrench).unbind(1))
     else:
-        gvel = []
-        for i in range(n):
-            mom, ab, ba = wrench_in[i]
-            gvel.append(net_wrench_adjoint(gnf[:, i], mom, ab, ba, cst.adj_wrench[i]))
+        gvel = [net_wrench_adjoint(gnf[:, i], wrench_in[i], cst.adj_wrench[i]) for i in range(n)]
 
     # 3. the forward pass, children first
     g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)

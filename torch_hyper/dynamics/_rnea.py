@@ -98,18 +98,12 @@ USE_ADJOINT = True
 # cyclic index shifts: a x b = a[1,2,0] * b[2,0,1] - a[2,0,1] * b[1,2,0]
 
 
-def _cross_series(a: Tensor, b: Tensor, save: list[Tensor] | None = None) -> Tensor:
-    """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series.
-
-    ``save`` receives the shifted operands ``ab = [a_(c+1), a_(c+2)]`` and
-    ``ba = [b_(c+2), -b_(c+1)]`` (stacked on axis 1) for the hand-written adjoint.
-    """
+def _cross_series(a: Tensor, b: Tensor) -> Tensor:
+    """Cauchy product of cross products over axis -2: a, b (K+1, ..., 3, B) series."""
     # cyclic shifts by roll (its backward is a roll; index_select's scatters into zeros):
     # roll(-1) gives the components (y, z, x), roll(1) gives (z, x, y)
     ab = torch.stack([a.roll(-1, -2), a.roll(1, -2)], 1)
     ba = torch.stack([b.roll(1, -2), -b.roll(-1, -2)], 1)
-    if save is not None:
-        save += [ab, ba]
     return cauchy_pair_dot(ab, ba, 1)
 
 
@@ -156,19 +150,15 @@ def _net_wrench(
 
     w, v, g: (L+1, *J, 3, B) (``*J``: no axis, or a joint axis); spatial (*J, 6, 6);
     gravity_wrench (*J, 6, 3). Returns (fo+1, *J, 2, 3, B), fo = L-1. ``save`` receives
-    ``[momentum, ab, ba]`` (``_cross_series``'s shifted operands) for the hand-written adjoint.
+    ``[w, v]`` for the hand-written adjoint.
     """
     mom = torch.matmul(spatial[..., :3], w) + torch.matmul(spatial[..., 3:], v)  # [L; P]
-    kept = None
     if save is not None:
-        kept = [mom]
-        save.append(kept)
+        save.append([w, v])
     ang, lin = mom.split(3, -2)
     tr = slice(0, fo + 1)
     wt, vt = w[tr], v[tr]
-    prods = _cross_series(
-        torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1), kept
-    )
+    prods = _cross_series(torch.stack([wt, vt, wt], 1), torch.stack([ang[tr], lin[tr], lin[tr]], 1))
     dmom = S.derivative_series(mom) - torch.matmul(gravity_wrench, g[tr])
     dn, df = dmom.split(3, -2)
     p0, p1, p2 = prods.unbind(1)
