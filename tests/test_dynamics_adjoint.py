@@ -206,3 +206,27 @@ def test_adjoint_falls_back_for_constants_with_gradients(monkeypatch):
     ref = (2 * qc[2] + 6 * qc[3]).detach().sum(0)
     np.testing.assert_allclose(ga.numpy(), ref.numpy(), rtol=1e-12)
     assert _rnea._adjoint_applies(qc, model._consts(torch.device("cpu")))
+
+
+def test_adjoint_under_batched_gradients(monkeypatch):
+    """vmap over the backward (``jacobian(vectorize=True)``: batched gradients): the node
+    differentiates the recorded ops there; both Jacobians equal the recorded path's."""
+    model = _iiwa_damped(torch.float64)
+    gen = torch.Generator().manual_seed(13)
+    qc = 0.7 * torch.randn(4, 3, 7, generator=gen, dtype=torch.float64)
+    calls = _count_adjoint(monkeypatch)
+
+    def jac(adjoint: bool, vectorize: bool) -> torch.Tensor:
+        monkeypatch.setattr(_rnea, "USE_ADJOINT", adjoint)
+        return torch.autograd.functional.jacobian(
+            model.inverse_dynamics_coeffs, qc, vectorize=vectorize
+        )
+
+    j_ref = jac(False, False)
+    assert calls[0] == 0
+    j_loop = jac(True, False)  # one backward (through the adjoint) per output element
+    assert calls[0] == j_ref[..., 0, 0, 0].numel()
+    j_vec = jac(True, True)
+    assert calls[0] == j_ref[..., 0, 0, 0].numel()
+    np.testing.assert_allclose(j_loop.numpy(), j_ref.numpy(), rtol=1e-12, atol=1e-11)
+    np.testing.assert_allclose(j_vec.numpy(), j_ref.numpy(), rtol=1e-12, atol=1e-11)

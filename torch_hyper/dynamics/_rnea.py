@@ -183,10 +183,16 @@ def _adjoint_applies(qc: Tensor, cst: RneaConsts) -> bool:
     )
 
 
+def _batched(g: Tensor) -> bool:
+    """Whether ``g`` is a vmap wrapper (torch.func, or autograd's batched gradients)."""
+    legacy = getattr(torch._C._functorch, "is_legacy_batchedtensor", None)
+    return _wrapped(g) or (legacy is not None and bool(legacy(g)))
+
+
 class _RneaAdjointed(torch.autograd.Function):
     """Steps 2-5 of one revolute chunk as one node: (qd, trig) -> torques, with the adjoint of
-    ``_adjoint.py``. Under ``create_graph`` the backward records the plain ops instead (the
-    same formulation by autograd: double backward is exact)."""
+    ``_adjoint.py``. Under ``create_graph`` (and for batched gradients) the backward records the
+    plain ops instead (the same formulation by autograd: double backward is exact)."""
 
     @staticmethod
     def forward(  # type: ignore[override]
@@ -202,11 +208,18 @@ class _RneaAdjointed(torch.autograd.Function):
     @staticmethod
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:  # type: ignore[override]
         qd, trig = ctx.saved_tensors
-        if torch.is_grad_enabled():  # create_graph: a differentiable backward
-            need = [x for x, nd in zip((qd, trig), ctx.needs_input_grad[:2]) if nd]
+        create = torch.is_grad_enabled()
+        if create or _batched(g):
+            # create_graph (a differentiable backward: through the original inputs) or batched
+            # gradients (vmap over the backward, e.g. jacobian(vectorize=True)): autograd of
+            # the recorded ops instead of the plain-tensor adjoint
+            xs = (qd, trig) if create else (qd.detach(), trig.detach())
             with torch.enable_grad():
-                tau = _rnea_series(qd, None, trig, ctx.cst, ctx.gravity)
-            grads = iter(torch.autograd.grad(tau, need, g, create_graph=True))
+                if not create:
+                    xs = tuple(x.requires_grad_() for x in xs)
+                tau = _rnea_series(xs[0], None, xs[1], ctx.cst, ctx.gravity)
+            need = [x for x, nd in zip(xs, ctx.needs_input_grad[:2]) if nd]
+            grads = iter(torch.autograd.grad(tau, need, g, create_graph=create))
             gq, gt = (next(grads) if nd else None for nd in ctx.needs_input_grad[:2])
             return gq, gt, None, None
         # (the operands stay on ctx: a retained graph may run this backward again)
