@@ -38,7 +38,14 @@ products of two series go through the Cauchy kernel: the rotation enters as the 
 ``R_J^T = I - sin(q) A + (1 - cos q) A^2``), and the cross products ``w x L``, ``v x P``,
 ``w x P`` (and ``w_p x r``, ``r x R f`` for prismatic joints).
 
-Gradients (issue 11's fast-backward standard, fwd+bwd <= 3x the no-grad forward): the Cauchy
+Gradients (issue 11's fast-backward standard, fwd+bwd <= 3x the no-grad forward): for revolute
+joints (chains and trees) every chunk is one autograd node, :class:`_RneaAdjointed`: its
+forward is the no-grad forward above, keeping the operands of the bilinear steps, and its
+backward the hand-written adjoint of ``_adjoint.py`` on plain tensors (no graph of ~1000 nodes,
+no zero-filled slice backwards, no copies for stack/unbind/roll); ``qd = D(q)`` and the
+sine/cosine series stay outside it, differentiated by autograd. Under ``create_graph`` that
+node's backward records the plain ops (second derivatives exact). Models with a prismatic joint,
+constants that need gradients and torch.func transforms take the recorded path: the Cauchy
 products of long operands are one autograd node each with a hand-written correlation backward
 (``_cauchy.py``; a joint rotation is one node that recomputes its images in the backward
 instead of keeping them), per-joint and per-block parts are taken by ``unbind``/``split`` (never
@@ -50,13 +57,17 @@ The values are the same on every path (to rounding).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
 
 from .. import _series as S
-from ._cauchy import cauchy_pair_dot, rotate_series
+from ._adjoint import rnea_adjoint
+from ._cauchy import _wrapped, cauchy_pair_dot, rotate_series
+from ._consts import RneaConsts as RneaConsts
+from ._consts import derived_constants as derived_constants
+from ._consts import skew as skew
 
 __all__ = ["RneaConsts", "rnea_coeffs", "mass_matrix_coeffs"]
 
@@ -71,97 +82,12 @@ GRAD_CHUNK = 16384
 # in one batch over the joints (op count dominates there); longer chunks per body (memory
 # traffic dominates). iiwa 7 at B = 101: fwd+bwd ~35% faster; at B = 1e4 batched is slower.
 BATCH_BODIES = 8192
-
-
-@dataclass(frozen=True)
-class RneaConsts:
-    """Model constants in one dtype / device (built by the model, see ``_model.py``).
-
-    Attributes:
-        parent: parent body of each body (-1: the fixed base), parents before children.
-        revolute: joint type of each body's joint (False: prismatic).
-        rot_tree: (n, 3, 3) rotation of each joint frame in its parent body frame.
-        pos_tree: (n, 3) position of each joint frame in its parent body frame.
-        axis: (n, 3) unit joint axes in the body (child) frame.
-        rot_axis: (n, 3, 3) ``R_tree A`` with ``A = [axis]x`` (for plain-tensor baselines).
-        rot_axis2: (n, 3, 3) ``R_tree A^2``.
-        mass: (n,) body masses [kg].
-        first_moment: (n, 3) ``m c`` [kg m] in the body frame.
-        inertia: (n, 3, 3) rotational inertia about the body origin [kg m^2].
-        gravity: (3,) gravity in the base frame [m/s^2].
-        damping: (n,) viscous friction [N m s/rad or N s/m] (zeros if not used).
-        armature: (n,) rotor inertia [kg m^2 or kg] (zeros if not used).
-        use_damping: whether damping is non-zero anywhere.
-        use_armature: whether armature is non-zero anywhere.
-        fwd: (n, 9, 3) ``[R_tree^T; A R_tree^T; A^2 R_tree^T]``: ``R^T x = y - sin(q) u +
-            (1 - cos q) u2`` with ``(y, u, u2) = fwd @ x`` (``A^T = -A`` for a unit axis).
-        bwd_axis: (n, 6, 3) ``[A; A^2]``: ``R_J x = x + sin(q) A x + (1 - cos q) A^2 x``.
-        bwd_tree: (n, 6, 3) ``[R_tree; [r]x R_tree]``: the parent's force and the moment of
-            ``r x (R f)``.
-        neg_skew_r: (n, 3, 3) ``-[r]x``: ``w x r = -[r]x w``.
-        spatial: (n, 6, 6) spatial inertia ``[[I_o, [h]x], [-[h]x, m I]]`` acting on ``[w; v]``.
-        gravity_wrench: (n, 6, 3) ``[[h]x; m I]``: the wrench of gravity is ``-gravity_wrench g``.
-    """
-
-    parent: tuple[int, ...]
-    revolute: tuple[bool, ...]
-    rot_tree: Tensor
-    pos_tree: Tensor
-    axis: Tensor
-    rot_axis: Tensor
-    rot_axis2: Tensor
-    mass: Tensor
-    first_moment: Tensor
-    inertia: Tensor
-    gravity: Tensor
-    damping: Tensor
-    armature: Tensor
-    use_damping: bool
-    use_armature: bool
-    fwd: Tensor
-    bwd_axis: Tensor
-    bwd_tree: Tensor
-    neg_skew_r: Tensor
-    spatial: Tensor
-    gravity_wrench: Tensor
-
-
-def skew(v: Tensor) -> Tensor:
-    """(..., 3) vectors -> (..., 3, 3) cross-product matrices ``[v]x``."""
-    z = torch.zeros_like(v[..., 0])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return torch.stack(
-        [torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1), torch.stack([-y, x, z], -1)],
-        -2,
-    )
-
-
-def derived_constants(
-    rot_tree: Tensor,
-    pos_tree: Tensor,
-    axis: Tensor,
-    mass: Tensor,
-    first_moment: Tensor,
-    inertia: Tensor,
-) -> dict[str, Tensor]:
-    """The constant matrices of :class:`RneaConsts` (``fwd`` ... ``gravity_wrench``)."""
-    a = skew(axis)
-    a2 = a @ a
-    rt = rot_tree.mT
-    sr = skew(pos_tree)
-    sh = skew(first_moment)
-    eye = torch.eye(3, dtype=rot_tree.dtype).expand_as(a)
-    m_eye = mass[:, None, None] * eye
-    return {
-        "rot_axis": rot_tree @ a,
-        "rot_axis2": rot_tree @ a2,
-        "fwd": torch.cat([rt, a @ rt, a2 @ rt], 1),
-        "bwd_axis": torch.cat([a, a2], 1),
-        "bwd_tree": torch.cat([rot_tree, sr @ rot_tree], 1),
-        "neg_skew_r": -sr,
-        "spatial": torch.cat([torch.cat([inertia, sh], 2), torch.cat([-sh, m_eye], 2)], 1),
-        "gravity_wrench": torch.cat([sh, m_eye], 1),
-    }
+# Samples per chunk of the hand-written adjoint (``_RneaAdjointed``) in float64 (float32: twice
+# as many, the same bytes), split into equal chunks: it keeps only the operands of the bilinear
+# steps, so cache-sized chunks as in the plain forward (iiwa 7, B = 1e4: 4096 / 8192 best).
+ADJOINT_CHUNK = 4096
+# The hand-written adjoint of a whole chunk for revolute chains (False: autograd of the ops).
+USE_ADJOINT = True
 
 
 # ---------------------------------------------------------------------------- small kernels
@@ -212,14 +138,23 @@ def _rot_apply(x: Tensor, trig: Tensor | None, cst: RneaConsts, i: int) -> tuple
 
 
 def _net_wrench(
-    w: Tensor, v: Tensor, g: Tensor, spatial: Tensor, gravity_wrench: Tensor, fo: int
+    w: Tensor,
+    v: Tensor,
+    g: Tensor,
+    spatial: Tensor,
+    gravity_wrench: Tensor,
+    fo: int,
+    save: list[list[Tensor]] | None = None,
 ) -> Tensor:
     """Step 3-4: the net wrench ``[f; n]`` of bodies from their velocity and gravity series.
 
     w, v, g: (L+1, *J, 3, B) (``*J``: no axis, or a joint axis); spatial (*J, 6, 6);
-    gravity_wrench (*J, 6, 3). Returns (fo+1, *J, 2, 3, B), fo = L-1.
+    gravity_wrench (*J, 6, 3). Returns (fo+1, *J, 2, 3, B), fo = L-1. ``save`` receives
+    ``[w, v]`` for the hand-written adjoint.
     """
     mom = torch.matmul(spatial[..., :3], w) + torch.matmul(spatial[..., 3:], v)  # [L; P]
+    if save is not None:
+        save.append([w, v])
     ang, lin = mom.split(3, -2)
     tr = slice(0, fo + 1)
     wt, vt = w[tr], v[tr]
@@ -231,21 +166,103 @@ def _net_wrench(
 
 
 # ---------------------------------------------------------------------------------- kernel
-def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
-    """RNEA on one chunk: qc (K+1, n, B) -> (K-1, n, B) torque coefficients."""
+def _const_tensors(cst: RneaConsts) -> list[Tensor]:
+    return [x for x in vars(cst).values() if isinstance(x, Tensor)]
+
+
+def _adjoint_applies(qc: Tensor, cst: RneaConsts) -> bool:
+    """Whether autograd records ``qc`` and the hand-written chunk adjoint can replace it:
+    revolute joints only, constants that need no gradient, no torch.func transform."""
+    return (
+        USE_ADJOINT
+        and torch.is_grad_enabled()
+        and qc.requires_grad
+        and all(cst.revolute)
+        and not _wrapped(qc)
+        and not any(x.requires_grad for x in _const_tensors(cst))
+    )
+
+
+def _batched(g: Tensor) -> bool:
+    """Whether ``g`` is a vmap wrapper (torch.func, or autograd's batched gradients)."""
+    legacy = getattr(torch._C._functorch, "is_legacy_batchedtensor", None)
+    return _wrapped(g) or (legacy is not None and bool(legacy(g)))
+
+
+class _RneaAdjointed(torch.autograd.Function):
+    """Steps 2-5 of one revolute chunk as one node: (qd, trig) -> torques, with the adjoint of
+    ``_adjoint.py``. Under ``create_graph`` (and for batched gradients) the backward records the
+    plain ops instead (the same formulation by autograd: double backward is exact)."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, qd: Tensor, trig: Tensor, cst: RneaConsts, gravity: bool
+    ) -> Tensor:
+        save: dict[str, Any] = {"x": []}
+        tau = _rnea_series(qd, None, trig, cst, gravity, save)
+        ctx.save_for_backward(qd, trig)
+        ctx.operands = save
+        ctx.cst, ctx.gravity = cst, gravity
+        return tau
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:  # type: ignore[override]
+        qd, trig = ctx.saved_tensors
+        create = torch.is_grad_enabled()
+        if create or _batched(g):
+            # create_graph (a differentiable backward: through the original inputs) or batched
+            # gradients (vmap over the backward, e.g. jacobian(vectorize=True)): autograd of
+            # the recorded ops instead of the plain-tensor adjoint
+            xs = (qd, trig) if create else (qd.detach(), trig.detach())
+            with torch.enable_grad():
+                if not create:
+                    xs = tuple(x.requires_grad_() for x in xs)
+                tau = _rnea_series(xs[0], None, xs[1], ctx.cst, ctx.gravity)
+            need = [x for x, nd in zip(xs, ctx.needs_input_grad[:2]) if nd]
+            grads = iter(torch.autograd.grad(tau, need, g, create_graph=create))
+            gq, gt = (next(grads) if nd else None for nd in ctx.needs_input_grad[:2])
+            return gq, gt, None, None
+        # (the operands stay on ctx: a retained graph may run this backward again)
+        gq, gt = rnea_adjoint(g, trig, ctx.operands, ctx.cst, ctx.gravity)
+        return gq, gt, None, None
+
+
+def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool, adjoint: bool = False) -> Tensor:
+    """RNEA on one chunk: qc (K+1, n, B) -> (K-1, n, B) torque coefficients (``adjoint``:
+    through :class:`_RneaAdjointed`, see :func:`_adjoint_applies`)."""
     order = qc.shape[0] - 1
-    lo = order - 1  # order of velocities
-    fo = order - 2  # order of forces and torques
-    n, b = qc.shape[1], qc.shape[2]
-    dtype, device = qc.dtype, qc.device
     qd = S.derivative_series(qc)  # (K, n, B): order K-1
     qpos = qc[:order]  # position series to order K-1
+    # the sine / cosine series of all joints at once (one set of series ops instead of n)
+    trig = _sin_omc(qpos) if any(cst.revolute) else None
+    if adjoint and trig is not None:
+        out: Tensor = _RneaAdjointed.apply(qd, trig, cst, gravity)
+        return out
+    return _rnea_series(qd, qpos, trig, cst, gravity)
+
+
+def _rnea_series(
+    qd: Tensor,
+    qpos: Tensor | None,
+    trig_all: Tensor | None,
+    cst: RneaConsts,
+    gravity: bool,
+    save: dict[str, Any] | None = None,
+) -> Tensor:
+    """Steps 2-5 on one chunk: qd, qpos (L+1, n, B), trig_all (L+1, 2, n, B) or None.
+
+    Returns (L, n, B) torque coefficients. ``save``: lists that receive, per body, the
+    operands the hand-written adjoint (``_adjoint.py``) needs (revolute chains only).
+    """
+    lo = qd.shape[0] - 1  # order of velocities
+    fo = lo - 1  # order of forces and torques
+    n, b = qd.shape[1], qd.shape[2]
+    dtype, device = qd.dtype, qd.device
     # per-joint series by unbind (its backward is one stack; indexing qd[:, i] costs a zero
     # tensor of the whole stack per joint)
     qd_j = qd.unbind(1)
-    qpos_j = qpos.unbind(1)
-    # the sine / cosine series of all joints at once (one set of series ops instead of n)
-    trig_j = _sin_omc(qpos).unbind(2) if any(cst.revolute) else ()
+    qpos_j = qpos.unbind(1) if qpos is not None else ()  # needed for prismatic joints only
+    trig_j = trig_all.unbind(2) if trig_all is not None else ()
     zeros3 = torch.zeros((lo + 1, 3, b), dtype=dtype, device=device)
     g_base = cst.gravity if gravity else torch.zeros_like(cst.gravity)
     g_const = S.constant(g_base[:, None].expand(3, b), lo)
@@ -269,20 +286,23 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
             # the fixed base: no motion, constant gravity
             w = zeros3
             v = zeros3
-            g = _rot_t_apply(g_const[:, None], trig, cst, i)[:, 0]
+            x_in = g_const[:, None]
+            g = _rot_t_apply(x_in, trig, cst, i)[:, 0]
         else:
             wp, vp, gp = ws[p], vs[p], gs[p]
             if r_series is None:
                 vr = vp + torch.matmul(cst.neg_skew_r[i], wp)  # v_p + w_p x r
             else:
                 vr = vp + _cross_series(wp, r_series)
-            x = _rot_t_apply(torch.stack([wp, vr, gp], 1), trig, cst, i)
-            w, v, g = x.unbind(1)
+            x_in = torch.stack([wp, vr, gp], 1)
+            w, v, g = _rot_t_apply(x_in, trig, cst, i).unbind(1)
         axis_qd = a[None, :, None] * qd_j[i][:, None, :]
         if cst.revolute[i]:
             w = w + axis_qd
         else:
             v = v + axis_qd
+        if save is not None:
+            save["x"].append(x_in)
         trigs.append(trig)
         poss.append(r_series)
         ws.append(w)
@@ -292,15 +312,22 @@ def _rnea_chunk(qc: Tensor, cst: RneaConsts, gravity: bool) -> Tensor:
     # spatial momentum and net wrench [f_i; n_i] (M+1, 2, 3, B) per body, accumulated in the
     # backward pass; for short chunks all bodies at once (the joint axis a batch axis of every
     # op: n times fewer ops and autograd nodes), for long ones per body (cache-sized operands)
-    if n * b <= BATCH_BODIES:
+    wrench_in = None if save is None else save.setdefault("wrench_in", [])
+    batched = n * b <= BATCH_BODIES
+    if save is not None:
+        save["batched"] = batched
+    if batched:
         w_all, v_all, g_all = (torch.stack(x, 1) for x in (ws, vs, gs))  # (L+1, n, 3, B)
-        nf = list(_net_wrench(w_all, v_all, g_all, cst.spatial, cst.gravity_wrench, fo).unbind(1))
+        wrench = _net_wrench(w_all, v_all, g_all, cst.spatial, cst.gravity_wrench, fo, wrench_in)
+        nf = list(wrench.unbind(1))
     else:
         nf = [
-            _net_wrench(ws[i], vs[i], gs[i], cst.spatial[i], cst.gravity_wrench[i], fo)
+            _net_wrench(ws[i], vs[i], gs[i], cst.spatial[i], cst.gravity_wrench[i], fo, wrench_in)
             for i in range(n)
         ]
 
+    if save is not None:
+        save["nf"] = nf  # final once the loop below has run
     taus: list[Tensor] = [zeros3[: fo + 1, 0]] * n
     for i in range(n - 1, -1, -1):
         fn = nf[i]
@@ -341,11 +368,17 @@ def rnea_coeffs(qc: Tensor, cst: RneaConsts, *, gravity: bool = True) -> Tensor:
     """
     bsz = qc.shape[1]
     x = qc.permute(0, 2, 1)  # (K+1, n, B): batch last
-    step = GRAD_CHUNK if torch.is_grad_enabled() and qc.requires_grad else CHUNK
+    adjoint = _adjoint_applies(qc, cst)
+    if adjoint:
+        most = max(1, ADJOINT_CHUNK * 8 // qc.element_size())
+        step = -(-bsz // -(-bsz // most)) if bsz else 1  # ceil(B / number of chunks)
+    else:
+        step = GRAD_CHUNK if torch.is_grad_enabled() and qc.requires_grad else CHUNK
     outs = []
-    for start in range(0, max(bsz, 1), step):
-        chunk = x[:, :, start : start + step].contiguous()
-        outs.append(_rnea_chunk(chunk, cst, gravity))
+    # chunks by split: its backward is one cat (a slice's backward writes a zero tensor of the
+    # whole batch per chunk: quadratic in B, at B = 1e5 it doubled the backward)
+    for chunk in x.split(step, -1) if bsz else (x,):
+        outs.append(_rnea_chunk(chunk.contiguous(), cst, gravity, adjoint))
     out = outs[0] if len(outs) == 1 else torch.cat(outs, -1)
     return out.permute(0, 2, 1)
 
