@@ -517,6 +517,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tasks", nargs="+", default=["chain", *SNAP_TASKS])
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     p.add_argument("--threads", type=int, default=1, help="torch (and XLA) threads")
+    p.add_argument(
+        "--no-write",
+        action="store_true",
+        help="print only; do not overwrite benchmarks/results (implied by --quick)",
+    )
     p.add_argument("--quick", action="store_true", help="B = 1, 101; float64; no RSS runs")
     p.add_argument("--no-rss", action="store_true", help="skip the isolated peak-RSS runs")
     p.add_argument(
@@ -580,6 +585,9 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(markdown)
     command = "python benchmarks/bench_grad.py " + " ".join(argv or sys.argv[1:])
+    if args.quick or args.no_write:
+        print("\n(not written: --quick / --no-write)")
+        return 0
     name = "bench_grad_kernel" if args.tasks == ["kernel"] else "bench_grad"
     path = write_results(name, rows, markdown=markdown, command=command.strip())
     print(f"\nwrote {path}")
