@@ -38,7 +38,7 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 
 from ._tree_pool import chunking, fuse, output_blocks
-from ._tree_wrench import output_adjoint, outputs_suffice
+from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
 
 __all__ = ["TreeFunction"]
 
@@ -104,17 +104,7 @@ class _BackPlan:
             op(torch.sub, rr[:, :, r0, c0], rr[:, :, r1, c1], out=wr[:, 1:, e])
         op(Tensor.copy_, wr[:, 1:, 3:], gs[:, 1:, :, 3])
         # 3. subtree sums, from the leaves (the first level's parent is the root: not needed)
-        widest = max(j - i for i, j, _ in kern.levels)
-        wtmp = None
-        for i, j, sel in reversed(kern.levels[1:]):
-            if isinstance(sel, slice):
-                op(Tensor.add_, wr[:, sel], wr[:, i + 1 : j + 1])
-            else:  # index_add_ refuses a source inside its destination: through a copy
-                if wtmp is None:
-                    wtmp = buf(K + 1, widest, 6, b)
-                src = wtmp[:, : j - i]
-                op(Tensor.copy_, src, wr[:, i + 1 : j + 1])
-                op(Tensor.index_add_, wr, 1, sel, src)
+        subtree_sums(op, kern, wr, buf)
         wj = wr[:, 1:]  # (K+1, nm, 6, b): the wrench below each joint
         # 4. pairing with the hyper screws; coefficient 0 of Sh_i is J_i = (w, v)
         jv = (w, v)

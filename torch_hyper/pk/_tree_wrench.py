@@ -115,17 +115,7 @@ class _OutputAdjoint:
                     op(Tensor.add_, wr[:, a0 : a0 + n], wf[:, k0 - lo : k - lo])
                 k0 = k
         op(Tensor.add_, wr[:, :, :2], wr[:, :, 3:5])
-        widest = max(j - i for i, j, _ in kern.levels)
-        wtmp = None
-        for i, j, sel in reversed(kern.levels[1:]):
-            if isinstance(sel, slice):
-                op(Tensor.add_, wr[:, sel], wr[:, i + 1 : j + 1])
-            else:  # index_add_ refuses a source inside its destination: through a copy
-                if wtmp is None:
-                    wtmp = buf(K + 1, widest, 8, b)
-                src = wtmp[:, : j - i]
-                op(Tensor.copy_, src, wr[:, i + 1 : j + 1])
-                op(Tensor.index_add_, wr, 1, sel, src)
+        subtree_sums(op, kern, wr, buf)
         wj = wr[:, 1:]  # (K+1, nm, 8, b): the wrench below each joint
         # 3. hyper screws from the parent frames' hyper poses
         pos: dict[int, int] = {}
@@ -204,3 +194,24 @@ def output_adjoint(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _O
     while len(cache) > 4:
         cache.pop(next(iter(cache)))
     return adj
+
+
+def subtree_sums(op: Any, kern: Any, wr: Tensor, buf: Any) -> None:
+    """Record the subtree sums of per-joint wrench series ``wr`` (K+1, 1 + nm, C, b), in place.
+
+    Level by level from the leaves, each joint's entry gains those of its children (entry 0 is
+    the root: the first level's parent, not needed). ``op(f, *args)`` records a call, ``buf``
+    makes a scratch buffer of a shape (for index_add_, which refuses a source inside its
+    destination).
+    """
+    widest = max(j - i for i, j, _ in kern.levels)
+    wtmp = None
+    for i, j, sel in reversed(kern.levels[1:]):
+        if isinstance(sel, slice):
+            op(Tensor.add_, wr[:, sel], wr[:, i + 1 : j + 1])
+        else:
+            if wtmp is None:
+                wtmp = buf(wr.shape[0], widest, *wr.shape[2:])
+            src = wtmp[:, : j - i]
+            op(Tensor.copy_, src, wr[:, i + 1 : j + 1])
+            op(Tensor.index_add_, wr, 1, sel, src)
