@@ -10,7 +10,24 @@ Library code follows its inputs' dtypes; a Python number passed to ``variable``/
 becomes a tensor as ``torch.tensor(x)`` makes it.
 """
 
+import pytest
 import torch
 
 torch.set_num_threads(1)
 torch.set_default_dtype(torch.float64)
+
+
+@pytest.fixture
+def op_by_op(monkeypatch):
+    """A context that turns the fused penalty route of ``torch_hyper.losses`` off inside it
+    (every penalty then takes the op-by-op route: the reference of the fused-route tests)."""
+    from torch_hyper import losses
+
+    class _Off:
+        def __enter__(self):
+            monkeypatch.setattr(losses, "_fast_route", lambda *a, **k: False)
+
+        def __exit__(self, *exc):
+            monkeypatch.undo()
+
+    return _Off

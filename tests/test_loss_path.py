@@ -37,20 +37,6 @@ def _state(batch, order, dtype=torch.float64, seed=0):
     return st.coeffs.detach().clone(), st.pose.detach().clone()
 
 
-@pytest.fixture
-def op_by_op(monkeypatch):
-    """A context that turns the fused penalty route off inside it."""
-
-    class _Off:
-        def __enter__(self):
-            monkeypatch.setattr(L, "_fast_route", lambda *a, **k: False)
-
-        def __exit__(self, *exc):
-            monkeypatch.undo()
-
-    return _Off
-
-
 def _nodes(t):
     seen, todo, names = set(), [t.grad_fn], set()
     while todo:

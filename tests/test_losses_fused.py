@@ -34,20 +34,6 @@ REDUCTIONS = [
 ]
 
 
-@pytest.fixture
-def op_by_op(monkeypatch):
-    """A context that turns the fused route off inside it."""
-
-    class _Off:
-        def __enter__(self):
-            monkeypatch.setattr(L, "_fast_route", lambda *a, **k: False)
-
-        def __exit__(self, *exc):
-            monkeypatch.undo()
-
-    return _Off
-
-
 def _kw(spec, n):
     kw = dict(spec)
     if kw.get("times") == "uneven":
