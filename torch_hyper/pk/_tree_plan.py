@@ -53,7 +53,8 @@ class _Plan:
         q: (K+1, n, b) input coefficients (filled by the caller).
         own: (K+1, F, 4, 4, b) the frames' hyper transforms after :meth:`run`.
         stages: (ops, output ops of coefficients >= 1, frames final after them, the buffer
-            holding those frames) per stage.
+            holding those frames, copies of slot poses into that buffer, which a run into
+            per-frame results skips: it reads those poses from their slots) per stage.
         saved: views of the buffers the hand-derived backward reads.
     """
 
@@ -114,17 +115,22 @@ class _Plan:
                 own[0, f, :3] = self.rel[f]
         own[0, :, 3, 3] = 1.0
         self.own, self.own_top = own, own[:, :, :3]
+        #: the bottom rows of a hyper transform, (K+1, 4, b): [0, 0, 0, 1] and zeros above
+        self.bottom = buf(K + 1, 4, 1)
+        self.bottom[0, 3] = 1.0
+        self.bottom = self.bottom.expand(K + 1, 4, b)
         self.t = buf(1, 3, 4, b)
         self.h = buf(K, 1, 3, 4, b)
         self.saved: dict[str, Tensor] = {}
-        #: (ops, output ops of coefficients >= 1, frames final after them, their buffer)
-        self.stages: list[tuple[list[Op], list[Op], list[int], Tensor]] = [
-            ([], [], const, self.const)
+        #: (ops, output ops of coefficients >= 1, frames final after them, their buffer,
+        #: pose copies into that buffer)
+        self.stages: list[tuple[list[Op], list[Op], list[int], Tensor, list[Op]]] = [
+            ([], [], const, self.const, [])
         ]
         if nm == 0:
             return
         self._build(kern)
-        self.stages = [(fuse(o), fuse(g), fr, src) for o, g, fr, src in self.stages]
+        self.stages = [(fuse(o), fuse(g), fr, src, fuse(c)) for o, g, fr, src, c in self.stages]
 
     # -- construction ------------------------------------------------------------------------
 
@@ -210,15 +216,16 @@ class _Plan:
                         self.pos[f] = k
                 ops: list[Op] = []
                 gops: list[Op] = []
-                self.stages.append((ops, gops, fr, self.own))
+                cops: list[Op] = []
+                self.stages.append((ops, gops, fr, self.own, cops))
                 lop = rec(ops)
                 if K:
                     self._increments(lop, lev[0], lev[1])
                     self._products(lop, li)
-                self._outputs(lop, rec(gops), fr, li)
+                self._outputs(lop, rec(gops), fr, li, rec(cops))
         else:
             ops, gops = [], []
-            self.stages.append((ops, gops, moving, self.own))
+            self.stages.append((ops, gops, moving, self.own, []))
             lop = rec(ops)
             for lev in kern.levels:
                 self._poses(lop, lev, tp_view)
@@ -380,7 +387,12 @@ class _Plan:
                     op(Tensor.addcmul_, *args)
 
     def _outputs(
-        self, op: Callable[..., None], gop: Callable[..., None], frames: list[int], li: int | None
+        self,
+        op: Callable[..., None],
+        gop: Callable[..., None],
+        frames: list[int],
+        li: int | None,
+        cop: Callable[..., None] | None = None,
     ) -> None:
         """Ops writing the hyper transforms of ``frames`` (output positions, all anchored in
         level ``li``, or anywhere if None) into ``own`` at their positions ``self.pos``.
@@ -388,7 +400,9 @@ class _Plan:
         Coefficient 0 is the pose ``T_f = T_anchor rel_f``, coefficient j >= 1 is
         ``G_j = H_j[anchor] T_f`` (``g~ = h g``, eq. (39)). Frames whose anchors are consecutive
         slots are handled together through views (no gather). The pose ops go to ``op``, the
-        others to ``gop`` (the backward's rerun needs coefficient 0 only).
+        others to ``gop`` (the backward's rerun needs coefficient 0 only). Copies of a pose
+        that is a slot's pose as it is go to ``cop`` when given: :meth:`_write` reads those
+        poses from their slots, so a run into per-frame results skips them.
         """
         K, own = self.order, self.own_top
         pop = op
@@ -403,7 +417,7 @@ class _Plan:
                 pose, rel = own[0, k0 : k0 + n], self.rel[g0:g1]
                 tf = self.t[a0 : a0 + n]
                 if self.rel_eye[g0]:
-                    pop(Tensor.copy_, pose, tf)
+                    (pop if cop is None else cop)(Tensor.copy_, pose, tf)
                 else:
                     pop(torch.mul, tf[:, :, 0, None, :], rel[:, None, 0], out=pose)
                     pop(Tensor.addcmul_, pose, tf[:, :, 1, None, :], rel[:, None, 1])
@@ -419,10 +433,11 @@ class _Plan:
                 g = own[1:, k0 : k0 + n]
                 if li is not None:
                     for i in range(n):
-                        hi, pi = hf[:, i], pose[i]
+                        # the pose as it is in its slot, or as formed in ``own``
+                        hi, pi = hf[:, i], (tf if self.rel_eye[g0] else pose)[i]
                         cols = [hi[:, :, c, None, :] for c in range(3)]
                         rows = [pi[None, None, c] for c in range(3)]
-                        self.direct[g0 + i] = (*cols, *rows, hi[:, :, 3])
+                        self.direct[g0 + i] = (pi, *cols, *rows, hi[:, :, 3])
                 gop(torch.mul, hf[:, :, :, 0, None, :], pose[None, :, None, 0], out=g)
                 gop(Tensor.addcmul_, g, hf[:, :, :, 1, None, :], pose[None, :, None, 1])
                 gop(Tensor.addcmul_, g, hf[:, :, :, 2, None, :], pose[None, :, None, 2])
@@ -433,8 +448,8 @@ class _Plan:
     def run_poses(self) -> None:
         """The forward into the buffers, with only coefficient 0 of the outputs (in ``own``)."""
         self.stamp += 1
-        for ops, _, _, _ in self.stages:
-            for f, args, kw in ops:
+        for ops, _, _, _, cops in self.stages:
+            for f, args, kw in ops + cops:
                 f(*args, **kw)  # type: ignore[operator]
 
     def back_plan(self) -> Any:
@@ -458,17 +473,16 @@ class _Plan:
         pos = self.pos
         # by level into per-frame results: G = H T straight into the result (no copy of it)
         direct = self.by_level and per_frame is not None and bool(self.direct)
-        for ops, gops, frames, src in self.stages:
+        for ops, gops, frames, src, cops in self.stages:
             for f, args, kw in ops:
                 f(*args, **kw)  # type: ignore[operator]
             if not direct:
-                for f, args, kw in gops:
+                for f, args, kw in cops + gops:
                     f(*args, **kw)  # type: ignore[operator]
             if not self.by_level or not frames:
                 continue
             if per_frame is not None:
-                for fr in frames:
-                    self._write(per_frame[fr], src, fr)
+                self._write(per_frame, src, frames)
             elif dest is not None:
                 for g0, g1 in _ranges(frames):
                     dest[:, g0:g1].copy_(src[:, pos[g0] : pos[g0] + g1 - g0])
@@ -479,24 +493,53 @@ class _Plan:
             elif dest is not None:
                 dest.copy_(self.own)
 
-    def _write(self, dest: Tensor, src: Tensor, fr: int) -> None:
-        """Frame ``fr``'s hyper transform into ``dest`` (K+1, 4, 4, b): the pose (bottom row
-        included) from ``src``, coefficients 1..K ``G_j = H_j T_f`` formed in place there
-        (their bottom rows zero), or all of it copied from ``src`` (a frame without a moving
-        ancestor)."""
-        ops = self.direct.get(fr)
-        k = self.pos[fr]
-        if ops is None:
-            dest.copy_(src[:, k])
-            return
-        h0, h1, h2, p0, p1, p2, t = ops
-        dest[0].copy_(src[0, k])
-        g = dest[1:, :3]
-        torch.mul(h0, p0, out=g)
-        g.addcmul_(h1, p1)
-        g.addcmul_(h2, p2)
-        g[:, :, 3].add_(t)
-        dest[1:, 3].zero_()
+    def _write(self, per_frame: Sequence[Tensor], src: Tensor, frames: Sequence[int]) -> None:
+        """The hyper transforms of ``frames`` into their results ``per_frame[f]`` (K+1, 4, 4, b)
+        each: the pose from its slot (or ``src``), coefficients 1..K ``G_j = H_j T_f`` formed
+        in place there, the bottom rows ([0, 0, 0, 1], zeros above) copied; or all of it copied
+        from ``src`` (a frame without a moving ancestor). Every entry is written once.
+
+        Each sub-block is one ``as_strided`` view, and the ops go by kind over the level's
+        frames: the products ``G`` first (the first touch of each result block is the product
+        itself), the copies of the poses and bottom rows last. Measured (iiwa 7, all frames,
+        B = 1e4, order 4, 1 thread): about 6-10 % faster than a pose copy, the product and a
+        zeroing of the bottom rows per frame, and faster than the same ops as foreach calls or
+        with the copies first.
+        """
+        K = self.order
+        cols: list[Tensor] = []
+        xs: list[Tensor] = []
+        ys: list[Tensor] = []
+        dst: list[Tensor] = []
+        srcs: list[Tensor] = []
+        tops: list[Tensor] = []
+        ts: list[Tensor] = []
+        for fr in frames:
+            dest = per_frame[fr]
+            ops = self.direct.get(fr)
+            if ops is None:
+                dest.copy_(src[:, self.pos[fr]])
+                continue
+            st, off = dest.stride(), dest.storage_offset()
+            b = dest.shape[-1]
+            pose, h0, h1, h2, p0, p1, p2, t = ops
+            g = dest.as_strided((K, 3, 4, b), st, off + st[0])
+            torch.mul(h0, p0, out=g)
+            cols += [g, g]
+            xs += [h1, h2]
+            ys += [p1, p2]
+            tops.append(dest.as_strided((K, 3, b), (st[0], st[1], st[3]), off + st[0] + 3 * st[2]))
+            ts.append(t)
+            dst.append(dest.as_strided((3, 4, b), st[1:], off))
+            srcs.append(pose)
+            dst.append(dest.as_strided((K + 1, 4, b), (st[0], st[2], st[3]), off + 3 * st[1]))
+            srcs.append(self.bottom)
+        for args in zip(cols, xs, ys):
+            args[0].addcmul_(*args[1:])
+        for u, v in zip(tops, ts):
+            u.add_(v)
+        for u, v in zip(dst, srcs):
+            u.copy_(v)
 
 
 def _ranges(fs: Sequence[int]) -> list[tuple[int, int]]:
