@@ -16,7 +16,7 @@ from torch import Tensor
 
 from torch_hyper.baselines import nested_jvp_derivatives as nested_jvp_derivatives
 
-__all__ = ["nested_derivatives", "nested_jvp_derivatives", "to_coeffs"]
+__all__ = ["autograd_node_names", "nested_derivatives", "nested_jvp_derivatives", "to_coeffs"]
 
 
 def nested_derivatives(f: Callable[[Tensor], Tensor], t0: Tensor | float, order: int) -> Tensor:
@@ -84,3 +84,16 @@ def assert_grads_match_central(
                 flat[i] = old
                 fd = (up - down) / (2 * h)
                 assert abs(float(grad.reshape(-1)[i]) - float(fd)) <= rtol * max(1.0, abs(fd))
+
+
+def autograd_node_names(t: Tensor) -> set[str]:
+    """Names of the autograd nodes behind ``t`` (its whole recorded graph)."""
+    seen, todo, names = set(), [t.grad_fn], set()
+    while todo:
+        f = todo.pop()
+        if f is None or f in seen:
+            continue
+        seen.add(f)
+        names.add(type(f).__name__)
+        todo.extend(nf for nf, _ in f.next_functions)
+    return names

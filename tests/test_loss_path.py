@@ -11,6 +11,7 @@ import math
 import pytest
 import torch
 
+from tests._refs import autograd_node_names as _nodes
 from torch_hyper import HyperSE3, HyperTensor, _se3
 from torch_hyper import _quadrature as Q
 from torch_hyper import losses as L
@@ -35,18 +36,6 @@ def _state(batch, order, dtype=torch.float64, seed=0):
     qc = 0.6 * torch.randn((order + 1, *batch, 7), generator=g, dtype=torch.float64)
     st = CHAIN.hyper_state_coeffs(qc.to(dtype))
     return st.coeffs.detach().clone(), st.pose.detach().clone()
-
-
-def _nodes(t):
-    seen, todo, names = set(), [t.grad_fn], set()
-    while todo:
-        f = todo.pop()
-        if f is None or f in seen:
-            continue
-        seen.add(f)
-        names.add(type(f).__name__)
-        todo.extend(nf for nf, _ in f.next_functions)
-    return names
 
 
 # -- the fused point penalty ----------------------------------------------------------------

@@ -13,6 +13,7 @@ import math
 import pytest
 import torch
 
+from tests._refs import autograd_node_names as _nodes
 from torch_hyper import HyperSE3, HyperTensor
 from torch_hyper import _quadrature as Q
 from torch_hyper import losses as L
@@ -50,19 +51,6 @@ def _state(batch, order=4, dtype=torch.float64, seed=0):
     c = st.coeffs.detach().clone().requires_grad_(True)
     p = st.pose.detach().clone().requires_grad_(True)
     return c, p
-
-
-def _nodes(t):
-    """Names of the autograd nodes behind ``t``."""
-    seen, todo, names = set(), [t.grad_fn], set()
-    while todo:
-        f = todo.pop()
-        if f is None or f in seen:
-            continue
-        seen.add(f)
-        names.add(type(f).__name__)
-        todo.extend(nf for nf, _ in f.next_functions)
-    return names
 
 
 def _value_and_grads(fn, leaves):

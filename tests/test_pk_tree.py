@@ -14,6 +14,8 @@ import torch
 
 import torch_hyper.pk as thpk
 from tests._refs import assert_grads_match_central
+from tests._trees import close as _close
+from tests._trees import kernel_grad, tree_case, twin_grad
 from tests.pk_models import (
     SDF_MODEL,
     Trajectory,
@@ -29,12 +31,6 @@ TIMES = torch.tensor([-0.7, 0.05, 0.6], dtype=torch.float64)
 
 
 _chain = named_chain
-
-
-def _close(got: torch.Tensor, ref: torch.Tensor, rtol: float, what: str) -> None:
-    scale = max(1.0, float(ref.abs().max()))
-    err = float((got - ref).abs().max())
-    assert err <= rtol * scale, f"{what}: error {err:.3e} (scale {scale:.3e})"
 
 
 CHAINS = ["iiwa7", "random0", "random1", "random2", "branched", "mjcf", "sdf", "humanoid"]
@@ -177,13 +173,9 @@ def test_hand_derived_backward_matches_autograd_of_the_twin(name: str) -> None:
     frames = list(range(chain._num_frames))
     g = torch.Generator().manual_seed(5)
     for order in range(6):
-        qc = torch.randn(order + 1, 5, chain.n_joints, generator=g, dtype=torch.float64)
-        qc.requires_grad_(True)
-        w = torch.randn(order + 1, len(frames), 5, 4, 4, generator=g, dtype=torch.float64)
-        out = _tree.tree_transforms(kern, qc, frames)
-        (g_fn,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
-        top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), autograd
-        (g_ref,) = torch.autograd.grad((top * w[..., :3, :].permute(0, 1, 3, 4, 2)).sum(), qc)
+        qc, w = tree_case(order, 5, chain.n_joints, len(frames), g)
+        g_fn = kernel_grad(kern, qc, frames, w)
+        g_ref = twin_grad(kern, qc, frames, w)
         _close(g_fn, g_ref, 1e-12, f"{name} order {order}")
 
 
@@ -203,9 +195,7 @@ def test_planned_backward_over_chunks_subsets_and_reused_plans(
     nf = chain._num_frames
     g = torch.Generator().manual_seed(7)
     for order, frames in ((4, list(range(nf))), (2, [nf - 1, 0, nf // 2, nf - 1]), (0, [nf - 1])):
-        qc = torch.randn(order + 1, 75, chain.n_joints, generator=g, dtype=torch.float64)
-        qc.requires_grad_(True)
-        w = torch.randn(order + 1, len(frames), 75, 4, 4, generator=g, dtype=torch.float64)
+        qc, w = tree_case(order, 75, chain.n_joints, len(frames), g)
         out = _tree.tree_transforms(kern, qc, frames)
         used = range(0, len(frames), 2) if len(frames) > 1 else [0]
         loss = sum((out[i] * w[:, i]).sum() for i in used)

@@ -21,6 +21,8 @@ from torch import Tensor
 
 import torch_hyper.pk as thpk
 from tests._refs import assert_grads_match_central
+from tests._trees import close as _close
+from tests._trees import kernel_grad, tree_case, twin_grad
 from tests.pk_models import Trajectory, named_chain
 from torch_hyper import HyperTensor
 from torch_hyper.baselines import nested_jvp_derivatives
@@ -60,12 +62,6 @@ def _chain(name: str) -> pk.Chain:
     return named_chain(name)
 
 
-def _close(got: Tensor, ref: Tensor, rtol: float, what: str) -> None:
-    scale = max(1.0, float(ref.abs().max()))
-    err = float((got - ref).abs().max())
-    assert err <= rtol * scale, f"{what}: error {err:.3e} (scale {scale:.3e})"
-
-
 @pytest.fixture
 def taken(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
     """Counts the chunks each adjoint ran (``"outputs"``: from the results, ``"rerun"``)."""
@@ -79,12 +75,6 @@ def taken(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
 
         monkeypatch.setattr(cls, "run", spy)
     return seen
-
-
-def _twin_grad(kern: _tree.TreeKernel, qc: Tensor, frames: list[int], w: Tensor) -> Tensor:
-    top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), plain autograd
-    (g,) = torch.autograd.grad((top * w[..., :3, :].permute(0, 1, 3, 4, 2)).sum(), qc)
-    return g
 
 
 CHAINS = ["iiwa7", "random0", "random2", "branched", "mjcf", "sdf", "humanoid", "prismatic"]
@@ -102,12 +92,9 @@ def test_backward_from_the_outputs_every_order_over_chunks(
     frames = list(range(chain._num_frames))
     g = torch.Generator().manual_seed(21)
     for order in range(6):
-        qc = torch.randn(order + 1, 75, chain.n_joints, generator=g, dtype=torch.float64)
-        qc.requires_grad_(True)
-        w = torch.randn(order + 1, len(frames), 75, 4, 4, generator=g, dtype=torch.float64)
-        out = _tree.tree_transforms(kern, qc, frames)
-        (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
-        _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
+        qc, w = tree_case(order, 75, chain.n_joints, len(frames), g)
+        got = kernel_grad(kern, qc, frames, w)
+        _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
     assert taken["outputs"] == 6 * 3 and taken["rerun"] == 0
 
 
@@ -123,7 +110,7 @@ def test_one_chunk_takes_the_outputs_route_once_the_plan_ran_again(
     g = torch.Generator().manual_seed(22)
     qc = torch.randn(4, 9, chain.n_joints, generator=g, dtype=torch.float64, requires_grad=True)
     w = torch.randn(4, len(frames), 9, 4, 4, generator=g, dtype=torch.float64)
-    ref = _twin_grad(kern, qc, frames, w)
+    ref = twin_grad(kern, qc, frames, w)
     for other_call in (False, True):
         out = _tree.tree_transforms(kern, qc, frames)
         if other_call:
@@ -150,7 +137,7 @@ def test_results_edited_in_place_fall_back_to_the_rerun(
     loss = sum((o * w[:, i]).sum() for i, o in enumerate(out))
     out[3].detach()[2, 5:9].fill_(1e6)
     (got,) = torch.autograd.grad(loss, qc)
-    _close(got, _twin_grad(kern, qc, frames, w), 1e-12, "edited results")
+    _close(got, twin_grad(kern, qc, frames, w), 1e-12, "edited results")
     assert taken["outputs"] == 0 and taken["rerun"] == 3
 
 
@@ -165,7 +152,7 @@ def test_a_second_backward_agrees_with_the_first(taken: Counter[str]) -> None:
     loss = sum((o * w[:, i]).sum() for i, o in enumerate(out))
     (first,) = torch.autograd.grad(loss, qc, retain_graph=True)
     (second,) = torch.autograd.grad(loss, qc)
-    ref = _twin_grad(kern, qc, frames, w)
+    ref = twin_grad(kern, qc, frames, w)
     _close(first, ref, 1e-12, "first")
     _close(second, ref, 1e-12, "second")
     assert taken["outputs"] > 0 and taken["rerun"] > 0  # the second has no results to read
@@ -223,12 +210,9 @@ def test_frame_subsets_take_the_rerun_and_match_the_twin(
     assert not _tree_wrench.outputs_suffice(kern, tuple(frames))
     g = torch.Generator().manual_seed(25)
     for order in (1, 3, 5):
-        qc = torch.randn(order + 1, 50, chain.n_joints, generator=g, dtype=torch.float64)
-        qc.requires_grad_(True)
-        w = torch.randn(order + 1, len(frames), 50, 4, 4, generator=g, dtype=torch.float64)
-        out = _tree.tree_transforms(kern, qc, frames)
-        (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
-        _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"order {order}")
+        qc, w = tree_case(order, 50, chain.n_joints, len(frames), g)
+        got = kernel_grad(kern, qc, frames, w)
+        _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"order {order}")
     assert taken["outputs"] == 0 and taken["rerun"] == 3 * 2
 
 
@@ -245,12 +229,9 @@ def test_outputs_route_with_frames_reordered_and_repeated(
     frames = [*reversed(range(nf)), nf - 1, 0, nf // 2]
     g = torch.Generator().manual_seed(26)
     for order in (0, 2, 5):
-        qc = torch.randn(order + 1, 40, chain.n_joints, generator=g, dtype=torch.float64)
-        qc.requires_grad_(True)
-        w = torch.randn(order + 1, len(frames), 40, 4, 4, generator=g, dtype=torch.float64)
-        out = _tree.tree_transforms(kern, qc, frames)
-        (got,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
-        _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
+        qc, w = tree_case(order, 40, chain.n_joints, len(frames), g)
+        got = kernel_grad(kern, qc, frames, w)
+        _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
     assert taken["outputs"] == 3 * 2 and taken["rerun"] == 0
 
 
@@ -276,5 +257,5 @@ def test_cotangents_the_same_for_every_sample(
     w = wv.expand(4, len(frames), 70, 4, 4).clone()
     w[:, 1] = 0.0
     w[:, -1] += dense
-    _close(got, _twin_grad(kern, qc, frames, w), 1e-12, f"subset {subset}")
+    _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"subset {subset}")
     assert taken["rerun" if subset else "outputs"] == 3

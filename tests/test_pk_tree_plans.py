@@ -19,6 +19,8 @@ from torch import Tensor
 
 import torch_hyper.pk as thpk
 from tests._refs import assert_grads_match_central
+from tests._trees import close as _close
+from tests._trees import kernel_grad, tree_case, twin_grad
 from tests.pk_models import (
     Trajectory,
     named_chain,
@@ -31,12 +33,6 @@ TIMES = torch.linspace(-0.9, 0.8, 75, dtype=torch.float64)
 
 
 _chain = named_chain
-
-
-def _close(got: Tensor, ref: Tensor, rtol: float, what: str) -> None:
-    scale = max(1.0, float(ref.abs().max()))
-    err = float((got - ref).abs().max())
-    assert err <= rtol * scale, f"{what}: error {err:.3e} (scale {scale:.3e})"
 
 
 @pytest.fixture
@@ -120,13 +116,9 @@ def test_reverse_mode_after_a_level_plan_forward(name: str, level_plans: None) -
     frames = list(range(chain._num_frames))
     g = torch.Generator().manual_seed(4)
     for order in (0, 1, 4):
-        qc = torch.randn(order + 1, 75, chain.n_joints, generator=g, dtype=torch.float64)
-        qc.requires_grad_(True)
-        w = torch.randn(order + 1, len(frames), 75, 4, 4, generator=g, dtype=torch.float64)
-        out = _tree.tree_transforms(kern, qc, frames)
-        (g_fn,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), qc)
-        top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B), autograd
-        (g_ref,) = torch.autograd.grad((top * w[..., :3, :].permute(0, 1, 3, 4, 2)).sum(), qc)
+        qc, w = tree_case(order, 75, chain.n_joints, len(frames), g)
+        g_fn = kernel_grad(kern, qc, frames, w)
+        g_ref = twin_grad(kern, qc, frames, w)
         _close(g_fn, g_ref, 1e-12, f"{name} order {order}")
 
 

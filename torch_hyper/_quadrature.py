@@ -179,20 +179,8 @@ def sample_weights(
     """
     cacheable = times is None and (dt is None or type(dt) in (int, float))
     if cacheable and not (torch.compiler.is_compiling() or torch.is_inference_mode_enabled()):
-        return _cached_sample_weights(tuple(shape), reduction, dt, time_dim, dtype, device)
+        return _cached_sample_weights(tuple(shape), reduction, None, dt, time_dim, dtype, device)
     return _sample_weights(tuple(shape), reduction, times, dt, time_dim, dtype, device)
-
-
-@functools.lru_cache(maxsize=64)
-def _cached_sample_weights(
-    shape: tuple[int, ...],
-    reduction: str,
-    dt: float | None,
-    time_dim: int,
-    dtype: torch.dtype,
-    device: torch.device,
-) -> Tensor:
-    return _sample_weights(shape, reduction, None, dt, time_dim, dtype, device)
 
 
 def _sample_weights(
@@ -230,6 +218,10 @@ def _sample_weights(
     view = [1] * len(shape)
     view[time_dim] = n
     return w.reshape(view)
+
+
+#: :func:`_sample_weights` for hashable arguments (``times`` None, ``dt`` a Python number)
+_cached_sample_weights = functools.lru_cache(maxsize=64)(_sample_weights)
 
 
 # -- fused penalties: derivative, square, weights and reduction as one autograd node --------------

@@ -27,11 +27,12 @@ armature) and the sine/cosine series ``trig`` of every rotation; the caller diff
 
 from __future__ import annotations
 
-import functools
 from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
+
+from .._series import _pair_index
 
 if TYPE_CHECKING:
     from ._consts import RneaConsts
@@ -43,15 +44,6 @@ __all__ = ["rnea_adjoint"]
 # correlation (all coefficient pairs in one batched op; op count dominates there), longer ones
 # a loop over the pairs with in-place accumulation (memory traffic dominates).
 SMALL = 4096
-
-
-@functools.lru_cache(maxsize=64)
-def _pairs(order: int, device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
-    """Index pairs (p, q) with p + q <= order, and their sums."""
-    p, q = zip(*[(p, q) for p in range(order + 1) for q in range(order + 1 - p)])
-    pi = torch.tensor(p, device=device)
-    qi = torch.tensor(q, device=device)
-    return pi, qi, pi + qi
 
 
 def _rotation_adjoint(hm: Tensor, x: Tensor, trig: Tensor) -> tuple[Tensor, Tensor]:
@@ -71,7 +63,7 @@ def _rotation_adjoint(hm: Tensor, x: Tensor, trig: Tensor) -> tuple[Tensor, Tens
     gx = hm[:, 0]
     h = hm[:, 1:]  # (L+1, 2, R, 3, B)
     if x[0].numel() <= SMALL:
-        pi, qi, si = _pairs(order, hm.device)
+        pi, qi, si = _pair_index(order, hm.device)
         hs = h.index_select(0, si)
         prod = (hs * x.index_select(0, qi).unsqueeze(1)).flatten(2, 3).sum(2)  # (pairs, 2, B)
         gt = prod.new_zeros((order + 1,) + prod.shape[1:]).index_add_(0, pi, prod)
