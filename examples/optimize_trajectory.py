@@ -253,6 +253,23 @@ def make_loss(pb: dict, args: argparse.Namespace, penalty: str) -> Callable[[Ten
     return loss
 
 
+def penalty_errors(pb: dict, args: argparse.Namespace, n_ref: int = 4001) -> dict[str, float]:
+    """Relative error of each Cartesian method's own snap integral on its grid, at the start.
+
+    The reference is the exact snap integrated by Simpson's rule on an ``n_ref``-point grid
+    (converged: the exact snap is exact at every sample; its Simpson error falls as dt^4).
+    ``joint`` penalises a different quantity (joint-space snap) and has no entry.
+    """
+    spline = BSpline(pb["full"](pb["free0"]), DEGREE, pb["T"])
+    fine = Grid(torch.linspace(0.0, pb["T"], n_ref, dtype=DTYPE), pb["t_way"])
+    with torch.no_grad():
+        ref = float(exact_snap(pb, spline, fine)[0])
+        return {
+            name: abs(float(PENALTIES[name](pb, spline, grid_for(pb, args, name))[0]) - ref) / ref
+            for name in ("exact", "fd")
+        }
+
+
 def clock() -> float:
     """The ms/iter timer: with one torch thread the process's CPU time (what an iteration costs,
     without the time other processes on a shared machine take; on a quiet machine it is the
@@ -515,6 +532,7 @@ def main(argv: list[str] | None = None) -> int:
         name: chain_seconds(pb, grid_for(pb, args, name), name, pb["free0"]) * 1e3
         for name in methods
     }
+    pen_err = penalty_errors(pb, args)
     spline0 = BSpline(pb["full"](pb["free0"]), DEGREE, pb["T"])
     v_exact = float(exact_snap(pb, spline0, grid)[0])
     v_jvp = float(nested_jvp_snap(pb, spline0, grid)[0])
@@ -529,13 +547,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"nested-jvp penalty = exact penalty: {v_jvp:.10e} vs {v_exact:.10e}")
     head = (
         f"{'method':<11} {'wp err [um]':>11} {'peak jerk':>10} {'RMS jerk':>9} "
-        f"{'peak snap':>10} {'RMS snap':>9} {'ms/iter':>8} {'chain ms':>8}"
+        f"{'peak snap':>10} {'RMS snap':>9} {'ms/iter':>8} {'chain ms':>8} {'pen err':>8}"
     )
     print(
         f"true flange jerk [m/s^3] and snap [m/s^4], exact (torch_hyper), {n_eval}-point grid; "
         "ms/iter = one loss + gradient evaluation (mean; CPU time with one thread); chain ms = "
         "its chain call alone, forward + backward (minimum of 20): order-4 hyper-state (exact), "
-        "plain FK on the grid (fd), at the waypoints (joint)"
+        "plain FK on the grid (fd), at the waypoints (joint); pen err = relative error of the "
+        "method's own snap integral on its grid at the start (reference: exact snap, 4001 points)"
     )
     print(head)
     print("-" * len(head))
@@ -543,6 +562,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in ["start", "exact", "fd", "joint", "nested-jvp"]:
         ms = f"{timing[name][0] * 1e3:8.1f}" if name in timing else f"{'-':>8}"
         ms += f" {chain_ms[name]:8.2f}" if name in chain_ms else f" {'-':>8}"
+        ms += f" {pen_err[name]:8.2%}" if name in pen_err else f" {'-':>8}"
         if name in results:
             r = results[name]
             print(
@@ -556,6 +576,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"{name:<11} {'(same values as exact; timing only)':>52} {ms}")
             rows[name] = {}
+        if name in pen_err:
+            rows[name]["penalty_rel_error"] = pen_err[name]
         if name in timing:
             rows[name]["ms_per_iter"] = timing[name][0] * 1e3
             rows[name]["evals"] = timing[name][1]

@@ -23,6 +23,11 @@ def test_optimize_trajectory_quick(tmp_path):
     for name in doc["plots"]:
         assert (tmp_path / name).stat().st_size > 1000
     assert set(res) == {"start", "exact", "fd", "joint", "nested-jvp"}
+    # each Cartesian method's own snap integral on its grid, against a converged exact one: the
+    # exact snap is exact at every sample (Simpson's error only); the 4th-difference stencil on
+    # the same grid misses the ends and carries its own dt^2 error
+    assert 0.0 <= res["exact"]["penalty_rel_error"] < res["fd"]["penalty_rel_error"]
+    assert res["fd"]["penalty_rel_error"] > 0.1
 
 
 def test_optimize_trajectory_runs_without_the_examples_extra(tmp_path):

@@ -55,9 +55,9 @@ __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 CHUNK = 2048
 #: most samples per chunk under reverse mode (at most :data:`CHUNK` is used)
 BACK_CHUNK = 512
-#: forward buffer bytes per chunk, and forward + backward under reverse mode (see
-#: :meth:`TreeKernel.lanes`)
-_PLAN_BYTES = 48 << 20
+#: forward buffer bytes per chunk (as :meth:`TreeKernel.lanes` estimates them, about twice
+#: what a forward-only level plan holds), and forward + backward under reverse mode
+_PLAN_BYTES = 128 << 20
 _BACK_BYTES = 24 << 20
 
 
@@ -202,10 +202,13 @@ class TreeKernel:
         reverse mode, whose backward adds about as much again), at most :data:`CHUNK`
         (and :data:`BACK_CHUNK`) and at least 64.
 
-        Measured on the iiwa 7 (7 joints) and the 29-frame tree (24 joints), order 4, B = 1e4
-        (shared 2-core machine): 1024-2048 and 512 lanes forward, 512 and 256 under reverse
-        mode were about the fastest (to the noise of that machine); this gives 2048 / 512 and
-        512 / 256.
+        Measured on the iiwa 7 (7 joints) and the 29-frame tree (24 joints), order 4, B = 1e4,
+        1 thread: forward, 2048 lanes were the fastest for both on a 2-core AMD EPYC (1 MB L2,
+        32 MB L3; the tree's level plan then holds 54 MB: 87 ms against 94 ms at 1024 and
+        109 ms at 512 lanes, interleaved minima), and within the noise of 1024 and 512 on an
+        earlier 2-core Xeon: fewer, longer chunks halve the torch calls, which outweighs
+        leaving the cache. Under reverse mode 512 and 256 were about the fastest (Xeon). This
+        gives 2048 / 2048 forward and 512 / 256 under reverse mode.
         """
         nm, k = self.nm, order
         per_lane = (
