@@ -788,10 +788,12 @@ def test_torques_given_derivatives_match_pinocchio_json_and_csv(tmp_path, capsys
     ]
     assert head == ["index"] + want_head
     vals = np.array([[float(v) for v in r.split(",")[1:]] for r in lines[4:]])
+    # the JSON run took --chunk 2, this one the default chunk: the same numbers up to the
+    # rounding of a differently vectorised batch (1 ulp seen on an AMD EPYC, none on a Xeon)
     for k, m in enumerate(("tau", "tau_rate")):
         block = vals[:, 8 + 14 * k : 8 + 14 * (k + 1)]
-        np.testing.assert_array_equal(block[:, 0::2], got[f"{m}_peak"])
-        np.testing.assert_array_equal(block[:, 1::2], got[f"{m}_rms"])
+        np.testing.assert_allclose(block[:, 0::2], got[f"{m}_peak"], rtol=1e-14, atol=0)
+        np.testing.assert_allclose(block[:, 1::2], got[f"{m}_rms"], rtol=1e-14, atol=0)
     # without the flag: the end-link part of every row is the same text
     rc, out_d, err = _run_main(base, capsys)
     assert rc == 0, err

@@ -11,6 +11,7 @@ import io
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -91,4 +92,11 @@ def test_readme_profile_example_is_the_real_output(tmp_path, monkeypatch):
     ).stdout
     rows = [ln for ln in out.splitlines() if not ln.startswith("#")]
     expected = [ln for ln in shown.group(2).splitlines() if ln and not ln.startswith("#")]
-    assert rows == expected
+    assert len(rows) == len(expected) and rows[0] == expected[0]  # the same header
+    # the same numbers up to the machine's rounding: the fitted spline's snap amplifies the
+    # rounding of its solve by about 1/dt^4 = 1e8 (the last 8 of 17 digits differ between an
+    # Intel Xeon and an AMD EPYC), so the digits shown are compared to 1e-6
+    for got, want in zip(rows[1:], expected[1:]):
+        g, w = got.split(","), want.split(",")
+        assert g[0] == w[0] and len(g) == len(w)
+        np.testing.assert_allclose([float(v) for v in g[1:]], [float(v) for v in w[1:]], rtol=1e-6)
