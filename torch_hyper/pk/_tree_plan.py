@@ -205,9 +205,12 @@ class _Plan:
                 level_of_slot[s] = li
         moving = [f for f in range(len(self.anchors)) if self.anchors[f] != 0]
         if by_level:  # poses and screws of all joints first (few ops), then level by level
-            for lev in kern.levels:
-                self._poses(op, lev, tp_view)
-            if K:
+            # where the parents' poses are no view of the poses (a tree), the screws go level
+            # by level instead, reading the parents' poses where they lie (no gather of a
+            # slice of them): the 29-frame tree at B = 1e4 about 2-3 % faster (interleaved)
+            per_level = not tp_view
+            parents = [self._poses(op, lev, tp_view, gather=not per_level) for lev in kern.levels]
+            if K and not per_level:
                 self._screws(op, 0, nm)
             for li, lev in enumerate(kern.levels):
                 fr = [f for f in moving if level_of_slot[self.anchors[f]] == li]
@@ -219,6 +222,8 @@ class _Plan:
                 cops: list[Op] = []
                 self.stages.append((ops, gops, fr, self.own, cops))
                 lop = rec(ops)
+                if K and per_level:
+                    self._screws(lop, lev[0], lev[1], parents[li])
                 if K:
                     self._increments(lop, lev[0], lev[1])
                     self._products(lop, li)
@@ -249,13 +254,21 @@ class _Plan:
                 a=self.a,
             )
 
-    def _poses(self, op: Callable[..., None], lev: tuple[int, int, Any], tp_view: bool) -> None:
-        """B: poses of one level, ``T_i = T_p x_i`` (slot 0 is the identity)."""
+    def _poses(
+        self, op: Callable[..., None], lev: tuple[int, int, Any], tp_view: bool, gather: bool = True
+    ) -> Tensor:
+        """B: poses of one level, ``T_i = T_p x_i`` (slot 0 is the identity).
+
+        Returns the parents' poses it read: a view of ``tp``, or with ``gather=False`` and a
+        slice of parents a view of the poses ``t`` themselves (``tp`` left unwritten).
+        """
         i, j, sel = lev
         t, x = self.t, self.x
         dst, tp, xl = t[i + 1 : j + 1], self.tp[i:j], x[i:j]
         if not tp_view:
-            if isinstance(sel, slice):
+            if isinstance(sel, slice) and not gather:
+                tp = t[sel]
+            elif isinstance(sel, slice):
                 op(Tensor.copy_, tp, t[sel])
             else:
                 op(torch.index_select, t, 0, sel, out=tp)
@@ -263,14 +276,16 @@ class _Plan:
         op(Tensor.addcmul_, dst, tp[:, :, 1, None, :], xl[:, None, 1])
         op(Tensor.addcmul_, dst, tp[:, :, 2, None, :], xl[:, None, 2])
         op(Tensor.add_, dst[:, :, 3], tp[:, :, 3])
+        return tp
 
-    def _screws(self, op: Callable[..., None], i: int, j: int) -> None:
+    def _screws(self, op: Callable[..., None], i: int, j: int, tp: Tensor | None = None) -> None:
         """C: current screws ``[J | J^2]`` of joints i:j (eq. (50)): direction w, axis point c,
-        moment v = c x w; ``J = [w^ | v]``, ``J^2 = [w w^T - I | w x v]``."""
+        moment v = c x w; ``J = [w^ | v]``, ``J^2 = [w w^T - I | w x v]``. ``tp``: the
+        parents' poses (default ``self.tp[i:j]``)."""
         kern = self._kern
         rev = self.rev_list[i:j]
         any_rev, all_rev = any(rev), all(rev)
-        vec, tp = kern.vec[i:j], self.tp[i:j]
+        vec, tp = kern.vec[i:j], (self.tp[i:j] if tp is None else tp)
         wc, jj = self.wc[i:j], self.jj[i:j]
         op(torch.mul, tp[:, :, 0, None, :], vec[:, None, 0, :, None], out=wc)
         for c in range(1, 4):
