@@ -233,6 +233,27 @@ class Trajectory:
             width: p, the number of parameters (to bound the size; 0: no bound).
             required: raise instead of returning None.
         """
+        tc = self._constant_time(t, required)
+        if tc is None:
+            return None
+        hyper = isinstance(t, HyperTensor)
+
+        def build() -> Tensor:
+            return self._build_basis(HyperTensor.from_coeffs(tc) if hyper else tc)
+
+        if cache_blocker() is not None:
+            return build() if required else None
+        if width and tc.numel() * width > BASIS_CACHE.max_entry_elements:
+            return build() if required else None
+        return BASIS_CACHE.get(self._basis_key(hyper), tc, build)
+
+    def _constant_time(self, t: Tensor, required: bool) -> Tensor | None:
+        """The plain time coefficients where a basis applies, else None (``required``: raise).
+
+        A basis needs a family known to be linear and a time that is not differentiated; the
+        time is returned as its plain value, so that neither a stored time nor a basis built
+        from it holds a ``torch.func`` wrapper past the transform.
+        """
         tc = t.coeffs if isinstance(t, HyperTensor) else t
         if not _has_basis(type(self)):
             if required:
@@ -246,20 +267,11 @@ class Trajectory:
             if required:
                 raise ValueError(f"the basis route needs a constant time: {why}")
             return None  # the hyper route also differentiates with respect to t
-        # a constant time: build from its plain value, so that neither the stored time nor the
-        # basis holds a torch.func wrapper past the transform
-        tc = plain_value(tc)
-        hyper = isinstance(t, HyperTensor)
+        return plain_value(tc)
 
-        def build() -> Tensor:
-            return self._build_basis(HyperTensor.from_coeffs(tc) if hyper else tc)
-
-        if cache_blocker() is not None:
-            return build() if required else None
-        if width and tc.numel() * width > BASIS_CACHE.max_entry_elements:
-            return build() if required else None
-        key = (type(self), hyper, self.dtype, self.device, self.outside, self._structure())
-        return BASIS_CACHE.get(key, tc, build)
+    def _basis_key(self, hyper: bool, *extra: Hashable) -> tuple[Hashable, ...]:
+        """The cache key of this family's basis (the time is compared by the cache)."""
+        return (type(self), hyper, self.dtype, self.device, self.outside, self._structure(), *extra)
 
     def _via_basis(self, t: Tensor, required: bool) -> Tensor | None:
         if not _has_basis(type(self)):
@@ -284,26 +296,39 @@ class Trajectory:
 
     def _hyper(self, t: Tensor) -> Tensor:
         """The family's formula in hyper arithmetic, with the outside policy."""
-        if self.duration is None or self.outside == "extrapolate":
-            return self._evaluate(t)
         t0 = t.primal if isinstance(t, HyperTensor) else t
-        out_mask = (t0 < 0.0) | (t0 > self.duration)
-        if self.outside == "raise":
-            if bool(out_mask.any()):
-                bad = t0.detach()[out_mask].flatten()[0].item()
-                raise ValueError(
-                    f"time {bad} is outside [0, {self.duration}]; pass outside='extrapolate' "
-                    "or 'hold' to the trajectory to evaluate there"
-                )
+        out_mask = self._outside_mask(t0)
+        if out_mask is None:
             return self._evaluate(t)
         # hold: evaluate at the clamped primal, then replace the outside samples by the end
         # values with zero derivatives (a constant series)
-        if not bool(out_mask.any()):
-            return self._evaluate(t)
         q = self._evaluate(torch.where(out_mask, torch.zeros_like(t0), t))
         q_start, q_end = self._endpoints()
-        end = torch.where((t0 > self.duration).unsqueeze(-1), q_end, q_start)
+        end = torch.where((t0 > self._span).unsqueeze(-1), q_end, q_start)
         return torch.where(out_mask.unsqueeze(-1), end, q)
+
+    def _outside_mask(self, t0: Tensor) -> Tensor | None:
+        """Where the primal times ``t0`` are outside ``[0, duration]`` under ``"hold"``.
+
+        Returns:
+            The (...) mask, or None where the family's formula applies everywhere (no duration,
+            ``"extrapolate"``, or every time inside).
+
+        Raises:
+            ValueError: a time outside under ``"raise"``.
+        """
+        if self.duration is None or self.outside == "extrapolate":
+            return None
+        out_mask = (t0 < 0.0) | (t0 > self.duration)
+        if not bool(out_mask.any()):
+            return None
+        if self.outside == "raise":
+            bad = t0.detach()[out_mask].flatten()[0].item()
+            raise ValueError(
+                f"time {bad} is outside [0, {self.duration}]; pass outside='extrapolate' "
+                "or 'hold' to the trajectory to evaluate there"
+            )
+        return out_mask
 
     def _evaluate(self, t: Tensor) -> Tensor:
         raise NotImplementedError

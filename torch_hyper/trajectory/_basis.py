@@ -8,6 +8,10 @@ stack of the family evaluated for unit parameters (``P = I``). :class:`BasisCach
 on the same time grid pays one matrix product (and its transpose in the backward pass) instead
 of the hyper-arithmetic evaluation.
 
+A B-spline also stores a *banded* basis (:mod:`._banded`): per sample only the ``d+1`` non-zero
+weights of a degree-``d`` spline, with the layout that contracts them; such an entry is a tuple
+of tensors, counted by its total number of elements.
+
 Keys are safe: an entry matches only a family of the same structure (type, sizes, duration,
 policies, parameter dtype and device) and a time of the same kind (hyper or plain), shape,
 dtype, device and *values* (every coefficient compared exactly with :func:`torch.equal`), so
@@ -18,19 +22,48 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Hashable
+from typing import TypeVar, Union
 
 import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
-__all__ = ["BasisCache", "BASIS_CACHE", "cache_blocker", "differentiated_reason", "plain_value"]
+__all__ = [
+    "BasisCache",
+    "BASIS_CACHE",
+    "MAX_BANDED_ENTRY_ELEMENTS",
+    "cache_blocker",
+    "differentiated_reason",
+    "plain_value",
+]
 
 #: largest basis kept (elements; 16 MiB in float64); larger ones take the hyper-arithmetic route
 MAX_ENTRY_ELEMENTS = 1 << 21
 #: total elements kept over all entries (64 MiB in float64)
 MAX_TOTAL_ELEMENTS = 1 << 23
+#: largest banded B-spline basis kept: the whole cache (a 1e5-sample order-4 septic grid is about
+#: 5e6 elements); a larger one is rebuilt at each call, still without hyper arithmetic's backward
+MAX_BANDED_ENTRY_ELEMENTS = MAX_TOTAL_ELEMENTS
 #: entries kept (least recently used dropped first)
 MAX_ENTRIES = 32
+
+#: a stored basis: one tensor (dense) or a tuple of tensors (banded)
+Entry = Union[Tensor, tuple[Tensor, ...]]
+E = TypeVar("E", Tensor, tuple[Tensor, ...])
+
+
+def _tensors(entry: Entry) -> tuple[Tensor, ...]:
+    return entry if isinstance(entry, tuple) else (entry,)
+
+
+def _numel(entry: Entry) -> int:
+    return sum(x.numel() for x in _tensors(entry))
+
+
+def _plain_detached(entry: E) -> E:
+    if isinstance(entry, tuple):
+        return tuple(plain_value(x.detach()) for x in entry)
+    return plain_value(entry.detach())
 
 
 def differentiated_reason(t: Tensor) -> str | None:
@@ -89,7 +122,7 @@ class BasisCache:
         self.max_entries = max_entries
         self.max_entry_elements = max_entry_elements
         self.max_total_elements = max_total_elements
-        self._entries: list[tuple[Hashable, Tensor, Tensor]] = []  # oldest first
+        self._entries: list[tuple[Hashable, Tensor, Entry]] = []  # oldest first
         self._total = 0
         self._lock = threading.Lock()
         self.hits = 0
@@ -106,14 +139,24 @@ class BasisCache:
 
     # under torch.compile the lookup runs eagerly (a graph break): it compares tensor values
     @torch.compiler.disable
-    def get(self, key: Hashable, t: Tensor, build: Callable[[], Tensor]) -> Tensor:
+    def get(
+        self,
+        key: Hashable,
+        t: Tensor,
+        build: Callable[[], E],
+        *,
+        max_elements: int | None = None,
+    ) -> E:
         """The basis stored for ``(key, t)``, else ``build()`` (stored when small enough).
 
         Args:
             key: the family's structure (hashable, compared with ``==``).
             t: (K+1, *T) hyper-time coefficients or (*T) plain times; not differentiated
                 (see :func:`differentiated_reason`).
-            build: computes the basis for ``t``; an exception propagates and stores nothing.
+            build: computes the basis (a tensor or a tuple of tensors) for ``t``; an exception
+                propagates and stores nothing.
+            max_elements: largest entry (basis and stored time, elements) kept; default
+                ``max_entry_elements``.
 
         Returns:
             The basis (do not modify it in place: it is shared).
@@ -126,22 +169,23 @@ class BasisCache:
                     if i != len(self._entries) - 1:
                         self._entries.append(self._entries.pop(i))
                     self.hits += 1
-                    return basis
+                    return basis  # type: ignore[return-value]  # the key fixes the kind
             self.misses += 1
         with torch.no_grad():
             # inside torch.func.grad even constants come back wrapped: keep the plain value
-            basis = plain_value(build().detach())
-        size = basis.numel() + t.numel()
-        if size <= self.max_entry_elements:
+            built = _plain_detached(build())
+        size = _numel(built) + t.numel()
+        bound = self.max_entry_elements if max_elements is None else max_elements
+        if size <= min(bound, self.max_total_elements):
             with self._lock:
-                self._entries.append((full_key, plain_value(t).detach().clone(), basis))
+                self._entries.append((full_key, plain_value(t).detach().clone(), built))
                 self._total += size
                 while self._entries and (
                     len(self._entries) > self.max_entries or self._total > self.max_total_elements
                 ):
                     _, old_t, old_b = self._entries.pop(0)
-                    self._total -= old_t.numel() + old_b.numel()
-        return basis
+                    self._total -= old_t.numel() + _numel(old_b)
+        return built
 
 
 #: the cache the trajectory families share

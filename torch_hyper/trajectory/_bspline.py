@@ -10,7 +10,9 @@ import torch
 from torch import Tensor
 
 from .._tensor import HyperTensor
+from ._banded import banded_route
 from ._base import Trajectory, as_param, check_duration, check_outside, horner
+from ._basis import BASIS_CACHE
 
 __all__ = ["BSpline"]
 
@@ -149,15 +151,27 @@ class BSpline(Trajectory):
         Returns:
             (L, p+1, n): ``q(t) = sum_r C[i, r] s^r`` on piece i (``s`` in [0, 1]).
         """
-        p, L = self.degree, self.n_pieces
-        a = torch.tensor(
-            _uniform_clamped_pieces(p, L), dtype=self.dtype, device=self.device
-        ).reshape(L, p + 1, p + 1)
         # windows of p+1 consecutive control points: (L, n, p+1)
-        win = self.control_points.unfold(0, p + 1, 1)
-        return torch.einsum("irl,inl->irn", a, win)
+        win = self.control_points.unfold(0, self.degree + 1, 1)
+        return torch.einsum("irl,inl->irn", self._piece_matrix(), win)
 
-    def _evaluate(self, t: Tensor) -> Tensor:
+    def _piece_matrix(self) -> Tensor:
+        """(L, p+1, p+1) ``A[i, r, l]``: coefficient of ``s^r`` on piece i in the basis function
+        of control point ``i + l`` (exact rationals, correctly rounded)."""
+        p, L = self.degree, self.n_pieces
+        a = torch.tensor(_uniform_clamped_pieces(p, L), dtype=self.dtype, device=self.device)
+        return a.reshape(L, p + 1, p + 1)
+
+    def _local(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        """The piece of each time and the local variable on it.
+
+        Args:
+            t: (...) hyper or plain time.
+
+        Returns:
+            ``idx`` (...) piece indices in ``[0, L)`` (from the primal) and ``s = t/h - idx``
+            (hyper if ``t`` is).
+        """
         h = self._span / self.n_pieces
         t0 = (t.primal if isinstance(t, HyperTensor) else t).detach()
         # the piece is found among the knot values themselves (not by floor(t / h), whose
@@ -165,11 +179,28 @@ class BSpline(Trajectory):
         inner = self.knots[self.degree + 1 : self.degree + self.n_pieces].to(t0)
         idx = torch.searchsorted(inner, t0.contiguous(), right=self.side == "right")
         idx = idx.clamp(0, self.n_pieces - 1)
+        return idx, t / h - idx.to(self.dtype)
+
+    def _evaluate(self, t: Tensor) -> Tensor:
+        idx, s = self._local(t)
         coeffs = self.piece_coefficients()[idx].movedim(-2, 0)  # (p+1, ..., n)
-        return horner(coeffs, (t / h - idx.to(self.dtype)).unsqueeze(-1))
+        return horner(coeffs, s.unsqueeze(-1))
 
     def _endpoints(self) -> tuple[Tensor, Tensor]:
         return self.control_points[0], self.control_points[-1]
+
+    def _via_basis(self, t: Tensor, required: bool) -> Tensor | None:
+        # "auto": the banded basis (d+1 weights per sample) where it pays, see _prefers_banded
+        if not required and self._prefers_banded(t):
+            q = banded_route(self, t)
+            if q is not None:
+                return q
+        return super()._via_basis(t, required)
+
+    def _prefers_banded(self, t: Tensor) -> bool:
+        """Whether ``"auto"`` contracts the banded rather than the dense basis at ``t``."""
+        dense = t.numel() * (t.order + 1 if isinstance(t, HyperTensor) else 1)
+        return dense * self.control_points.shape[0] > BASIS_CACHE.max_entry_elements
 
     def parameter_matrix(self) -> Tensor:
         """(m, n) the control points."""
