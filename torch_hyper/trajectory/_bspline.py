@@ -16,6 +16,9 @@ from ._basis import BASIS_CACHE
 
 __all__ = ["BSpline"]
 
+#: dense-basis size (elements) from which "auto" prefers the banded basis when m >= 2(d+1)
+BANDED_FROM = 1 << 18
+
 
 @functools.lru_cache(maxsize=32)
 def _uniform_clamped_pieces(degree: int, n_pieces: int) -> tuple[tuple[float, ...], ...]:
@@ -198,9 +201,20 @@ class BSpline(Trajectory):
         return super()._via_basis(t, required)
 
     def _prefers_banded(self, t: Tensor) -> bool:
-        """Whether ``"auto"`` contracts the banded rather than the dense basis at ``t``."""
+        """Whether ``"auto"`` contracts the banded rather than the dense basis at ``t``.
+
+        Banded where the dense basis is too large to cache, and where it is cheaper: measured
+        (benchmarks/bench_spline.py, order 4, 7 joints, float64, 1 thread, forward + backward)
+        it costs about 70 us more per call at 101 samples and from there grows with ``d+1``
+        instead of ``m``: with ``m = 2(d+1)`` (16 control points, septic) it is as fast as the
+        dense route at a 2.4e5-element dense basis and 1.1x faster at 8e5; with ``m = 64``,
+        quintic, 3x faster at 3.2e5; with ``m < 2(d+1)`` slower (0.57x at ``m = d+1``).
+        """
         dense = t.numel() * (t.order + 1 if isinstance(t, HyperTensor) else 1)
-        return dense * self.control_points.shape[0] > BASIS_CACHE.max_entry_elements
+        dense *= self.control_points.shape[0]
+        if dense > BASIS_CACHE.max_entry_elements:
+            return True
+        return self.control_points.shape[0] >= 2 * (self.degree + 1) and dense > BANDED_FROM
 
     def parameter_matrix(self) -> Tensor:
         """(m, n) the control points."""
