@@ -36,8 +36,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import torch_hyper as th  # noqa: E402
 from _common import PeakRSS, describe, fmt_time, interleaved_min, run_isolated  # noqa: E402
+
+import torch_hyper as th  # noqa: E402
 from torch_hyper.trajectory import BSpline  # noqa: E402
 from torch_hyper.trajectory._banded import build_banded, contract_banded  # noqa: E402
 
@@ -147,9 +148,10 @@ def main() -> None:
                     r: run_isolated(script, [*common, "--rss-route", r])["growth_mb"]
                     for r in ROUTES
                 }
-                print("  peak RSS growth, one f+b: " + ", ".join(
-                    f"{r} {growth[r]:.0f} MB" for r in ROUTES
-                ))
+                print(
+                    "  peak RSS growth, one f+b: "
+                    + ", ".join(f"{r} {growth[r]:.0f} MB" for r in ROUTES)
+                )
 
 
 if __name__ == "__main__":

@@ -9,8 +9,7 @@ import torch
 from scipy.interpolate import BSpline as SciBSpline
 
 import torch_hyper as th
-from torch_hyper.trajectory import BASIS_CACHE, BSpline
-from torch_hyper.trajectory import _banded
+from torch_hyper.trajectory import BASIS_CACHE, BSpline, _banded
 from torch_hyper.trajectory._banded import banded_route, build_banded
 
 torch.set_default_dtype(torch.float64)

@@ -22,7 +22,11 @@ structure and time values, and each call is one matrix product, whose backward p
 rounding), ``method="basis"`` the contraction. The cache (:data:`BASIS_CACHE`, shared by all
 families, ``BASIS_CACHE.clear()`` empties it) holds at most 32 bases and 2^23 elements (64 MiB in
 float64); a basis of more than 2^21 elements is not kept, and ``"auto"`` then evaluates in hyper
-arithmetic. Under ``torch.compile`` the cache lookup is a graph break.
+arithmetic. A :class:`BSpline` has a third form: a degree-d spline has only d+1 non-zero basis
+functions per sample, and ``"auto"`` keeps just those (the *banded* basis, cached up to 2^23
+elements, rebuilt at each call beyond) where the dense basis would be too large to cache or
+where the banded contraction is measured cheaper; ``traj.basis(t)`` and ``method="basis"``
+stay dense. Under ``torch.compile`` the cache lookup is a graph break.
 
 Time outside ``[0, duration]`` (families with a duration): ``outside="raise"`` (default) raises
 ``ValueError``; ``"extrapolate"`` continues the first/last polynomial piece (what

@@ -53,8 +53,7 @@ def _local_weights(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor]:
     Raises:
         ValueError: a time outside ``[0, duration]`` under ``outside="raise"``.
     """
-    hyper = isinstance(t, HyperTensor)
-    t0 = t.primal if hyper else t
+    t0 = t.primal if isinstance(t, HyperTensor) else t
     out = spl._outside_mask(t0)
     inside = t if out is None else torch.where(out, torch.zeros_like(t0), t)
     idx, s = spl._local(inside)

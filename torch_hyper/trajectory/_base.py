@@ -10,7 +10,8 @@ Routes (``traj(t, method=...)``):
   ``"hyper"`` route up to rounding (the same linear map applied in another order). Needs a time
   that is not differentiated (the basis is a non-linear function of ``t``);
 * ``"auto"`` (default): ``"basis"`` where it applies and the basis is small enough to cache,
-  else ``"hyper"``.
+  else ``"hyper"``; a family may override this (:class:`~._bspline.BSpline` contracts its
+  banded basis, :mod:`._banded`, where it applies and pays).
 
 Input dtype: parameters given as Python numbers or integer tensors become float64 (the
 precision of a Python float), whatever torch's default dtype; floating tensors keep theirs.
@@ -269,7 +270,7 @@ class Trajectory:
             return None  # the hyper route also differentiates with respect to t
         return plain_value(tc)
 
-    def _basis_key(self, hyper: bool, *extra: Hashable) -> tuple[Hashable, ...]:
+    def _basis_key(self, hyper: bool, *extra: Hashable) -> tuple[Any, ...]:
         """The cache key of this family's basis (the time is compared by the cache)."""
         return (type(self), hyper, self.dtype, self.device, self.outside, self._structure(), *extra)
 

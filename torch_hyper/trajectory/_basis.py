@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Hashable
-from typing import TypeVar, Union
+from typing import TypeVar
 
 import torch
 import torch.autograd.forward_ad as fwAD
@@ -48,7 +48,7 @@ MAX_BANDED_ENTRY_ELEMENTS = MAX_TOTAL_ELEMENTS
 MAX_ENTRIES = 32
 
 #: a stored basis: one tensor (dense) or a tuple of tensors (banded)
-Entry = Union[Tensor, tuple[Tensor, ...]]
+Entry = Tensor | tuple[Tensor, ...]
 E = TypeVar("E", Tensor, tuple[Tensor, ...])
 
 

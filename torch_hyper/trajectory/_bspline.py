@@ -88,7 +88,11 @@ class BSpline(Trajectory):
     (``side="right"``, as scipy) or to its left (``side="left"``); t = T always uses the last
     piece. For a time that is not differentiated the default route contracts the cached basis
     (the same evaluation for unit control points, :meth:`basis`) with the control points: one
-    matrix product (see :mod:`torch_hyper.trajectory`).
+    matrix product (see :mod:`torch_hyper.trajectory`). On large grids, and where ``m`` is large
+    against ``p+1``, it contracts only the ``p+1`` non-zero basis functions of each sample
+    (:mod:`._banded`): 1e5 samples, order 4, 16 control points, septic, forward + backward
+    44 ms against 695 ms in hyper arithmetic and 57 ms for a prebuilt dense basis (which is
+    too large to cache there; ``benchmarks/bench_spline.py``, AMD EPYC, 1 thread).
 
     Smoothness: derivatives below the degree are continuous at the knots; derivative p is
     piecewise constant and jumps there, derivative p+1 is zero inside pieces. So **a snap
