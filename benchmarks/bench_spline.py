@@ -8,13 +8,16 @@ three ways (all give the same values up to rounding):
   product), the basis built beforehand (as cached; at large T it exceeds the cache bound and
   ``method="auto"`` used to take ``hyper`` there);
 * ``banded``: the banded basis (``d+1`` weights per sample, :mod:`torch_hyper.trajectory._banded`)
-  contracted with the control points, built beforehand (as cached).
+  contracted with the control points, built beforehand (as cached);
+* ``auto``: ``spl(t)``, what a user gets (the cache lookup included; warm after the first call
+  where the basis fits the cache).
 
 Timed: ``fwd`` (no grad) and ``f+b`` (forward and the gradient of ``sum(q.coeffs * w)`` w.r.t.
 the control points), minimum over interleaved rounds (``_common.interleaved_min``, calls under
 10 ms looped for 10 ms), 1 thread, float64 by default. Also printed: the one-off build time of
 each basis per grid (what a first call or a new grid pays), their sizes, and with ``--rss``
-(at the largest size) the peak-RSS growth of one ``f+b`` call per route in a fresh process.
+(at the largest size) the peak-RSS growth of one ``f+b`` call per route in a fresh process
+(after a warm-up call and ``malloc_trim``; the prebuilt bases are not counted).
 
 Usage::
 
@@ -25,6 +28,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import ctypes
 import gc
 import json
 import sys
@@ -42,7 +46,7 @@ import torch_hyper as th  # noqa: E402
 from torch_hyper.trajectory import BSpline  # noqa: E402
 from torch_hyper.trajectory._banded import build_banded, contract_banded  # noqa: E402
 
-ROUTES = ("hyper", "dense", "banded")
+ROUTES = ("hyper", "dense", "banded", "auto")
 
 
 def _setup(size: int, degree: int, m: int, n: int, order: int, dtype: torch.dtype):
@@ -60,6 +64,7 @@ def _routes(spl: BSpline, t: th.HyperTensor, dense: torch.Tensor, banded):
         "hyper": lambda: spl(t, method="hyper").coeffs,
         "dense": lambda: torch.matmul(dense, cp),
         "banded": lambda: contract_banded(banded, cp, t.coeffs.shape),
+        "auto": lambda: spl(t).coeffs,
     }
 
 
@@ -80,6 +85,7 @@ def _one_rss(args: argparse.Namespace) -> None:
     run = _loss_grad(_routes(spl, t, dense, banded)[args.rss_route], cp, w)
     run()
     gc.collect()
+    ctypes.CDLL("libc.so.6").malloc_trim(0)  # hand freed blocks back: the peak is this call's
     with PeakRSS() as peak:
         run()
     print(json.dumps({"growth_mb": peak.growth_mb}))
@@ -117,7 +123,7 @@ def main() -> None:
             fns = _routes(spl, t, dense, banded)
             with torch.no_grad():
                 ref = fns["hyper"]()
-                for name in ("dense", "banded"):
+                for name in ("dense", "banded", "auto"):
                     err = float((fns[name]() - ref).abs().max() / (1 + ref.abs().max()))
                     if err > 1e-10:
                         raise RuntimeError(f"{name} differs from hyper by {err:.1e}")
