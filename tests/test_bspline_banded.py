@@ -146,22 +146,32 @@ def test_policy_prefers_banded_where_measured_cheaper():
     assert BSpline(cp[:8], 7, 1.0)._prefers_banded(big)
 
 
+@pytest.mark.parametrize("degree", [3, 7])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_float32_and_float64(dtype, force_banded):
+def test_float32_and_float64(dtype, degree, force_banded):
+    """Against the float64 evaluation: the banded route's rounding is at most twice that of the
+    hyper route in the same dtype (plus 64 float64 ulp of the scale), and scipy agrees."""
     g = _gen(3)
     cp = torch.randn(12, 2, generator=g, dtype=dtype)
-    spl = BSpline(cp, 5, 1.5, outside="hold")
+    spl = BSpline(cp, degree, 1.5, outside="hold")
     times = _times(spl, g).to(dtype)
     q = spl(th.variable(times, 4))
     assert q.dtype == dtype and force_banded["banded"] == 1
-    tol = 1e-5 if dtype == torch.float32 else 1e-11
-    ref = spl(th.variable(times, 4), method="hyper")
-    torch.testing.assert_close(q.coeffs, ref.coeffs, rtol=tol, atol=tol)
-    spl64 = BSpline(cp.double(), 5, 1.5, outside="hold")
+    spl64 = BSpline(cp.double(), degree, 1.5, outside="hold")
+    truth = spl64(th.variable(times.double(), 4), method="hyper").coeffs
+    scale = 1.0 + truth.abs().amax(dim=(1, 2), keepdim=True)
+    err = ((q.coeffs.double() - truth) / scale).abs().max()
+    err_hyper = (spl(th.variable(times, 4), method="hyper").coeffs.double() - truth) / scale
+    eps = torch.finfo(dtype).eps
+    assert err <= 2 * err_hyper.abs().max() + 64 * torch.finfo(torch.float64).eps
+    # derivative `degree` jumps at interior knots, which float32 rounds to either side
+    near_knot = (times.double()[:, None] - spl64.knots[None, :]).abs().amin(-1) < 1e-6
     for j in range(5):
-        want = _scipy_reference(spl64, times.double(), j)
+        keep = (~near_knot if j >= degree else torch.ones_like(near_knot)).numpy()
+        want = _scipy_reference(spl64, times.double(), j)[keep]
         s = max(1.0, float(np.abs(want).max()))
-        np.testing.assert_allclose(q.derivative(j).double().numpy(), want, atol=tol * 10 * s)
+        got = q.derivative(j).double().numpy()[keep]
+        np.testing.assert_allclose(got, want, atol=200 * eps * s)
 
 
 def test_gradient_is_the_dense_basis_contraction_and_central_differences(force_banded):

@@ -17,9 +17,12 @@ most twice the samples (one chunk per piece: a uniform grid), else the mean coun
 accumulation of ``chunks * (d+1)`` rows into the control points: no ``(K+1, T, m)`` tensor and
 no hyper-arithmetic select backward.
 
-The weights are the hyper-route evaluation for unit control points (Horner's rule in hyper
-arithmetic on the piece's exact rational power-basis coefficients, with the same outside policy),
-restricted to the ``d+1`` active columns: the banded and dense routes agree up to rounding.
+The weights of a chunk are one more batched product: the powers ``s^r`` (r = 0..d) of each
+sample's local variable (in hyper arithmetic: a few series products on ``(K+1, T)``) times its
+piece's exact rational power-basis matrix (the one the hyper route uses); outside samples under
+``"hold"`` get the end control point's weight 1 exactly. Banded, dense and hyper routes agree up
+to rounding (the same polynomials, summed in another order: in float32 the banded route's error
+against float64 is within twice the hyper route's, tests/test_bspline_banded.py).
 """
 
 from __future__ import annotations
@@ -30,7 +33,6 @@ import torch
 from torch import Tensor
 
 from .._tensor import HyperTensor
-from ._base import horner
 from ._basis import BASIS_CACHE, MAX_BANDED_ENTRY_ELEMENTS, cache_blocker
 
 if TYPE_CHECKING:
@@ -39,36 +41,41 @@ if TYPE_CHECKING:
 __all__ = ["build_banded", "contract_banded", "banded_route"]
 
 
-def _local_weights(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor]:
-    """Piece index and the ``d+1`` active basis weights of every sample.
+def _local_powers(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+    """Piece index and powers of the local variable of every sample.
 
     Args:
         spl: the spline (its structure only).
         t: (...) hyper or plain time, not differentiated.
 
     Returns:
-        ``idx`` (...) pieces and ``w`` (K+1, ..., d+1) coefficients (hyper ``t``) or
-        (1, ..., d+1) values (plain ``t``): the weight of control point ``idx + l``.
+        ``idx`` (T,) pieces (times flattened), ``s`` (K+1, T, d+1) coefficients of ``s^r``
+        (``(1, T, d+1)`` values for plain ``t``), and for ``outside="hold"`` the (T,) code of
+        each sample: 0 inside, 1 before the start, 2 after the end (else None).
 
     Raises:
         ValueError: a time outside ``[0, duration]`` under ``outside="raise"``.
     """
     t0 = t.primal if isinstance(t, HyperTensor) else t
     out = spl._outside_mask(t0)
+    # hold: evaluated at t = 0 (as the hyper route), the weights are replaced afterwards
     inside = t if out is None else torch.where(out, torch.zeros_like(t0), t)
     idx, s = spl._local(inside)
-    w = horner(spl._piece_matrix()[idx].movedim(-2, 0), s.unsqueeze(-1))
+    code = None
     if out is not None:
-        # hold: the end control point with weight 1 and zero derivatives, as the hyper route's
-        # constant end series
-        d = spl.degree
         late = t0 > spl._span
-        ends = torch.zeros(2, d + 1, dtype=w.dtype, device=w.device)
-        ends[0, 0] = ends[1, d] = 1.0
-        w = torch.where(out.unsqueeze(-1), torch.where(late.unsqueeze(-1), ends[1], ends[0]), w)
         idx = torch.where(late, spl.n_pieces - 1, torch.where(out, 0, idx))
-    wc = w.coeffs if isinstance(w, HyperTensor) else w.unsqueeze(0)
-    return idx, wc
+        code = (out.to(torch.int64) + late.to(torch.int64)).reshape(-1)
+    power, powers = s, [torch.ones_like(t0), s]
+    for _ in range(2, spl.degree + 1):
+        power = power * s
+        powers.append(power)
+    sc = [x.coeffs if isinstance(x, HyperTensor) else x.unsqueeze(0) for x in powers]
+    k1 = max(x.shape[0] for x in sc)
+    first = sc[0].new_zeros((k1, *sc[0].shape[1:]))
+    first[0] = 1.0  # s^0: the constant series
+    stack = torch.stack([first, *(x.to(first.dtype) for x in sc[1:])], -1)
+    return idx.reshape(-1), stack.reshape(k1, -1, spl.degree + 1), code
 
 
 def build_banded(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -87,10 +94,8 @@ def build_banded(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     Raises:
         ValueError: a time outside ``[0, duration]`` under ``outside="raise"``.
     """
-    idx, wc = _local_weights(spl, t)
-    k1, d1, n_pieces = wc.shape[0], spl.degree + 1, spl.n_pieces
-    idx = idx.reshape(-1)
-    wc = wc.reshape(k1, -1, d1)
+    idx, powers, code = _local_powers(spl, t)
+    k1, d1, n_pieces = powers.shape[0], spl.degree + 1, spl.n_pieces
     n = idx.numel()
     dev = idx.device
     counts = torch.bincount(idx, minlength=n_pieces)
@@ -107,8 +112,19 @@ def build_banded(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     chunks = int(n_chunk.sum())
     piece = torch.repeat_interleave(torch.arange(n_pieces, device=dev), n_chunk)
     windows = piece.unsqueeze(-1) + torch.arange(d1, device=dev)
-    weights = wc.new_zeros(chunks, k1, c, d1)
-    weights[chunk, :, slot] = wc.transpose(0, 1)
+    # the weights of a chunk: its samples' powers of s times its piece's power-basis matrix
+    laid = powers.new_zeros(chunks, k1, c, d1)
+    laid[chunk, :, slot] = powers.transpose(0, 1)
+    a = spl._piece_matrix().to(powers.dtype)[piece]  # (chunks, d+1, d+1)
+    weights = torch.bmm(laid.reshape(chunks, k1 * c, d1), a).reshape(chunks, k1, c, d1)
+    if code is not None:
+        # hold: the end control point with weight 1 and zero derivatives (the hyper route's
+        # constant end series), set exactly
+        o = (code > 0).nonzero().squeeze(-1)
+        ends = powers.new_zeros(len(o), k1, d1)
+        ends[:, 0, 0] = (code[o] == 1).to(powers.dtype)
+        ends[:, 0, d1 - 1] = (code[o] == 2).to(powers.dtype)
+        weights[chunk[o], :, slot[o]] = ends
     k = torch.arange(k1, device=dev).unsqueeze(1)
     rows = (chunk.unsqueeze(0) * k1 + k) * c + slot.unsqueeze(0)
     return weights.reshape(chunks, k1 * c, d1), rows.reshape(-1), windows
