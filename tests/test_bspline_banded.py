@@ -310,3 +310,22 @@ def test_empty_and_batched_time_shapes(force_banded):
     torch.testing.assert_close(q.coeffs, spl(th.variable(tb, 3), method="hyper").coeffs)
     torch.testing.assert_close(spl(tb), spl(tb, method="hyper"))
     assert force_banded["banded"] == 3
+
+
+def test_forward_mode_is_the_map_itself_and_subclasses_keep_hyper(force_banded):
+    """The trajectory is linear in the control points: its jvp is the trajectory of the tangent.
+    A subclass with its own evaluation is not known to be linear: no banded route."""
+    t = th.variable(torch.rand(30, generator=_gen(16)) * 2.0, 4)
+    cp, dcp = torch.randn(2, 11, 2, generator=_gen(17))
+    _, tangent = torch.func.jvp(lambda c: BSpline(c, 5, 2.0)(t).coeffs, (cp,), (dcp,))
+    want = BSpline(dcp, 5, 2.0)(t, method="hyper").coeffs
+    torch.testing.assert_close(tangent, want, rtol=1e-12, atol=1e-12)
+    assert force_banded["banded"] == 1
+
+    class Doubled(BSpline):
+        def _evaluate(self, t):
+            return 2.0 * super()._evaluate(t)
+
+    got = Doubled(cp, 5, 2.0)(t).coeffs
+    torch.testing.assert_close(got, 2.0 * BSpline(cp, 5, 2.0)(t, method="hyper").coeffs)
+    assert force_banded["banded"] == 1
