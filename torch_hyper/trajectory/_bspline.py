@@ -91,7 +91,7 @@ class BSpline(Trajectory):
     matrix product (see :mod:`torch_hyper.trajectory`). On large grids, and where ``m`` is large
     against ``p+1``, it contracts only the ``p+1`` non-zero basis functions of each sample
     (:mod:`._banded`): 1e5 samples, order 4, 16 control points, septic, 7 joints, forward +
-    backward 45 ms against 750 ms in hyper arithmetic and 64 ms for a prebuilt dense basis
+    backward 41 ms against 756 ms in hyper arithmetic and 54 ms for a prebuilt dense basis
     (too large to cache there; ``benchmarks/bench_spline.py``, AMD EPYC, 1 thread).
 
     Smoothness: derivatives below the degree are continuous at the knots; derivative p is
@@ -212,7 +212,7 @@ class BSpline(Trajectory):
         1 thread, forward + backward, AMD EPYC): the banded route costs about 70 us more per
         call at 101 samples and from there grows with ``d+1`` instead of ``m``. With ``m =
         2(d+1)`` (16 control points, septic) it is as fast at a 2.4e5-element dense basis (3000
-        samples) and 1.1-1.2x faster at 8e5 (1e4 samples); with ``m = 64``, quintic, 3x faster
+        samples) and 1.05-1.2x faster at 8e5 (1e4 samples); with ``m = 64``, quintic, 3x faster
         at 3.2e5 (1000 samples) and as fast at 3.2e4 (101); with ``m < 2(d+1)`` slower (0.57x
         at ``m = d+1 = 8``, 0.85x at ``m = 12``, 1e4 samples).
         """
