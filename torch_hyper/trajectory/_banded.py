@@ -66,16 +66,15 @@ def _local_powers(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor | Non
         late = t0 > spl._span
         idx = torch.where(late, spl.n_pieces - 1, torch.where(out, 0, idx))
         code = (out.to(torch.int64) + late.to(torch.int64)).reshape(-1)
-    power, powers = s, [torch.ones_like(t0), s]
+    power, powers = s, [s]
     for _ in range(2, spl.degree + 1):
         power = power * s
         powers.append(power)
     sc = [x.coeffs if isinstance(x, HyperTensor) else x.unsqueeze(0) for x in powers]
-    k1 = max(x.shape[0] for x in sc)
-    first = sc[0].new_zeros((k1, *sc[0].shape[1:]))
-    first[0] = 1.0  # s^0: the constant series
-    stack = torch.stack([first, *(x.to(first.dtype) for x in sc[1:])], -1)
-    return idx.reshape(-1), stack.reshape(k1, -1, spl.degree + 1), code
+    one = torch.zeros_like(sc[0])
+    one[0] = 1.0  # s^0: the constant series
+    stack = torch.stack([one, *sc], -1)
+    return idx.reshape(-1), stack.reshape(one.shape[0], -1, spl.degree + 1), code
 
 
 def build_banded(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -87,9 +86,10 @@ def build_banded(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
 
     Returns:
         ``weights`` (chunks, (K+1) c, d+1): chunk ``b``'s slot ``k c + j`` holds coefficient k
-        of its sample j's weights (zeros in unused slots); ``rows`` ((K+1) T,): row of the
-        flattened product holding coefficient k of sample t (``k T + t``, ``t`` in flattened
-        time order); ``windows`` (chunks, d+1): the control points of each chunk.
+        of its sample j's weights (zeros in unused slots); ``rows`` ((K+1) T,): entry
+        ``k T + t`` is the row of the flattened product ``(chunks (K+1) c, n)`` that holds
+        coefficient k of sample t (times flattened); ``windows`` (chunks, d+1): the control
+        points of each chunk.
 
     Raises:
         ValueError: a time outside ``[0, duration]`` under ``outside="raise"``.
