@@ -10,9 +10,14 @@ import torch
 from torch import Tensor
 
 from .._tensor import HyperTensor
+from ._banded import banded_route
 from ._base import Trajectory, as_param, check_duration, check_outside, horner
+from ._basis import BASIS_CACHE
 
 __all__ = ["BSpline"]
+
+#: dense-basis size (elements) from which "auto" prefers the banded basis when m >= 2(d+1)
+BANDED_FROM = 1 << 18
 
 
 @functools.lru_cache(maxsize=32)
@@ -83,7 +88,11 @@ class BSpline(Trajectory):
     (``side="right"``, as scipy) or to its left (``side="left"``); t = T always uses the last
     piece. For a time that is not differentiated the default route contracts the cached basis
     (the same evaluation for unit control points, :meth:`basis`) with the control points: one
-    matrix product (see :mod:`torch_hyper.trajectory`).
+    matrix product (see :mod:`torch_hyper.trajectory`). On large grids, and where ``m`` is large
+    against ``p+1``, it contracts only the ``p+1`` non-zero basis functions of each sample
+    (:mod:`._banded`): 1e5 samples, order 4, 16 control points, septic, 7 joints, forward +
+    backward 41 ms against 756 ms in hyper arithmetic and 54 ms for a prebuilt dense basis
+    (too large to cache there; ``benchmarks/bench_spline.py``, AMD EPYC, 1 thread).
 
     Smoothness: derivatives below the degree are continuous at the knots; derivative p is
     piecewise constant and jumps there, derivative p+1 is zero inside pieces. So **a snap
@@ -149,15 +158,27 @@ class BSpline(Trajectory):
         Returns:
             (L, p+1, n): ``q(t) = sum_r C[i, r] s^r`` on piece i (``s`` in [0, 1]).
         """
-        p, L = self.degree, self.n_pieces
-        a = torch.tensor(
-            _uniform_clamped_pieces(p, L), dtype=self.dtype, device=self.device
-        ).reshape(L, p + 1, p + 1)
         # windows of p+1 consecutive control points: (L, n, p+1)
-        win = self.control_points.unfold(0, p + 1, 1)
-        return torch.einsum("irl,inl->irn", a, win)
+        win = self.control_points.unfold(0, self.degree + 1, 1)
+        return torch.einsum("irl,inl->irn", self._piece_matrix(), win)
 
-    def _evaluate(self, t: Tensor) -> Tensor:
+    def _piece_matrix(self) -> Tensor:
+        """(L, p+1, p+1) ``A[i, r, l]``: coefficient of ``s^r`` on piece i in the basis function
+        of control point ``i + l`` (exact rationals, correctly rounded)."""
+        p, L = self.degree, self.n_pieces
+        a = torch.tensor(_uniform_clamped_pieces(p, L), dtype=self.dtype, device=self.device)
+        return a.reshape(L, p + 1, p + 1)
+
+    def _local(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        """The piece of each time and the local variable on it.
+
+        Args:
+            t: (...) hyper or plain time.
+
+        Returns:
+            ``idx`` (...) piece indices in ``[0, L)`` (from the primal) and ``s = t/h - idx``
+            (hyper if ``t`` is).
+        """
         h = self._span / self.n_pieces
         t0 = (t.primal if isinstance(t, HyperTensor) else t).detach()
         # the piece is found among the knot values themselves (not by floor(t / h), whose
@@ -165,11 +186,41 @@ class BSpline(Trajectory):
         inner = self.knots[self.degree + 1 : self.degree + self.n_pieces].to(t0)
         idx = torch.searchsorted(inner, t0.contiguous(), right=self.side == "right")
         idx = idx.clamp(0, self.n_pieces - 1)
+        return idx, t / h - idx.to(self.dtype)
+
+    def _evaluate(self, t: Tensor) -> Tensor:
+        idx, s = self._local(t)
         coeffs = self.piece_coefficients()[idx].movedim(-2, 0)  # (p+1, ..., n)
-        return horner(coeffs, (t / h - idx.to(self.dtype)).unsqueeze(-1))
+        return horner(coeffs, s.unsqueeze(-1))
 
     def _endpoints(self) -> tuple[Tensor, Tensor]:
         return self.control_points[0], self.control_points[-1]
+
+    def _via_basis(self, t: Tensor, required: bool) -> Tensor | None:
+        # "auto": the banded basis (d+1 weights per sample) where it pays, see _prefers_banded
+        if not required and self._prefers_banded(t):
+            q = banded_route(self, t)
+            if q is not None:
+                return q
+        return super()._via_basis(t, required)
+
+    def _prefers_banded(self, t: Tensor) -> bool:
+        """Whether ``"auto"`` contracts the banded rather than the dense basis at ``t``.
+
+        Banded where the dense basis is too large to cache, and where it is cheaper. Measured
+        against a prebuilt dense basis (benchmarks/bench_spline.py: order 4, 7 joints, float64,
+        1 thread, forward + backward, AMD EPYC): the banded route costs about 70 us more per
+        call at 101 samples and from there grows with ``d+1`` instead of ``m``. With ``m =
+        2(d+1)`` (16 control points, septic) it is as fast at a 2.4e5-element dense basis (3000
+        samples) and 1.05-1.2x faster at 8e5 (1e4 samples); with ``m = 64``, quintic, 3x faster
+        at 3.2e5 (1000 samples) and as fast at 3.2e4 (101); with ``m < 2(d+1)`` slower (0.57x
+        at ``m = d+1 = 8``, 0.85x at ``m = 12``, 1e4 samples).
+        """
+        dense = t.numel() * (t.order + 1 if isinstance(t, HyperTensor) else 1)
+        dense *= self.control_points.shape[0]
+        if dense > BASIS_CACHE.max_entry_elements:
+            return True
+        return self.control_points.shape[0] >= 2 * (self.degree + 1) and dense > BANDED_FROM
 
     def parameter_matrix(self) -> Tensor:
         """(m, n) the control points."""
