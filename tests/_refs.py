@@ -16,7 +16,13 @@ from torch import Tensor
 
 from torch_hyper.baselines import nested_jvp_derivatives as nested_jvp_derivatives
 
-__all__ = ["autograd_node_names", "nested_derivatives", "nested_jvp_derivatives", "to_coeffs"]
+__all__ = [
+    "autograd_node_names",
+    "compiled_matches_eager",
+    "nested_derivatives",
+    "nested_jvp_derivatives",
+    "to_coeffs",
+]
 
 
 def nested_derivatives(f: Callable[[Tensor], Tensor], t0: Tensor | float, order: int) -> Tensor:
@@ -97,3 +103,16 @@ def autograd_node_names(t: Tensor) -> set[str]:
         names.add(type(f).__name__)
         todo.extend(nf for nf, _ in f.next_functions)
     return names
+
+
+def compiled_matches_eager(f: Callable[[Tensor], Tensor], x: Tensor) -> tuple[Tensor, Tensor]:
+    """Assert that ``torch.compile(f, backend="aot_eager")`` equals eager ``f`` at ``x``, value and
+    gradient (to 1e-13). Returns ``(gradient, leaf)``: the compiled gradient and the leaf it is
+    taken at, for further comparisons."""
+    compiled = torch.compile(f, backend="aot_eager")
+    torch.testing.assert_close(compiled(x), f(x), rtol=1e-13, atol=0)
+    leaf = x.clone().requires_grad_(True)
+    (g_c,) = torch.autograd.grad(compiled(leaf), leaf)
+    (g_e,) = torch.autograd.grad(f(leaf), leaf)
+    torch.testing.assert_close(g_c, g_e, rtol=1e-13, atol=0)
+    return g_c, leaf

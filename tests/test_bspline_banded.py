@@ -12,6 +12,8 @@ import torch_hyper as th
 from torch_hyper.trajectory import BASIS_CACHE, BSpline, _banded
 from torch_hyper.trajectory._banded import banded_route, build_banded
 
+from ._refs import compiled_matches_eager
+
 torch.set_default_dtype(torch.float64)
 
 
@@ -247,12 +249,7 @@ def test_torch_compile_matches_eager(force_banded):
     def f(c):
         return (BSpline(c, 5, 2.0)(t).coeffs * w).square().sum()
 
-    compiled = torch.compile(f, backend="aot_eager")
-    torch.testing.assert_close(compiled(cp), f(cp), rtol=1e-13, atol=0)
-    leaf = cp.clone().requires_grad_(True)
-    (g_c,) = torch.autograd.grad(compiled(leaf), leaf)
-    (g_e,) = torch.autograd.grad(f(leaf), leaf)
-    torch.testing.assert_close(g_c, g_e, rtol=1e-13, atol=0)
+    g_c, leaf = compiled_matches_eager(f, cp)
     assert force_banded["banded"] >= 3
     q = BSpline(leaf, 5, 2.0)(t, method="hyper")
     (g_h,) = torch.autograd.grad((q.coeffs * w).square().sum(), leaf)

@@ -22,7 +22,7 @@ from torch_hyper.trajectory import (
     Sinusoid,
 )
 
-from ._refs import nested_derivatives
+from ._refs import compiled_matches_eager, nested_derivatives
 
 torch.set_default_dtype(torch.float64)
 
@@ -557,12 +557,7 @@ def test_basis_route_under_torch_compile_matches_eager():
     def f(c):
         return (BSpline(c, 7, 2.0).sample(times, 4).coeffs * w).square().sum()
 
-    compiled = torch.compile(f, backend="aot_eager")
-    torch.testing.assert_close(compiled(cp), f(cp), rtol=1e-13, atol=0)
-    leaf = cp.clone().requires_grad_(True)
-    (g_c,) = torch.autograd.grad(compiled(leaf), leaf)
-    (g_e,) = torch.autograd.grad(f(leaf), leaf)
-    torch.testing.assert_close(g_c, g_e, rtol=1e-13, atol=0)
+    compiled_matches_eager(f, cp)
 
 
 def test_trajectory_without_a_basis_uses_hyper_arithmetic():
