@@ -592,3 +592,31 @@ def test_parameters_follow_inputs_not_the_default_dtype():
         assert q.dtype == torch.float32
     finally:
         torch.set_default_dtype(previous)
+
+
+@pytest.mark.parametrize("family", ["bspline", "minimum_jerk"])
+def test_vmap_over_times_follows_the_outside_policy(family):
+    """Under torch.func.vmap the outside policy is decided on each batched time like any
+    other: "hold" equals a loop (times outside included), "raise" raises naming the time, and
+    "raise" with every time inside evaluates (not data-dependent control flow)."""
+    cp = torch.randn(10, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+
+    def make(outside):
+        if family == "bspline":
+            return BSpline(cp, 5, 2.0, outside=outside)
+        return th.trajectory.MinimumJerk(cp[0], cp[1], duration=2.0, outside=outside)
+
+    outside_times = torch.tensor([[-0.5, 0.3], [1.0, 2.5], [0.2, 1.9]], dtype=torch.float64)
+    inside_times = torch.tensor([[0.5, 0.3], [1.0, 1.5]], dtype=torch.float64)
+    for outside, ts in (("hold", outside_times), ("raise", inside_times)):
+        traj = make(outside)
+
+        def f(t, traj=traj):
+            return traj(th.variable(t, 3)).coeffs
+
+        got = torch.func.vmap(f)(ts)
+        want = torch.stack([f(t) for t in ts])
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    raising = make("raise")
+    with pytest.raises(ValueError, match=r"time -0\.5 is outside \[0, 2\.0\]"):
+        torch.func.vmap(lambda t: raising(th.variable(t, 3)).coeffs)(outside_times)

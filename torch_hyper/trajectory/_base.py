@@ -321,10 +321,15 @@ class Trajectory:
         if self.duration is None or self.outside == "extrapolate":
             return None
         out_mask = (t0 < 0.0) | (t0 > self.duration)
-        if not bool(out_mask.any()):
+        # decided on the plain values under any torch.func wrapper: a time batched by vmap
+        # has no single truth value (data-dependent control flow), but each of its values
+        # is a time that the policy checks like any other
+        plain = plain_value(t0).detach()
+        plain_mask = (plain < 0.0) | (plain > self.duration)
+        if not bool(plain_mask.any()):
             return None
         if self.outside == "raise":
-            bad = t0.detach()[out_mask].flatten()[0].item()
+            bad = plain[plain_mask].flatten()[0].item()
             raise ValueError(
                 f"time {bad} is outside [0, {self.duration}]; pass outside='extrapolate' "
                 "or 'hold' to the trajectory to evaluate there"
