@@ -34,6 +34,7 @@ LAYERS = {
     "robots": 4,
     "profile": 5,
     "table1": 5,
+    "_release": 5,
     "cli": 6,
     "__main__": 6,
 }

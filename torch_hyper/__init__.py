@@ -15,6 +15,7 @@ from . import trajectory as trajectory
 from ._jet import jet as jet
 from ._lift import LiftMode as LiftMode
 from ._lift import lift as lift
+from ._release import release_buffers as release_buffers
 from ._se3 import HyperSE3 as HyperSE3
 from ._tensor import HyperTensor as HyperTensor
 from ._tensor import constant as constant
@@ -32,6 +33,7 @@ __all__ = [
     "constant",
     "jet",
     "lift",
+    "release_buffers",
     "losses",
     "pk",
     "robots",

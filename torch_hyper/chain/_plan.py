@@ -19,6 +19,7 @@ chunk. With ``tape=True`` the forward also records what the hand-derived adjoint
 from __future__ import annotations
 
 import threading
+import weakref
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -64,6 +65,10 @@ def _skew(w: Tensor, dim: int = 0) -> Tensor:
     return out.unflatten(dim, (3, 3))
 
 
+#: every live :class:`_ChainConsts` (for :func:`._pool.release`)
+_LIVE: weakref.WeakSet[_ChainConsts] = weakref.WeakSet()
+
+
 class _ChainConsts:
     """Per-dtype constants of a chain, precomputed once (shapes with n joints first)."""
 
@@ -97,6 +102,7 @@ class _ChainConsts:
         self.eye3 = eye3
         self.revolute = tuple(bool(r) for r in revolute)
         self._plans: dict[tuple[int, int, int], _Plan] = {}
+        _LIVE.add(self)
 
     def plan(self, order: int, b: int) -> _Plan:
         """Cached :class:`_Plan` for (order, chunk size) in this thread (a few kept)."""

@@ -21,6 +21,7 @@ from collections import OrderedDict
 
 import torch
 
+from . import _plan
 from ._plan import _Plan
 
 _LOCK = threading.Lock()
@@ -82,3 +83,19 @@ def held_bytes() -> int:
     """Bytes held by all tape slots now (for tests and benchmarks)."""
     with _LOCK:
         return _held(None)
+
+
+def release() -> None:
+    """Drop every tape slot and every cached plan of every chain (rebuilt on the next call).
+
+    A backward still pending keeps the slots and plan of its forward alive and stays exact (it
+    recomputes what a released plan no longer holds).
+    """
+    with _LOCK:
+        for ref in _HOLDERS.values():
+            plan = ref()
+            if plan is not None:
+                plan.slots = []
+        _HOLDERS.clear()
+    for cst in list(_plan._LIVE):
+        cst._plans.clear()

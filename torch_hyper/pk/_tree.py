@@ -35,6 +35,7 @@ reused across calls once the caller has dropped them
 from __future__ import annotations
 
 import threading
+import weakref
 from collections.abc import Sequence
 
 import pytorch_kinematics as pk
@@ -72,6 +73,10 @@ def _skew3(a: Tensor) -> Tensor:
         ],
         1,
     )
+
+
+#: every live :class:`TreeKernel` (for :func:`release`)
+_KERNELS: weakref.WeakSet[TreeKernel] = weakref.WeakSet()
 
 
 class TreeKernel:
@@ -195,6 +200,7 @@ class TreeKernel:
         self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
         #: backward plans from the results (:func:`._tree_wrench.output_adjoint`)
         self._out_adjoints: dict[tuple[object, ...], object] = {}
+        _KERNELS.add(self)
 
     def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
         """Samples per chunk for this kernel: a power of two whose buffers stay near the
@@ -455,3 +461,15 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
 
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20
+
+
+def release() -> None:
+    """Drop the plans, result pools and adjoints every tree kernel keeps between calls.
+
+    Results already returned keep their own memory; a pending backward keeps what its forward
+    saved and stays exact (it reruns what a released plan no longer holds).
+    """
+    for kern in list(_KERNELS):
+        kern._plans.clear()
+        kern._out_pool.clear()
+        kern._out_adjoints.clear()
