@@ -179,8 +179,11 @@ class _Plan:
         self.t, self.x, self.tp, self.qm = t, x, tp_all, qm
         self.saved = dict(qm=qm, x=x, tp=tp_all, t=t)
         widest = max(j - i for i, j, _ in kern.levels)
+        #: screws level by level into buffers one level wide (see the by-level stages)
+        self.narrow = scratch and not tp_view
         if K:
-            self.wc, self.jj = buf(nm, 3, 2, b), buf(nm, 3, 8, b)
+            rows = widest if self.narrow else nm
+            self.wc, self.jj = buf(rows, 3, 2, b), buf(rows, 3, 8, b)
             self.s, self.d = buf(K, nm, b), buf(K, nm, b)
             self.a = buf(K, widest if scratch else nm, 3, 4, b)
             if scratch:
@@ -206,9 +209,10 @@ class _Plan:
         moving = [f for f in range(len(self.anchors)) if self.anchors[f] != 0]
         if by_level:  # poses and screws of all joints first (few ops), then level by level
             # where the parents' poses are no view of the poses (a tree), the screws go level
-            # by level instead, reading the parents' poses where they lie (no gather of a
-            # slice of them): the 29-frame tree at B = 1e4 about 2-3 % faster (interleaved)
-            per_level = not tp_view
+            # by level instead, into buffers one level wide, reading the parents' poses where
+            # they lie (no gather of a slice of them): the 29-frame tree at B = 1e4 about 4 %
+            # faster (82.1 against 85.4 ms, interleaved, AMD EPYC)
+            per_level = self.narrow
             parents = [self._poses(op, lev, tp_view, gather=not per_level) for lev in kern.levels]
             if K and not per_level:
                 self._screws(op, 0, nm)
@@ -286,13 +290,16 @@ class _Plan:
         rev = self.rev_list[i:j]
         any_rev, all_rev = any(rev), all(rev)
         vec, tp = kern.vec[i:j], (self.tp[i:j] if tp is None else tp)
-        wc, jj = self.wc[i:j], self.jj[i:j]
+        r0 = 0 if self.narrow else i
+        wc, jj = self.wc[r0 : r0 + j - i], self.jj[r0 : r0 + j - i]
         op(torch.mul, tp[:, :, 0, None, :], vec[:, None, 0, :, None], out=wc)
         for c in range(1, 4):
             op(Tensor.addcmul_, wc, tp[:, :, c, None, :], vec[:, None, c, :, None])
         w, cp, v = wc[:, :, 0], wc[:, :, 1], jj[:, :, 3]
         revm, prism = self.revm[i:j], self.prism[i:j]
         if not any_rev:  # prismatic screws (0, w): J = [0 | w], J^2 = 0 (not read)
+            if self.narrow:  # the rows of the previous level's screws
+                op(Tensor.zero_, jj[:, :, :3])
             op(Tensor.copy_, v, w)
             op(Tensor.zero_, w)
             return
@@ -331,7 +338,8 @@ class _Plan:
         a = self.a[:, : j - i] if self.scratch else self.a[:, i:j]
         if self.scratch and i == 0:  # the first level: H = A, formed in place
             a = self._level_h(0)
-        s, d, jj = self.s[:, i:j], self.d[:, i:j], self.jj[i:j]
+        r0 = 0 if self.narrow else i
+        s, d, jj = self.s[:, i:j], self.d[:, i:j], self.jj[r0 : r0 + j - i]
         op(torch.mul, s[:, :, None, None, :], jj[None, :, :, :4], out=a)
         if self.order > 1 and any(self.rev_list[i:j]):
             op(Tensor.addcmul_, a, d[:, :, None, None, :], jj[None, :, :, 4:])
