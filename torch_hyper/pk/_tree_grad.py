@@ -284,8 +284,12 @@ class TreeFunction(torch.autograd.Function):
         for b0 in reversed(range(0, batch, step)):
             r = min(step, batch - b0)
             if blocks is not None:
-                for f, blk in enumerate(blocks):
-                    adj.tt[:, f, :, :, :r].copy_(blk[:, :3, :, b0 : b0 + r].transpose(1, 2))
+                # one foreach call per chunk (29-frame tree, B = 1e4: forward+backward 2.7 %
+                # faster than a copy per frame, interleaved)
+                torch._foreach_copy_(
+                    [adj.tt[:, f, :, :, :r] for f in range(len(blocks))],
+                    [blk[:, :3, :, b0 : b0 + r].transpose(1, 2) for blk in blocks],
+                )
             elif not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
                 plan.run_poses()
@@ -293,10 +297,14 @@ class TreeFunction(torch.autograd.Function):
                 # one chunk, every frame: one stacked copy instead of one copy per frame
                 top = torch.stack([cast(Tensor, gr)[:, :, :3] for gr in grads], 1)
                 gout[..., :r].copy_(top.permute(0, 1, 3, 4, 2))
-            else:
-                for f in chunked:
-                    gr = cast(Tensor, grads[f])
-                    gout[:, f, :, :, :r].copy_(gr[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1))
+            elif chunked:
+                torch._foreach_copy_(
+                    [gout[:, f, :, :, :r] for f in chunked],
+                    [
+                        cast(Tensor, grads[f])[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1)
+                        for f in chunked
+                    ],
+                )
             done = adj if blocks is not None else back
             done.run()
             g[..., b0 : b0 + r].copy_(done.gq[..., :r])
