@@ -106,14 +106,24 @@ class _OutputAdjoint:
         # 2. into the anchor slots (runs of consecutive anchors as views; slot 0, the root,
         # is never read), then the partial sums folded in and the subtree sums from the leaves
         wr = buf(K + 1, nm + 1, 8, b)
-        op(Tensor.zero_, wr)
+        # each slot's first frame is copied in, later ones added, slots without a frame zeroed
+        # (slot 0 stays zero from here on): no zeroing of the whole buffer per chunk (with the
+        # first cross-product terms below formed by mul: the 29-frame tree's forward+backward
+        # at B = 1e4 1.7-4.5 % faster, interleaved)
+        written = [False] * (nm + 1)
         k0 = lo
         for k in range(lo + 1, hi + 1):
             if k == hi or anchors[k] != anchors[k - 1] + 1:
-                a0, n = anchors[k0], k - k0
+                a0 = anchors[k0]
                 if a0 != 0:
-                    op(Tensor.add_, wr[:, a0 : a0 + n], wf[:, k0 - lo : k - lo])
+                    for g0, g1 in _flag_runs(written, a0, a0 + k - k0):
+                        into = Tensor.add_ if written[g0] else Tensor.copy_
+                        op(into, wr[:, g0:g1], wf[:, g0 - a0 + k0 - lo : g1 - a0 + k0 - lo])
+                    written[a0 : a0 + k - k0] = [True] * (k - k0)
                 k0 = k
+        for g0, g1 in _flag_runs(written, 1, nm + 1):
+            if not written[g0]:
+                op(Tensor.zero_, wr[:, g0:g1])
         op(Tensor.add_, wr[:, :, :2], wr[:, :, 3:5])
         subtree_sums(op, kern, wr, buf)
         wj = wr[:, 1:]  # (K+1, nm, 8, b): the wrench below each joint
@@ -135,13 +145,15 @@ class _OutputAdjoint:
         w, cp = wc[:, :, 0], wc[:, :, 1]  # (K+1, nm, 3, b)
         vh = buf(K + 1, nm, 3, b)  # revolute: v = c x w, as series
         if kern.any_rev:
-            op(Tensor.zero_, vh)
             for sign in (1.0, -1.0):
                 for lag in range(K + 1):  # vh_a += c_lag x w_(a-lag)
                     for i in range(3):
                         j, k = (i + 1) % 3, (i + 2) % 3
                         if sign < 0:
                             j, k = k, j
+                        if sign > 0 and lag == 0:  # the first term of each row: no zeroing
+                            op(torch.mul, cp[None, 0, :, j], w[:, :, k], out=vh[:, :, i])
+                            continue
                         op(
                             Tensor.addcmul_,
                             vh[lag:, :, i],
@@ -215,3 +227,14 @@ def subtree_sums(op: Any, kern: Any, wr: Tensor, buf: Any) -> None:
             src = wtmp[:, : j - i]
             op(Tensor.copy_, src, wr[:, i + 1 : j + 1])
             op(Tensor.index_add_, wr, 1, sel, src)
+
+
+def _flag_runs(flags: list[bool], start: int, stop: int) -> list[tuple[int, int]]:
+    """Maximal ranges of ``start:stop`` over which ``flags`` is constant."""
+    runs: list[tuple[int, int]] = []
+    g0 = start
+    for i in range(start + 1, stop + 1):
+        if i == stop or flags[i] != flags[g0]:
+            runs.append((g0, i))
+            g0 = i
+    return runs
