@@ -69,9 +69,11 @@ def taken(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
     for cls, key in ((_tree_wrench._OutputAdjoint, "outputs"), (_tree_grad._BackPlan, "rerun")):
         run = cls.run
 
-        def spy(self: object, run: object = run, key: str = key) -> None:
+        def spy(
+            self: object, *args: object, run: object = run, key: str = key, **kw: object
+        ) -> None:
             seen[key] += 1
-            run(self)  # type: ignore[operator]
+            run(self, *args, **kw)  # type: ignore[operator]
 
         monkeypatch.setattr(cls, "run", spy)
     return seen
@@ -235,12 +237,14 @@ def test_outputs_route_with_frames_reordered_and_repeated(
     assert taken["outputs"] == 3 * 2 and taken["rerun"] == 0
 
 
+@pytest.mark.parametrize("dense", [False, True])
 @pytest.mark.parametrize("subset", [False, True])
 def test_cotangents_the_same_for_every_sample(
-    subset: bool, taken: Counter[str], monkeypatch: pytest.MonkeyPatch
+    subset: bool, dense: bool, taken: Counter[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # a sum over the samples hands the backward stride-0 cotangents (written once, not per
-    # chunk); mixed with dense ones and unused results, on both routes
+    # chunk), with unused results, on both routes; ``dense`` mixes in one of a cotangent per
+    # sample (without it the outputs route forms its cyclic cotangent rows once for all chunks)
     monkeypatch.setattr(_tree, "CHUNK", 32)
     chain = _chain("random2")
     kern = _tree.tree_kernel(chain)
@@ -249,13 +253,14 @@ def test_cotangents_the_same_for_every_sample(
     g = torch.Generator().manual_seed(27)
     qc = torch.randn(4, 70, chain.n_joints, generator=g, dtype=torch.float64, requires_grad=True)
     wv = torch.randn(4, len(frames), 1, 4, 4, generator=g, dtype=torch.float64)
-    dense = torch.randn(4, 70, 4, 4, generator=g, dtype=torch.float64)
+    dense_w = torch.randn(4, 70, 4, 4, generator=g, dtype=torch.float64) * dense
     out = _tree.tree_transforms(kern, qc, frames)
     loss = sum((o.sum(1, keepdim=True) * wv[:, i]).sum() for i, o in enumerate(out) if i != 1)
-    loss = loss + (out[-1] * dense).sum()
+    if dense:
+        loss = loss + (out[-1] * dense_w).sum()
     (got,) = torch.autograd.grad(loss, qc)
     w = wv.expand(4, len(frames), 70, 4, 4).clone()
     w[:, 1] = 0.0
-    w[:, -1] += dense
-    _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"subset {subset}")
+    w[:, -1] += dense_w
+    _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"subset {subset} dense {dense}")
     assert taken["rerun" if subset else "outputs"] == 3

@@ -279,6 +279,15 @@ class TreeFunction(torch.autograd.Function):
             elif same[f]:
                 gout[:, f].copy_(gr[:, :1, :3, :].permute(0, 2, 3, 1))
         chunked = [f for f, gr in enumerate(grads) if gr is not None and not same[f]]
+        # every view made once: per chunk only its lanes are sliced (the 29-frame tree at
+        # B = 1e4 makes 40 chunks of 29 frames)
+        gsrc = [cast(Tensor, grads[f])[:, :, :3, :].permute(0, 2, 3, 1) for f in chunked]
+        gdst = [gout[:, f] for f in chunked]
+        if blocks is not None:
+            tops = [blk[:, :3].transpose(1, 2) for blk in blocks]  # (K+1, 4, 3, lanes)
+            tts = [adj.tt[:, f] for f in range(len(blocks))]
+            if not chunked:  # the cotangents are in gout for every chunk: its cyclic rows once
+                adj.prepare()
         qb = qc.detach().permute(0, 2, 1)
         g = qc.new_empty((k1, n, batch))
         for b0 in reversed(range(0, batch, step)):
@@ -287,8 +296,8 @@ class TreeFunction(torch.autograd.Function):
                 # one foreach call per chunk (29-frame tree, B = 1e4: forward+backward 2.7 %
                 # faster than a copy per frame, interleaved)
                 torch._foreach_copy_(
-                    [adj.tt[:, f, :, :, :r] for f in range(len(blocks))],
-                    [blk[:, :3, :, b0 : b0 + r].transpose(1, 2) for blk in blocks],
+                    tts if r == step else [d[..., :r] for d in tts],
+                    [t[..., b0 : b0 + r] for t in tops],
                 )
             elif not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
@@ -299,14 +308,14 @@ class TreeFunction(torch.autograd.Function):
                 gout[..., :r].copy_(top.permute(0, 1, 3, 4, 2))
             elif chunked:
                 torch._foreach_copy_(
-                    [gout[:, f, :, :, :r] for f in chunked],
-                    [
-                        cast(Tensor, grads[f])[:, b0 : b0 + r, :3, :].permute(0, 2, 3, 1)
-                        for f in chunked
-                    ],
+                    [d[..., :r] for d in gdst], [t[..., b0 : b0 + r] for t in gsrc]
                 )
-            done = adj if blocks is not None else back
-            done.run()
-            g[..., b0 : b0 + r].copy_(done.gq[..., :r])
+            if blocks is not None:
+                adj.run(prep=bool(chunked))
+                gq = adj.gq
+            else:
+                back.run()
+                gq = back.gq
+            g[..., b0 : b0 + r].copy_(gq[..., :r])
         ctx.plan = None
         return g.permute(0, 2, 1), None, None

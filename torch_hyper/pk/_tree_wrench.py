@@ -88,13 +88,28 @@ class _OutputAdjoint:
         if hi - lo != len(moved):
             lo, hi = 0, nfr
         gm, tm = g[:, lo:hi], tt[:, lo:hi]
-        op(Tensor.copy_, gm[:, :, :, 3:], gm[:, :, :, :2])
-        wf = buf(K + 1, hi - lo, 8, b)
-        x = wf[:, :, :5]
-        op(Tensor.zero_, x)
+        # the cyclic rows 3, 4 of the cotangents: per chunk, or once for cotangents that are the
+        # same for every chunk (see :meth:`run`)
+        self.prep: list[tuple[Any, tuple[object, ...], dict[str, object]]] = [
+            (Tensor.copy_, (gm[:, :, :, 3:], gm[:, :, :, :2]), {})
+        ]
+        # one frame more than the moved ones: a zero wrench for the slots without a frame
+        nw = hi - lo
+        wf = buf(K + 1, nw + 1, 8, b)
+        x = wf[:, :nw, :5]
+        # the first term of rows 0..2 by mul, of rows 3, 4 from a zero scalar (no zeroing)
+        op(torch.mul, tm[None, 0, :, 0], gm[:, :, 0, 1:4], out=x[:, :, 0:3])
+        zero = torch.zeros((), dtype=dt, device=dev)
+        t1 = tm[None, 0, :, 0, 1:3]  # rows 1, 2 of column 0: the second pass's rows 3, 4
+        op(torch.addcmul, zero, t1, gm[:, :, 0, 3:5], value=-1.0, out=x[:, :, 3:5])
         for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
             for lag in range(K + 1):
                 for n in range(4):
+                    if lag == 0 and n == 0:
+                        if sign < 0:  # row 2 gains it; rows 3, 4 were formed above
+                            t0 = tm[None, 0, :, 0, 0]
+                            op(Tensor.addcmul_, x[:, :, 2], t0, gm[:, :, 0, 2], value=sign)
+                        continue
                     op(
                         Tensor.addcmul_,
                         x[: K + 1 - lag, :, x0 : x0 + 3],
@@ -102,28 +117,25 @@ class _OutputAdjoint:
                         gm[lag:, :, n, g0 : g0 + 3],
                         value=sign,
                     )
-        op(Tensor.copy_, wf[:, :, 5:], gm[:, :, 3, :3])
+        op(Tensor.copy_, wf[:, :nw, 5:], gm[:, :, 3, :3])
         # 2. into the anchor slots (runs of consecutive anchors as views; slot 0, the root,
         # is never read), then the partial sums folded in and the subtree sums from the leaves
         wr = buf(K + 1, nm + 1, 8, b)
-        # each slot's first frame is copied in, later ones added, slots without a frame zeroed
-        # (slot 0 stays zero from here on): no zeroing of the whole buffer per chunk (with the
-        # first cross-product terms below formed by mul: the 29-frame tree's forward+backward
-        # at B = 1e4 1.7-4.5 % faster, interleaved)
-        written = [False] * (nm + 1)
-        k0 = lo
-        for k in range(lo + 1, hi + 1):
-            if k == hi or anchors[k] != anchors[k - 1] + 1:
-                a0 = anchors[k0]
-                if a0 != 0:
-                    for g0, g1 in _flag_runs(written, a0, a0 + k - k0):
-                        into = Tensor.add_ if written[g0] else Tensor.copy_
-                        op(into, wr[:, g0:g1], wf[:, g0 - a0 + k0 - lo : g1 - a0 + k0 - lo])
-                    written[a0 : a0 + k - k0] = [True] * (k - k0)
-                k0 = k
-        for g0, g1 in _flag_runs(written, 1, nm + 1):
-            if not written[g0]:
-                op(Tensor.zero_, wr[:, g0:g1])
+        # every slot's first frame gathered in one call (slot 0, the root, never read, and slots
+        # without a frame get the zero wrench ``wf[:, nw]``), later frames of a slot added
+        first = [nw] * (nm + 1)
+        extra: list[tuple[int, int]] = []
+        for k in range(lo, hi):
+            a = anchors[k]
+            if a == 0:
+                continue
+            if first[a] == nw:
+                first[a] = k - lo
+            else:
+                extra.append((a, k - lo))
+        op(torch.index_select, wf, 1, torch.tensor(first, dtype=torch.long, device=dev), out=wr)
+        for a, k in extra:
+            op(Tensor.add_, wr[:, a], wf[:, k])
         op(Tensor.add_, wr[:, :, :2], wr[:, :, 3:5])
         subtree_sums(op, kern, wr, buf)
         wj = wr[:, 1:]  # (K+1, nm, 8, b): the wrench below each joint
@@ -189,9 +201,19 @@ class _OutputAdjoint:
             op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
         self.ops = fuse(ops)
 
-    def run(self) -> None:
-        """``gq`` from ``tt`` and ``gout`` (rows 0..2)."""
-        for f, args, kw in self.ops:
+    def run(self, prep: bool = True) -> None:
+        """``gq`` from ``tt`` and ``gout`` (rows 0..2).
+
+        Args:
+            prep: fill rows 3, 4 of ``gout`` first (False: they hold this chunk's already, the
+                caller ran :meth:`prepare` after writing cotangents the same for every chunk).
+        """
+        for f, args, kw in (self.prep + self.ops) if prep else self.ops:
+            f(*args, **kw)  # type: ignore[operator]
+
+    def prepare(self) -> None:
+        """Rows 3, 4 of ``gout`` from rows 0, 1 (what :meth:`run` does first)."""
+        for f, args, kw in self.prep:
             f(*args, **kw)  # type: ignore[operator]
 
 
@@ -227,14 +249,3 @@ def subtree_sums(op: Any, kern: Any, wr: Tensor, buf: Any) -> None:
             src = wtmp[:, : j - i]
             op(Tensor.copy_, src, wr[:, i + 1 : j + 1])
             op(Tensor.index_add_, wr, 1, sel, src)
-
-
-def _flag_runs(flags: list[bool], start: int, stop: int) -> list[tuple[int, int]]:
-    """Maximal ranges of ``start:stop`` over which ``flags`` is constant."""
-    runs: list[tuple[int, int]] = []
-    g0 = start
-    for i in range(start + 1, stop + 1):
-        if i == stop or flags[i] != flags[g0]:
-            runs.append((g0, i))
-            g0 = i
-    return runs
