@@ -123,17 +123,17 @@ class _OutputAdjoint:
         wr = buf(K + 1, nm + 1, 8, b)
         # every slot's first frame gathered in one call (slot 0, the root, never read, and slots
         # without a frame get the zero wrench ``wf[:, nw]``), later frames of a slot added
-        first = [nw] * (nm + 1)
+        first_of = [nw] * (nm + 1)
         extra: list[tuple[int, int]] = []
         for k in range(lo, hi):
             a = anchors[k]
             if a == 0:
                 continue
-            if first[a] == nw:
-                first[a] = k - lo
+            if first_of[a] == nw:
+                first_of[a] = k - lo
             else:
                 extra.append((a, k - lo))
-        op(torch.index_select, wf, 1, torch.tensor(first, dtype=torch.long, device=dev), out=wr)
+        op(torch.index_select, wf, 1, torch.tensor(first_of, dtype=torch.long, device=dev), out=wr)
         for a, k in extra:
             op(Tensor.add_, wr[:, a], wf[:, k])
         op(Tensor.add_, wr[:, :, :2], wr[:, :, 3:5])
