@@ -93,6 +93,47 @@ def test_chunks_batch_shapes_and_frame_subsets(monkeypatch: pytest.MonkeyPatch) 
         _close(stacked[chain.frame_to_idx[k]].coeffs, ref[k].coeffs, 1e-12, k)
 
 
+@pytest.mark.parametrize("name", ["humanoid", "branched", "random2"])
+def test_a_subset_of_frames_runs_only_their_moving_ancestors(name: str) -> None:
+    # frames= runs a kernel pruned to the requested frames' moving ancestors: values against the
+    # lift route (pk's FK on hyper numbers), gradients against autograd through the full
+    # kernel's twin, the pruned kernel's joint count against the ancestors counted by hand
+    chain = _chain(name)
+    full = _tree.tree_kernel(chain)
+    nf = chain._num_frames
+    parent = chain._direct_parent_idx.tolist()
+    moving = chain.joint_type_indices.tolist()
+    g = torch.Generator().manual_seed(11)
+    deepest = max(range(nf), key=lambda f: len(chain.parents_indices[f]))
+    roots = [f for f in range(nf) if all(moving[a] == 0 for a in chain.parents_indices[f].tolist())]
+    subsets = [[deepest], [deepest, deepest, 0], roots[:2], list(range(0, nf, 3))]
+    qc = torch.randn(3, 20, chain.n_joints, generator=g, dtype=torch.float64)
+    ref = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")
+    for frames in subsets:
+        ancestors = set()
+        for f in frames:
+            while f >= 0:
+                if moving[f]:
+                    ancestors.add(f)
+                f = parent[f]
+        kern = _tree.tree_kernel(chain, frames)
+        assert kern.nm == len(ancestors) and (kern is full) == (len(ancestors) == full.nm)
+        names = [chain.idx_to_frame[f] for f in frames]
+        got = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), frames=names)
+        for k in names:
+            _close(got[k].coeffs, ref[k].coeffs, 1e-12, f"{name}/{k} of {names}")
+        q = qc.clone().requires_grad_(True)
+        w = torch.randn(3, len(frames), 20, 4, 4, generator=g, dtype=torch.float64)
+        out = _tree.tree_transforms(kern, q, frames)
+        (got_g,) = torch.autograd.grad(sum((o * w[:, i]).sum() for i, o in enumerate(out)), q)
+        ref_g = twin_grad(full, q, frames, w) if ancestors else torch.zeros_like(q)
+        _close(got_g, ref_g, 1e-12, f"{name} gradient of {names}")
+    if full.nm > _tree.tree_kernel(chain, [deepest]).nm:
+        other = next(f for f in range(nf) if not _tree.tree_kernel(chain, [deepest]).covered[f])
+        with pytest.raises(ValueError, match="not in this pruned kernel"):
+            _tree.tree_transforms(_tree.tree_kernel(chain, [deepest]), qc, [other])
+
+
 def test_hyper_states_by_the_tree_kernel() -> None:
     chain = _chain("random1")
     q = HyperTensor.from_coeffs(Trajectory.random(chain.n_joints, seed=1).coeffs(TIMES, 4))

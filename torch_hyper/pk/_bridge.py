@@ -102,7 +102,7 @@ def _check_method(method: str) -> None:
 def _tree_route(chain: pk.Chain, q: HyperTensor, idx: list[int]) -> list[Tensor] | None:
     """Frame coefficient stacks (K+1, ..., 4, 4) by the tree kernel, or None to fall back."""
     try:
-        kern = tree_kernel(chain)
+        kern = tree_kernel(chain, idx)  # a subset of frames runs just its subtree
     except ValueError as err:
         warnings.warn(
             f"torch_hyper.pk: tree kernel not used ({err}); using the slower lift route",
@@ -202,6 +202,8 @@ def forward_kinematics(
             ``chain.get_joint_parameter_names()``. Cast to the chain's dtype (a float32 q on a
             float64 chain is computed in float64).
         frames: frame names to return; None (default) for every frame of the chain, like pk.
+            The tree route runs only the joints above them (one hand of a humanoid costs its
+            arm, not the whole robot).
         frame_names: the same as ``frames`` (keyword spelling); give one of the two.
         method: ``"tree"`` (default) or ``"lift"``.
 

@@ -84,17 +84,24 @@ class TreeKernel:
 
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain``.
+        keep: the moving frames (pk frame indices) to run, all of them by default. With
+            ``keep``, the kernel covers only the frames whose moving ancestors all are in it
+            (:attr:`covered`; :func:`tree_kernel` passes the moving ancestors of the frames
+            asked for, so that a subset of frames costs its own subtree, not the whole tree).
 
     Raises:
         ValueError: a moving joint whose axis is not of unit length (pk's own FK then does not
             describe a rotation; the caller falls back to the lift route and names the joint).
     """
 
-    def __init__(self, chain: pk.Chain) -> None:
+    def __init__(self, chain: pk.Chain, keep: frozenset[int] | None = None) -> None:
         dtype, device = chain.dtype, torch.device(chain.device)
         nf = int(chain._num_frames)
         parent = [int(v) for v in chain._direct_parent_idx.tolist()]
         jtype = [int(v) for v in chain.joint_type_indices.tolist()]
+        self.parent, self.moving_frame = parent, [t != 0 for t in jtype]
+        #: frames this kernel computes: those whose moving ancestors are all kept
+        self.covered = [False] * nf
         jidx = [int(v) for v in chain.joint_indices.tolist()]
         static = chain._static_offsets.detach().to("cpu", torch.float64)
         axes = chain.axes.detach().to("cpu", torch.float64)
@@ -124,6 +131,11 @@ class TreeKernel:
         level: dict[int, int] = {}
         for f in range(nf):  # pk's frames are in breadth-first order: parents come first
             p = parent[f]
+            if (p >= 0 and not self.covered[p]) or (
+                jtype[f] and keep is not None and f not in keep
+            ):
+                continue  # left out (the pruned kernel of a subset of frames)
+            self.covered[f] = True
             pa = anchor[p] if p >= 0 else -1
             prel = rel[p] if p >= 0 else eye
             if jtype[f] == 0:
@@ -200,7 +212,35 @@ class TreeKernel:
         self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
         #: backward plans from the results (:func:`._tree_wrench.output_adjoint`)
         self._out_adjoints: dict[tuple[object, ...], object] = {}
+        #: pruned kernels of frame subsets (:func:`tree_kernel`), by their moving frames
+        self._pruned: dict[frozenset[int], TreeKernel] = {}
+        self._subsets: dict[tuple[int, ...], TreeKernel] = {}
         _KERNELS.add(self)
+
+    def for_frames(self, chain: pk.Chain, frames: Sequence[int]) -> TreeKernel:
+        """The kernel to run for ``frames``: this one, or (when the frames' moving ancestors are
+        fewer than all moving frames) a pruned kernel of just those (cached, a few kept)."""
+        key = tuple(frames)
+        got = self._subsets.pop(key, None)
+        if got is None:
+            keep: set[int] = set()
+            for f in frames:
+                while f >= 0 and (f not in keep or not self.moving_frame[f]):
+                    if self.moving_frame[f]:
+                        keep.add(f)
+                    f = self.parent[f]
+            if len(keep) == self.nm:
+                got = self
+            else:
+                moving = frozenset(keep)
+                got = self._pruned.pop(moving, None) or TreeKernel(chain, moving)
+                self._pruned[moving] = got
+                while len(self._pruned) > _PRUNED:
+                    self._pruned.pop(next(iter(self._pruned)))
+        self._subsets[key] = got  # most recent last
+        while len(self._subsets) > 4 * _PRUNED:
+            self._subsets.pop(next(iter(self._subsets)))
+        return got
 
     def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
         """Samples per chunk for this kernel: a power of two whose buffers stay near the
@@ -384,10 +424,15 @@ def _ad_mode(t: Tensor) -> str:
 
 
 _CACHE_ATTR = "_torch_hyper_tree_kernel"
+#: pruned kernels kept per chain (distinct sets of moving frames)
+_PRUNED = 8
 
 
-def tree_kernel(chain: pk.Chain) -> TreeKernel:
+def tree_kernel(chain: pk.Chain, frames: Sequence[int] | None = None) -> TreeKernel:
     """The (cached) :class:`TreeKernel` of ``chain`` for its current dtype and device.
+
+    With ``frames``, the kernel of just their moving ancestors where that is fewer than all
+    (:meth:`TreeKernel.for_frames`): the end frame of a humanoid's arm runs the arm's joints.
 
     The cache lives on the chain object and holds pk's own offset and axis tensors, compared by
     identity (held, so their ids cannot be reused), so ``chain.to(...)``, which replaces them,
@@ -400,14 +445,15 @@ def tree_kernel(chain: pk.Chain) -> TreeKernel:
         and cached[1] is chain.axes
         and cached[2] == (chain.dtype, str(chain.device))
     ):
-        return cached[3]
-    kern = TreeKernel(chain)
-    setattr(
-        chain,
-        _CACHE_ATTR,
-        (chain._static_offsets, chain.axes, (chain.dtype, str(chain.device)), kern),
-    )
-    return kern
+        kern = cached[3]
+    else:
+        kern = TreeKernel(chain)
+        setattr(
+            chain,
+            _CACHE_ATTR,
+            (chain._static_offsets, chain.axes, (chain.dtype, str(chain.device)), kern),
+        )
+    return kern if frames is None else kern.for_frames(chain, frames)
 
 
 def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list[Tensor]:
@@ -423,6 +469,9 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         transforms ``g~_f = h_f T_f``; coefficient j is the j-th normalised Taylor coefficient
         of the frame pose. They are views with the sample axis innermost in memory.
     """
+    missing = [kern.frame_names[f] for f in frames if not kern.covered[f]]
+    if missing:
+        raise ValueError(f"frames {missing} are not in this pruned kernel (see tree_kernel)")
     order = qc.shape[0] - 1
     batch = qc.shape[1]
     nfr = len(frames)
