@@ -499,7 +499,7 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         plan = kern.plan(order, step, tuple(frames), keep=False)
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
-            plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
+            plan.load(qb, b0, r)
             if per_frame:
                 plan.run(per_frame=[blk[:, 0, ..., b0 : b0 + step] for blk in blocks])
             else:

@@ -236,7 +236,7 @@ class TreeFunction(torch.autograd.Function):
         b0 = 0
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
-            plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
+            plan.load(qb, b0, r)
             plan.run(per_frame=[blk[..., b0 : b0 + step] for blk in blocks])
         ctx.save_for_backward(qc)
         ctx.set_materialize_grads(False)
@@ -300,7 +300,7 @@ class TreeFunction(torch.autograd.Function):
                     [t[..., b0 : b0 + r] for t in tops],
                 )
             elif not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
-                plan.q[:, :, :r].copy_(qb[:, :, b0 : b0 + r])
+                plan.load(qb, b0, r)
                 plan.run_poses()
             if r == batch and len(chunked) == len(grads) > 1:
                 # one chunk, every frame: one stacked copy instead of one copy per frame

@@ -51,7 +51,8 @@ class _Plan(_OutputOps):
     take :meth:`TreeKernel.run` instead, the out-of-place twin.
 
     Attributes:
-        q: (K+1, n, b) input coefficients (filled by the caller).
+        q: (K+1, n, b) input coefficients (filled by :meth:`load`; (K+1, nm, b) in the moving
+            frames' order where they are not the joints in order).
         own: (K+1, F, 4, 4, b) the frames' hyper transforms after :meth:`run`.
         stages: (ops, output ops of coefficients >= 1, frames final after them, the buffer
             holding those frames, copies of slot poses into that buffer, which a run into
@@ -69,6 +70,9 @@ class _Plan(_OutputOps):
         self._back: Any = None
         #: counts the runs: the backward knows whether the buffers still hold its chunk
         self.stamp = 0
+        #: the chain's joint of every moving frame where that is not the identity: then
+        #: :meth:`load` gathers the joints straight into ``q`` (K+1, nm, b), in the plan's order
+        self.q_gather: Tensor | None = None
 
         def buf(*shape: int) -> Tensor:
             return torch.zeros(shape, dtype=dt, device=dev)
@@ -149,9 +153,9 @@ class _Plan(_OutputOps):
         op = rec(pre)
         if bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints))):
             qm = self.q
-        else:
-            qm = buf(K + 1, nm, b)
-            op(torch.index_select, self.q, 1, kern.joint_of, out=qm)
+        else:  # loaded in the moving frames' order (one gather, no copy of q first)
+            qm = self.q = buf(K + 1, nm, b)
+            self.q_gather = kern.joint_of
         q0 = qm[0]
         self.revm = revm = kern.rev.to(dt)
         self.prism = 1.0 - revm
@@ -180,6 +184,8 @@ class _Plan(_OutputOps):
             slots += list(range(sel.start, sel.stop)) if isinstance(sel, slice) else sel.tolist()
         tp_view = slots == list(range(nm))
         tp_all = t[:nm] if tp_view else buf(nm, 3, 4, b)
+        w0 = kern.levels[0][1]  # the first level: the root's children, whose parent pose is I
+        tp_all[:w0] = kern.base[:, :, None]  # (a view of t[0] already where tp_view)
         self.t, self.x, self.tp, self.qm = t, x, tp_all, qm
         self.saved = dict(qm=qm, x=x, tp=tp_all, t=t)
         widest = max(j - i for i, j, _ in kern.levels)
@@ -205,6 +211,7 @@ class _Plan(_OutputOps):
                 self.h = buf(K, nm + 1, 3, 4, b)
             self.hbuf = buf(K, widest, 3, 4, b)
             self._series(op, qm[1:])
+            self._constant_screws(w0)
         # the stages: one per level (by_level), or all levels in one stage
         level_of_slot = [0] * (nm + 1)
         for li, (i, j, _) in enumerate(kern.levels):
@@ -218,8 +225,8 @@ class _Plan(_OutputOps):
             # faster (82.1 against 85.4 ms, interleaved, AMD EPYC)
             per_level = self.narrow
             parents = [self._poses(op, lev, tp_view, gather=not per_level) for lev in kern.levels]
-            if K and not per_level:
-                self._screws(op, 0, nm)
+            if K and not per_level and nm > w0:
+                self._screws(op, w0, nm)
             for li, lev in enumerate(kern.levels):
                 fr = [f for f in moving if level_of_slot[self.anchors[f]] == li]
                 if scratch:
@@ -230,7 +237,7 @@ class _Plan(_OutputOps):
                 cops: list[Op] = []
                 self.stages.append((ops, gops, fr, self.own, cops))
                 lop = rec(ops)
-                if K and per_level:
+                if K and per_level and li > 0:
                     self._screws(lop, lev[0], lev[1], parents[li])
                 if K:
                     self._increments(lop, lev[0], lev[1])
@@ -243,7 +250,8 @@ class _Plan(_OutputOps):
             for lev in kern.levels:
                 self._poses(lop, lev, tp_view)
             if K:
-                self._screws(lop, 0, nm)
+                if nm > w0:
+                    self._screws(lop, w0, nm)
                 self._increments(lop, 0, nm)
                 for li in range(len(kern.levels)):
                     self._products(lop, li)
@@ -273,6 +281,9 @@ class _Plan(_OutputOps):
         i, j, sel = lev
         t, x = self.t, self.x
         dst, tp, xl = t[i + 1 : j + 1], self.tp[i:j], x[i:j]
+        if i == 0:  # the root's children: T = I x (tp holds the identity, set once)
+            op(Tensor.copy_, dst, xl)
+            return tp
         if not tp_view:
             if isinstance(sel, slice) and not gather:
                 tp = t[sel]
@@ -321,6 +332,27 @@ class _Plan(_OutputOps):
             op(Tensor.mul_, ww, revm[:, None, None, None])
         _cross_ops(op, jj[:, :, 7], w, v)
 
+    def _constant_screws(self, w0: int) -> None:
+        """The screws of the first level (the root's children), once: their parent pose is the
+        identity, so they are constants. Rows ``:w0`` of ``wc``/``jj``, or one-lane buffers
+        ``wc0``/``jj0`` of their own where the screws go level by level (``narrow``)."""
+        ops: list[Op] = []
+
+        def rec(f: object, *args: object, **kw: object) -> None:
+            ops.append((f, args, kw))
+
+        wc, jj = self.wc, self.jj
+        lanes = self.b
+        if self.narrow:
+            self.wc, self.jj = self._buf(w0, 3, 2, 1), self._buf(w0, 3, 8, 1)
+            lanes = 1
+        eye = self._kern.base[None, :, :, None].expand(w0, 3, 4, lanes)
+        self._screws(rec, 0, w0, eye)
+        for f, args, kw in ops:
+            f(*args, **kw)  # type: ignore[operator]
+        self.jj0 = self.jj
+        self.wc, self.jj = wc, jj
+
     def _series(self, op: Callable[..., None], xq: Tensor) -> None:
         """D: series of sin(dq) and 1 - cos(dq) of all joints (eq. (31)); prismatic: dq, 0."""
         K, s, d = self.order, self.s, self.d
@@ -344,6 +376,8 @@ class _Plan(_OutputOps):
             a = self._level_h(0)
         r0 = 0 if self.narrow else i
         s, d, jj = self.s[:, i:j], self.d[:, i:j], self.jj[r0 : r0 + j - i]
+        if self.narrow and i == 0:  # the first level's constant screws
+            jj = self.jj0
         op(torch.mul, s[:, :, None, None, :], jj[None, :, :, :4], out=a)
         if self.order > 1 and any(self.rev_list[i:j]):
             op(Tensor.addcmul_, a, d[:, :, None, None, :], jj[None, :, :, 4:])
@@ -384,36 +418,50 @@ class _Plan(_OutputOps):
                     op(Tensor.addcmul_, *args)
             op(Tensor.add_, dst, al)
             return
+        # the parents' H: views of runs of consecutive parents (at most _RUNS of them), else
+        # gathered into ``hbuf``
+        pieces: list[tuple[Tensor, Tensor, Tensor]] = []  # (H of the parents, A, H)
         if self.scratch:  # parents: positions in the previous level
             start = kern.levels[li - 1][0] + 1
             ps = [p - start for p in kern.level_parents[li]]
-            prev = self.hs[self.hsel[li - 1]]
-            if ps == list(range(ps[0], ps[0] + len(ps))):
-                hp = prev[:, ps[0] : ps[0] + len(ps)]
-            else:
-                hp = self.hbuf[:, : j - i]
-                idx = torch.tensor(ps, dtype=torch.long, device=prev.device)
-                op(torch.index_select, prev, 1, idx, out=hp)
-        elif isinstance(sel, slice):
-            hp = self.h[:, sel]
+            src = self.hs[self.hsel[li - 1]]
+        else:
+            ps, src = kern.level_parents[li], self.h
+        runs = _consecutive(ps)
+        if len(runs) <= _RUNS:
+            for k0, k1 in runs:
+                hp = src[:, ps[k0] : ps[k0] + k1 - k0]
+                pieces.append((hp, al[:, k0:k1], dst[:, k0:k1]))
         else:
             hp = self.hbuf[:, : j - i]
-            op(torch.index_select, self.h, 1, sel, out=hp)
-        op(torch.add, hp, al, out=dst)
-        dsts, xs, ys = [], [], []
-        for p in range(K - 1):
-            for c in range(3):
-                dsts.append(dst[p + 1 :])
-                xs.append(hp[p, :, :, c, None, :])
-                ys.append(al[: K - p - 1, :, None, c])
-        if dsts:  # one call: the CPU kernel runs the list in order
-            if cpu:
-                op(torch._foreach_addcmul_, dsts, xs, ys)
-            else:
-                for args in zip(dsts, xs, ys):
-                    op(Tensor.addcmul_, *args)
+            idx = torch.tensor(ps, dtype=torch.long, device=src.device)
+            op(torch.index_select, src, 1, idx, out=hp)
+            pieces.append((hp, al, dst))
+        for hp, al_, dst_ in pieces:
+            op(torch.add, hp, al_, out=dst_)
+            dsts, xs, ys = [], [], []
+            for p in range(K - 1):
+                for c in range(3):
+                    dsts.append(dst_[p + 1 :])
+                    xs.append(hp[p, :, :, c, None, :])
+                    ys.append(al_[: K - p - 1, :, None, c])
+            if dsts:  # one call: the CPU kernel runs the list in order
+                if cpu:
+                    op(torch._foreach_addcmul_, dsts, xs, ys)
+                else:
+                    for args in zip(dsts, xs, ys):
+                        op(Tensor.addcmul_, *args)
 
     # -- running -------------------------------------------------------------------------------
+
+    def load(self, qb: Tensor, b0: int, r: int) -> None:
+        """Samples ``b0:b0+r`` of ``qb`` (K+1, n, B) as the chunk's input ``q`` (a copy, or
+        the gather into the moving frames' order, :attr:`q_gather`)."""
+        src = qb[:, :, b0 : b0 + r]
+        if self.q_gather is None:
+            self.q[:, :, :r].copy_(src)
+        else:
+            torch.index_select(src, 1, self.q_gather, out=self.q[:, :, :r])
 
     def run_poses(self) -> None:
         """The forward into the buffers, with only coefficient 0 of the outputs (in ``own``)."""
@@ -462,6 +510,21 @@ class _Plan(_OutputOps):
                     d.copy_(self.own[:, fr])
             elif dest is not None:
                 dest.copy_(self.own)
+
+
+#: most runs of consecutive parents a level's product takes as views (more: one gather)
+_RUNS = 2
+
+
+def _consecutive(ps: Sequence[int]) -> list[tuple[int, int]]:
+    """Maximal ranges ``k0:k1`` of positions over which ``ps`` counts up by one."""
+    out: list[tuple[int, int]] = []
+    k0 = 0
+    for k in range(1, len(ps) + 1):
+        if k == len(ps) or ps[k] != ps[k - 1] + 1:
+            out.append((k0, k))
+            k0 = k
+    return out
 
 
 # (row, col) of (w x) -> (component of w, sign)
