@@ -9,13 +9,15 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       and the end frame only;
   tree f+b: the same, all frames, forward plus backward of a scalar of all coefficients (the
       backward reads the frames' results, which hold every parent frame: no rerun);
+  end f+b: the same for the end frame alone (its parent frames are not among the results: the
+      backward reruns the forward of the frame's subtree chunk by chunk);
   lift all: ``forward_kinematics(..., method="lift")``, pk's own FK on HyperTensors;
   jvp all: nested ``torch.func.jvp`` (4 levels) through pk's real FK, all frames;
   screw end: ``ScrewChain.hyper_state`` (Theorem 2, serial kernel) of the end frame (iiwa 7) or
       of the tree's longest serial path; tree path: the tree kernel on that serial path.
 
 Targets (issue 10): tree all within 2x of screw end (iiwa 7), the tree's all frames within 3x
-of its longest path, f+b within 3x of forward. Times are the minimum of interleaved repeats
+of its longest path, f+b within 3x of forward (all frames and the end frame). Times are the minimum of interleaved repeats
 (the kernel with its baselines; lift and jvp, much slower, in rounds of their own).
 
 Usage: python benchmarks/bench_pk.py [--sizes 1 101 10000] [--threads 1] [--quick]
@@ -96,11 +98,16 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         total = sum(v.coeffs.sum() for v in out.values())
         total.backward()  # type: ignore[union-attr]
 
+    def end_fb() -> None:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg), frames=[end])
+        out[end].coeffs.sum().backward()  # type: ignore[union-attr]
+
     fns = {
         "tree_all": lambda: thpk.forward_kinematics(chain, q),
         "tree_end": lambda: thpk.forward_kinematics(chain, q, frames=[end]),
         "screw_end": lambda: screw.hyper_state(qs),
         "tree_fb": fb,
+        "end_fb": end_fb,
     }
     if path is not None:
         fns["tree_path"] = lambda: thpk.forward_kinematics(path, qs)
@@ -122,6 +129,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
     if "tree_path" in best:
         row["all/path"] = f"{best['tree_all'] / best['tree_path']:.2f}"
     row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
+    row["end fb/fwd"] = f"{best['end_fb'] / best['tree_end']:.2f}"
     if "lift_all" in best:
         row["lift/tree"] = f"{best['lift_all'] / best['tree_all']:.1f}"
         row["jvp/tree"] = f"{best['jvp_all'] / best['tree_all']:.1f}"
@@ -149,11 +157,13 @@ COLUMNS = [
     ("screw end/path", "screw_end"),
     ("tree on path", "tree_path"),
     ("tree f+b", "tree_fb"),
+    ("end f+b", "end_fb"),
     ("lift all", "lift_all"),
     ("jvp all", "jvp_all"),
     ("all/screw", "all/screw"),
     ("all/path", "all/path"),
     ("f+b/fwd", "fb/fwd"),
+    ("end f+b/fwd", "end fb/fwd"),
     ("lift/tree", "lift/tree"),
     ("jvp/tree", "jvp/tree"),
     ("err vs jvp", "err vs jvp"),

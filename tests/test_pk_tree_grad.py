@@ -26,7 +26,7 @@ from tests._trees import kernel_grad, tree_case, twin_grad
 from tests.pk_models import Trajectory, named_chain
 from torch_hyper import HyperTensor
 from torch_hyper.baselines import nested_jvp_derivatives
-from torch_hyper.pk import _tree, _tree_grad, _tree_wrench
+from torch_hyper.pk import _bridge, _tree, _tree_grad, _tree_wrench
 
 #: a tree of prismatic joints only (and fixed frames): the adjoint's prismatic-only branch
 PRISMATIC_URDF = """<robot name="slides">
@@ -264,3 +264,39 @@ def test_cotangents_the_same_for_every_sample(
     w[:, -1] += dense_w
     _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"subset {subset} dense {dense}")
     assert taken["rerun" if subset else "outputs"] == 3
+
+
+@pytest.mark.parametrize("name", ["iiwa7", "branched", "humanoid", "mjcf", "prismatic", "shared"])
+def test_one_frame_under_reverse_mode_by_the_screw_kernel(name: str) -> None:
+    # one frame on many samples with gradients takes the serial screw kernel of its path
+    # (where that reproduces the tree kernel, checked once; else the tree kernel): values
+    # against the lift route, gradients (a per-sample and a stride-0 cotangent) against
+    # autograd through the full kernel's twin
+    chain = _chain(name)
+    full = _tree.tree_kernel(chain)
+    nf = chain._num_frames
+    f = max(range(nf), key=lambda i: (len(chain.parents_indices[i]), i))
+    frame = chain.idx_to_frame[f]
+    g = torch.Generator().manual_seed(31)
+    b = _bridge._ONE_FRAME_SAMPLES + 40
+    qc, w = tree_case(3, b, chain.n_joints, 1, g)
+    out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), frames=[frame])[frame]
+    route = full._screw_routes.get(f)
+    if name != "shared":  # a joint moving two frames of the path: no screw chain for it
+        assert route is not None
+    with torch.no_grad():
+        ref = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")[frame]
+    _close(out.coeffs, ref.coeffs, 1e-11, f"{name} values")
+    (got,) = torch.autograd.grad((out.coeffs * w[:, 0]).sum(), qc, retain_graph=True)
+    _close(got, twin_grad(full, qc, [f], w), 1e-10, f"{name} gradient")
+    (got_sum,) = torch.autograd.grad(out.coeffs.sum(), qc)
+    ones = torch.ones_like(w)
+    _close(got_sum, twin_grad(full, qc, [f], ones), 1e-10, f"{name} gradient of a sum")
+    # second order (create_graph): a Hessian-vector product against the twin's
+    out2 = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), frames=[frame])[frame]
+    (gg,) = torch.autograd.grad(out2.coeffs.pow(2).sum(), qc, create_graph=True)
+    (hv,) = torch.autograd.grad(gg.sum(), qc)
+    top = full.run(qc.permute(0, 2, 1), [f])[:, 0].permute(0, 3, 1, 2)  # (K+1, B, 3, 4)
+    (gg_ref,) = torch.autograd.grad(top.pow(2).sum(), qc, create_graph=True)
+    (hv_ref,) = torch.autograd.grad(gg_ref.sum(), qc)
+    _close(hv, hv_ref, 1e-9, f"{name} Hessian-vector product")

@@ -37,6 +37,7 @@ from __future__ import annotations
 import threading
 import weakref
 from collections.abc import Sequence
+from typing import Any
 
 import pytorch_kinematics as pk
 import torch
@@ -215,6 +216,8 @@ class TreeKernel:
         #: pruned kernels of frame subsets (:func:`tree_kernel`), by their moving frames
         self._pruned: dict[frozenset[int], TreeKernel] = {}
         self._subsets: dict[tuple[int, ...], TreeKernel] = {}
+        #: one frame by the serial screw kernel (:func:`._bridge._one_frame`), by frame
+        self._screw_routes: dict[int, Any] = {}
         _KERNELS.add(self)
 
     def for_frames(self, chain: pk.Chain, frames: Sequence[int]) -> TreeKernel:
