@@ -9,8 +9,9 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       and the end frame only;
   tree f+b: the same, all frames, forward plus backward of a scalar of all coefficients (the
       backward reads the frames' results, which hold every parent frame: no rerun);
-  end f+b: the same for the end frame alone (its parent frames are not among the results: the
-      backward reruns the forward of the frame's subtree chunk by chunk);
+  end f+b: the same for the end frame alone (B >= 1024: the serial screw kernel of its path,
+      ``torch_hyper.pk._bridge._one_frame``; fewer samples: the tree kernel, whose backward
+      reruns the forward of the frame's subtree, its parent frames not being among the results);
   lift all: ``forward_kinematics(..., method="lift")``, pk's own FK on HyperTensors;
   jvp all: nested ``torch.func.jvp`` (4 levels) through pk's real FK, all frames;
   screw end: ``ScrewChain.hyper_state`` (Theorem 2, serial kernel) of the end frame (iiwa 7) or
