@@ -18,8 +18,9 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       of the tree's longest serial path; tree path: the tree kernel on that serial path.
 
 Targets (issue 10): tree all within 2x of screw end (iiwa 7), the tree's all frames within 3x
-of its longest path, f+b within 3x of forward (all frames and the end frame). Times are the minimum of interleaved repeats
-(the kernel with its baselines; lift and jvp, much slower, in rounds of their own).
+of its longest path, f+b within 3x of forward (all frames and the end frame). Times are the
+minimum of interleaved repeats (the kernel with its baselines; lift and jvp, much slower, in
+rounds of their own).
 
 Usage: python benchmarks/bench_pk.py [--sizes 1 101 10000] [--threads 1] [--quick]
 """
