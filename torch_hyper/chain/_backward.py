@@ -22,14 +22,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
-from ._adjoint import adjoint_of
+from ._adjoint import _Adjoint, adjoint_of
 from ._plan import CHUNK, _ChainConsts, _Plan
 from ._pool import tape_slots
 from ._reference import _theorem2_block
@@ -82,20 +82,49 @@ def _lanes(batch: int, chunk: int | None) -> int:
 def _forward_chunks(
     qc: Tensor, consts: _ChainConsts, lanes: int, stamp: object | None = None
 ) -> tuple[Tensor, Tensor, list[_Plan]]:
-    """The plan over all chunks.
+    """The plan over all chunks, results in the hyper-state layout: ``(hc, pose, slots)``.
 
-    With ``stamp`` (the fast backward's forward) every chunk but the last that gets a tape slot
-    (:func:`._pool.tape_slots`, within :data:`SAVE_BYTES`) runs in its slot with its tape, and
-    the last chunk runs in the root plan with its tape; each is marked ``.stamp = stamp`` (a
-    backward finding the mark uses the tape in place; any later run of that plan clears it).
-    Returns ``(hc, pose, slots)``.
+    ``hc`` (K+1, B, 3, 4), ``pose`` (B, 3, 4) batch first; ``stamp`` and ``slots`` as in
+    :func:`run_chunks`.
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     hc = torch.empty((order + 1, batch, 3, 4), dtype=qc.dtype, device=qc.device)
     hc[0] = consts.base
     pose = torch.empty((batch, 3, 4), dtype=qc.dtype, device=qc.device)
+
+    def put(p: _Plan, b0: int, r: int, whole: bool) -> None:
+        if whole:
+            if order > 0:
+                hc[1:].copy_(p.h.permute(0, 3, 1, 2))
+            pose.copy_(p.prev[-1].permute(2, 0, 1))
+            return
+        if order > 0:
+            hc[1:, b0 : b0 + r] = p.h[..., :r].permute(0, 3, 1, 2)
+        pose[b0 : b0 + r] = p.prev[-1][..., :r].permute(2, 0, 1)
+
+    return hc, pose, run_chunks(qc, consts, lanes, put, stamp)
+
+
+def run_chunks(
+    qc: Tensor,
+    consts: _ChainConsts,
+    lanes: int,
+    put: Callable[[_Plan, int, int, bool], None],
+    stamp: object | None = None,
+) -> list[_Plan]:
+    """The plan over all chunks; ``put(plan, b0, r, whole)`` takes each chunk's results.
+
+    ``put`` reads the chunk's ``h[..., :r]`` and ``prev[-1][..., :r]`` (samples ``b0:b0+r``;
+    ``whole``: one chunk filling the plan, no slicing needed). With ``stamp`` (the fast
+    backward's forward) every chunk but the last that gets a tape slot
+    (:func:`._pool.tape_slots`, within :data:`SAVE_BYTES`) runs in its slot with its tape, and
+    the last chunk runs in the root plan with its tape; each is marked ``.stamp = stamp`` (a
+    backward finding the mark uses the tape in place; any later run of that plan clears it).
+    Returns the slots.
+    """
+    order, batch = qc.shape[0] - 1, qc.shape[1]
     if batch == 0:
-        return hc, pose, []
+        return []
     plan = consts.plan(order, lanes)
     starts = range(0, batch, plan.b)
     slots: list[_Plan] = []
@@ -114,19 +143,12 @@ def _forward_chunks(
         else:
             p.q[:, :, :r].copy_(qc[:, b0:b1].permute(0, 2, 1))
         p.run(tape=p is not plan or (last and stamp is not None))
-        if whole:
-            if order > 0:
-                hc[1:].copy_(p.h.permute(0, 3, 1, 2))
-            pose.copy_(p.prev[-1].permute(2, 0, 1))
-        else:
-            if order > 0:
-                hc[1:, b0:b1] = p.h[..., :r].permute(0, 3, 1, 2)
-            pose[b0:b1] = p.prev[-1][..., :r].permute(2, 0, 1)
+        put(p, b0, r, whole)
         if p is not plan:
             p.stamp = stamp
     if stamp is not None:
         plan.stamp = stamp
-    return hc, pose, slots
+    return slots
 
 
 def _backward_chunks(
@@ -139,15 +161,47 @@ def _backward_chunks(
     g_pose: Tensor,
     stamp: object | None = None,
 ) -> Tensor:
+    """Cotangent of ``qc`` (K+1, B, n) from those of the hyper-state layout (see
+    :func:`backward_chunks`): ``g_hc`` (K+1, B, 3, 4), ``g_pose`` (B, 3, 4); ``hc`` is the
+    forward's result."""
+    order = qc.shape[0] - 1
+
+    def fill(adj: _Adjoint, b0: int, r: int, whole: bool, in_place: bool) -> None:
+        if whole:
+            if order > 0:
+                adj.g_h.copy_(g_hc[1:].permute(0, 2, 3, 1))
+                if not in_place:
+                    adj.h_in.copy_(hc[1:].permute(0, 2, 3, 1))
+            adj.g_pose.copy_(g_pose.permute(1, 2, 0))
+            return
+        b1 = b0 + r
+        if order > 0:
+            adj.g_h[..., :r].copy_(g_hc[1:, b0:b1].permute(0, 2, 3, 1))
+            if not in_place:
+                adj.h_in[..., :r].copy_(hc[1:, b0:b1].permute(0, 2, 3, 1))
+        adj.g_pose[..., :r].copy_(g_pose[b0:b1].permute(1, 2, 0))
+
+    return backward_chunks(qc, consts, lanes, slots, fill, stamp)
+
+
+def backward_chunks(
+    qc: Tensor,
+    consts: _ChainConsts,
+    lanes: int,
+    slots: list[_Plan],
+    fill: Callable[[_Adjoint, int, int, bool, bool], None],
+    stamp: object | None = None,
+) -> Tensor:
     """Cotangent of ``qc`` (K+1, B, n) by the adjoint, chunk by chunk, last chunk first.
 
+    ``fill(adj, b0, r, whole, in_place)`` writes the adjoint's inputs for samples
+    ``b0:b0+r``: ``g_h``, ``g_pose`` and, unless ``in_place``, ``h_in`` (the forward's ``H``).
     A chunk's tape comes from its slot (``slots[c]``, when it still holds this call's forward:
     ``.stamp is stamp``, and belongs to this thread's plan; nothing is recomputed), from the
-    root plan's buffers when they still hold the forward's last chunk, or, in the root plan,
-    from a rerun (:meth:`._plan._Plan.rerun_tape`, short chunks) or a recomputation of the
-    plain stages for the adjoint's sweep (:meth:`._plan._Plan.recompute`, long chunks).
-    ``hc`` (K+1, B, 3, 4) is the forward's result: the adjoint reads ``H`` of every chunk but
-    the one in place.
+    root plan's buffers when they still hold the forward's last chunk (``in_place``), or, in
+    the root plan, from a rerun (:meth:`._plan._Plan.rerun_tape`, short chunks) or a
+    recomputation of the plain stages for the adjoint's sweep (:meth:`._plan._Plan.recompute`,
+    long chunks).
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
     gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
@@ -176,22 +230,12 @@ def _backward_chunks(
                 sweep = True
         adj = adjoint_of(p)
         whole = r == batch == p.b  # one chunk filling the plan: no slicing (small batches)
-        if whole:
-            if order > 0:
-                adj.g_h.copy_(g_hc[1:].permute(0, 2, 3, 1))
-                if not in_place:
-                    adj.h_in.copy_(hc[1:].permute(0, 2, 3, 1))
-            adj.g_pose.copy_(g_pose.permute(1, 2, 0))
-            adj.run(in_place, sweep)
-            gq.copy_(adj.gq.permute(0, 2, 1))
-            continue
-        if order > 0:
-            adj.g_h[..., :r].copy_(g_hc[1:, b0:b1].permute(0, 2, 3, 1))
-            if not in_place:
-                adj.h_in[..., :r].copy_(hc[1:, b0:b1].permute(0, 2, 3, 1))
-        adj.g_pose[..., :r].copy_(g_pose[b0:b1].permute(1, 2, 0))
+        fill(adj, b0, r, whole, in_place)
         adj.run(in_place, sweep)
-        gq[:, b0:b1] = adj.gq[..., :r].permute(0, 2, 1)
+        if whole:
+            gq.copy_(adj.gq.permute(0, 2, 1))
+        else:
+            gq[:, b0:b1] = adj.gq[..., :r].permute(0, 2, 1)
     return gq
 
 

@@ -32,7 +32,8 @@ from torch import Tensor
 
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor
-from ._backward import plain_poe, theorem2_state
+from ._backward import _functorch_or_dual, plain_poe, theorem2_state
+from ._frame import frame_series, theorem2_frame
 from ._plan import _ChainConsts
 from ._reference import poe_transform
 
@@ -298,6 +299,41 @@ class ScrewChain:
             hc = hc.reshape((order + 1,) + batch_shape + (3, 4))
             pose = pose.reshape(batch_shape + (4, 4))
         return HyperSE3(hc, pose)
+
+    def hyper_transform_coeffs(self, qc: Tensor) -> Tensor:
+        """Coefficients of the end body's hyper pose ``g~ = h g`` (eq. (39)) by Theorem 2.
+
+        The series :meth:`transform` computes, by the fast route: coefficient j is the j-th
+        normalised Taylor coefficient of the pose (home pose included). Plain reverse mode
+        w.r.t. ``qc`` runs the hand-derived adjoint on the plan's batch-last buffers with no
+        batch-order copies (:mod:`torch_hyper.chain._frame`); ``torch.func`` transforms,
+        forward-mode AD and ``torch.compile`` form ``h g`` from :meth:`hyper_state_coeffs`
+        instead. The chain geometry is a constant.
+
+        Args:
+            qc: (K+1, ..., n) normalised Taylor coefficients of the joint values.
+
+        Returns:
+            (K+1, ..., 4, 4) tensor (on the fast route a view of a block with the samples
+            innermost).
+        """
+        qc = torch.as_tensor(qc)
+        if qc.ndim < 2:
+            raise ValueError(f"qc must have shape (K+1, ..., {self.dof}), got {tuple(qc.shape)}")
+        self._check_q(qc.shape[1:], qc.dtype)
+        axes, points, home, consts = self._consts(qc.dtype, qc.device)
+        if torch.compiler.is_compiling() or _functorch_or_dual(qc):
+            state = self.hyper_state_coeffs(qc)
+            return frame_series(state.coeffs, state.pose)
+        order = qc.shape[0] - 1
+        flat = qc.reshape(order + 1, -1, self.dof)
+        out = theorem2_frame(
+            flat,
+            consts,  # type: ignore[arg-type]
+            home if self._home is not None else None,  # type: ignore[arg-type]
+            self._bottom_row(qc.dtype, qc.device),
+        )
+        return out.reshape((order + 1,) + qc.shape[1:-1] + (4, 4))
 
     def _bottom_row(self, dtype: torch.dtype, device: torch.device) -> Tensor:
         """(1, 1, 4) ``[0 0 0 1]`` times the home pose (if any): the end pose's bottom row."""

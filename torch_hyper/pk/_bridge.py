@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from typing import Any, cast
+from typing import cast
 
 import pytorch_kinematics as pk
 import torch
@@ -129,9 +129,10 @@ def _one_frame(chain: pk.Chain, kern: TreeKernel, qc: Tensor, idx: list[int]) ->
     The tree kernel's backward reruns the forward of a frame whose parent frames are not among
     the results (a single end frame): forward + backward then costs about 4x the forward at
     B = 1e4. The serial kernel (:class:`torch_hyper.ScrewChain` of the frame's path) tapes what
-    its adjoint reads (about 2x), and ``g~ = h g`` (eq. (39)) turns its hyper-state into the
-    frame's hyper transform. Built once per frame and checked once against the tree kernel; a
-    path it does not reproduce (or cannot build) keeps the tree kernel.
+    its adjoint reads (about 2x) and writes the frame's hyper transform ``g~ = h g`` (eq. (39))
+    straight from its buffers (:meth:`~torch_hyper.ScrewChain.hyper_transform_coeffs`). Built
+    once per frame and checked once against the tree kernel; a path it does not reproduce (or
+    cannot build) keeps the tree kernel.
     """
     if qc.shape[1] < _ONE_FRAME_SAMPLES or _ad_mode(qc) != "reverse" or kern.nm == 0:
         return None
@@ -143,69 +144,7 @@ def _one_frame(chain: pk.Chain, kern: TreeKernel, qc: Tensor, idx: list[int]) ->
     if route is None:
         return None
     screw, joints = route
-    state = screw.hyper_state_coeffs(qc.index_select(-1, joints))
-    return _hyper_transform(state.coeffs, state.pose)
-
-
-def _hyper_transform(c: Tensor, pose: Tensor) -> Tensor:
-    """(K+1, B, 4, 4) coefficients of ``g~ = h g`` from a hyper-state (``c`` (K+1, B, 3, 4),
-    ``pose`` (B, 4, 4)): ``g~_0 = g``, ``g~_j = h_j g`` (bottom rows zero)."""
-    return cast(Tensor, _HyperTransform.apply(c, pose))
-
-
-class _HyperTransform(torch.autograd.Function):
-    """``g~ = h g`` of :func:`_hyper_transform`, batch last inside (a batched 3x4 @ 4x4 matmul
-    of tiny matrices and its backward cost three times as much at B = 1e4).
-
-    The result is a view of a (K+1, 4, 4, B) block (the sample axis innermost, as the tree
-    kernel's results). Under ``create_graph=True`` the backward runs the same formulas out of
-    place on the saved inputs, so that a second derivative is exact.
-    """
-
-    @staticmethod
-    def forward(ctx: Any, c: Tensor, pose: Tensor) -> Tensor:  # type: ignore[override]
-        k1, b = c.shape[0], c.shape[1]
-        cl = c[1:].permute(0, 2, 3, 1).contiguous()  # (K, 3, 4, B)
-        pl = pose.permute(1, 2, 0).contiguous()  # (4, 4, B)
-        blk = c.new_empty((k1, 4, 4, b))
-        blk[0].copy_(pl)
-        g = blk[1:, :3]  # G_j[r] = sum_k c_j[r, k] pose[k]
-        torch.mul(cl[:, :, 0, None, :], pl[None, 0], out=g)
-        for k in (1, 2, 3):
-            g.addcmul_(cl[:, :, k, None, :], pl[None, k])
-        blk[1:, 3].zero_()
-        ctx.save_for_backward(c, pose)
-        ctx.lanes = (cl, pl)
-        return blk.permute(0, 3, 1, 2)
-
-    @staticmethod
-    def backward(ctx: Any, gout: Tensor) -> tuple[Tensor, Tensor]:  # type: ignore[override]
-        if torch.is_grad_enabled():  # create_graph: differentiable, on the saved inputs
-            c, pose = ctx.saved_tensors
-            gt = gout[1:, :, :3, :]
-            gc = torch.cat([torch.zeros_like(c[:1]), gt @ pose.mT], 0)
-            return gc, gout[0] + (c[1:].mT @ gt).sum(0)
-        return _HyperTransform._backward_lanes(ctx.lanes, gout)
-
-    @staticmethod
-    def _backward_lanes(lanes: tuple[Tensor, Tensor], gout: Tensor) -> tuple[Tensor, Tensor]:
-        cl, pl = lanes
-        k, b = cl.shape[0], cl.shape[-1]
-        gl = gout.permute(0, 2, 3, 1)  # (K+1, 4, 4, B)
-        if gl.stride(-1) != 1:
-            gl = gl.contiguous()
-        gt = gl[1:, :3]  # (K, 3, 4, B)
-        gc = cl.new_zeros((k + 1, b, 3, 4))
-        gcl = cl.new_empty((k, 3, 4, b))  # dL/dc_j[r, i] = sum_col gt_j[r, col] pose[i, col]
-        for i in range(4):
-            torch.mul(gt[:, :, 0], pl[None, i, 0], out=gcl[:, :, i])
-            for col in (1, 2, 3):
-                gcl[:, :, i].addcmul_(gt[:, :, col], pl[None, i, col])
-        gc[1:] = gcl.permute(0, 3, 1, 2)
-        gp = gl[0].clone()  # dL/dpose[i] = g~_0[i] + sum_(j, r) c_j[r, i] gt_j[r]
-        for i in range(4):
-            gp[i] += (cl[:, :, i, None, :] * gt).sum((0, 1))
-        return gc, gp.permute(2, 0, 1)
+    return screw.hyper_transform_coeffs(qc.index_select(-1, joints))
 
 
 def _screw_route(chain: pk.Chain, kern: TreeKernel, f: int) -> tuple[ScrewChain, Tensor] | None:
@@ -226,8 +165,7 @@ def _screw_route(chain: pk.Chain, kern: TreeKernel, f: int) -> tuple[ScrewChain,
     q = q.to(dtype=chain.dtype, device=chain.device)
     with torch.no_grad():
         ref = tree_transforms(kern, q, [f])[0]
-        state = screw.hyper_state_coeffs(q.index_select(-1, joints))
-        got = _hyper_transform(state.coeffs, state.pose)
+        got = screw.hyper_transform_coeffs(q.index_select(-1, joints))
     tol = 1e3 * torch.finfo(chain.dtype).eps * max(1.0, float(ref.abs().max()))
     if not bool((got - ref).abs().max() <= tol):
         return None
