@@ -144,12 +144,17 @@ def _one_frame(chain: pk.Chain, kern: TreeKernel, qc: Tensor, idx: list[int]) ->
     if route is None:
         return None
     screw, joints = route
+    if joints is None:  # the path moves every joint, in order: no gather (nor its backward)
+        return screw.hyper_transform_coeffs(qc)
     return screw.hyper_transform_coeffs(qc.index_select(-1, joints))
 
 
-def _screw_route(chain: pk.Chain, kern: TreeKernel, f: int) -> tuple[ScrewChain, Tensor] | None:
-    """The screw chain of frame ``f``'s path and its joints' indices, if it reproduces the
-    tree kernel (checked at random joint values, orders 0..3, to 1e3 ulp of the chain's dtype)."""
+def _screw_route(
+    chain: pk.Chain, kern: TreeKernel, f: int
+) -> tuple[ScrewChain, Tensor | None] | None:
+    """The screw chain of frame ``f``'s path and its joints' indices (None when they are all
+    the chain's joints in order), if it reproduces the tree kernel (checked at random joint
+    values, orders 0..3, to 1e3 ulp of the chain's dtype)."""
     try:
         serial = serial_chain(chain, chain.idx_to_frame[f])
         screw = screw_chain_from_pk(serial)
@@ -169,7 +174,10 @@ def _screw_route(chain: pk.Chain, kern: TreeKernel, f: int) -> tuple[ScrewChain,
     tol = 1e3 * torch.finfo(chain.dtype).eps * max(1.0, float(ref.abs().max()))
     if not bool((got - ref).abs().max() <= tol):
         return None
-    return screw, joints
+    identity = len(path) == chain.n_joints and bool(
+        torch.equal(joints.cpu(), torch.arange(chain.n_joints))
+    )
+    return screw, None if identity else joints
 
 
 def _frame_indices(chain: pk.Chain, frames: Sequence[str] | None) -> list[int]:
