@@ -284,6 +284,8 @@ def test_one_frame_under_reverse_mode_by_the_screw_kernel(name: str) -> None:
     route = full._screw_routes.get(f)
     if name != "shared":  # a joint moving two frames of the path: no screw chain for it
         assert route is not None
+        # the iiwa 7's path moves every joint in order: the kernel reads q with no gather
+        assert (route[1] is None) == (name == "iiwa7")
     with torch.no_grad():
         ref = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")[frame]
     _close(out.coeffs, ref.coeffs, 1e-11, f"{name} values")
