@@ -18,6 +18,7 @@ PKG = Path(__file__).resolve().parents[1] / "torch_hyper"
 LAYERS = {
     "_series": 0,
     "_checks": 0,
+    "_reuse": 0,
     "baselines": 0,
     "_tensor": 1,
     "rules": 1,

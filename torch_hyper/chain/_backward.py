@@ -29,6 +29,7 @@ import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
+from .._reuse import reusable
 from ._adjoint import _Adjoint, adjoint_of
 from ._plan import CHUNK, _ChainConsts, _Plan
 from ._pool import tape_slots
@@ -204,7 +205,7 @@ def backward_chunks(
     long chunks).
     """
     order, batch = qc.shape[0] - 1, qc.shape[1]
-    gq = torch.empty_like(qc, memory_format=torch.contiguous_format)
+    (gq,) = reusable("chain.gq", [tuple(qc.shape)], qc)  # fresh memory costs page faults
     if batch == 0:
         return gq
     plan = consts.plan(order, lanes)
@@ -236,7 +237,7 @@ def backward_chunks(
             gq.copy_(adj.gq.permute(0, 2, 1))
         else:
             gq[:, b0:b1] = adj.gq[..., :r].permute(0, 2, 1)
-    return gq
+    return gq.detach()  # a new tensor on the pooled memory: autograd keeps it, no clone
 
 
 class _Theorem2(torch.autograd.Function):

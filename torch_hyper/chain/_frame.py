@@ -21,6 +21,7 @@ from typing import Any, cast
 import torch
 from torch import Tensor
 
+from .._reuse import reusable
 from ._adjoint import _Adjoint
 from ._backward import _end_pose, _lanes, _twin, backward_chunks, run_chunks
 from ._plan import _ChainConsts, _Plan
@@ -66,10 +67,12 @@ class _FrameOut:
         self.row = bottom.reshape(4)
         #: the bottom row is [0 0 0 1] (a rigid home pose): its column terms are copies
         self.unit_row = bool(torch.equal(self.row, torch.eye(4, dtype=qc.dtype)[3].to(qc.device)))
-        self.blk = qc.new_empty((order + 1, 4, 4, batch))
+        # from the pool: fresh memory costs page faults (the result is the user's until dropped)
+        self.blk, self.hs = reusable(
+            "chain.frame", [(order + 1, 4, 4, batch), (order, 3, 4, batch)], qc
+        )
         self.blk[0, 3] = self.row[:, None]
         self.blk[1:, 3] = 0.0
-        self.hs = qc.new_empty((order, 3, 4, batch))
 
     def forward(self, consts: _ChainConsts, lanes: int, stamp: object | None = None) -> Any:
         """Run the plan; returns ``(g~ view (K+1, B, 4, 4), slots)``."""

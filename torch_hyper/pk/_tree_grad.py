@@ -37,6 +37,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
+from .._reuse import reusable
 from ._tree_pool import chunking, fuse, output_blocks
 from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
 
@@ -289,7 +290,9 @@ class TreeFunction(torch.autograd.Function):
             if not chunked:  # the cotangents are in gout for every chunk: its cyclic rows once
                 adj.prepare()
         qb = qc.detach().permute(0, 2, 1)
-        g = qc.new_empty((k1, n, batch))
+        # in qc's own layout, from the pool (fresh memory costs page faults, and a gradient
+        # that does not match its leaf's layout is cloned by autograd)
+        (g,) = reusable("tree.gq", [(k1, batch, n)], qc)
         for b0 in reversed(range(0, batch, step)):
             r = min(step, batch - b0)
             if blocks is not None:
@@ -316,6 +319,6 @@ class TreeFunction(torch.autograd.Function):
             else:
                 back.run()
                 gq = back.gq
-            g[..., b0 : b0 + r].copy_(gq[..., :r])
+            g[:, b0 : b0 + r].copy_(gq[..., :r].permute(0, 2, 1))
         ctx.plan = None
-        return g.permute(0, 2, 1), None, None
+        return g.detach(), None, None  # a new tensor on the pooled memory: autograd keeps it

@@ -10,17 +10,9 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from .._reuse import SOLE, use_count
+
 __all__ = ["chunking", "fuse", "output_blocks"]
-
-
-def _use_count(t: Tensor) -> int:
-    return int(torch._C._storage_Use_Count(t.untyped_storage()._cdata))
-
-
-try:  # what a tensor nobody else shares storage with reports (the query holds one reference)
-    _SOLE = _use_count(torch.empty(1))
-except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: no reuse
-    _SOLE = -1
 
 
 def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
@@ -40,7 +32,7 @@ def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) ->
     key = (threading.get_ident(), like.dtype, like.device, tuple(shapes))
     pool = kern._out_pool
     got = pool.pop(key, None)
-    if got is None or not all(_use_count(b) == _SOLE for b in got):
+    if got is None or not all(use_count(b) == SOLE for b in got):
         got = [like.new_empty(s) for s in shapes]
     pool[key] = got  # most recent last
     mine = [k for k in pool if k[0] == key[0]]

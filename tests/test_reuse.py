@@ -1,0 +1,120 @@
+"""Pooled large gradients and one-frame results (``torch_hyper._reuse``): reused only once
+nobody holds them, so a held result or ``.grad`` is never overwritten by a later call.
+
+References: the same computation with the pool switched off (fresh buffers every call) and a
+clone taken before the later call.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import torch_hyper as th
+import torch_hyper._reuse as reuse
+import torch_hyper.chain._backward as backward
+import torch_hyper.chain._frame as frame
+import torch_hyper.pk as thpk
+import torch_hyper.pk._tree_grad as tree_grad
+from tests._chains import random_chain
+from torch_hyper.robots._generate import branched_tree_urdf
+
+F64 = torch.float64
+# the three kinds of pooled buffers, each above reuse.MIN_BYTES here
+B_SERIAL, B_TREE = 6000, 1500
+
+
+def _fresh(tag, shapes, like):
+    return [like.new_empty(s) for s in shapes]
+
+
+@pytest.fixture
+def no_pool(monkeypatch):
+    def off() -> None:
+        for mod in (backward, frame, tree_grad):
+            monkeypatch.setattr(mod, "reusable", _fresh)
+
+    return off
+
+
+def _cases():
+    gen = torch.Generator().manual_seed(0)
+    serial = random_chain(6, seed=2, prismatic=(3,))
+    tree = thpk.build_chain_from_urdf(branched_tree_urdf(0))
+    qs = [torch.randn(5, B_SERIAL, 6, generator=gen, dtype=F64) * 0.6 for _ in range(2)]
+    qt = [torch.randn(5, B_TREE, tree.n_joints, generator=gen, dtype=F64) * 0.6 for _ in range(2)]
+
+    def state(x):
+        s = serial.hyper_state_coeffs(x)
+        return s.coeffs.square().sum() + s.pose.sum()
+
+    def end_frame(x):
+        return serial.hyper_transform_coeffs(x).square().sum()
+
+    def all_frames(x):
+        out = thpk.forward_kinematics(tree, th.HyperTensor.from_coeffs(x))
+        return sum((v.coeffs * (i + 1)).square().sum() for i, v in enumerate(out.values()))
+
+    return {"state": (state, qs), "end frame": (end_frame, qs), "all frames": (all_frames, qt)}
+
+
+@pytest.mark.parametrize("case", ["state", "end frame", "all frames"])
+def test_held_gradients_and_results_survive_later_calls(case, no_pool):
+    loss, (q1, q2) = _cases()[case]
+    # with the pool: keep the first call's .grad, run a second call on other values
+    x1, x2 = q1.clone().requires_grad_(True), q2.clone().requires_grad_(True)
+    loss(x1).backward()
+    g1 = x1.grad
+    g1_copy = g1.clone()
+    loss(x2).backward()
+    assert x1.grad is g1
+    assert g1.untyped_storage().data_ptr() != x2.grad.untyped_storage().data_ptr()
+    assert torch.equal(g1, g1_copy)  # not overwritten by the second call
+    # a leaf whose .grad was dropped: its buffer is reused, and the values still match
+    x2.grad = None
+    loss(x2).backward()
+    got = x2.grad.clone()
+    # the same without the pool
+    no_pool()
+    y1, y2 = q1.clone().requires_grad_(True), q2.clone().requires_grad_(True)
+    loss(y1).backward()
+    loss(y2).backward()
+    torch.testing.assert_close(g1, y1.grad, rtol=0, atol=0)
+    torch.testing.assert_close(got, y2.grad, rtol=0, atol=0)
+
+
+def test_gradients_accumulate_over_two_backwards():
+    loss, (q1, _) = _cases()["end frame"]
+    x = q1.clone().requires_grad_(True)
+    val = loss(x)
+    val.backward(retain_graph=True)
+    once = x.grad.clone()
+    val.backward()  # the second backward reruns what the first read in place: rounding only
+    torch.testing.assert_close(x.grad, 2 * once, rtol=1e-11, atol=0)
+
+
+def test_held_one_frame_result_is_not_overwritten():
+    chain = random_chain(5, seed=4, prismatic=())
+    gen = torch.Generator().manual_seed(1)
+    qa = torch.randn(5, B_SERIAL, 5, generator=gen, dtype=F64)
+    qb = torch.randn(5, B_SERIAL, 5, generator=gen, dtype=F64)
+    with torch.no_grad():
+        a = chain.hyper_transform_coeffs(qa)
+        keep = a.clone()
+        b = chain.hyper_transform_coeffs(qb)
+    assert torch.equal(a, keep)
+    assert a.untyped_storage().data_ptr() != b.untyped_storage().data_ptr()
+    del a, b
+    with torch.no_grad():
+        again = chain.hyper_transform_coeffs(qa)  # dropped: the pooled block again
+    assert torch.equal(again, keep)
+
+
+def test_release_empties_the_pool():
+    chain = random_chain(5, seed=4, prismatic=())
+    q = torch.randn(5, B_SERIAL, 5, dtype=F64)
+    with torch.no_grad():
+        chain.hyper_transform_coeffs(q)
+    assert reuse._POOL
+    th.release_buffers()
+    assert not reuse._POOL

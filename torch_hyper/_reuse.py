@@ -1,0 +1,86 @@
+"""Large buffers reused across calls once nothing outside this pool refers to their memory.
+
+Fresh memory is paid for in page faults on first touch, and on a virtual machine they are
+dear: on the 2-core test machine (a microVM) writing a fresh 10 MB gradient chunk by chunk took
+4-15 ms in a backward of 140 ms, a reused one 0.3 ms. The kernels' results and gradients
+that are that large come from here: :func:`reusable` hands back an earlier call's buffers of
+the same shapes when their storage's use count shows that only the pool holds them (a result
+or gradient still held anywhere, as a view, a ``.grad``, in an autograd graph or a numpy
+array, keeps the count up and is never reused), else fresh ones. Small buffers (below
+:data:`MIN_BYTES`) are always fresh: malloc serves them from memory already touched.
+
+A gradient handed to autograd should be ``buf.detach()`` (a new tensor on the same memory):
+autograd then keeps it as the leaf's ``.grad`` instead of cloning it (it clones a gradient
+tensor that someone else, here the pool, also holds).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+__all__ = ["MIN_BYTES", "POOL_BYTES", "release", "reusable", "use_count"]
+
+
+def use_count(t: Tensor) -> int:
+    """References to ``t``'s storage (tensors, views, autograd, numpy), plus the query's own."""
+    return int(torch._C._storage_Use_Count(t.untyped_storage()._cdata))
+
+
+try:  # what a tensor nobody else shares storage with reports (the query holds one reference)
+    SOLE = use_count(torch.empty(1))
+except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: no reuse
+    SOLE = -1
+
+#: buffer sets smaller than this are allocated fresh (no pool lookup)
+MIN_BYTES = 1 << 20
+
+#: most bytes the pool keeps after the calls that used it return (all threads together)
+POOL_BYTES = 128 << 20
+
+_POOL: OrderedDict[tuple[object, ...], list[Tensor]] = OrderedDict()
+_LOCK = threading.Lock()
+
+
+def reusable(tag: str, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
+    """Uninitialised buffers of ``shapes`` (dtype and device of ``like``) for ``tag``.
+
+    An earlier call's set of the same tag, shapes, dtype, device and thread when nothing
+    outside the pool refers to any of them any more, else a fresh set (kept for the next call
+    within :data:`POOL_BYTES`, least recently used dropped first).
+    """
+    nbytes = sum(_numel(s) for s in shapes) * like.element_size()
+    if nbytes < MIN_BYTES or SOLE < 0:
+        return [like.new_empty(s) for s in shapes]
+    key = (tag, threading.get_ident(), like.dtype, like.device, tuple(map(tuple, shapes)))
+    with _LOCK:
+        got = _POOL.pop(key, None)
+        if got is None or not all(use_count(b) == SOLE for b in got):
+            with torch.inference_mode(False):  # the buffers outlive an inference_mode block
+                got = [like.new_empty(s) for s in shapes]
+        _POOL[key] = got  # most recent last
+        total = sum(_set_bytes(v) for v in _POOL.values())
+        while total > POOL_BYTES and len(_POOL) > 1:
+            total -= _set_bytes(_POOL.popitem(last=False)[1])
+    return got
+
+
+def release() -> None:
+    """Drop every pooled buffer (held results and gradients keep theirs)."""
+    with _LOCK:
+        _POOL.clear()
+
+
+def _numel(shape: Sequence[int]) -> int:
+    n = 1
+    for d in shape:
+        n *= d
+    return n
+
+
+def _set_bytes(bufs: list[Tensor]) -> int:
+    return sum(b.numel() * b.element_size() for b in bufs)
