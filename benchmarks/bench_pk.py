@@ -9,6 +9,8 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       and the end frame only;
   tree f+b: the same, all frames, forward plus backward of a scalar of all coefficients (the
       backward reads the frames' results, which hold every parent frame: no rerun);
+  snap f+b: the same with a per-sample loss, the squared snap coefficient of every frame's
+      origin (the cotangents differ per sample and are full-size tensors from autograd);
   end f+b: the same for the end frame alone (B >= 1024: the serial screw kernel of its path,
       ``torch_hyper.pk._bridge._one_frame``; fewer samples: the tree kernel, whose backward
       reruns the forward of the frame's subtree, its parent frames not being among the results);
@@ -100,6 +102,13 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         total = sum(v.coeffs.sum() for v in out.values())
         total.backward()  # type: ignore[union-attr]
 
+    def snap_fb() -> None:
+        # a per-sample loss (every frame origin's squared snap coefficient): dense cotangents,
+        # as any real penalty gives; autograd's select backward writes them as full-size zeros
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg))
+        total = sum(v.coeffs[ORDER, :, :3, 3].square().sum() for v in out.values())
+        total.backward()  # type: ignore[union-attr]
+
     def end_fb() -> None:
         out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg), frames=[end])
         out[end].coeffs.sum().backward()  # type: ignore[union-attr]
@@ -109,6 +118,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         "tree_end": lambda: thpk.forward_kinematics(chain, q, frames=[end]),
         "screw_end": lambda: screw.hyper_state(qs),
         "tree_fb": fb,
+        "snap_fb": snap_fb,
         "end_fb": end_fb,
     }
     if path is not None:
@@ -131,6 +141,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
     if "tree_path" in best:
         row["all/path"] = f"{best['tree_all'] / best['tree_path']:.2f}"
     row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
+    row["snap fb/fwd"] = f"{best['snap_fb'] / best['tree_all']:.2f}"
     row["end fb/fwd"] = f"{best['end_fb'] / best['tree_end']:.2f}"
     if "lift_all" in best:
         row["lift/tree"] = f"{best['lift_all'] / best['tree_all']:.1f}"
@@ -159,12 +170,14 @@ COLUMNS = [
     ("screw end/path", "screw_end"),
     ("tree on path", "tree_path"),
     ("tree f+b", "tree_fb"),
+    ("snap f+b", "snap_fb"),
     ("end f+b", "end_fb"),
     ("lift all", "lift_all"),
     ("jvp all", "jvp_all"),
     ("all/screw", "all/screw"),
     ("all/path", "all/path"),
     ("f+b/fwd", "fb/fwd"),
+    ("snap f+b/fwd", "snap fb/fwd"),
     ("end f+b/fwd", "end fb/fwd"),
     ("lift/tree", "lift/tree"),
     ("jvp/tree", "jvp/tree"),
