@@ -7,7 +7,8 @@ that are that large come from here: :func:`reusable` hands back an earlier call'
 the same shapes when their storage's use count shows that only the pool holds them (a result
 or gradient still held anywhere, as a view, a ``.grad``, in an autograd graph or a numpy
 array, keeps the count up and is never reused), else fresh ones. Small buffers (below
-:data:`MIN_BYTES`) are always fresh: malloc serves them from memory already touched.
+:data:`MIN_BYTES`) are always fresh: malloc serves them from memory already touched; so are
+very large ones (above :data:`MAX_BYTES`), which the pool would keep in memory.
 
 A gradient handed to autograd should be ``buf.detach()`` (a new tensor on the same memory):
 autograd then keeps it as the leaf's ``.grad`` instead of cloning it (it clones a gradient
@@ -23,7 +24,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-__all__ = ["MIN_BYTES", "POOL_BYTES", "release", "reusable", "use_count"]
+__all__ = ["MAX_BYTES", "MIN_BYTES", "POOL_BYTES", "release", "reusable", "use_count"]
 
 
 def use_count(t: Tensor) -> int:
@@ -39,6 +40,11 @@ except (AttributeError, RuntimeError):  # pragma: no cover - private API gone: n
 #: buffer sets smaller than this are allocated fresh (no pool lookup)
 MIN_BYTES = 1 << 20
 
+#: buffer sets larger than this are allocated fresh too: a pooled set is memory kept after the
+#: call (a gradient added into an existing ``.grad`` stays in the pool), and from this size on
+#: the work that fills a buffer outweighs its page faults
+MAX_BYTES = 16 << 20
+
 #: most bytes the pool keeps after the calls that used it return (all threads together)
 POOL_BYTES = 128 << 20
 
@@ -51,10 +57,11 @@ def reusable(tag: str, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[
 
     An earlier call's set of the same tag, shapes, dtype, device and thread when nothing
     outside the pool refers to any of them any more, else a fresh set (kept for the next call
-    within :data:`POOL_BYTES`, least recently used dropped first).
+    within :data:`POOL_BYTES`, least recently used dropped first). Sets outside
+    [:data:`MIN_BYTES`, :data:`MAX_BYTES`] are always fresh and not kept.
     """
     nbytes = sum(_numel(s) for s in shapes) * like.element_size()
-    if nbytes < MIN_BYTES or SOLE < 0:
+    if not MIN_BYTES <= nbytes <= MAX_BYTES or SOLE < 0:
         return [like.new_empty(s) for s in shapes]
     key = (tag, threading.get_ident(), like.dtype, like.device, tuple(map(tuple, shapes)))
     with _LOCK:
