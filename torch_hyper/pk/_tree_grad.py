@@ -265,9 +265,11 @@ class TreeFunction(torch.autograd.Function):
             # rerun and the adjoint of _BackPlan is the cheaper one
             plan = kern.plan(k1 - 1, step, frames)
             fresh = plan is ctx.plan and plan.stamp == ctx.stamp
+        at = list(range(len(grads)))  # the gout entry of each frame's cotangent
         if blocks is not None and not fresh and [blk._version for blk in blocks] == ctx.versions:
             adj = output_adjoint(kern, k1 - 1, step, frames)
-            gout = adj.gout[:, :, :, :3].transpose(2, 3)  # (K+1, F, 3, 4, b) views
+            gout = adj.gout[:, :, :, :3].transpose(2, 3)  # (K+1, F', 3, 4, b) views
+            at = adj.g_at
         else:
             plan = kern.plan(k1 - 1, step, frames)  # this thread's plan
             back, blocks = plan.back_plan(), None
@@ -276,17 +278,18 @@ class TreeFunction(torch.autograd.Function):
         same = [gr is not None and gr.stride(1) == 0 for gr in grads]
         for f, gr in enumerate(grads):
             if gr is None:
-                gout[:, f].zero_()
+                gout[:, at[f]].zero_()
             elif same[f]:
-                gout[:, f].copy_(gr[:, :1, :3, :].permute(0, 2, 3, 1))
+                gout[:, at[f]].copy_(gr[:, :1, :3, :].permute(0, 2, 3, 1))
         chunked = [f for f, gr in enumerate(grads) if gr is not None and not same[f]]
         # every view made once: per chunk only its lanes are sliced (the 29-frame tree at
         # B = 1e4 makes 40 chunks of 29 frames)
         gsrc = [cast(Tensor, grads[f])[:, :, :3, :].permute(0, 2, 3, 1) for f in chunked]
-        gdst = [gout[:, f] for f in chunked]
+        gdst = [gout[:, at[f]] for f in chunked]
         if blocks is not None:
-            tops = [blk[:, :3].transpose(1, 2) for blk in blocks]  # (K+1, 4, 3, lanes)
-            tts = [adj.tt[:, f] for f in range(len(blocks))]
+            # the outputs the adjoint reads (frames merged into another of their slot: none)
+            tops = [blocks[f][:, :3].transpose(1, 2) for f in adj.needs_output]
+            tts = [adj.tt[:, j] for j in range(len(adj.needs_output))]
             if not chunked:  # the cotangents are in gout for every chunk: its cyclic rows once
                 adj.prepare()
         qb = qc.detach().permute(0, 2, 1)
@@ -305,10 +308,10 @@ class TreeFunction(torch.autograd.Function):
             elif not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.load(qb, b0, r)
                 plan.run_poses()
-            if r == batch and len(chunked) == len(grads) > 1:
+            if r == batch and len(chunked) == len(grads) > 1 and at == list(range(len(grads))):
                 # one chunk, every frame: one stacked copy instead of one copy per frame
                 top = torch.stack([cast(Tensor, gr)[:, :, :3] for gr in grads], 1)
-                gout[..., :r].copy_(top.permute(0, 1, 3, 4, 2))
+                gout[:, : len(grads), ..., :r].copy_(top.permute(0, 1, 3, 4, 2))
             elif chunked:
                 torch._foreach_copy_(
                     [d[..., :r] for d in gdst], [t[..., b0 : b0 + r] for t in gsrc]

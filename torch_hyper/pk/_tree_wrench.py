@@ -5,6 +5,11 @@ slot, which it gets by rerunning the forward. When the requested frames include 
 frame of every moving frame (all frames, the default of ``forward_kinematics``), the outputs
 themselves hold everything the adjoint needs, and the forward is not run again:
 
+* frames fixed to an earlier frame of their anchor slot (and no joint's parent) are folded
+  into it first: ``T^f2 = T^f1 C`` with the constant ``C = rel_f1^-1 rel_f2``, so
+  ``G^f1 += G^f2 C^T`` and f2's output is neither copied nor given a series of its own (the
+  iiwa 7's flange frame, 4 of the 29-frame benchmark tree's: its forward+backward at B = 1e4
+  6-9 % faster, interleaved);
 * each frame's wrench series straight from its full hyper pose ``T^f`` (the output) and its
   cotangent ``G^f`` (coefficients 0..K, top 3x4 rows):
   ``R^f_l = sum_(m>=l) G^f_m T^f_(m-l)^T``, ``tau^f_l = sum_(m>=l) sum_n T^f_(m-l),n x G^f_m,n``
@@ -33,6 +38,11 @@ from torch import Tensor
 from ._tree_pool import fuse
 
 __all__ = ["output_adjoint", "outputs_suffice"]
+
+
+#: ``False`` keeps every frame's own wrench series (no merging of frames that share an anchor
+#: slot, step 0 of :class:`_OutputAdjoint`); for benchmarks and debugging only
+MERGE_FRAMES = True
 
 
 def outputs_suffice(kern: Any, frames: tuple[int, ...]) -> bool:
@@ -72,11 +82,64 @@ class _OutputAdjoint:
         def buf(*shape: int) -> Tensor:
             return torch.zeros(shape, dtype=dt, device=dev)
 
-        self.tt = tt = buf(K + 1, nfr, 4, 3, b)
-        self.gout = g = buf(K + 1, nfr, 4, 5, b)
+        # 0. frames that share their anchor slot with an earlier frame and are no joint's
+        # parent frame are merged into that one: T^f2 = T^f1 C with C = rel_f1^-1 rel_f2
+        # constant, so f2's cotangent folds into f1's (G^f1 += G^f2 C^T) and f2 needs neither
+        # its output copied nor a wrench series of its own. They go last inside (``at``).
+        raw = [kern.frame_anchor_slot[f] for f in frames]
+        pos: dict[int, int] = {}
+        for k, f in enumerate(frames):
+            pos.setdefault(f, k)
+        parents = {pos[p] for p in kern.joint_parent_frame}
+        head: dict[int, int] = {}  # slot -> its first frame position
+        merged: list[tuple[int, int]] = []  # (position, representative position)
+        for k, a in enumerate(raw):
+            if a == 0:
+                continue
+            if a in head and k not in parents and MERGE_FRAMES:
+                merged.append((k, head[a]))
+            else:
+                head.setdefault(a, k)
+        gone = {k for k, _ in merged}
+        kept = [k for k in range(nfr) if k not in gone]
+        reps = sorted({k1 for _, k1 in merged})
+        nk = len(kept)
+        # inside: the kept frames (their folded cotangents), the merged ones, then the
+        # representatives' own cotangents as written (so that the fold is a set, not an add)
+        inner = {k: j for j, k in enumerate(kept)}
+        #: where the caller writes each frame position's cotangent (an entry of ``gout``)
+        self.g_at = [0] * nfr
+        for j, k in enumerate(kept):
+            self.g_at[k] = j
+        for i, (k, _) in enumerate(merged):
+            self.g_at[k] = nk + i
+        for i, k in enumerate(reps):
+            self.g_at[k] = nk + len(merged) + i
+        #: the frame positions whose outputs the caller copies into ``tt``, in its order
+        self.needs_output = kept
+        self.tt = tt = buf(K + 1, nk, 4, 3, b)
+        self.gout = g = buf(K + 1, nk + len(merged) + len(reps), 4, 5, b)
         self.gq = buf(K + 1, kern.n_joints, b)
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
+        self.prep: list[tuple[Any, tuple[object, ...], dict[str, object]]] = []
+        for k1 in reps:
+            self.prep.append(
+                (Tensor.copy_, (g[:, inner[k1], :, :3], g[:, self.g_at[k1], :, :3]), {})
+            )
+        eye = torch.eye(4, dtype=dt, device=dev)
+        for k2, k1 in merged:
+            rel1, rel2 = eye.clone(), eye.clone()
+            rel1[:3] = kern.frame_rel[frames[k1]]
+            rel2[:3] = kern.frame_rel[frames[k2]]
+            c = torch.linalg.solve(rel1, rel2)  # rel_f1^-1 rel_f2
+            dst, src = g[:, inner[k1], :, :3], g[:, self.g_at[k2]]
+            for col in range(4):  # G^f1[:, n] += sum_col G^f2[:, col] C[n, col]
+                self.prep.append(
+                    (Tensor.addcmul_, (dst, src[:, col, None, :3], c[:, col, None, None]), {})
+                )
+        frames = tuple(frames[k] for k in kept)
+        nfr = nk
         # 1. every frame's wrench series (frames without a moving ancestor left out where they
         # lie outside a range of the others). Rows of ``wf``: tau in the cyclic order (tau_2,
         # tau_0, tau_1), two rows of partial sums (tau_2, tau_0), then f; tau += t_n x g_n is
@@ -88,11 +151,9 @@ class _OutputAdjoint:
         if hi - lo != len(moved):
             lo, hi = 0, nfr
         gm, tm = g[:, lo:hi], tt[:, lo:hi]
-        # the cyclic rows 3, 4 of the cotangents: per chunk, or once for cotangents that are the
-        # same for every chunk (see :meth:`run`)
-        self.prep: list[tuple[Any, tuple[object, ...], dict[str, object]]] = [
-            (Tensor.copy_, (gm[:, :, :, 3:], gm[:, :, :, :2]), {})
-        ]
+        # the cyclic rows 3, 4 of the cotangents (after the folds): per chunk, or once for
+        # cotangents that are the same for every chunk (see :meth:`run`)
+        self.prep.append((Tensor.copy_, (gm[:, :, :, 3:], gm[:, :, :, :2]), {}))
         # one frame more than the moved ones: a zero wrench for the slots without a frame
         nw = hi - lo
         wf = buf(K + 1, nw + 1, 8, b)
@@ -139,8 +200,8 @@ class _OutputAdjoint:
         op(Tensor.add_, wr[:, :, :2], wr[:, :, 3:5])
         subtree_sums(op, kern, wr, buf)
         wj = wr[:, 1:]  # (K+1, nm, 8, b): the wrench below each joint
-        # 3. hyper screws from the parent frames' hyper poses
-        pos: dict[int, int] = {}
+        # 3. hyper screws from the parent frames' hyper poses (never merged: kept in ``tt``)
+        pos = {}
         for k, f in enumerate(frames):
             pos.setdefault(f, k)
         pp = [pos[p] for p in kern.joint_parent_frame]
