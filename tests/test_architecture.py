@@ -24,6 +24,7 @@ LAYERS = {
     "rules": 1,
     "_lift": 1,
     "_jet": 1,
+    "_normalise": 2,
     "_se3": 2,
     "_quadrature": 2,
     "chain": 3,

@@ -52,23 +52,41 @@ _POOL: OrderedDict[tuple[object, ...], list[Tensor]] = OrderedDict()
 _LOCK = threading.Lock()
 
 
-def reusable(tag: str, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
+def reusable(
+    tag: str, shapes: Sequence[tuple[int, ...]], like: Tensor, slots: int = 1
+) -> list[Tensor]:
     """Uninitialised buffers of ``shapes`` (dtype and device of ``like``) for ``tag``.
 
     An earlier call's set of the same tag, shapes, dtype, device and thread when nothing
     outside the pool refers to any of them any more, else a fresh set (kept for the next call
     within :data:`POOL_BYTES`, least recently used dropped first). Sets outside
     [:data:`MIN_BYTES`, :data:`MAX_BYTES`] are always fresh and not kept.
+
+    ``slots`` > 1 keeps up to that many sets of the tag, for callers of which several results
+    are alive at once (one gradient per frame until the kernel's backward reads them all):
+    the first free one is handed back, a fresh one fills an empty slot, and with every slot
+    busy the set is fresh and not kept.
     """
     nbytes = sum(_numel(s) for s in shapes) * like.element_size()
     if not MIN_BYTES <= nbytes <= MAX_BYTES or SOLE < 0:
         return [like.new_empty(s) for s in shapes]
-    key = (tag, threading.get_ident(), like.dtype, like.device, tuple(map(tuple, shapes)))
+    base = (tag, threading.get_ident(), like.dtype, like.device, tuple(map(tuple, shapes)))
     with _LOCK:
-        got = _POOL.pop(key, None)
-        if got is None or not all(use_count(b) == SOLE for b in got):
+        for slot in range(slots):
+            key = base if slot == 0 else base + (slot,)
+            got = _POOL.pop(key, None)
+            if got is not None and all(use_count(b) == SOLE for b in got):
+                break
+            if got is not None and slot < slots - 1:
+                _POOL[key] = got  # busy: stays pooled for a later call
+                continue
+            if got is not None and slots > 1:  # every slot busy: fresh, not kept
+                _POOL[key] = got
+                with torch.inference_mode(False):
+                    return [like.new_empty(s) for s in shapes]
             with torch.inference_mode(False):  # the buffers outlive an inference_mode block
                 got = [like.new_empty(s) for s in shapes]
+            break
         _POOL[key] = got  # most recent last
         total = sum(_set_bytes(v) for v in _POOL.values())
         while total > POOL_BYTES and len(_POOL) > 1:

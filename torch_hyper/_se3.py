@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from . import _series as S
+from ._normalise import normalise
 from ._tensor import HyperTensor
 
 __all__ = ["HyperSE3", "vect"]
@@ -86,6 +87,7 @@ class HyperSE3:
         Args:
             g: HyperTensor (..., 4, 4) hyper pose ``g~`` (eq. (38)); its primal must be a rigid
                 transform (bottom row 0 0 0 1; the plain inverse ``[R^T, -R^T r]`` is used).
+                In eager mode this is one autograd node (:mod:`torch_hyper._normalise`).
 
         Returns:
             HyperSE3 with batch shape ``g.shape[:-2]``.
@@ -94,17 +96,7 @@ class HyperSE3:
             raise TypeError("from_transform needs a HyperTensor (..., 4, 4)")
         if g.ndim < 2 or g.shape[-2:] != (4, 4):
             raise ValueError(f"g must have shape (..., 4, 4), got {tuple(g.shape)}")
-        c = g.coeffs
-        pose = c[0]
-        rot = pose[..., :3, :3]
-        r = pose[..., :3, 3:]
-        rt = rot.transpose(-1, -2)
-        # closed-form rigid inverse, eq. (39): no general matrix inverse needed
-        ginv = torch.zeros_like(pose)
-        ginv[..., :3, :3] = rt
-        ginv[..., :3, 3:] = -(rt @ r)
-        ginv[..., 3, 3] = 1.0
-        h34 = c[..., :3, :] @ ginv
+        h34, pose = normalise(g.coeffs)
         return cls(h34, pose)
 
     # -- basic properties --------------------------------------------------------------------

@@ -43,6 +43,7 @@ would write hyper values into plain buffers).
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from typing import cast
@@ -52,6 +53,7 @@ import torch
 from pytorch_kinematics.transforms import Transform3d
 from torch import Tensor
 
+from .._normalise import WIDE
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, lift
 from ..chain import ScrewChain
@@ -319,12 +321,19 @@ def hyper_states(
     Raises:
         TypeError, ValueError: as :func:`forward_kinematics`.
     """
-    idx = _frame_indices(_check_chain(chain), frames)
-    t = forward_kinematics_tensor(chain, q, method=method)
-    # Normalise all frames in one batched call, then hand out per-frame views.
-    all_states = HyperSE3.from_transform(cast(HyperTensor, t[idx]))
-    c, pose = all_states.coeffs, all_states.pose
-    return {chain.idx_to_frame[i]: HyperSE3(c[:, k], pose[k]) for k, i in enumerate(idx)}
+    # a subset of frames runs only its subtree
+    out = forward_kinematics(chain, q, frames, method=method)
+    if math.prod(q.shape[:-1]) >= WIDE or len(out) == 1:
+        # per frame: the tree kernel's results are tensors of their own, so each frame's
+        # normalisation is its own autograd node (views of one stacked result would make
+        # autograd zero-fill the whole stack once per frame in the backward)
+        return {name: HyperSE3.from_transform(t) for name, t in out.items()}
+    # few samples: the op count dominates, so all frames are normalised in one call and
+    # handed out as views (their zero-filled cotangents are small)
+    stacked = HyperTensor.from_coeffs(torch.stack([t.coeffs for t in out.values()], 1))
+    states = HyperSE3.from_transform(stacked)
+    c, pose = states.coeffs, states.pose
+    return {name: HyperSE3(c[:, k], pose[k]) for k, name in enumerate(out)}
 
 
 # ---------------------------------------------------------------------------------------------
