@@ -72,21 +72,25 @@ def reusable(
         return [like.new_empty(s) for s in shapes]
     base = (tag, threading.get_ident(), like.dtype, like.device, tuple(map(tuple, shapes)))
     with _LOCK:
+        got: list[Tensor] | None = None
+        key: tuple[object, ...] = base
         for slot in range(slots):
             key = base if slot == 0 else base + (slot,)
-            got = _POOL.pop(key, None)
-            if got is not None and all(use_count(b) == SOLE for b in got):
+            old = _POOL.pop(key, None)
+            if old is None:
+                break  # an empty slot: a fresh set goes there
+            if all(use_count(b) == SOLE for b in old):
+                got = old
                 break
-            if got is not None and slot < slots - 1:
-                _POOL[key] = got  # busy: stays pooled for a later call
-                continue
-            if got is not None and slots > 1:  # every slot busy: fresh, not kept
-                _POOL[key] = got
-                with torch.inference_mode(False):
-                    return [like.new_empty(s) for s in shapes]
+            if slots == 1:
+                break  # the one slot is busy: a fresh set replaces it
+            _POOL[key] = old  # busy: stays pooled for a later call
+        else:  # every slot busy: a fresh set, not kept
+            with torch.inference_mode(False):
+                return [like.new_empty(s) for s in shapes]
+        if got is None:
             with torch.inference_mode(False):  # the buffers outlive an inference_mode block
                 got = [like.new_empty(s) for s in shapes]
-            break
         _POOL[key] = got  # most recent last
         total = sum(_set_bytes(v) for v in _POOL.values())
         while total > POOL_BYTES and len(_POOL) > 1:
