@@ -118,3 +118,26 @@ def test_release_empties_the_pool():
     assert reuse._POOL
     th.release_buffers()
     assert not reuse._POOL
+
+
+def test_slots_hand_out_a_free_set_each_and_never_a_held_one() -> None:
+    """``slots`` > 1: sets held at once are distinct; with every slot busy the set is fresh and
+    not kept; once dropped, the kept ones come back (and only those)."""
+    reuse.release()
+    like = torch.empty(0, dtype=torch.float64)
+    shape = [(1 << 18,)]  # 2 MB: inside the pooled range
+
+    def take() -> torch.Tensor:
+        return reuse.reusable("test.slots", shape, like, slots=3)[0].detach()  # held, as a grad
+
+    held = [take() for _ in range(4)]
+    assert len({t.data_ptr() for t in held}) == 4
+    kept = {t.data_ptr() for t in held[:3]}
+    for t in held:
+        t.fill_(1.0)
+    del held
+    again = [take() for _ in range(3)]
+    assert {t.data_ptr() for t in again} == kept
+    extra = take()  # the three kept are held again: fresh
+    assert extra.data_ptr() not in kept
+    reuse.release()
