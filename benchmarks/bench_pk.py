@@ -11,6 +11,9 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       backward reads the frames' results, which hold every parent frame: no rerun);
   snap f+b: the same with a per-sample loss, the squared snap coefficient of every frame's
       origin (the cotangents differ per sample and are full-size tensors from autograd);
+  states f+b: ``torch_hyper.pk.hyper_states`` (every frame's hyper-state, ``h = g~ g^-1``) and
+      ``losses.snap_penalty`` of each (its origin's snap, mean over samples), forward plus
+      backward: what a user who penalises the motion of every link pays;
   end f+b: the same for the end frame alone (B >= 1024: the serial screw kernel of its path,
       ``torch_hyper.pk._bridge._one_frame``; fewer samples: the tree kernel, whose backward
       reruns the forward of the frame's subtree, its parent frames not being among the results);
@@ -42,7 +45,7 @@ from torch_hyper.robots._generate import branched_tree_urdf
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch_hyper.pk as thpk  # noqa: E402
-from torch_hyper import HyperTensor  # noqa: E402
+from torch_hyper import HyperTensor, losses  # noqa: E402
 from torch_hyper.baselines import nested_jvp_derivatives  # noqa: E402
 from torch_hyper.robots import iiwa7  # noqa: E402
 
@@ -109,6 +112,10 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         total = sum(v.coeffs[ORDER, :, :3, 3].square().sum() for v in out.values())
         total.backward()  # type: ignore[union-attr]
 
+    def states_fb() -> None:
+        states = thpk.hyper_states(chain, HyperTensor.from_coeffs(qg))
+        sum(losses.snap_penalty(s) for s in states.values()).backward()  # type: ignore[union-attr]
+
     def end_fb() -> None:
         out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg), frames=[end])
         out[end].coeffs.sum().backward()  # type: ignore[union-attr]
@@ -119,6 +126,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         "screw_end": lambda: screw.hyper_state(qs),
         "tree_fb": fb,
         "snap_fb": snap_fb,
+        "states_fb": states_fb,
         "end_fb": end_fb,
     }
     if path is not None:
@@ -142,6 +150,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         row["all/path"] = f"{best['tree_all'] / best['tree_path']:.2f}"
     row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
     row["snap fb/fwd"] = f"{best['snap_fb'] / best['tree_all']:.2f}"
+    row["states fb/fwd"] = f"{best['states_fb'] / best['tree_all']:.2f}"
     row["end fb/fwd"] = f"{best['end_fb'] / best['tree_end']:.2f}"
     if "lift_all" in best:
         row["lift/tree"] = f"{best['lift_all'] / best['tree_all']:.1f}"
@@ -171,6 +180,7 @@ COLUMNS = [
     ("tree on path", "tree_path"),
     ("tree f+b", "tree_fb"),
     ("snap f+b", "snap_fb"),
+    ("states f+b", "states_fb"),
     ("end f+b", "end_fb"),
     ("lift all", "lift_all"),
     ("jvp all", "jvp_all"),
@@ -178,6 +188,7 @@ COLUMNS = [
     ("all/path", "all/path"),
     ("f+b/fwd", "fb/fwd"),
     ("snap f+b/fwd", "snap fb/fwd"),
+    ("states f+b/fwd", "states fb/fwd"),
     ("end f+b/fwd", "end fb/fwd"),
     ("lift/tree", "lift/tree"),
     ("jvp/tree", "jvp/tree"),

@@ -20,6 +20,9 @@ Compared, at the same waypoint weight (the table reports the waypoint error reac
 * ``exact``: the loss above (torch_hyper);
 * ``fd``: the same loss, snap from 4th-order finite differences of positions sampled by plain
   FK on the same grid (how cuRobo and PyRoki compute jerk);
+* ``fd-fine``: the same on a grid 16 times finer (``--fd-fine-samples``): what finite
+  differences cost when their penalty is to come nearer the exact one (their error falls only
+  as 1/N, the stencil missing the ends);
 * ``joint``: joint-space snap minimisation, ``int |q''''|^2 dt`` instead of the Cartesian term;
 * ``nested-jvp``: the exact penalty by four nested ``torch.func.jvp`` through plain FK (same
   values; only its time per iteration is measured, on a few Adam steps).
@@ -207,15 +210,19 @@ def nested_jvp_snap(pb: dict, spline: BSpline, grid: Grid) -> tuple[Tensor, Tens
 PENALTIES = {
     "exact": exact_snap,
     "fd": fd_snap,
+    "fd-fine": fd_snap,
     "joint": joint_snap,
     "nested-jvp": nested_jvp_snap,
 }
 
 
 def samples_for(args: argparse.Namespace, penalty: str) -> int:
-    """Samples of the method's time grid: ``--samples``, or ``--exact-samples`` for ``exact``."""
+    """Samples of the method's time grid: ``--samples``, ``--exact-samples`` for ``exact``,
+    ``--fd-fine-samples`` for ``fd-fine``."""
     if penalty == "exact" and args.exact_samples is not None:
         return args.exact_samples
+    if penalty == "fd-fine":
+        return args.fd_fine_samples
     return args.samples
 
 
@@ -266,7 +273,7 @@ def penalty_errors(pb: dict, args: argparse.Namespace, n_ref: int = 4001) -> dic
         ref = float(exact_snap(pb, spline, fine)[0])
         return {
             name: abs(float(PENALTIES[name](pb, spline, grid_for(pb, args, name))[0]) - ref) / ref
-            for name in ("exact", "fd")
+            for name in ("exact", "fd", "fd-fine")
         }
 
 
@@ -329,7 +336,7 @@ def chain_seconds(pb: dict, grid: Grid, penalty: str, free: Tensor, repeats: int
     with torch.no_grad():
         if penalty == "exact":
             q = spline(grid.t4).coeffs
-        elif penalty == "fd" and grid.way is not None:
+        elif penalty in ("fd", "fd-fine") and grid.way is not None:
             q = spline(grid.times)
         else:
             q = spline(pb["t_way"])
@@ -416,6 +423,7 @@ def plot(results: dict, t_way: Tensor, out: Path) -> list[str]:
         "start": ("0.5", "--"),
         "exact": ("C0", "-"),
         "fd": ("C3", "-."),
+        "fd-fine": ("C1", (0, (3, 1, 1, 1))),
         "joint": ("C2", ":"),
     }
     fig, axs = plt.subplots(2, 1, figsize=(6.4, 4.8), sharex=True)
@@ -469,6 +477,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=None,
         help="time grid of the exact method alone (odd; default: --samples, the shared grid)",
     )
+    ap.add_argument(
+        "--fd-fine-samples",
+        type=int,
+        default=None,
+        help="time grid of the fd-fine method (odd; default: 16 (samples - 1) + 1)",
+    )
     ap.add_argument("--adam", type=int, default=None, help="Adam iterations")
     ap.add_argument("--lbfgs", type=int, default=None, help="L-BFGS iterations")
     ap.add_argument("--lr", type=float, default=0.01)
@@ -490,6 +504,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             setattr(args, k, v)
     if args.samples < 5 or args.samples % 2 == 0:
         ap.error("--samples must be odd and >= 5 (Simpson's rule, 4th differences)")
+    if args.fd_fine_samples is None:
+        args.fd_fine_samples = 16 * (args.samples - 1) + 1
+    if args.fd_fine_samples < 5 or args.fd_fine_samples % 2 == 0:
+        ap.error("--fd-fine-samples must be odd and >= 5 (Simpson's rule, 4th differences)")
     if args.exact_samples is not None and (args.exact_samples < 3 or args.exact_samples % 2 == 0):
         ap.error("--exact-samples must be odd and >= 3 (Simpson's rule)")
     if args.control_points < 2 * PINNED + 1:
@@ -513,7 +531,7 @@ def main(argv: list[str] | None = None) -> int:
     n_eval = 801 if not args.quick else 401
     results = {"start": true_metrics(pb, pb["free0"], n_eval)}
     timing: dict[str, tuple[float, int]] = {}
-    methods = ["exact", "fd", "joint"]
+    methods = ["exact", "fd", "fd-fine", "joint"]
     total = len(methods) * (args.adam + args.lbfgs)
     with progress_bar(total, "optimising") as bar:
         for name in methods:
@@ -542,7 +560,7 @@ def main(argv: list[str] | None = None) -> int:
         f"({args.control_points} control points, {args.control_points - 2 * PINNED} free), "
         f"grid {args.samples}"
         + (f" (exact: {args.exact_samples})" if args.exact_samples is not None else "")
-        + f", Adam {args.adam} + L-BFGS {args.lbfgs}"
+        + f", fd-fine grid {args.fd_fine_samples}, Adam {args.adam} + L-BFGS {args.lbfgs}"
     )
     print(f"nested-jvp penalty = exact penalty: {v_jvp:.10e} vs {v_exact:.10e}")
     head = (
@@ -559,7 +577,7 @@ def main(argv: list[str] | None = None) -> int:
     print(head)
     print("-" * len(head))
     rows = {}
-    for name in ["start", "exact", "fd", "joint", "nested-jvp"]:
+    for name in ["start", "exact", "fd", "fd-fine", "joint", "nested-jvp"]:
         ms = f"{timing[name][0] * 1e3:8.1f}" if name in timing else f"{'-':>8}"
         ms += f" {chain_ms[name]:8.2f}" if name in chain_ms else f" {'-':>8}"
         ms += f" {pen_err[name]:8.2%}" if name in pen_err else f" {'-':>8}"
@@ -589,6 +607,7 @@ def main(argv: list[str] | None = None) -> int:
         "quick": args.quick,
         "samples": args.samples,
         "exact_samples": samples_for(args, "exact"),
+        "fd_fine_samples": args.fd_fine_samples,
         "results": rows,
         "nested_jvp_value": v_jvp,
         "exact_value": v_exact,

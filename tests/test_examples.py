@@ -22,12 +22,15 @@ def test_optimize_trajectory_quick(tmp_path):
     assert abs(doc["nested_jvp_value"] - doc["exact_value"]) <= 1e-9 * abs(doc["exact_value"])
     for name in doc["plots"]:
         assert (tmp_path / name).stat().st_size > 1000
-    assert set(res) == {"start", "exact", "fd", "joint", "nested-jvp"}
+    assert set(res) == {"start", "exact", "fd", "fd-fine", "joint", "nested-jvp"}
     # each Cartesian method's own snap integral on its grid, against a converged exact one: the
     # exact snap is exact at every sample (Simpson's error only); the 4th-difference stencil on
     # the same grid misses the ends and carries its own dt^2 error
     assert 0.0 <= res["exact"]["penalty_rel_error"] < res["fd"]["penalty_rel_error"]
     assert res["fd"]["penalty_rel_error"] > 0.1
+    # 16 times the samples bring the stencil nearer (its error falls as 1/N), not to the exact
+    assert res["exact"]["penalty_rel_error"] < res["fd-fine"]["penalty_rel_error"]
+    assert res["fd-fine"]["penalty_rel_error"] < 0.5 * res["fd"]["penalty_rel_error"]
 
 
 def test_optimize_trajectory_runs_without_the_examples_extra(tmp_path):
