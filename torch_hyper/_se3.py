@@ -77,6 +77,9 @@ class HyperSE3:
         self._c = coeffs
         self._pose = pose
         self._parts: tuple[Tensor, ...] | None = None
+        #: the hyper transform stack (K+1, ..., 4, 4) this state was normalised from
+        #: (:meth:`from_transform`), whose translation column is the origin's series
+        self._source: Tensor | None = None
 
     # -- construction ------------------------------------------------------------------------
 
@@ -97,7 +100,9 @@ class HyperSE3:
         if g.ndim < 2 or g.shape[-2:] != (4, 4):
             raise ValueError(f"g must have shape (..., 4, 4), got {tuple(g.shape)}")
         h34, pose = normalise(g.coeffs)
-        return cls(h34, pose)
+        state = cls(h34, pose)
+        state._source = g.coeffs
+        return state
 
     # -- basic properties --------------------------------------------------------------------
 

@@ -43,7 +43,7 @@ that must be broadcast, they are composed op by op.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import Tensor
@@ -230,8 +230,11 @@ def motion_penalty(
     default) or ``Phi_j`` (``rotation="phi"``, Frobenius norm); see the module docstring.
 
     Args:
-        x: a :class:`HyperSE3` (..., order >= j), or a hyper body point HyperTensor (..., 3)
-            (translational part only; ``rotation_weight`` must then be 0).
+        x: a :class:`HyperSE3` (..., order >= j), a hyper body point HyperTensor (..., 3)
+            (translational part only; ``rotation_weight`` must then be 0), or a hyper transform
+            HyperTensor (..., 4, 4) such as a frame of :func:`torch_hyper.pk.forward_kinematics`
+            (its origin; with ``rotation_weight`` it is normalised by
+            :meth:`HyperSE3.from_transform` first).
         j: derivative order >= 1.
         point: (..., 3) current world position of the body point for a HyperSE3 (default: the
             origin of the body frame, ``x.translation``).
@@ -248,13 +251,35 @@ def motion_penalty(
     if rotation not in ("angular", "phi"):
         raise ValueError(f"rotation must be 'angular' or 'phi', got {rotation!r}")
     kw: dict[str, Any] = {"reduction": reduction, "times": times, "dt": dt, "time_dim": time_dim}
+    if isinstance(x, HyperTensor) and x.ndim >= 2 and x.shape[-2:] == (4, 4):
+        if point is not None:
+            raise ValueError("point= is only meaningful for a HyperSE3 (from_transform)")
+        if rotation_weight != 0.0:  # the rotational terms need h = g~ g^-1
+            return motion_penalty(
+                HyperSE3.from_transform(x),
+                j,
+                translation_weight=translation_weight,
+                rotation_weight=rotation_weight,
+                rotation=rotation,
+                **kw,
+            )
+        if x.order < j:
+            raise ValueError(f"the hyper transform has order {x.order}; this penalty needs >= {j}")
+        # its origin moves along the translation column of g~ (eq. (38))
+        origin = _fused_origin_penalty(x.coeffs, j, reduction, times, dt, time_dim)
+        if origin is None:
+            origin = derivative_penalty(cast(HyperTensor, x[..., :3, 3]), j, **kw)
+        return origin if translation_weight == 1.0 else translation_weight * origin
     if isinstance(x, HyperTensor):
         if point is not None:
             raise ValueError("point= is only meaningful for a HyperSE3")
         if rotation_weight != 0.0:
             raise ValueError("a hyper point has no rotation; pass the HyperSE3 for rotation_weight")
         if x.shape[-1] != 3:
-            raise ValueError(f"a hyper point must have shape (..., 3), got {tuple(x.shape)}")
+            raise ValueError(
+                "a hyper point must have shape (..., 3) (or a hyper transform (..., 4, 4)), "
+                f"got {tuple(x.shape)}"
+            )
         return translation_weight * derivative_penalty(x, j, **kw)
     if not isinstance(x, HyperSE3):
         raise TypeError(f"x must be a HyperSE3 or a HyperTensor point, got {type(x).__name__}")
@@ -302,6 +327,10 @@ def _fused_point_penalty(
     (a point of another shape, dtype or device than the batch, which it broadcasts or
     converts; ``torch.func``; compile; differentiated times; an empty batch)."""
     c = x.coeffs
+    if point is None and x._source is not None:
+        # built from a hyper transform (from_transform): the origin's series is its translation
+        # column, read there (one node, and h's own backward does not run)
+        return _fused_origin_penalty(x._source, j, reduction, times, dt, time_dim)
     if point is None:
         src, from_pose = x.pose, True
     elif (
@@ -318,6 +347,24 @@ def _fused_point_penalty(
     tdim = _batch_dim(time_dim, len(x.shape))
     w = Q.sample_weights(x.shape, reduction, times, dt, tdim, c.dtype, c.device)
     return Q.squared_point_derivative_sum(c, src, j, w, from_pose=from_pose)
+
+
+def _fused_origin_penalty(
+    stack: Tensor,
+    j: int,
+    reduction: str,
+    times: Tensor | None,
+    dt: float | None,
+    time_dim: int,
+) -> Tensor | None:
+    """The origin term of a hyper transform stack (K+1, *B, 4, 4) as one node, or None where
+    the op-by-op route must run (as :func:`_fused_point_penalty`)."""
+    batch = stack.shape[1:-2]
+    if not _fast_route(stack, batch, times):
+        return None
+    tdim = _batch_dim(time_dim, len(batch))
+    w = Q.sample_weights(batch, reduction, times, dt, tdim, stack.dtype, stack.device)
+    return Q.squared_origin_derivative_sum(stack, j, w)
 
 
 def jerk_penalty(x: HyperSE3 | HyperTensor, **kwargs: Any) -> Tensor:

@@ -333,7 +333,10 @@ def hyper_states(
     stacked = HyperTensor.from_coeffs(torch.stack([t.coeffs for t in out.values()], 1))
     states = HyperSE3.from_transform(stacked)
     c, pose = states.coeffs, states.pose
-    return {name: HyperSE3(c[:, k], pose[k]) for k, name in enumerate(out)}
+    views = {name: HyperSE3(c[:, k], pose[k]) for k, name in enumerate(out)}
+    for name, state in views.items():
+        state._source = out[name].coeffs  # each state is its own frame's normalisation
+    return views
 
 
 # ---------------------------------------------------------------------------------------------

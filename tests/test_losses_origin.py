@@ -1,0 +1,160 @@
+"""Motion penalties of a frame's origin straight from its hyper transform (``losses`` on a
+HyperTensor (..., 4, 4), and on a HyperSE3 built by ``from_transform``): one node whose
+backward writes a pooled, samples-innermost cotangent (torch_hyper/_quadrature.py).
+
+References: the op-by-op penalty of the translation column indexed as a HyperTensor (autograd
+through the indexing), the hyper-state's point route (``h [r; 1]``), ``gradcheck``, central
+differences through the pk tree kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+import torch_hyper.pk as thpk
+from tests._refs import assert_grads_match_central
+from tests.pk_models import Trajectory, named_chain
+from torch_hyper import HyperSE3, HyperTensor, losses
+from torch_hyper import _quadrature as Q
+
+KW = [
+    {},
+    {"reduction": "simpson", "dt": 0.01},
+    {"reduction": "trapezoid", "times": "grid"},
+]
+
+
+def _frames(name: str, b: int, seed: int = 0) -> tuple[object, torch.Tensor]:
+    chain = named_chain(name)
+    times = torch.linspace(-1.0, 1.0, b, dtype=torch.float64)
+    qc = Trajectory.random(chain.n_joints, seed=seed).coeffs(times, 4).detach()
+    return chain, qc.requires_grad_(True)
+
+
+def _kw(kw: dict, b: int) -> dict:
+    if kw.get("times") == "grid":
+        return {**kw, "times": torch.linspace(-1.0, 1.0, b, dtype=torch.float64) ** 3}
+    return kw
+
+
+@pytest.mark.parametrize("b", [1, 7, 601])
+@pytest.mark.parametrize("kw", KW, ids=["mean", "simpson", "trapezoid"])
+def test_origin_penalties_of_every_frame_match_the_indexed_translation(b: int, kw: dict) -> None:
+    """Every frame of a branched tree, snap and jerk of each (two cotangents per frame, summed
+    by autograd): value and gradient against the op-by-op penalty of ``T[..., :3, 3]``."""
+    if b == 1 and kw:
+        b = 3  # an integrating rule needs samples along time
+    chain, qc = _frames("branched", b)
+    kw = _kw(kw, b)
+
+    def total(fused: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+        if fused:
+            val = sum(
+                losses.snap_penalty(t, **kw) + losses.jerk_penalty(t, **kw) for t in out.values()
+            )
+        else:
+            val = sum(
+                losses.derivative_penalty(t[..., :3, 3], 4, **kw)
+                + losses.derivative_penalty(t[..., :3, 3], 3, **kw)
+                for t in out.values()
+            )
+        (g,) = torch.autograd.grad(val, qc)
+        return val.detach(), g
+
+    val, grad = total(True)
+    ref, ref_grad = total(False)
+    torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
+    torch.testing.assert_close(grad, ref_grad, rtol=1e-11, atol=1e-11 * float(ref_grad.abs().max()))
+    # again (the pooled cotangents are reused) and with a held gradient in between
+    again = total(True)
+    torch.testing.assert_close(again[1], grad, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("b", [3, 600])
+def test_a_state_from_a_transform_takes_its_origin_from_it(b: int) -> None:
+    """``snap_penalty(HyperSE3.from_transform(T))`` (the origin, read from T) against the
+    hyper-state's own point route (``point=`` the origin: ``h [r; 1]``)."""
+    chain, qc = _frames("iiwa7", b, seed=1)
+    out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), "iiwa_link_ee")
+    state = HyperSE3.from_transform(out["iiwa_link_ee"])
+    assert state._source is not None
+    val = losses.snap_penalty(state)
+    ref = losses.snap_penalty(state, point=state.translation)
+    torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
+    (g,) = torch.autograd.grad(val, qc, retain_graph=True)
+    (g_ref,) = torch.autograd.grad(ref, qc)
+    torch.testing.assert_close(g, g_ref, rtol=1e-9, atol=1e-9 * float(g_ref.abs().max()))
+    # hyper_states hands out such states at every batch size
+    for st in thpk.hyper_states(chain, HyperTensor.from_coeffs(qc)).values():
+        assert st._source is not None
+
+
+def test_a_rotation_weight_normalises_the_transform_first() -> None:
+    chain, qc = _frames("iiwa7", 9, seed=2)
+    t = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), "iiwa_link_7")["iiwa_link_7"]
+    for rotation in ("angular", "phi"):
+        got = losses.motion_penalty(t, 3, rotation_weight=0.3, rotation=rotation)
+        ref = losses.motion_penalty(
+            HyperSE3.from_transform(t), 3, rotation_weight=0.3, rotation=rotation
+        )
+        torch.testing.assert_close(got, ref, rtol=1e-13, atol=0)
+
+
+def test_gradcheck_and_double_backward() -> None:
+    g = torch.Generator().manual_seed(3)
+    stack = torch.randn(5, 5, 4, 4, generator=g, dtype=torch.float64, requires_grad=True)
+    w = Q.sample_weights(torch.Size([5]), "simpson", None, 0.1, 0, torch.float64, stack.device)
+
+    def f(s: torch.Tensor) -> torch.Tensor:
+        return Q.squared_origin_derivative_sum(s, 3, w)
+
+    assert torch.autograd.gradcheck(f, (stack,))
+    assert torch.autograd.gradgradcheck(f, (stack,))
+
+
+def test_gradient_through_the_tree_kernel_matches_central_differences() -> None:
+    chain = named_chain("random1")
+    traj = Trajectory.random(chain.n_joints, seed=4, requires_grad=True)
+    times = torch.linspace(-0.5, 0.5, 5, dtype=torch.float64)
+
+    def loss(theta: torch.Tensor, amp: torch.Tensor) -> torch.Tensor:
+        tr = Trajectory(theta, amp, traj.omega, traj.phase)
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(tr.coeffs(times, 4)))
+        return sum(losses.snap_penalty(t, reduction="simpson", dt=0.25) for t in out.values())
+
+    val = loss(traj.theta, traj.amp)
+    grads = torch.autograd.grad(val, (traj.theta, traj.amp))
+    assert_grads_match_central(loss, (traj.theta, traj.amp), grads, every=5)
+
+
+def test_under_torch_func_the_op_by_op_route_runs() -> None:
+    chain, qc = _frames("iiwa7", 4, seed=5)
+    qc = qc.detach()
+
+    def f(x: torch.Tensor) -> torch.Tensor:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(x), "iiwa_link_ee")
+        return losses.snap_penalty(out["iiwa_link_ee"])
+
+    got = torch.func.grad(f)(qc)
+    x = qc.clone().requires_grad_(True)
+    (ref,) = torch.autograd.grad(f(x), x)
+    torch.testing.assert_close(got, ref, rtol=1e-11, atol=1e-11 * float(ref.abs().max()))
+
+
+def test_bad_input_is_refused_with_a_message() -> None:
+    chain, qc = _frames("iiwa7", 3, seed=6)
+    t = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), "iiwa_link_ee")["iiwa_link_ee"]
+    with pytest.raises(ValueError, match="point= is only meaningful"):
+        losses.snap_penalty(t, point=torch.zeros(3, 3, dtype=torch.float64))
+    low = HyperTensor.from_coeffs(t.coeffs[:3])
+    with pytest.raises(ValueError, match="order 2; this penalty needs >= 4"):
+        losses.snap_penalty(low)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 3\) \(or a hyper transform"):
+        losses.snap_penalty(HyperTensor.from_coeffs(t.coeffs[..., :2]))
+    with pytest.raises(ValueError, match="j must be an int"):
+        losses.motion_penalty(t, 0)
+    assert math.isfinite(float(losses.snap_penalty(t)))
