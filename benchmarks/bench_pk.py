@@ -11,6 +11,8 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       backward reads the frames' results, which hold every parent frame: no rerun);
   snap f+b: the same with a per-sample loss, the squared snap coefficient of every frame's
       origin (the cotangents differ per sample and are full-size tensors from autograd);
+  penalty f+b: ``losses.snap_penalty`` of every frame's hyper transform (its origin's snap,
+      mean over samples; one node per frame), forward plus backward;
   states f+b: ``torch_hyper.pk.hyper_states`` (every frame's hyper-state, ``h = g~ g^-1``) and
       ``losses.snap_penalty`` of each (its origin's snap, mean over samples), forward plus
       backward: what a user who penalises the motion of every link pays;
@@ -112,6 +114,10 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         total = sum(v.coeffs[ORDER, :, :3, 3].square().sum() for v in out.values())
         total.backward()  # type: ignore[union-attr]
 
+    def penalty_fb() -> None:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg))
+        sum(losses.snap_penalty(t) for t in out.values()).backward()  # type: ignore[union-attr]
+
     def states_fb() -> None:
         states = thpk.hyper_states(chain, HyperTensor.from_coeffs(qg))
         sum(losses.snap_penalty(s) for s in states.values()).backward()  # type: ignore[union-attr]
@@ -126,6 +132,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         "screw_end": lambda: screw.hyper_state(qs),
         "tree_fb": fb,
         "snap_fb": snap_fb,
+        "penalty_fb": penalty_fb,
         "states_fb": states_fb,
         "end_fb": end_fb,
     }
@@ -150,6 +157,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         row["all/path"] = f"{best['tree_all'] / best['tree_path']:.2f}"
     row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
     row["snap fb/fwd"] = f"{best['snap_fb'] / best['tree_all']:.2f}"
+    row["penalty fb/fwd"] = f"{best['penalty_fb'] / best['tree_all']:.2f}"
     row["states fb/fwd"] = f"{best['states_fb'] / best['tree_all']:.2f}"
     row["end fb/fwd"] = f"{best['end_fb'] / best['tree_end']:.2f}"
     if "lift_all" in best:
@@ -180,6 +188,7 @@ COLUMNS = [
     ("tree on path", "tree_path"),
     ("tree f+b", "tree_fb"),
     ("snap f+b", "snap_fb"),
+    ("penalty f+b", "penalty_fb"),
     ("states f+b", "states_fb"),
     ("end f+b", "end_fb"),
     ("lift all", "lift_all"),
@@ -188,6 +197,7 @@ COLUMNS = [
     ("all/path", "all/path"),
     ("f+b/fwd", "fb/fwd"),
     ("snap f+b/fwd", "snap fb/fwd"),
+    ("penalty f+b/fwd", "penalty fb/fwd"),
     ("states f+b/fwd", "states fb/fwd"),
     ("end f+b/fwd", "end fb/fwd"),
     ("lift/tree", "lift/tree"),
