@@ -307,6 +307,9 @@ def hyper_states(
     """Hyper-states ``h = g~ g^-1`` (eqs. (39)-(40)) of the frames of a pk chain, one FK pass.
 
     For users who penalise the motion of points along the arm (every link), not only the tool.
+    A penalty of a frame's origin alone needs no hyper-state: ``losses.snap_penalty(T)`` takes
+    the frame's hyper transform from :func:`forward_kinematics` (and a state from here takes
+    its origin from that transform too).
 
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` of q's dtype.
