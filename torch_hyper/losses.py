@@ -266,7 +266,7 @@ def motion_penalty(
         if x.order < j:
             raise ValueError(f"the hyper transform has order {x.order}; this penalty needs >= {j}")
         # its origin moves along the translation column of g~ (eq. (38))
-        origin = _fused_origin_penalty(x.coeffs, j, reduction, times, dt, time_dim)
+        origin = _fused_origin_penalty(x.coeffs, j, kw)
         if origin is None:
             origin = derivative_penalty(cast(HyperTensor, x[..., :3, 3]), j, **kw)
         return origin if translation_weight == 1.0 else translation_weight * origin
@@ -330,7 +330,8 @@ def _fused_point_penalty(
     if point is None and x._source is not None:
         # built from a hyper transform (from_transform): the origin's series is its translation
         # column, read there (one node, and h's own backward does not run)
-        return _fused_origin_penalty(x._source, j, reduction, times, dt, time_dim)
+        kw = {"reduction": reduction, "times": times, "dt": dt, "time_dim": time_dim}
+        return _fused_origin_penalty(x._source, j, kw)
     if point is None:
         src, from_pose = x.pose, True
     elif (
@@ -349,21 +350,15 @@ def _fused_point_penalty(
     return Q.squared_point_derivative_sum(c, src, j, w, from_pose=from_pose)
 
 
-def _fused_origin_penalty(
-    stack: Tensor,
-    j: int,
-    reduction: str,
-    times: Tensor | None,
-    dt: float | None,
-    time_dim: int,
-) -> Tensor | None:
+def _fused_origin_penalty(stack: Tensor, j: int, kw: dict[str, Any]) -> Tensor | None:
     """The origin term of a hyper transform stack (K+1, *B, 4, 4) as one node, or None where
-    the op-by-op route must run (as :func:`_fused_point_penalty`)."""
-    batch = stack.shape[1:-2]
+    the op-by-op route must run (as :func:`_fused_point_penalty`); ``kw``: the reduction's
+    ``reduction``, ``times``, ``dt``, ``time_dim``."""
+    batch, times = stack.shape[1:-2], kw["times"]
     if not _fast_route(stack, batch, times):
         return None
-    tdim = _batch_dim(time_dim, len(batch))
-    w = Q.sample_weights(batch, reduction, times, dt, tdim, stack.dtype, stack.device)
+    tdim = _batch_dim(kw["time_dim"], len(batch))
+    w = Q.sample_weights(batch, kw["reduction"], times, kw["dt"], tdim, stack.dtype, stack.device)
     return Q.squared_origin_derivative_sum(stack, j, w)
 
 
