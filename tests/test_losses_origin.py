@@ -158,3 +158,21 @@ def test_bad_input_is_refused_with_a_message() -> None:
     with pytest.raises(ValueError, match="j must be an int"):
         losses.motion_penalty(t, 0)
     assert math.isfinite(float(losses.snap_penalty(t)))
+
+
+def test_a_state_whose_transform_was_edited_keeps_its_own_coefficients() -> None:
+    """Edited in place after the state was built, the transform no longer describes it: the
+    origin penalty then comes from the state's own ``h`` (as before the edit), not the edit."""
+    chain, qc = _frames("iiwa7", 4, seed=7)
+    with torch.no_grad():
+        t = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), "iiwa_link_ee")
+        stack = t["iiwa_link_ee"].coeffs.clone()
+        state = HyperSE3.from_transform(HyperTensor.from_coeffs(stack))
+        before = losses.snap_penalty(state)
+        assert state._origin_source() is stack
+        stack[4] *= 2.0
+        assert state._origin_source() is None
+        after = losses.snap_penalty(state)
+    ref = losses.snap_penalty(state, point=state.translation)
+    torch.testing.assert_close(after, before, rtol=1e-12, atol=0)
+    torch.testing.assert_close(after, ref, rtol=1e-12, atol=0)

@@ -78,8 +78,10 @@ class HyperSE3:
         self._pose = pose
         self._parts: tuple[Tensor, ...] | None = None
         #: the hyper transform stack (K+1, ..., 4, 4) this state was normalised from
-        #: (:meth:`from_transform`), whose translation column is the origin's series
+        #: (:meth:`from_transform`), whose translation column is the origin's series, and its
+        #: version then (edited in place since, it no longer describes this state)
         self._source: Tensor | None = None
+        self._source_version = -1
 
     # -- construction ------------------------------------------------------------------------
 
@@ -101,8 +103,17 @@ class HyperSE3:
             raise ValueError(f"g must have shape (..., 4, 4), got {tuple(g.shape)}")
         h34, pose = normalise(g.coeffs)
         state = cls(h34, pose)
-        state._source = g.coeffs
+        state._set_source(g.coeffs)
         return state
+
+    def _set_source(self, stack: Tensor) -> None:
+        """Record the hyper transform stack this state is the normalisation of."""
+        self._source, self._source_version = stack, stack._version
+
+    def _origin_source(self) -> Tensor | None:
+        """The source stack (:meth:`from_transform`) while it is as it was, else None."""
+        src = self._source
+        return src if src is not None and src._version == self._source_version else None
 
     # -- basic properties --------------------------------------------------------------------
 

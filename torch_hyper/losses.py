@@ -327,11 +327,12 @@ def _fused_point_penalty(
     (a point of another shape, dtype or device than the batch, which it broadcasts or
     converts; ``torch.func``; compile; differentiated times; an empty batch)."""
     c = x.coeffs
-    if point is None and x._source is not None:
+    source = x._origin_source() if point is None else None
+    if source is not None:
         # built from a hyper transform (from_transform): the origin's series is its translation
         # column, read there (one node, and h's own backward does not run)
         kw = {"reduction": reduction, "times": times, "dt": dt, "time_dim": time_dim}
-        return _fused_origin_penalty(x._source, j, kw)
+        return _fused_origin_penalty(source, j, kw)
     if point is None:
         src, from_pose = x.pose, True
     elif (

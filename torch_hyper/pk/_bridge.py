@@ -338,7 +338,7 @@ def hyper_states(
     c, pose = states.coeffs, states.pose
     views = {name: HyperSE3(c[:, k], pose[k]) for k, name in enumerate(out)}
     for name, state in views.items():
-        state._source = out[name].coeffs  # each state is its own frame's normalisation
+        state._set_source(out[name].coeffs)  # each state is its own frame's normalisation
     return views
 
 
