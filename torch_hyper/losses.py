@@ -9,6 +9,9 @@ backpropagates to whatever produced them (trajectory parameters, joint values, c
 * a rigid body: a :class:`~torch_hyper.HyperSE3` hyper-state (eqs. (39)-(44)), from which a
   body point (by default the origin of the body frame, ``state.translation``) and the rotational
   quantities below are taken;
+* a frame's hyper transform: a HyperTensor ``(..., 4, 4)`` such as a frame of
+  :func:`torch_hyper.pk.forward_kinematics`, whose origin moves along its translation column
+  (eq. (38)) (with a rotational term it is normalised by ``HyperSE3.from_transform`` first);
 * joint values: a HyperTensor ``(..., n)``, e.g. ``trajectory.sample(times, 4)``.
 
 Reduction over the samples (``reduction=``):
