@@ -176,3 +176,20 @@ def test_a_state_whose_transform_was_edited_keeps_its_own_coefficients() -> None
     ref = losses.snap_penalty(state, point=state.translation)
     torch.testing.assert_close(after, before, rtol=1e-12, atol=0)
     torch.testing.assert_close(after, ref, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("time_dim", [0, 1, -1])
+def test_a_batch_of_trajectories_reduces_along_its_time_axis(time_dim: int) -> None:
+    """(3, 5) samples: Simpson along ``time_dim`` (odd length there), mean over the other."""
+    chain = named_chain("iiwa7")
+    g = torch.Generator().manual_seed(8)
+    shape = (5, 3) if time_dim == 0 else (3, 5)
+    qc = torch.randn((5,) + shape + (7,), generator=g, dtype=torch.float64).requires_grad_(True)
+    t = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), "iiwa_link_ee")["iiwa_link_ee"]
+    kw = {"reduction": "simpson", "dt": 0.1, "time_dim": time_dim}
+    val = losses.snap_penalty(t, **kw)
+    ref = losses.derivative_penalty(t[..., :3, 3], 4, **kw)
+    torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
+    (g1,) = torch.autograd.grad(val, qc, retain_graph=True)
+    (g2,) = torch.autograd.grad(ref, qc)
+    torch.testing.assert_close(g1, g2, rtol=1e-10, atol=1e-10 * float(g2.abs().max()))
