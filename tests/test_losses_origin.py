@@ -193,3 +193,71 @@ def test_a_batch_of_trajectories_reduces_along_its_time_axis(time_dim: int) -> N
     (g1,) = torch.autograd.grad(val, qc, retain_graph=True)
     (g2,) = torch.autograd.grad(ref, qc)
     torch.testing.assert_close(g1, g2, rtol=1e-10, atol=1e-10 * float(g2.abs().max()))
+
+
+def _mixed_total(chain: object, qc: torch.Tensor, fused: bool, hook: bool = False) -> torch.Tensor:
+    """One loss per frame of the branched tree, of four kinds in turn: an origin snap penalty
+    alone (its cotangent zero but one column), a dense per-sample loss, an origin jerk penalty
+    plus a dense loss (cotangents summed by autograd), no loss at all. ``fused`` False: the
+    origin penalties op by op on the indexed translation."""
+    out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+    total = qc.new_zeros(())
+    for i, t in enumerate(out.values()):
+        if hook and i % 4 == 0:
+            t.coeffs.register_hook(lambda g: g.add_(0.25))  # edits the cotangent in place
+
+        def origin(j: int, t: HyperTensor = t) -> torch.Tensor:
+            if fused:
+                return losses.motion_penalty(t, j)
+            return losses.derivative_penalty(t[..., :3, 3], j)
+
+        dense = (t.coeffs[2, ..., :3, :] ** 2).sum() * 0.1
+        total = total + [origin(4), dense, origin(3) + dense, 0.0 * qc.sum()][i % 4]
+    return total
+
+
+@pytest.mark.parametrize("b", [1, 7, 601])
+def test_the_tree_reads_an_origin_cotangent_by_its_column(b: int) -> None:
+    """The tree kernel's backward reads an origin penalty's cotangent (zero but coefficient
+    j's translation column) by that column alone, chunk by chunk (B = 601 makes several
+    backward chunks), next to dense, summed and missing cotangents; a hook that edits the
+    cotangent in place makes it an ordinary dense one (its version changed). Gradients
+    against the op-by-op penalties, in turn without and with the hook (the same buffers: a
+    column read after a dense one must not see its leftovers) and again warm."""
+    chain, qc = _frames("branched", b, seed=3)
+    first = None
+    for hook in (False, True, False):
+        val = _mixed_total(chain, qc, True, hook)
+        (g,) = torch.autograd.grad(val, qc)
+        ref = _mixed_total(chain, qc, False, hook)
+        (g_ref,) = torch.autograd.grad(ref, qc)
+        torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
+        torch.testing.assert_close(g, g_ref, rtol=1e-11, atol=1e-11 * float(g_ref.abs().max()))
+        if first is None:
+            first = g
+    assert first is not None
+    torch.testing.assert_close(g, first, rtol=0, atol=0)
+
+
+def test_an_origin_cotangent_is_marked_until_it_is_edited() -> None:
+    """``origin_column`` names coefficient j of an origin penalty's cotangent as written, and
+    nothing once it was edited in place or for any other tensor."""
+    stack = torch.randn(5, 300, 4, 4, dtype=torch.float64, requires_grad=True)
+    seen: list[int | None] = []
+
+    def grab(g: torch.Tensor) -> None:
+        seen.append(Q.origin_column(g))
+        g.add_(0.0)
+        seen.append(Q.origin_column(g))
+
+    view = stack * 1.0
+    view.register_hook(grab)
+    Q.squared_origin_derivative_sum(view, 3, torch.ones((), dtype=torch.float64)).backward()
+    assert seen == [3, None]
+    assert Q.origin_column(torch.zeros(5, 300, 4, 4)) is None
+    # zero but that column: the mark's promise, checked on the gradient autograd delivered
+    g = stack.grad
+    assert g is not None and bool((g[3, :, :3, 3] != 0).all())
+    g = g.clone()
+    g[3, :, :3, 3] = 0.0
+    assert bool((g == 0).all())

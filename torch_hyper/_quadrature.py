@@ -458,7 +458,28 @@ class _SquaredOriginDerivative(torch.autograd.Function):
         dst = buf[j, :3, 3]  # (3, Bf)
         torch.mul(ctx.wp.reshape(bf, 3).mT, g * (2.0 * f * f), out=dst)
         # a new tensor on the pooled memory (autograd keeps it rather than cloning it)
-        return buf.detach().movedim(-1, 1).reshape(stack.shape), None, None
+        out = buf.detach().movedim(-1, 1).reshape(stack.shape)
+        setattr(out, _ORIGIN_MARK, (j, out._version))
+        return out, None, None
+
+
+#: attribute of the cotangent :class:`_SquaredOriginDerivative` hands to autograd: ``(j,
+#: version)``. While the tensor's version is unchanged (nothing summed into it in place) it is
+#: zero except ``[j, ..., :3, 3]``, and a consumer (the pk tree kernel's backward) may read that
+#: column alone (:func:`origin_column`)
+_ORIGIN_MARK = "_torch_hyper_origin_column"
+
+
+def origin_column(g: Tensor) -> int | None:
+    """j when ``g`` is an origin penalty's cotangent as written: zero but ``g[j, ..., :3, 3]``.
+
+    None for any other tensor, and for that cotangent once edited in place (autograd summing
+    another cotangent into it, a hook): its version then differs from the one recorded.
+    """
+    mark = getattr(g, _ORIGIN_MARK, None)
+    if mark is None or mark[1] != g._version:
+        return None
+    return int(mark[0])
 
 
 class _LimitHinges(torch.autograd.Function):

@@ -37,6 +37,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
+from .._quadrature import origin_column
 from .._reuse import reusable
 from ._tree_pool import chunking, fuse, output_blocks
 from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
@@ -221,7 +222,9 @@ class TreeFunction(torch.autograd.Function):
     Either way memory is that of one chunk beyond the results (which, on the first route, the
     graph keeps until its backward ran, even where the caller dropped them). Per-frame outputs
     (not views of one stacked result) keep autograd from zero-filling the whole result once per
-    frame.
+    frame. A cotangent the same for every sample (a sum) is written once; an origin penalty's
+    (:func:`torch_hyper._quadrature.origin_column`: zero but one translation column) is read
+    by that column alone.
     """
 
     @staticmethod
@@ -276,16 +279,25 @@ class TreeFunction(torch.autograd.Function):
             gout = back.gout
         # cotangents the same for every sample (stride 0, e.g. from a sum): written once
         same = [gr is not None and gr.stride(1) == 0 for gr in grads]
+        # an origin penalty's cotangent, zero but coefficient j's translation column: zeroed
+        # once, that column alone copied per chunk (a 20th of the cotangent at order 4)
+        col = [None if gr is None or same[f] else origin_column(gr) for f, gr in enumerate(grads)]
         for f, gr in enumerate(grads):
-            if gr is None:
+            if gr is None or col[f] is not None:
                 gout[:, at[f]].zero_()
             elif same[f]:
                 gout[:, at[f]].copy_(gr[:, :1, :3, :].permute(0, 2, 3, 1))
         chunked = [f for f, gr in enumerate(grads) if gr is not None and not same[f]]
+        dense = [f for f in chunked if col[f] is None]
         # every view made once: per chunk only its lanes are sliced (the 29-frame tree at
         # B = 1e4 makes 40 chunks of 29 frames)
-        gsrc = [cast(Tensor, grads[f])[:, :, :3, :].permute(0, 2, 3, 1) for f in chunked]
-        gdst = [gout[:, at[f]] for f in chunked]
+        gsrc = [
+            cast(Tensor, grads[f])[:, :, :3, :].permute(0, 2, 3, 1)
+            if col[f] is None
+            else cast(Tensor, grads[f])[col[f], :, :3, 3].mT
+            for f in chunked
+        ]
+        gdst = [gout[:, at[f]] if col[f] is None else gout[col[f], at[f], :, 3] for f in chunked]
         if blocks is not None:
             # the outputs the adjoint reads (frames merged into another of their slot: none)
             tops = [blocks[f][:, :3].transpose(1, 2) for f in adj.needs_output]
@@ -308,7 +320,7 @@ class TreeFunction(torch.autograd.Function):
             elif not (plan is ctx.plan and plan.stamp == ctx.stamp and b0 == ctx.last):
                 plan.load(qb, b0, r)
                 plan.run_poses()
-            if r == batch and len(chunked) == len(grads) > 1 and at == list(range(len(grads))):
+            if r == batch and len(dense) == len(grads) > 1 and at == list(range(len(grads))):
                 # one chunk, every frame: one stacked copy instead of one copy per frame
                 top = torch.stack([cast(Tensor, gr)[:, :, :3] for gr in grads], 1)
                 gout[:, : len(grads), ..., :r].copy_(top.permute(0, 1, 3, 4, 2))
