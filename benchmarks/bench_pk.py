@@ -11,11 +11,12 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       backward reads the frames' results, which hold every parent frame: no rerun);
   snap f+b: the same with a per-sample loss, the squared snap coefficient of every frame's
       origin (the cotangents differ per sample and are full-size tensors from autograd);
-  penalty f+b: ``losses.snap_penalty`` of every frame's hyper transform (its origin's snap,
-      mean over samples; one node per frame), forward plus backward;
-  states f+b: ``torch_hyper.pk.hyper_states`` (every frame's hyper-state, ``h = g~ g^-1``) and
-      ``losses.snap_penalty`` of each (its origin's snap, mean over samples), forward plus
-      backward: what a user who penalises the motion of every link pays;
+  penalty f+b: ``losses.snap_penalty`` of the frames' dict (every frame origin's snap, mean over
+      samples, summed; one node for all frames), forward plus backward;
+  states fwd / states f+b: ``torch_hyper.pk.hyper_states`` (every frame's hyper-state,
+      ``h = g~ g^-1``) alone, and with ``losses.snap_penalty`` of the states' dict, forward plus
+      backward: what a user who penalises the motion of every link pays; its ratio is to its
+      own forward (states fwd), the others' to the tree's;
   end f+b: the same for the end frame alone (B >= 1024: the serial screw kernel of its path,
       ``torch_hyper.pk._bridge._one_frame``; fewer samples: the tree kernel, whose backward
       reruns the forward of the frame's subtree, its parent frames not being among the results);
@@ -115,12 +116,11 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
         total.backward()  # type: ignore[union-attr]
 
     def penalty_fb() -> None:
-        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg))
-        sum(losses.snap_penalty(t) for t in out.values()).backward()  # type: ignore[union-attr]
+        # the snap penalty of every frame's origin, all frames in one call (one node)
+        losses.snap_penalty(thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg))).backward()
 
     def states_fb() -> None:
-        states = thpk.hyper_states(chain, HyperTensor.from_coeffs(qg))
-        sum(losses.snap_penalty(s) for s in states.values()).backward()  # type: ignore[union-attr]
+        losses.snap_penalty(thpk.hyper_states(chain, HyperTensor.from_coeffs(qg))).backward()
 
     def end_fb() -> None:
         out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg), frames=[end])
@@ -129,6 +129,7 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
     fns = {
         "tree_all": lambda: thpk.forward_kinematics(chain, q),
         "tree_end": lambda: thpk.forward_kinematics(chain, q, frames=[end]),
+        "states_fwd": lambda: thpk.hyper_states(chain, q),
         "screw_end": lambda: screw.hyper_state(qs),
         "tree_fb": fb,
         "snap_fb": snap_fb,
@@ -158,7 +159,8 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
     row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
     row["snap fb/fwd"] = f"{best['snap_fb'] / best['tree_all']:.2f}"
     row["penalty fb/fwd"] = f"{best['penalty_fb'] / best['tree_all']:.2f}"
-    row["states fb/fwd"] = f"{best['states_fb'] / best['tree_all']:.2f}"
+    # the states route against its own forward (the tree kernel, then h of every frame)
+    row["states fb/fwd"] = f"{best['states_fb'] / best['states_fwd']:.2f}"
     row["end fb/fwd"] = f"{best['end_fb'] / best['tree_end']:.2f}"
     if "lift_all" in best:
         row["lift/tree"] = f"{best['lift_all'] / best['tree_all']:.1f}"
@@ -186,6 +188,7 @@ COLUMNS = [
     ("tree end", "tree_end"),
     ("screw end/path", "screw_end"),
     ("tree on path", "tree_path"),
+    ("states fwd", "states_fwd"),
     ("tree f+b", "tree_fb"),
     ("snap f+b", "snap_fb"),
     ("penalty f+b", "penalty_fb"),

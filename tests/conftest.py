@@ -21,11 +21,11 @@ torch.set_default_dtype(torch.float64)
 def op_by_op(monkeypatch):
     """A context that turns the fused penalty route of ``torch_hyper.losses`` off inside it
     (every penalty then takes the op-by-op route: the reference of the fused-route tests)."""
-    from torch_hyper import losses
+    from torch_hyper.losses import _common
 
     class _Off:
         def __enter__(self):
-            monkeypatch.setattr(losses, "_fast_route", lambda *a, **k: False)
+            monkeypatch.setattr(_common, "fast_route", lambda *a, **k: False)
 
         def __exit__(self, *exc):
             monkeypatch.undo()

@@ -27,6 +27,7 @@ LAYERS = {
     "_normalise": 2,
     "_se3": 2,
     "_quadrature": 2,
+    "_origin": 2,
     "chain": 3,
     "_chain": 3,
     "trajectory": 4,

@@ -255,7 +255,7 @@ def test_limit_hinges_without_grad_and_with_grad_equal_the_term_by_term_route(
     with torch.no_grad():
         direct = loss(c)
     assert direct.grad_fn is None
-    monkeypatch.setattr(L, "_fused_limits", lambda *a: None)
+    monkeypatch.setattr(L._limits, "_fused_limits", lambda *a: None)
     want = loss(leaf)
     (g_want,) = torch.autograd.grad(want, leaf)
     assert float(want) > 0 and float(g_want.abs().max()) > 0  # hinges active

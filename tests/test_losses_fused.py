@@ -144,7 +144,7 @@ def test_fused_limits_equal_the_term_by_term_route(monkeypatch, spec, which):
 
     assert "_LimitHingesBackward" in _nodes(loss())
     got, g_got = _value_and_grads(loss, (c,))
-    monkeypatch.setattr(L, "_fused_limits", lambda *a: None)
+    monkeypatch.setattr(L._limits, "_fused_limits", lambda *a: None)
     want, g_want = _value_and_grads(loss, (c,))
     assert want > 0 and float(g_want[0].abs().max()) > 0  # hinges active
     _close(got, want, torch.float64)

@@ -1,6 +1,6 @@
 """Motion penalties of a frame's origin straight from its hyper transform (``losses`` on a
 HyperTensor (..., 4, 4), and on a HyperSE3 built by ``from_transform``): one node whose
-backward writes a pooled, samples-innermost cotangent (torch_hyper/_quadrature.py).
+backward writes a pooled, samples-innermost cotangent (torch_hyper/_origin.py).
 
 References: the op-by-op penalty of the translation column indexed as a HyperTensor (autograd
 through the indexing), the hyper-state's point route (``h [r; 1]``), ``gradcheck``, central
@@ -18,6 +18,7 @@ import torch_hyper.pk as thpk
 from tests._refs import assert_grads_match_central
 from tests.pk_models import Trajectory, named_chain
 from torch_hyper import HyperSE3, HyperTensor, losses
+from torch_hyper import _origin as O
 from torch_hyper import _quadrature as Q
 
 KW = [
@@ -110,7 +111,7 @@ def test_gradcheck_and_double_backward() -> None:
     w = Q.sample_weights(torch.Size([5]), "simpson", None, 0.1, 0, torch.float64, stack.device)
 
     def f(s: torch.Tensor) -> torch.Tensor:
-        return Q.squared_origin_derivative_sum(s, 3, w)
+        return O.squared_origin_derivative_sum(s, 3, w)
 
     assert torch.autograd.gradcheck(f, (stack,))
     assert torch.autograd.gradgradcheck(f, (stack,))
@@ -246,18 +247,133 @@ def test_an_origin_cotangent_is_marked_until_it_is_edited() -> None:
     seen: list[int | None] = []
 
     def grab(g: torch.Tensor) -> None:
-        seen.append(Q.origin_column(g))
+        seen.append(O.origin_column(g))
         g.add_(0.0)
-        seen.append(Q.origin_column(g))
+        seen.append(O.origin_column(g))
 
     view = stack * 1.0
     view.register_hook(grab)
-    Q.squared_origin_derivative_sum(view, 3, torch.ones((), dtype=torch.float64)).backward()
+    O.squared_origin_derivative_sum(view, 3, torch.ones((), dtype=torch.float64)).backward()
     assert seen == [3, None]
-    assert Q.origin_column(torch.zeros(5, 300, 4, 4)) is None
+    assert O.origin_column(torch.zeros(5, 300, 4, 4)) is None
     # zero but that column: the mark's promise, checked on the gradient autograd delivered
     g = stack.grad
     assert g is not None and bool((g[3, :, :3, 3] != 0).all())
     g = g.clone()
     g[3, :, :3, 3] = 0.0
     assert bool((g == 0).all())
+
+
+def _own(state: HyperSE3) -> HyperSE3:
+    """The same state without its source transform (its origin penalty takes the point route)."""
+    return HyperSE3(state.coeffs, state.pose)
+
+
+def _indexed_sum(bodies: list, j: int, kw: dict) -> torch.Tensor:
+    """The reference: each body's origin penalty op by op on its indexed translation."""
+    total = torch.zeros((), dtype=torch.float64)
+    for x in bodies:
+        t = x.point(x.translation) if isinstance(x, HyperSE3) else x[..., :3, 3]
+        total = total + losses.derivative_penalty(t, j, **kw)
+    return total
+
+
+@pytest.mark.parametrize("b", [1, 7, 601])
+@pytest.mark.parametrize("kw", KW, ids=["mean", "simpson", "trapezoid"])
+@pytest.mark.parametrize("form", ["frames", "list", "states", "mixed"])
+def test_the_penalty_of_every_frame_at_once_is_the_sum_of_each(b: int, kw: dict, form: str) -> None:
+    """``snap_penalty(frames)`` (a mapping, list or tuple of hyper transforms, of
+    ``hyper_states`` states, or a mix with states that have no source transform): one node
+    for the origins; value and gradient against the sum of every body's op-by-op penalty."""
+    if b == 1 and kw:
+        b = 3
+    chain, qc = _frames("branched", b, seed=5)
+    kw = _kw(kw, b)
+
+    def bodies() -> object:
+        q = HyperTensor.from_coeffs(qc)
+        if form == "frames":
+            return thpk.forward_kinematics(chain, q)
+        if form == "list":
+            return tuple(thpk.forward_kinematics(chain, q).values())
+        if form == "states":
+            return thpk.hyper_states(chain, q)
+        frames = list(thpk.forward_kinematics(chain, q).values())
+        # every third body a state of its own h (no source: the point route)
+        return [_own(HyperSE3.from_transform(t)) if i % 3 == 0 else t for i, t in enumerate(frames)]
+
+    x = bodies()
+    val = losses.snap_penalty(x, **kw)
+    (g,) = torch.autograd.grad(val, qc)
+    y = bodies()  # a second forward: the first graph is spent
+    ref = _indexed_sum(list(y.values()) if isinstance(y, dict) else list(y), 4, kw)
+    (g_ref,) = torch.autograd.grad(ref, qc)
+    torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
+    torch.testing.assert_close(g, g_ref, rtol=1e-11, atol=1e-11 * float(g_ref.abs().max()))
+
+
+def test_several_bodies_with_rotation_or_mixed_shapes_go_one_by_one() -> None:
+    """A rotational term (each transform normalised) and bodies of different batch shapes
+    take the body-by-body route: the same value as the sum of single calls."""
+    chain, qc = _frames("branched", 9, seed=2)
+    out = list(thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc)).values())
+    kw = {"rotation_weight": 0.3, "translation_weight": 2.0}
+    both = losses.jerk_penalty(out, **kw)
+    torch.testing.assert_close(
+        both, sum(losses.jerk_penalty(t, **kw) for t in out), rtol=1e-12, atol=0
+    )
+    short = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc[:, :4]))
+    mixed = [out[0], next(iter(short.values()))]
+    torch.testing.assert_close(
+        losses.snap_penalty(mixed), sum(losses.snap_penalty(t) for t in mixed), rtol=1e-12, atol=0
+    )
+
+
+def test_several_bodies_refuse_bad_input_with_a_message() -> None:
+    chain, qc = _frames("branched", 5)
+    out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+    with pytest.raises(ValueError, match="no bodies"):
+        losses.snap_penalty({})
+    with pytest.raises(ValueError, match="one body's point"):
+        losses.snap_penalty(out, point=torch.zeros(5, 3, dtype=torch.float64))
+    low = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc[:4]))  # order 3
+    with pytest.raises(ValueError, match="order 3"):
+        losses.snap_penalty(low)
+    with pytest.raises(TypeError):
+        losses.snap_penalty([out["base"], "not a body"])
+
+
+@pytest.mark.parametrize("b", [6, 20000])
+def test_the_sums_node_hands_back_marked_cotangents(b: int) -> None:
+    """Each stack's cotangent from ``squared_origin_derivative_sums`` is marked with its
+    coefficient (views of one zeroed tensor for small stacks, pooled buffers for large ones),
+    zero but that column, and a stack that needs no gradient gets none; ``gradcheck`` and
+    ``gradgradcheck`` on a small case."""
+    w = Q.sample_weights(torch.Size([b]), "mean", None, None, 0, torch.float64, torch.device("cpu"))
+    stacks = [torch.randn(5, b, 4, 4, dtype=torch.float64, requires_grad=True) for _ in range(3)]
+    const = torch.randn(5, b, 4, 4, dtype=torch.float64)
+    seen: list[int | None] = []
+    views = [s * 1.0 for s in stacks]
+    for v in views:
+        v.register_hook(lambda g: seen.append(O.origin_column(g)))
+    val = O.squared_origin_derivative_sums([*views, const], 3, w)
+    val.backward()
+    assert seen == [3, 3, 3]
+    ref = sum(O.squared_origin_derivative_sum(s.detach(), 3, w) for s in [*stacks, const])
+    torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
+    for s in stacks:
+        g = s.grad
+        assert g is not None
+        torch.testing.assert_close(g[3, :, :3, 3], 2 * 36 * float(w) * s.detach()[3, :, :3, 3])
+        rest = g.clone()
+        rest[3, :, :3, 3] = 0.0
+        assert bool((rest == 0).all())
+    if b < 100:
+        small = [torch.randn(4, 3, 4, 4, dtype=torch.float64, requires_grad=True) for _ in range(2)]
+        w3 = torch.tensor([0.2, 0.5, 0.3], dtype=torch.float64)
+
+        def fn(a: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+            return O.squared_origin_derivative_sums([a, c], 2, w3)
+
+        assert torch.autograd.gradcheck(fn, tuple(small))
+        assert torch.autograd.gradgradcheck(fn, tuple(small))

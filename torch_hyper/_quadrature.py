@@ -18,7 +18,6 @@ import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
-from . import _reuse as reuse
 from . import _series as S
 from ._tensor import HyperTensor
 
@@ -393,93 +392,6 @@ def squared_point_derivative_sum(
     if not (torch.is_grad_enabled() and (coeffs.requires_grad or src.requires_grad)):
         return _point_terms(coeffs, src, weights, j, from_pose)[0]  # nothing to record
     return _SquaredPointDerivative.apply(coeffs, src, weights, j, from_pose)
-
-
-def squared_origin_derivative_sum(stack: Tensor, j: int, weights: Tensor) -> Tensor:
-    """``sum_b W_b |j! g~_j[b, :3, 3]|^2``: derivative j of the origin of a hyper transform.
-
-    The origin of a body whose hyper pose is ``g~`` (eq. (38)) moves along the translation
-    column of ``g~``: its coefficient j is ``g~_j[:3, 3]`` (equal to ``h_j [r; 1]`` with ``r``
-    the origin, eqs. (45)-(46), without forming ``h``). One autograd node; its backward writes
-    the cotangent, zero but for that column of coefficient j, with the samples innermost into
-    a pooled buffer (what the pk tree kernel's backward reads fastest; fresh memory of that
-    size costs page faults).
-
-    Args:
-        stack: (K+1, *B, 4, 4) coefficient stack of a hyper transform, K >= j.
-        j: derivative order.
-        weights: per-sample weights broadcastable to ``B`` (:func:`sample_weights`; constant).
-
-    Returns:
-        0-d tensor, differentiable w.r.t. ``stack``.
-    """
-    if not (torch.is_grad_enabled() and stack.requires_grad):
-        return _origin_terms(stack, weights, j)[0]
-    return _SquaredOriginDerivative.apply(stack, weights, j)
-
-
-#: pooled cotangents of :func:`squared_origin_derivative_sum` kept per shape: one per frame
-#: whose gradient is alive at once (all of a robot's frames until the tree kernel's backward)
-ORIGIN_SLOTS = 32
-
-
-def _origin_terms(stack: Tensor, weights: Tensor, j: int) -> tuple[Tensor, Tensor]:
-    """``(value, W p_j)`` with ``p_j = g~_j[..., :3, 3]`` (*B, 3)."""
-    p = stack[j, ..., :3, 3]
-    wp = p * (weights.unsqueeze(-1) if weights.ndim else weights)
-    f = S.factorial(j)
-    return (wp * p).sum() * float(f * f), wp
-
-
-class _SquaredOriginDerivative(torch.autograd.Function):
-    """:func:`squared_origin_derivative_sum` as one node."""
-
-    @staticmethod
-    def forward(ctx: Any, stack: Tensor, weights: Tensor, j: int) -> Tensor:  # type: ignore[override]
-        value, wp = _origin_terms(stack, weights, j)
-        ctx.save_for_backward(stack, weights)
-        ctx.j, ctx.wp = j, wp
-        return value
-
-    @staticmethod
-    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, None, None]:
-        stack, weights = ctx.saved_tensors
-        j = ctx.j
-        f = S.factorial(j)
-        if torch.is_grad_enabled():  # create_graph: recompute from the inputs, differentiably
-            wp = _origin_terms(stack, weights, j)[1]
-            gs = torch.zeros_like(stack)
-            gs[j, ..., :3, 3] = wp * (g * (2.0 * f * f))
-            return gs, None, None
-        k1, batch = stack.shape[0], stack.shape[1:-2]
-        bf = batch.numel()
-        (buf,) = reuse.reusable("origin.grad", [(k1, 4, 4, bf)], stack, slots=ORIGIN_SLOTS)
-        buf.zero_()  # every entry: autograd may have summed another cotangent into it in place
-        dst = buf[j, :3, 3]  # (3, Bf)
-        torch.mul(ctx.wp.reshape(bf, 3).mT, g * (2.0 * f * f), out=dst)
-        # a new tensor on the pooled memory (autograd keeps it rather than cloning it)
-        out = buf.detach().movedim(-1, 1).reshape(stack.shape)
-        setattr(out, _ORIGIN_MARK, (j, out._version))
-        return out, None, None
-
-
-#: attribute of the cotangent :class:`_SquaredOriginDerivative` hands to autograd: ``(j,
-#: version)``. While the tensor's version is unchanged (nothing summed into it in place) it is
-#: zero except ``[j, ..., :3, 3]``, and a consumer (the pk tree kernel's backward) may read that
-#: column alone (:func:`origin_column`)
-_ORIGIN_MARK = "_torch_hyper_origin_column"
-
-
-def origin_column(g: Tensor) -> int | None:
-    """j when ``g`` is an origin penalty's cotangent as written: zero but ``g[j, ..., :3, 3]``.
-
-    None for any other tensor, and for that cotangent once edited in place (autograd summing
-    another cotangent into it, a hook): its version then differs from the one recorded.
-    """
-    mark = getattr(g, _ORIGIN_MARK, None)
-    if mark is None or mark[1] != g._version:
-        return None
-    return int(mark[0])
 
 
 class _LimitHinges(torch.autograd.Function):

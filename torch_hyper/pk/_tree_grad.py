@@ -37,7 +37,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from .._quadrature import origin_column
+from .._origin import origin_column
 from .._reuse import reusable
 from ._tree_pool import chunking, fuse, output_blocks
 from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
@@ -223,7 +223,7 @@ class TreeFunction(torch.autograd.Function):
     graph keeps until its backward ran, even where the caller dropped them). Per-frame outputs
     (not views of one stacked result) keep autograd from zero-filling the whole result once per
     frame. A cotangent the same for every sample (a sum) is written once; an origin penalty's
-    (:func:`torch_hyper._quadrature.origin_column`: zero but one translation column) is read
+    (:func:`torch_hyper._origin.origin_column`: zero but one translation column) is read
     by that column alone.
     """
 
