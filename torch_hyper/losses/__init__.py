@@ -12,7 +12,14 @@ backpropagates to whatever produced them (trajectory parameters, joint values, c
 * a frame's hyper transform: a HyperTensor ``(..., 4, 4)`` such as a frame of
   :func:`torch_hyper.pk.forward_kinematics`, whose origin moves along its translation column
   (eq. (38)) (with a rotational term it is normalised by ``HyperSE3.from_transform`` first);
-* joint values: a HyperTensor ``(..., n)``, e.g. ``trajectory.sample(times, 4)``.
+* joint values: a HyperTensor ``(..., n)``, e.g. ``trajectory.sample(times, 4)``;
+* several bodies at once (the motion penalties): a mapping such as the frames' dict of
+  ``forward_kinematics`` or ``hyper_states``, or a list or tuple; their penalties are summed,
+  every frame origin's in one autograd node.
+
+The modules: ``_motion.py`` (derivative and motion penalties), ``_limits.py`` (joint-limit
+hinges), ``_common.py`` (their shared checks); the fused nodes are in
+:mod:`torch_hyper._quadrature` and :mod:`torch_hyper._origin`.
 
 Reduction over the samples (``reduction=``):
 

@@ -308,8 +308,9 @@ def hyper_states(
 
     For users who penalise the motion of points along the arm (every link), not only the tool.
     A penalty of a frame's origin alone needs no hyper-state: ``losses.snap_penalty(T)`` takes
-    the frame's hyper transform from :func:`forward_kinematics` (and a state from here takes
-    its origin from that transform too).
+    the frame's hyper transform from :func:`forward_kinematics`, and ``losses.snap_penalty``
+    of its whole dict every frame's in one node (a state from here takes its origin from that
+    transform too, and the dict returned here goes to a penalty the same way).
 
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` of q's dtype.
