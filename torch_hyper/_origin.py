@@ -40,7 +40,8 @@ def squared_origin_derivative_sum(stack: Tensor, j: int, weights: Tensor) -> Ten
     Args:
         stack: (K+1, *B, 4, 4) coefficient stack of a hyper transform, K >= j.
         j: derivative order.
-        weights: per-sample weights broadcastable to ``B`` (:func:`sample_weights`; constant).
+        weights: per-sample weights broadcastable to ``B``
+            (:func:`torch_hyper._quadrature.sample_weights`; constant).
 
     Returns:
         0-d tensor, differentiable w.r.t. ``stack``.
@@ -119,7 +120,8 @@ def squared_origin_derivative_sums(stacks: list[Tensor], j: int, weights: Tensor
     Args:
         stacks: (K+1, *B, 4, 4) coefficient stacks of one shape, dtype and device, K >= j.
         j: derivative order.
-        weights: per-sample weights broadcastable to ``B`` (:func:`sample_weights`; constant).
+        weights: per-sample weights broadcastable to ``B``
+            (:func:`torch_hyper._quadrature.sample_weights`; constant).
 
     Returns:
         0-d tensor, differentiable w.r.t. every stack.
