@@ -377,3 +377,18 @@ def test_the_sums_node_hands_back_marked_cotangents(b: int) -> None:
 
         assert torch.autograd.gradcheck(fn, tuple(small))
         assert torch.autograd.gradgradcheck(fn, tuple(small))
+
+
+def test_several_bodies_under_torch_func_match_eager() -> None:
+    """Under ``torch.func.grad`` (and ``vmap`` of it) the bodies go one by one, op by op: the
+    same gradient as the fused node's in eager mode."""
+    stacks = torch.randn(3, 5, 7, 4, 4, dtype=torch.float64)
+
+    def total(x: torch.Tensor) -> torch.Tensor:
+        return losses.snap_penalty([HyperTensor.from_coeffs(s) for s in x.unbind(0)])
+
+    eager = stacks.clone().requires_grad_(True)
+    (g_ref,) = torch.autograd.grad(total(eager), eager)
+    torch.testing.assert_close(torch.func.grad(total)(stacks), g_ref, rtol=1e-12, atol=0)
+    batched = torch.func.vmap(torch.func.grad(total))(stacks[None].expand(2, *stacks.shape))
+    torch.testing.assert_close(batched[1], g_ref, rtol=1e-12, atol=0)
