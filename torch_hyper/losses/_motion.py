@@ -279,12 +279,8 @@ def _bodies_penalty(xs: list[Any], j: int, weights: dict[str, Any], kw: dict[str
         same = all(
             s.shape == s0.shape and s.dtype == s0.dtype and s.device == s0.device for s in stacks
         )
-        batch = s0.shape[1:-2]
-        if same and C.fast_route(s0, batch, kw["times"], *stacks[1:]):
-            tdim = C._batch_dim(kw["time_dim"], len(batch))
-            w = Q.sample_weights(
-                batch, kw["reduction"], kw["times"], kw["dt"], tdim, s0.dtype, s0.device
-            )
+        w = _origin_weights(stacks, kw) if same else None
+        if w is not None:
             total = O.squared_origin_derivative_sums(stacks, j, w)
             if weights["translation_weight"] != 1.0:
                 total = weights["translation_weight"] * total
@@ -311,12 +307,20 @@ def _fused_origin_penalty(stack: Tensor, j: int, kw: dict[str, Any]) -> Tensor |
     """The origin term of a hyper transform stack (K+1, *B, 4, 4) as one node, or None where
     the op-by-op route must run (as :func:`_fused_point_penalty`); ``kw``: the reduction's
     ``reduction``, ``times``, ``dt``, ``time_dim``."""
-    batch, times = stack.shape[1:-2], kw["times"]
-    if not C.fast_route(stack, batch, times):
+    w = _origin_weights([stack], kw)
+    return None if w is None else O.squared_origin_derivative_sum(stack, j, w)
+
+
+def _origin_weights(stacks: list[Tensor], kw: dict[str, Any]) -> Tensor | None:
+    """The reduction's sample weights for hyper transform stacks of one batch shape, or None
+    where the op-by-op route must run (``torch.func``, compile, differentiated times, an empty
+    batch)."""
+    s0 = stacks[0]
+    batch, times = s0.shape[1:-2], kw["times"]
+    if not C.fast_route(s0, batch, times, *stacks[1:]):
         return None
     tdim = C._batch_dim(kw["time_dim"], len(batch))
-    w = Q.sample_weights(batch, kw["reduction"], times, kw["dt"], tdim, stack.dtype, stack.device)
-    return O.squared_origin_derivative_sum(stack, j, w)
+    return Q.sample_weights(batch, kw["reduction"], times, kw["dt"], tdim, s0.dtype, s0.device)
 
 
 def jerk_penalty(x: Body | Mapping[str, Body] | Sequence[Body], **kwargs: Any) -> Tensor:
