@@ -130,14 +130,21 @@ def test_inverse_and_solve(order, shape, seed):
     c[0] = c[0] + 4 * torch.eye(3, dtype=torch.float64)
     a = th.HyperTensor.from_coeffs(c)
     eye = th.constant(torch.eye(3, dtype=torch.float64).expand(shape + (3, 3)), order)
-    close(torch.linalg.inv(a) @ a, eye)
-    close(a @ torch.linalg.inv(a), eye)
+    inv = torch.linalg.inv(a)
+
+    def tol(y: th.HyperTensor) -> float:
+        # roundoff of the products' sums: eps times the size of their terms (the inverse's
+        # coefficients grow like |A_0^-1 A_1|^k: 5e5 at order 3 for some seeds)
+        return max(1e-10, 1e-14 * float(c.abs().max() * y.coeffs.abs().max()))
+
+    close(inv @ a, eye, tol(inv))
+    close(a @ inv, eye, tol(inv))
     b = th.HyperTensor.from_coeffs(
         torch.randn((order + 1,) + shape + (3,), generator=g, dtype=torch.float64)
     )
     x = torch.linalg.solve(a, b)
     close(torch.einsum("...ij,...j->...i", a.coeffs[0], x.coeffs[0]), b.coeffs[0])
-    close((a @ x.unsqueeze(-1)).squeeze(-1), b)
+    close((a @ x.unsqueeze(-1)).squeeze(-1), b, tol(x))
 
 
 def test_matmul_matches_pairwise_definition():

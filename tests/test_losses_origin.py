@@ -1,6 +1,7 @@
 """Motion penalties of a frame's origin straight from its hyper transform (``losses`` on a
 HyperTensor (..., 4, 4), and on a HyperSE3 built by ``from_transform``): one node whose
-backward writes a pooled, samples-innermost cotangent (torch_hyper/_origin.py).
+backward writes a cotangent zero but one column, in lazily zeroed memory
+(torch_hyper/_origin.py, torch_hyper/_reuse.py).
 
 References: the op-by-op penalty of the translation column indexed as a HyperTensor (autograd
 through the indexing), the hyper-state's point route (``h [r; 1]``), ``gradcheck``, central
@@ -70,7 +71,7 @@ def test_origin_penalties_of_every_frame_match_the_indexed_translation(b: int, k
     ref, ref_grad = total(False)
     torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
     torch.testing.assert_close(grad, ref_grad, rtol=1e-11, atol=1e-11 * float(ref_grad.abs().max()))
-    # again (the pooled cotangents are reused) and with a held gradient in between
+    # again (fresh cotangents, the gradient memory pooled) and with a held gradient in between
     again = total(True)
     torch.testing.assert_close(again[1], grad, rtol=0, atol=0)
 
@@ -312,6 +313,65 @@ def test_the_penalty_of_every_frame_at_once_is_the_sum_of_each(b: int, kw: dict,
     torch.testing.assert_close(g, g_ref, rtol=1e-11, atol=1e-11 * float(g_ref.abs().max()))
 
 
+MIXES = ["all", "jerk", "reversed", "split", "plus-sum", "hole", "twice", "subset"]
+
+
+def _mixed_loss(mix: str, frames: list, indexed: bool) -> torch.Tensor:
+    """Origin penalties of the tree's frames combined as ``mix``: the fused calls, or each
+    term's op-by-op reference (``indexed``)."""
+
+    def snap(x: list) -> torch.Tensor:
+        return _indexed_sum(x, 4, {}) if indexed else losses.snap_penalty(x)
+
+    def jerk(x: list) -> torch.Tensor:
+        return _indexed_sum(x, 3, {}) if indexed else losses.jerk_penalty(x)
+
+    half = len(frames) // 2
+    if mix in ("all", "subset"):
+        return snap(frames)
+    if mix == "jerk":  # coefficient 3 of an order-4 forward: coefficient 4 of R is zero
+        return jerk(frames)
+    if mix == "reversed":
+        return snap(frames[::-1])
+    if mix == "split":  # two penalties, two coefficients, on disjoint frames
+        return snap(frames[:half]) + 3.0 * jerk(frames[half:])
+    if mix == "plus-sum":  # one frame's cotangent the same for every sample
+        return snap(frames[1:]) + frames[0].coeffs.sum()
+    if mix == "hole":  # one frame's cotangent summed from an origin's and a sum's
+        return snap(frames) + frames[half].coeffs.sum()
+    assert mix == "twice"  # every frame's cotangent a sum of two origin cotangents
+    return snap(frames) + 0.5 * snap(frames)
+
+
+@pytest.mark.parametrize("b", [7, 601])
+@pytest.mark.parametrize("mix", MIXES)
+def test_origin_penalties_mixed_in_one_backward_match_op_by_op(b: int, mix: str) -> None:
+    """The tree kernel's backward copies one penalty's columns from their shared block (with
+    a sum's cotangent on another frame), per frame where the block does not serve (two
+    penalties, a frame whose cotangent is summed), and densely where a cotangent is summed;
+    over chunk boundaries (601 samples: three backward chunks), with frames merged into their
+    slot's first (the branched tree has fixed frames) and on a subset of frames (the backward
+    reruns the forward). Value and gradient against the same terms op by op, autograd through
+    the indexing."""
+    chain, qc = _frames("branched", b, seed=3)
+    names = list(chain.frame_to_idx)
+    subset = names[::2] if mix == "subset" else None
+
+    def frames() -> list:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), frames=subset)
+        return list(out.values())
+
+    # a dense loss first: the adjoint's cached buffers then hold another call's numbers,
+    # which the routes below must overwrite or zero
+    torch.autograd.grad(sum(t.coeffs.square().sum() for t in frames()), qc)
+    val = _mixed_loss(mix, frames(), indexed=False)
+    (g,) = torch.autograd.grad(val, qc)
+    ref = _mixed_loss(mix, frames(), indexed=True)
+    (g_ref,) = torch.autograd.grad(ref, qc)
+    torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
+    torch.testing.assert_close(g, g_ref, rtol=1e-11, atol=1e-11 * float(g_ref.abs().max()))
+
+
 def test_several_bodies_with_rotation_or_mixed_shapes_go_one_by_one() -> None:
     """A rotational term (each transform normalised) and bodies of different batch shapes
     take the body-by-body route: the same value as the sum of single calls."""
@@ -346,25 +406,34 @@ def test_several_bodies_refuse_bad_input_with_a_message() -> None:
 @pytest.mark.parametrize("b", [6, 20000])
 def test_the_sums_node_hands_back_marked_cotangents(b: int) -> None:
     """Each stack's cotangent from ``squared_origin_derivative_sums`` is marked with its
-    coefficient (views of one zeroed tensor for small stacks, pooled buffers for large ones),
-    zero but that column, and a stack that needs no gradient gets none; ``gradcheck`` and
-    ``gradgradcheck`` on a small case."""
+    coefficient and its place in one block of columns (views of one zeroed tensor, lazily
+    zeroed memory for large stacks), zero but that column, and a stack that needs no
+    gradient gets none; ``gradcheck`` and ``gradgradcheck`` on a small case."""
     w = Q.sample_weights(torch.Size([b]), "mean", None, None, 0, torch.float64, torch.device("cpu"))
     stacks = [torch.randn(5, b, 4, 4, dtype=torch.float64, requires_grad=True) for _ in range(3)]
     const = torch.randn(5, b, 4, 4, dtype=torch.float64)
     seen: list[int | None] = []
     views = [s * 1.0 for s in stacks]
+    blocks: list[tuple[torch.Tensor, int] | None] = []
     for v in views:
         v.register_hook(lambda g: seen.append(O.origin_column(g)))
+        v.register_hook(lambda g: blocks.append(O.origin_block(g)))
     val = O.squared_origin_derivative_sums([*views, const], 3, w)
     val.backward()
     assert seen == [3, 3, 3]
+    # one block (3, 4, b) of the four stacks' columns, each cotangent's at its own place
+    assert all(bk is not None for bk in blocks)
+    assert len({id(bk[0]) for bk in blocks if bk}) == 1
+    assert sorted(bk[1] for bk in blocks if bk) == [0, 1, 2]
+    first = blocks[0]
+    assert first is not None and first[0].shape == (3, 4, b)
     ref = sum(O.squared_origin_derivative_sum(s.detach(), 3, w) for s in [*stacks, const])
     torch.testing.assert_close(val, ref, rtol=1e-12, atol=0)
-    for s in stacks:
+    for k, s in enumerate(stacks):
         g = s.grad
         assert g is not None
         torch.testing.assert_close(g[3, :, :3, 3], 2 * 36 * float(w) * s.detach()[3, :, :3, 3])
+        torch.testing.assert_close(first[0][:, k].mT, g[3, :, :3, 3], rtol=0, atol=0)
         rest = g.clone()
         rest[3, :, :3, 3] = 0.0
         assert bool((rest == 0).all())

@@ -141,3 +141,39 @@ def test_slots_hand_out_a_free_set_each_and_never_a_held_one() -> None:
     extra = take()  # the three kept are held again: fresh
     assert extra.data_ptr() not in kept
     reuse.release()
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("numel", [10, 3 << 20])
+def test_lazy_zeros_are_zeros_and_give_their_memory_back(dtype: torch.dtype, numel: int) -> None:
+    """``lazy_zeros``: zeros of the shape and dtype asked for, contiguous and writable, below
+    and above ``MIN_BYTES`` (a fresh mapping there); the memory of a dropped one goes back to
+    the system (resident memory does not grow over many 24 MB-or-more tensors)."""
+    like = torch.empty(0, dtype=dtype)
+    shape = (numel // 2, 2)
+    z = reuse.lazy_zeros(shape, like)
+    assert z.shape == shape and z.dtype == dtype and z.is_contiguous()
+    assert bool((z == 0).all())
+    z[-1, 1] = 3.0
+    assert float(z.sum()) == 3.0
+    if numel * like.element_size() < reuse.MIN_BYTES:
+        return
+
+    def resident_mb() -> float:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * 4096 / 2**20
+
+    try:
+        resident_mb()
+    except OSError:  # pragma: no cover - not Linux
+        return
+    for _ in range(3):  # the first few settle the allocator
+        w = reuse.lazy_zeros(shape, like)
+        w.fill_(1.0)
+        del w
+    start = resident_mb()
+    for _ in range(20):
+        w = reuse.lazy_zeros(shape, like)
+        w.fill_(1.0)  # every page touched
+        del w
+    assert resident_mb() - start < 2 * numel * like.element_size() / 2**20

@@ -11,7 +11,7 @@ the reductions' weights come from :func:`torch_hyper._quadrature.sample_weights`
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import Tensor
@@ -20,7 +20,7 @@ from . import _reuse as reuse
 from . import _series as S
 
 __all__ = [
-    "ORIGIN_SLOTS",
+    "origin_block",
     "origin_column",
     "squared_origin_derivative_sum",
     "squared_origin_derivative_sums",
@@ -33,9 +33,8 @@ def squared_origin_derivative_sum(stack: Tensor, j: int, weights: Tensor) -> Ten
     The origin of a body whose hyper pose is ``g~`` (eq. (38)) moves along the translation
     column of ``g~``: its coefficient j is ``g~_j[:3, 3]`` (equal to ``h_j [r; 1]`` with ``r``
     the origin, eqs. (45)-(46), without forming ``h``). One autograd node; its backward writes
-    the cotangent, zero but for that column of coefficient j, with the samples innermost into
-    a pooled buffer (what the pk tree kernel's backward reads fastest; fresh memory of that
-    size costs page faults).
+    the cotangent, zero but for that column of coefficient j, into fresh zeroed memory of
+    which only that column's pages are touched (:func:`_column_cotangents`), and marks it.
 
     Args:
         stack: (K+1, *B, 4, 4) coefficient stack of a hyper transform, K >= j.
@@ -49,11 +48,6 @@ def squared_origin_derivative_sum(stack: Tensor, j: int, weights: Tensor) -> Ten
     if not (torch.is_grad_enabled() and stack.requires_grad):
         return _origin_terms(stack, weights, j)[0]
     return _SquaredOriginDerivative.apply(stack, weights, j)
-
-
-#: pooled cotangents of :func:`squared_origin_derivative_sum` kept per shape: one per frame
-#: whose gradient is alive at once (all of a robot's frames until the tree kernel's backward)
-ORIGIN_SLOTS = 32
 
 
 def _origin_terms(stack: Tensor, weights: Tensor, j: int) -> tuple[Tensor, Tensor]:
@@ -84,26 +78,32 @@ class _SquaredOriginDerivative(torch.autograd.Function):
             gs = torch.zeros_like(stack)
             gs[j, ..., :3, 3] = wp * (g * (2.0 * f * f))
             return gs, None, None
-        buf, dst = _origin_grad_buffer(stack, j)
-        torch.mul(ctx.wp.reshape(-1, 3).mT, g * (2.0 * f * f), out=dst)
-        return _marked(buf, stack.shape, j), None, None
+        cols = (ctx.wp * (g * (2.0 * f * f))).unsqueeze(0)
+        return _column_cotangents(cols, stack.shape, j)[0], None, None
 
 
-def _origin_grad_buffer(stack: Tensor, j: int) -> tuple[Tensor, Tensor]:
-    """A zeroed cotangent buffer (K+1, 4, 4, Bf) for ``stack``, samples innermost, from the
-    pool (:data:`ORIGIN_SLOTS` per shape), and the (3, Bf) view of coefficient j's translation."""
-    k1, bf = stack.shape[0], stack.shape[1:-2].numel()
-    (buf,) = reuse.reusable("origin.grad", [(k1, 4, 4, bf)], stack, slots=ORIGIN_SLOTS)
-    buf.zero_()  # every entry: autograd may have summed another cotangent into it in place
-    return buf, buf[j, :3, 3]
+def _column_cotangents(cols: Tensor, shape: torch.Size, j: int) -> list[Tensor]:
+    """The marked cotangents of N stacks of ``shape``, zero but coefficient j's translation
+    columns ``cols`` (N, *B, 3).
 
-
-def _marked(buf: Tensor, shape: torch.Size, j: int) -> Tensor:
-    """``buf`` of :func:`_origin_grad_buffer`, written, as the cotangent of a stack of
-    ``shape``: a new tensor on the pooled memory (autograd keeps it rather than cloning it),
-    marked for :func:`origin_column`."""
-    out = buf.detach().movedim(-1, 1).reshape(shape)
-    setattr(out, _ORIGIN_MARK, (j, out._version))
+    Views of one zeroed tensor (K+1, 4, 4, N, Bf) laid out so that the N columns are one
+    contiguous block ``[j, 3, :3]`` (3, N, Bf), from :func:`torch_hyper._reuse.lazy_zeros`:
+    only that block's pages are touched. Each view is marked for :func:`origin_column` and
+    names the block (:func:`origin_block`), from which a consumer (the pk tree kernel's
+    backward) copies the columns of all N in one call.
+    """
+    n = cols.shape[0]
+    k1, bf = shape[0], shape[1:-2].numel()
+    zs = reuse.lazy_zeros((k1, 4, 4, n, bf), cols)
+    block = zs[j, 3, :3]
+    block.copy_(cols.reshape(n, bf, 3).permute(2, 0, 1))
+    mark = (j, zs._version)  # views share their base's version counter
+    out = []
+    for k in range(n):
+        v = zs[:, :, :, k].permute(0, 3, 2, 1).reshape(shape)
+        setattr(v, _ORIGIN_MARK, mark)
+        setattr(v, _ORIGIN_BLOCK, (block, k))
+        out.append(v)
     return out
 
 
@@ -113,9 +113,9 @@ def squared_origin_derivative_sums(stacks: list[Tensor], j: int, weights: Tensor
     One ``autograd.Function`` call for all of them: the penalty of a robot's every frame at a
     small batch costs about what one frame's does (the Python of a call, not the arithmetic,
     dominates there). Each stack gets the cotangent :func:`squared_origin_derivative_sum` would
-    give it, marked the same way (:func:`origin_column`): pooled, samples innermost, where a
-    stack is large (at least :data:`torch_hyper._reuse.MIN_BYTES`), else a view of one zeroed
-    tensor for all of them.
+    give it, marked the same way (:func:`origin_column`): views of one zeroed tensor whose
+    columns are one block (:func:`origin_block`), which the pk tree kernel's backward copies
+    in one call per chunk.
 
     Args:
         stacks: (K+1, *B, 4, 4) coefficient stacks of one shape, dtype and device, K >= j.
@@ -168,26 +168,8 @@ class _SquaredOriginDerivatives(torch.autograd.Function):
                 gs[j, ..., :3, 3] = wp[k]
                 grads.append(gs if need[k] else None)
             return (None, None, *grads)
-        col = ctx.wp * (g * (2.0 * f * f))  # (N, *B, 3)
-        shape = stacks[0].shape
-        if stacks[0].numel() * stacks[0].element_size() < reuse.MIN_BYTES:
-            # small stacks: one zeroed tensor, coefficient j's columns in one copy, a view each
-            zs = stacks[0].new_zeros((len(stacks),) + shape)
-            zs.select(1, j)[..., :3, 3].copy_(col)
-            views = zs.unbind(0)
-            mark = (j, zs._version)
-            for v in views:
-                setattr(v, _ORIGIN_MARK, mark)
-            return (None, None, *(v if n else None for v, n in zip(views, need)))
-        out: list[Tensor | None] = []
-        for k, s in enumerate(stacks):
-            if not need[k]:
-                out.append(None)
-                continue
-            buf, dst = _origin_grad_buffer(s, j)
-            dst.copy_(col[k].reshape(-1, 3).mT)
-            out.append(_marked(buf, shape, j))
-        return (None, None, *out)
+        views = _column_cotangents(ctx.wp * (g * (2.0 * f * f)), stacks[0].shape, j)
+        return (None, None, *(v if n else None for v, n in zip(views, need)))
 
 
 #: attribute of the cotangent :class:`_SquaredOriginDerivative` hands to autograd: ``(j,
@@ -207,3 +189,17 @@ def origin_column(g: Tensor) -> int | None:
     if mark is None or mark[1] != g._version:
         return None
     return int(mark[0])
+
+
+#: attribute of those cotangents: ``(block, k)``, the (3, N, Bf) block of the N columns of one
+#: backward (:func:`_column_cotangents`) and this cotangent's index k in it
+_ORIGIN_BLOCK = "_torch_hyper_origin_block"
+
+
+def origin_block(g: Tensor) -> tuple[Tensor, int] | None:
+    """``(block, k)`` when :func:`origin_column` holds for ``g``: ``block`` (3, N, Bf) holds
+    the translation columns of the N cotangents of one penalty's backward (samples
+    flattened), ``g``'s as ``block[:, k]``, so that a consumer copies them in one call."""
+    if origin_column(g) is None:
+        return None
+    return cast(tuple[Tensor, int], getattr(g, _ORIGIN_BLOCK, None))

@@ -37,7 +37,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from .._origin import origin_column
+from .._origin import origin_block, origin_column
 from .._reuse import reusable
 from ._tree_pool import chunking, fuse, output_blocks
 from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
@@ -208,6 +208,35 @@ def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor) -> None:
         op(Tensor.addcmul_, out[..., i, :], a[..., k, :], b[..., j, :], value=-1.0)
 
 
+def _column_block(
+    grads: tuple[Tensor | None, ...], col: list[int | None], at: list[int], device: torch.device
+) -> tuple[Tensor, Tensor, int, list[int]] | None:
+    """``(src, idx, j, frames)`` when the column cotangents (``col``) of at least two frames are
+    views of one block (:func:`torch_hyper._origin.origin_block`, one penalty's backward) at
+    consecutive places k0.., all of coefficient j: ``src`` (m, 3, B) their columns, ``idx``
+    their entries in ``gout`` (``at``), ``frames`` their positions in ``grads``. Else None."""
+    found: list[tuple[int, int]] = []
+    block: Tensor | None = None
+    j = None
+    for f, gr in enumerate(grads):
+        if col[f] is None:
+            continue
+        got = origin_block(cast(Tensor, gr))
+        if got is None or (block is not None and got[0] is not block) or (j not in (None, col[f])):
+            return None
+        block, j = got[0], col[f]
+        found.append((got[1], f))
+    if len(found) < 2 or block is None or j is None:
+        return None
+    found.sort()
+    k0 = found[0][0]
+    if [k for k, _ in found] != list(range(k0, k0 + len(found))):
+        return None
+    frames = [f for _, f in found]
+    idx = torch.tensor([at[f] for f in frames], dtype=torch.long, device=device)
+    return block[:, k0 : k0 + len(found)].transpose(0, 1), idx, j, frames
+
+
 class TreeFunction(torch.autograd.Function):
     """The tree kernel with its hand-derived, planned backward.
 
@@ -280,15 +309,23 @@ class TreeFunction(torch.autograd.Function):
         # cotangents the same for every sample (stride 0, e.g. from a sum): written once
         same = [gr is not None and gr.stride(1) == 0 for gr in grads]
         # an origin penalty's cotangent, zero but coefficient j's translation column: zeroed
-        # once, that column alone copied per chunk (a 20th of the cotangent at order 4)
+        # once, that column alone copied per chunk (a 20th of the cotangent at order 4); the
+        # columns of one penalty's frames lie in one block: one copy per chunk for all of them
         col = [None if gr is None or same[f] else origin_column(gr) for f, gr in enumerate(grads)]
+        block = _column_block(grads, col, at, gout.device)
         for f, gr in enumerate(grads):
             if gr is None or col[f] is not None:
                 gout[:, at[f]].zero_()
             elif same[f]:
                 gout[:, at[f]].copy_(gr[:, :1, :3, :].permute(0, 2, 3, 1))
-        chunked = [f for f, gr in enumerate(grads) if gr is not None and not same[f]]
+        inblock = set(block[3]) if block is not None else set()
+        chunked = [
+            f for f, gr in enumerate(grads) if gr is not None and not same[f] and f not in inblock
+        ]
         dense = [f for f in chunked if col[f] is None]
+        # coefficients of the column cotangents: with no dense one, the adjoint's preparation
+        # of its cotangents runs once for all coefficients, then per chunk for these alone
+        cols = sorted({cast(int, col[f]) for f in chunked + sorted(inblock) if col[f] is not None})
         # every view made once: per chunk only its lanes are sliced (the 29-frame tree at
         # B = 1e4 makes 40 chunks of 29 frames)
         gsrc = [
@@ -302,8 +339,11 @@ class TreeFunction(torch.autograd.Function):
             # the outputs the adjoint reads (frames merged into another of their slot: none)
             tops = [blocks[f][:, :3].transpose(1, 2) for f in adj.needs_output]
             tts = [adj.tt[:, j] for j in range(len(adj.needs_output))]
-            if not chunked:  # the cotangents are in gout for every chunk: its cyclic rows once
+            if not dense:  # the cotangents' fixed part in gout for every chunk: prepared once
                 adj.prepare()
+        # every cotangent zero but in one coefficient (origin penalties of one order): the
+        # adjoint forms only the terms that can be nonzero
+        only = cols[0] if len(cols) == 1 and not dense and not any(same) else None
         qb = qc.detach().permute(0, 2, 1)
         # in qc's own layout, from the pool (fresh memory costs page faults, and a gradient
         # that does not match its leaf's layout is cloned by autograd)
@@ -328,8 +368,16 @@ class TreeFunction(torch.autograd.Function):
                 torch._foreach_copy_(
                     [d[..., :r] for d in gdst], [t[..., b0 : b0 + r] for t in gsrc]
                 )
+            if block is not None:
+                src, idx, j = block[:3]
+                gout[j, :, :, 3, :r].index_copy_(0, idx, src[..., b0 : b0 + r])
             if blocks is not None:
-                adj.run(prep=bool(chunked))
+                if dense:
+                    adj.run()
+                else:
+                    for j in cols:
+                        adj.prepare(j)
+                    adj.run(prep=False, j=only)
                 gq = adj.gq
             else:
                 back.run()

@@ -123,6 +123,7 @@ class _OutputAdjoint:
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
         self.prep: list[tuple[Any, tuple[object, ...], dict[str, object]]] = []
+        self._prep_j: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
         for k1 in reps:
             self.prep.append(
                 (Tensor.copy_, (g[:, inner[k1], :, :3], g[:, self.g_at[k1], :, :3]), {})
@@ -179,6 +180,8 @@ class _OutputAdjoint:
                         value=sign,
                     )
         op(Tensor.copy_, wf[:, :nw, 5:], gm[:, :, 3, :3])
+        n1 = len(ops)  # the end of step 1 (see :meth:`_ops_at`)
+        self._step1 = (x, tm, gm, wf, nw, zero)
         # 2. into the anchor slots (runs of consecutive anchors as views; slot 0, the root,
         # is never read), then the partial sums folded in and the subtree sums from the leaves
         wr = buf(K + 1, nm + 1, 8, b)
@@ -261,21 +264,93 @@ class _OutputAdjoint:
             op(Tensor.zero_, self.gq)
             op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
         self.ops = fuse(ops)
+        self._rest = ops[n1:]
+        self._ops_j: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
 
-    def run(self, prep: bool = True) -> None:
+    def run(self, prep: bool = True, j: int | None = None) -> None:
         """``gq`` from ``tt`` and ``gout`` (rows 0..2).
 
         Args:
             prep: fill rows 3, 4 of ``gout`` first (False: they hold this chunk's already, the
                 caller ran :meth:`prepare` after writing cotangents the same for every chunk).
+            j: the cotangents are zero but in coefficient j (origin penalties of one order):
+                step 1 forms only the terms that can be nonzero (:meth:`_ops_at`).
         """
-        for f, args, kw in (self.prep + self.ops) if prep else self.ops:
+        ops = self.ops if j is None else self._ops_at(j)
+        for f, args, kw in (self.prep + ops) if prep else ops:
             f(*args, **kw)  # type: ignore[operator]
 
-    def prepare(self) -> None:
-        """Rows 3, 4 of ``gout`` from rows 0, 1 (what :meth:`run` does first)."""
-        for f, args, kw in self.prep:
+    def _ops_at(self, j: int) -> list[tuple[Any, tuple[object, ...], dict[str, object]]]:
+        """The op list for cotangents zero but in coefficient j: ``R_l = G_j T_(j-l)^T`` has one
+        term for l <= j and none above, so step 1 writes each coefficient l <= j from one lag
+        (a third of its work at order 4, j = 4) and zeroes those above; the rest as in
+        :attr:`ops`."""
+        got = self._ops_j.get(j)
+        if got is not None:
+            return got
+        x, tm, gm, wf, nw, zero = self._step1
+        ops: list[tuple[Any, tuple[object, ...], dict[str, object]]] = []
+
+        def op(f: object, *args: object, **kw: object) -> None:
+            ops.append((f, args, kw))
+
+        if j + 1 < x.shape[0]:
+            op(Tensor.zero_, x[j + 1 :])
+        gj = gm[j : j + 1]
+        for lag in range(j + 1):  # coefficient l = j - lag: its first terms (as in step 1)
+            xl, tl = x[j - lag : j - lag + 1], tm[None, lag]
+            op(torch.mul, tl[:, :, 0], gj[:, :, 0, 1:4], out=xl[:, :, 0:3])
+            op(
+                torch.addcmul,
+                zero,
+                tl[:, :, 0, 1:3],
+                gj[:, :, 0, 3:5],
+                value=-1.0,
+                out=xl[:, :, 3:5],
+            )
+        for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
+            for lag in range(j + 1):
+                xl, tl = x[j - lag : j - lag + 1], tm[None, lag]
+                if sign < 0:
+                    op(Tensor.addcmul_, xl[:, :, 2], tl[:, :, 0, 0], gj[:, :, 0, 2], value=sign)
+                for n in range(1, 4):
+                    op(
+                        Tensor.addcmul_,
+                        xl[:, :, x0 : x0 + 3],
+                        tl[:, :, n],
+                        gj[:, :, n, g0 : g0 + 3],
+                        value=sign,
+                    )
+        op(Tensor.copy_, wf[:, :nw, 5:], gm[:, :, 3, :3])
+        got = self._ops_j[j] = fuse(ops + self._rest)
+        return got
+
+    def prepare(self, j: int | None = None) -> None:
+        """Rows 3, 4 of ``gout`` from rows 0, 1, after the folds (what :meth:`run` does first).
+
+        Args:
+            j: coefficient j alone (the others as the last full preparation left them: for
+                cotangents that change from chunk to chunk in that coefficient only, an origin
+                penalty's).
+        """
+        for f, args, kw in self.prep if j is None else self._prep_at(j):
             f(*args, **kw)  # type: ignore[operator]
+
+    def _prep_at(self, j: int) -> list[tuple[Any, tuple[object, ...], dict[str, object]]]:
+        """The preparation restricted to coefficient j: every op of it reads and writes
+        ``gout`` coefficient by coefficient (its other operands are constants)."""
+        got = self._prep_j.get(j)
+        if got is None:
+            base = self.gout.untyped_storage().data_ptr()
+
+            def cut(a: object) -> object:
+                if isinstance(a, Tensor) and a.untyped_storage().data_ptr() == base:
+                    return a[j : j + 1]
+                return a
+
+            got = [(f, tuple(cut(a) for a in args), kw) for f, args, kw in self.prep]
+            self._prep_j[j] = got
+        return got
 
 
 def output_adjoint(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _OutputAdjoint:
