@@ -98,13 +98,12 @@ def _column_cotangents(cols: Tensor, shape: torch.Size, j: int) -> list[Tensor]:
     block = zs[j, 3, :3]
     block.copy_(cols.reshape(n, bf, 3).permute(2, 0, 1))
     mark = (j, zs._version)  # views share their base's version counter
-    out = []
-    for k in range(n):
-        v = zs[:, :, :, k].permute(0, 3, 2, 1).reshape(shape)
+    # (N, K+1, Bf, 4, 4) as a view (Bf has stride 1, so it splits into B), one per stack
+    out = zs.permute(3, 0, 4, 2, 1).reshape((n,) + tuple(shape)).unbind(0)
+    for k, v in enumerate(out):
         setattr(v, _ORIGIN_MARK, mark)
         setattr(v, _ORIGIN_BLOCK, (block, k))
-        out.append(v)
-    return out
+    return list(out)
 
 
 def squared_origin_derivative_sums(stacks: list[Tensor], j: int, weights: Tensor) -> Tensor:

@@ -196,6 +196,11 @@ class _BackPlan:
 
 #: lanes from which the frames' sums go run by run (fewer lanes: gathered and scattered)
 _WIDE = 64
+#: chunk lanes from which cotangents zero but in one coefficient take the adjoint's op list for
+#: them (:meth:`._tree_wrench._OutputAdjoint._ops_at`: less data, a few more ops). Interleaved,
+#: snap penalty of every frame, forward + backward: iiwa 7 at B = 256 2.34 against 2.63 ms and
+#: tree29 6.69 against 6.91 ms; at B = 101 (one chunk of 101 lanes) 1.86 against 1.74 ms
+_SPARSE_LANES = 128
 #: frames per piece of a run in step 1
 _PIECE = 4
 
@@ -341,9 +346,10 @@ class TreeFunction(torch.autograd.Function):
             tts = [adj.tt[:, j] for j in range(len(adj.needs_output))]
             if not dense:  # the cotangents' fixed part in gout for every chunk: prepared once
                 adj.prepare()
-        # every cotangent zero but in one coefficient (origin penalties of one order): the
-        # adjoint forms only the terms that can be nonzero
-        only = cols[0] if len(cols) == 1 and not dense and not any(same) else None
+        # every cotangent zero but in one coefficient (origin penalties of one order): on wide
+        # chunks the adjoint forms only the terms that can be nonzero
+        sparse = len(cols) == 1 and not dense and not any(same) and step >= _SPARSE_LANES
+        only = cols[0] if sparse else None
         qb = qc.detach().permute(0, 2, 1)
         # in qc's own layout, from the pool (fresh memory costs page faults, and a gradient
         # that does not match its leaf's layout is cloned by autograd)
