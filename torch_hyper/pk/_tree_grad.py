@@ -318,9 +318,13 @@ class TreeFunction(torch.autograd.Function):
         # columns of one penalty's frames lie in one block: one copy per chunk for all of them
         col = [None if gr is None or same[f] else origin_column(gr) for f, gr in enumerate(grads)]
         block = _column_block(grads, col, at, gout.device)
+        zeroed = all(gr is None or col[f] is not None for f, gr in enumerate(grads))
+        if zeroed:
+            gout.zero_()  # every frame's entry in one call (the adjoint's own ones it sets)
         for f, gr in enumerate(grads):
             if gr is None or col[f] is not None:
-                gout[:, at[f]].zero_()
+                if not zeroed:
+                    gout[:, at[f]].zero_()
             elif same[f]:
                 gout[:, at[f]].copy_(gr[:, :1, :3, :].permute(0, 2, 3, 1))
         inblock = set(block[3]) if block is not None else set()
@@ -344,8 +348,11 @@ class TreeFunction(torch.autograd.Function):
             # the outputs the adjoint reads (frames merged into another of their slot: none)
             tops = [blocks[f][:, :3].transpose(1, 2) for f in adj.needs_output]
             tts = [adj.tt[:, j] for j in range(len(adj.needs_output))]
-            if not dense:  # the cotangents' fixed part in gout for every chunk: prepared once
-                adj.prepare()
+        # several chunks and no dense cotangent: the fixed part in gout for every chunk is
+        # prepared once, per chunk only the coefficients of the column cotangents
+        once = not dense and step < batch
+        if blocks is not None and once:
+            adj.prepare()
         # every cotangent zero but in one coefficient (origin penalties of one order): on wide
         # chunks the adjoint forms only the terms that can be nonzero
         sparse = len(cols) == 1 and not dense and not any(same) and step >= _SPARSE_LANES
@@ -378,12 +385,10 @@ class TreeFunction(torch.autograd.Function):
                 src, idx, j = block[:3]
                 gout[j, :, :, 3, :r].index_copy_(0, idx, src[..., b0 : b0 + r])
             if blocks is not None:
-                if dense:
-                    adj.run()
-                else:
+                if once:
                     for j in cols:
                         adj.prepare(j)
-                    adj.run(prep=False, j=only)
+                adj.run(prep=not once, j=only)
                 gq = adj.gq
             else:
                 back.run()
