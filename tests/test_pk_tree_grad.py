@@ -304,12 +304,16 @@ def test_one_frame_under_reverse_mode_by_the_screw_kernel(name: str) -> None:
     _close(hv, hv_ref, 1e-9, f"{name} Hessian-vector product")
 
 
+@pytest.mark.parametrize("pattern", ["mixed", "same"])
 @pytest.mark.parametrize("name", ["iiwa7", "branched", "prismatic"])
-def test_frames_sharing_a_slot_fold_into_one_wrench_series(name: str, taken: Counter[str]) -> None:
+def test_frames_sharing_a_slot_fold_into_one_wrench_series(
+    name: str, pattern: str, taken: Counter[str]
+) -> None:
     # a frame fixed to an earlier frame of its anchor slot (no joint's parent) has no wrench
     # series of its own: its cotangent folds into that frame's (T^f2 = T^f1 C, C constant).
     # Cotangents mixed: some frames the same for every sample (folded once per backward),
-    # the others per sample (folded per chunk); several chunks; against the twin
+    # the others per sample (folded per chunk); or all the same for every sample (the
+    # adjoint's cotangents then have one lane, broadcast); several chunks; against the twin
     chain = _chain(name)
     kern = _tree.tree_kernel(chain)
     nf = chain._num_frames
@@ -317,7 +321,7 @@ def test_frames_sharing_a_slot_fold_into_one_wrench_series(name: str, taken: Cou
     g = torch.Generator().manual_seed(5)
     b = 700
     qc, w = tree_case(4, b, chain.n_joints, nf, g)
-    same = [f % 2 == 0 for f in frames]
+    same = [f % 2 == 0 or pattern == "same" for f in frames]
     wv = torch.randn(5, nf, 1, 4, 4, generator=g, dtype=torch.float64)
     out = _tree.tree_transforms(kern, qc, frames)
     loss = sum(
@@ -329,7 +333,8 @@ def test_frames_sharing_a_slot_fold_into_one_wrench_series(name: str, taken: Cou
     ref = twin_grad(kern, qc, frames, torch.where(mask, wv.expand_as(w), w))
     _close(got, ref, 1e-12, f"{name} mixed cotangents")
     assert taken["outputs"] > 1  # several chunks from the outputs
-    adj = next(iter(kern._out_adjoints.values()))
+    adj = next(reversed(kern._out_adjoints.values()))  # this call's
+    assert adj.gout.shape[-1] == (1 if pattern == "same" else adj.tt.shape[-1])
     # frames merged: the iiwa 7's flange frame into link 7, the slides' tip into d (c, also in
     # a's slot, is joint jd's parent frame and keeps its own series), four in the branched tree
     merged = len(adj.g_at) - len(adj.needs_output)

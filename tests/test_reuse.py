@@ -177,3 +177,15 @@ def test_lazy_zeros_are_zeros_and_give_their_memory_back(dtype: torch.dtype, num
         w.fill_(1.0)  # every page touched
         del w
     assert resident_mb() - start < 2 * numel * like.element_size() / 2**20
+
+
+def test_lazy_zeros_fall_back_to_torch_zeros_without_a_mapping(monkeypatch) -> None:
+    """Where the system refuses the mapping (strict overcommit, the map count), ``lazy_zeros``
+    still returns zeros, from ``torch.zeros``."""
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(reuse.mmap, "mmap", refuse)
+    z = reuse.lazy_zeros((3 << 20,), torch.empty(0, dtype=F64))
+    assert z.shape == (3 << 20,) and z.dtype == F64 and bool((z == 0).all())

@@ -122,7 +122,10 @@ def lazy_zeros(shape: tuple[int, ...], like: Tensor) -> Tensor:
     nbytes = numel * like.element_size()
     if like.device.type != "cpu" or nbytes < MIN_BYTES or not sys.platform.startswith("linux"):
         return torch.zeros(shape, dtype=like.dtype, device=like.device)
-    mem = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)
+    try:
+        mem = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)
+    except (OSError, ValueError):  # no address space or map left (strict overcommit, limits)
+        return torch.zeros(shape, dtype=like.dtype, device=like.device)
     advice = getattr(mmap, "MADV_HUGEPAGE", None)
     if advice is not None:
         try:

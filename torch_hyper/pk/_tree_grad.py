@@ -201,6 +201,10 @@ _WIDE = 64
 #: snap penalty of every frame, forward + backward: iiwa 7 at B = 256 2.34 against 2.63 ms and
 #: tree29 6.69 against 6.91 ms; at B = 101 (one chunk of 101 lanes) 1.86 against 1.74 ms
 _SPARSE_LANES = 128
+#: ``False`` gives cotangents the same in every sample (a sum's) an adjoint of full lanes
+#: rather than one of a single broadcast lane (the 29-frame tree's sum loss at B = 1e4,
+#: interleaved: 187 against 166 ms forward + backward); for benchmarks and debugging only
+LANE_CONSTANT = True
 #: frames per piece of a run in step 1
 _PIECE = 4
 
@@ -256,9 +260,12 @@ class TreeFunction(torch.autograd.Function):
     Either way memory is that of one chunk beyond the results (which, on the first route, the
     graph keeps until its backward ran, even where the caller dropped them). Per-frame outputs
     (not views of one stacked result) keep autograd from zero-filling the whole result once per
-    frame. A cotangent the same for every sample (a sum) is written once; an origin penalty's
-    (:func:`torch_hyper._origin.origin_column`: zero but one translation column) is read
-    by that column alone.
+    frame. A cotangent the same for every sample (a sum) is written once, and where every
+    cotangent is, the adjoint reads them from one broadcast lane. An origin penalty's
+    (:func:`torch_hyper._origin.origin_column`: zero but one translation column) is read by
+    that column alone, the columns of one penalty's frames in one copy per chunk, and where
+    every cotangent is zero but in one coefficient the adjoint forms only the terms that can
+    be nonzero.
     """
 
     @staticmethod
@@ -304,7 +311,9 @@ class TreeFunction(torch.autograd.Function):
             fresh = plan is ctx.plan and plan.stamp == ctx.stamp
         at = list(range(len(grads)))  # the gout entry of each frame's cotangent
         if blocks is not None and not fresh and [blk._version for blk in blocks] == ctx.versions:
-            adj = output_adjoint(kern, k1 - 1, step, frames)
+            # every cotangent the same for every sample (a sum's): the adjoint's of one lane
+            flat = all(gr is None or gr.stride(1) == 0 for gr in grads) and LANE_CONSTANT
+            adj = output_adjoint(kern, k1 - 1, step, frames, lane_constant=flat)
             gout = adj.gout[:, :, :, :3].transpose(2, 3)  # (K+1, F', 3, 4, b) views
             at = adj.g_at
         else:

@@ -71,7 +71,9 @@ class _OutputAdjoint:
         gq: (K+1, n, b) gradient of the joint coefficients (after :meth:`run`).
     """
 
-    def __init__(self, kern: Any, order: int, b: int, frames: tuple[int, ...]) -> None:
+    def __init__(
+        self, kern: Any, order: int, b: int, frames: tuple[int, ...], lane_constant: bool = False
+    ) -> None:
         dt, dev = kern.dtype, kern.device
         K, nm, nfr = order, kern.nm, len(frames)
         ops: list[tuple[object, tuple[object, ...], dict[str, object]]] = []
@@ -118,7 +120,8 @@ class _OutputAdjoint:
         #: the frame positions whose outputs the caller copies into ``tt``, in its order
         self.needs_output = kept
         self.tt = tt = buf(K + 1, nk, 4, 3, b)
-        self.gout = g = buf(K + 1, nk + len(merged) + len(reps), 4, 5, b)
+        # cotangents the same in every sample (a sum's): one lane, broadcast by the ops
+        self.gout = g = buf(K + 1, nk + len(merged) + len(reps), 4, 5, 1 if lane_constant else b)
         self.gq = buf(K + 1, kern.n_joints, b)
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
@@ -353,13 +356,16 @@ class _OutputAdjoint:
         return got
 
 
-def output_adjoint(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _OutputAdjoint:
-    """The cached :class:`_OutputAdjoint` of (order, lanes, frames) in this thread (a few kept)."""
+def output_adjoint(
+    kern: Any, order: int, b: int, frames: tuple[int, ...], lane_constant: bool = False
+) -> _OutputAdjoint:
+    """The cached :class:`_OutputAdjoint` of (order, lanes, frames, ``lane_constant``: the
+    cotangents the same in every sample, ``gout`` of one lane) in this thread (a few kept)."""
     cache = kern._out_adjoints
-    key = (order, b, frames, threading.get_ident())
+    key = (order, b, frames, lane_constant, threading.get_ident())
     adj = cache.pop(key, None)
     if adj is None:
-        adj = _OutputAdjoint(kern, order, b, frames)
+        adj = _OutputAdjoint(kern, order, b, frames, lane_constant)
     cache[key] = adj  # most recent last
     while len(cache) > 4:
         cache.pop(next(iter(cache)))
