@@ -30,6 +30,7 @@ __all__ = [
     "squared_derivative_sum",
     "squared_point_derivative_sum",
     "limit_hinge_sum",
+    "relative_hinge",
 ]
 
 REDUCTIONS = ("mean", "trapezoid", "simpson")
@@ -477,6 +478,16 @@ def _weighted_sum(sq: Tensor, weights: Tensor) -> Tensor:
     if weights.ndim == 0:
         return sq.sum() * weights
     return (sq * weights.unsqueeze(-1)).sum()
+
+
+def relative_hinge(x: Tensor, limit: Tensor) -> Tensor:
+    """Per-sample ``sum_k relu(|x_k| / L_k - 1)^2`` over the last axis: the squared hinge on the
+    relative excess of a symmetric limit, zero (with zero gradient) inside it, C^1 across it.
+
+    Dimensionless, so that limits of different quantities add up: the joint derivatives of
+    ``losses.limit_penalty`` and the torques of ``dynamics.torque_limit_penalty`` share it.
+    """
+    return (torch.relu(x.abs() / limit - 1.0) ** 2).sum(-1)
 
 
 def limit_hinge_sum(

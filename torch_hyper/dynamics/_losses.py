@@ -17,7 +17,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from .._quadrature import time_integral
+from .._quadrature import relative_hinge, time_integral
 from .._tensor import HyperTensor
 
 __all__ = [
@@ -108,9 +108,7 @@ def _hinge(
     lim = _per_joint(limit, x.shape[-1], x, name, positive=True)
     if lim is None:
         raise ValueError(f"{name} is required")
-    # squared hinge on the relative excess: zero (with zero gradient) inside the limit
-    per = (torch.relu(x.abs() / lim - 1.0) ** 2).sum(-1)
-    return _reduce(per, reduction, times, dt, dim)
+    return _reduce(relative_hinge(x, lim), reduction, times, dt, dim)
 
 
 def torque_limit_penalty(

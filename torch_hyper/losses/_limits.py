@@ -13,11 +13,6 @@ from .._tensor import HyperTensor
 from . import _common as C
 
 
-def _hinge_sq(excess: Tensor) -> Tensor:
-    # squared hinge: zero (with zero gradient) inside the limit, C^1 across it
-    return torch.relu(excess) ** 2
-
-
 def limit_penalty(
     q: HyperTensor,
     j: int,
@@ -45,7 +40,7 @@ def limit_penalty(
     """
     q, lim = _derivative_limit(q, j, limit)
     d = C._derivative(q, j)
-    per = _hinge_sq(d.abs() / lim - 1.0).sum(-1)
+    per = Q.relative_hinge(d, lim)
     return _reduce(per, reduction, times, dt, C._batch_dim(time_dim, q.ndim - 1))
 
 
