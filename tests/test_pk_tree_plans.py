@@ -44,18 +44,26 @@ def level_plans(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def _level_plan_taken(chain: pk.Chain, order: int, frames: list[int]) -> bool:
     kern = _tree.tree_kernel(chain)
-    plan = kern.plan(order, 32, tuple(frames), keep=False)
+    wide = kern.wide if _tree.DEPTH_FIRST else kern
+    plan = wide.plan(order, 32, tuple(frames), keep=False)
     return plan.scratch or kern.nm == 0
 
 
 CHAINS = ["iiwa7", "random0", "random1", "random2", "branched", "mjcf", "sdf", "humanoid"]
 
 
+@pytest.mark.parametrize("depth_first", [True, False])
 @pytest.mark.parametrize("per_frame", [False, True])
 @pytest.mark.parametrize("name", CHAINS)
 def test_level_plans_match_the_lift_route_every_order(
-    name: str, per_frame: bool, level_plans: None, monkeypatch: pytest.MonkeyPatch
+    name: str,
+    per_frame: bool,
+    depth_first: bool,
+    level_plans: None,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    # trees run their wide chunks depth first (TreeKernel.wide), or breadth first
+    monkeypatch.setattr(_tree, "DEPTH_FIRST", depth_first)
     if per_frame:  # one result block per frame (what large results get)
         monkeypatch.setattr(_tree, "_ONE_BLOCK", 0)
     chain = _chain(name)
@@ -171,3 +179,90 @@ def test_fuse_runs_ops_in_order_like_the_unfused_list() -> None:
     for f, args, kw in fused:
         f(*args, **kw)  # type: ignore[operator]
     assert torch.equal(x1, x2) and torch.equal(y1, y2)
+
+
+def _depth_first_frames(chain: pk.Chain) -> list[int]:
+    """The moving frames of a pk chain in depth-first pre-order (children by frame index),
+    walked here on pk's parent indices and joint types."""
+    parent = [int(v) for v in chain._direct_parent_idx.tolist()]
+    moving = [int(v) != 0 for v in chain.joint_type_indices.tolist()]
+    order: list[int] = []
+
+    def walk(f: int) -> None:
+        if moving[f]:
+            order.append(f)
+        for c in range(len(parent)):
+            if parent[c] == f:
+                walk(c)
+
+    for root in (f for f in range(len(parent)) if parent[f] < 0):
+        walk(root)
+    return order
+
+
+@pytest.mark.parametrize("name", CHAINS)
+def test_wide_kernel_is_depth_first_one_joint_per_level(name: str) -> None:
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    wide = kern.wide
+    if all(j - i == 1 for i, j, _ in kern.levels):  # a serial chain: already one per level
+        assert wide is kern
+        return
+    assert wide is not kern and wide.dfs and not kern.dfs
+    assert all(j - i == 1 for i, j, _ in wide.levels)
+    # the slots' frames in depth-first order: the joints of each slot, pk's, in that order
+    frames = _depth_first_frames(chain)
+    jidx = [int(v) for v in chain.joint_indices.tolist()]
+    assert wide.joint_of.tolist() == [jidx[f] for f in frames]
+    assert sorted(wide.joint_of.tolist()) == sorted(kern.joint_of.tolist())
+    # every slot's parent slot comes before it
+    assert all(ps[0] <= li for li, ps in enumerate(wide.level_parents))
+
+
+def _check_buffers(levels: list, parents: list) -> tuple[list, list, list]:
+    """level_buffers' plan, checked by replaying it: no level's H is overwritten while a later
+    level still reads it, and a level continues its parents' H in place only when it is the
+    last to read them, row for row."""
+    plevel, inplace, hsel = _tree_pool.level_buffers(levels, parents)
+    of_slot = {s: li for li, (i, j, _) in enumerate(levels) for s in range(i + 1, j + 1)}
+    holds: dict[int, int] = {}  # buffer -> level whose H it holds now
+    for li, ps in enumerate(parents):
+        lp = None if all(p == 0 for p in ps) else of_slot[ps[0]]
+        assert plevel[li] == lp
+        if lp is not None:
+            assert holds[hsel[lp]] == lp, f"level {li}: its parents' H was overwritten"
+        readers = [k for k, q in enumerate(plevel) if q == lp]
+        if inplace[li]:
+            assert lp is not None and hsel[li] == hsel[lp] and max(readers) == li
+            width = levels[lp][1] - levels[lp][0]
+            assert [p - levels[lp][0] - 1 for p in ps] == list(range(width))
+        elif lp is not None:
+            assert hsel[li] != hsel[lp]
+        holds[hsel[li]] = li
+    return plevel, inplace, hsel
+
+
+@pytest.mark.parametrize("name", ["branched", "random0", "random1", "random2", "humanoid"])
+def test_level_buffers_keep_every_h_until_its_last_reader(name: str) -> None:
+    kern = _tree.tree_kernel(_chain(name))
+    _, _, hsel = _check_buffers(kern.levels, kern.level_parents)
+    assert max(hsel) <= 1  # breadth first: two buffers, alternating
+    wide = kern.wide
+    plevel, inplace, hsel = _check_buffers(wide.levels, wide.level_parents)
+    # depth first: the last joint to read a joint's H continues it in place (a chain is updated
+    # in place, as in the serial kernel), and buffers are reused: no more than one per root
+    # child and per fork, plus one
+    readers: dict[int, list[int]] = {}
+    for li, lp in enumerate(plevel):
+        if lp is not None:
+            readers.setdefault(lp, []).append(li)
+    assert inplace == [lp is not None and readers[lp][-1] == li for li, lp in enumerate(plevel)]
+    forks = sum(1 for r in readers.values() if len(r) > 1)
+    roots = sum(1 for lp in plevel if lp is None)
+    assert max(hsel) + 1 <= roots + forks + 1 < len(wide.levels)
+
+
+def test_level_buffers_refuse_a_level_with_parents_in_two_levels() -> None:
+    levels = [(0, 1, None), (1, 2, None), (2, 4, None)]
+    with pytest.raises(AssertionError, match="several levels"):
+        _tree_pool.level_buffers(levels, [[0], [1], [1, 2]])

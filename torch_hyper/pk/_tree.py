@@ -26,7 +26,9 @@ as in the serial kernel; the sample axis is processed in chunks (:data:`CHUNK` s
 :data:`BACK_CHUNK` in the backward, which works chunk by chunk from the results or a rerun of
 the forward, so its memory is that of one chunk beyond the results at any batch size). On wide
 chunks the forward runs one level at a time in one-level buffers that stay in cache, and writes
-each frame into the result as soon as its level is done (:mod:`torch_hyper.pk._tree_plan`).
+each frame into the result as soon as its level is done (:mod:`torch_hyper.pk._tree_plan`); a
+tree does so depth first, one joint per level (:attr:`TreeKernel.wide`), where the work of
+each level is the same as the serial kernel's but its buffers are one joint wide.
 Forward AD and torch.func take the out-of-place twin on the whole block. Result blocks are
 reused across calls once the caller has dropped them
 (:func:`torch_hyper.pk._tree_pool.output_blocks`).
@@ -90,12 +92,25 @@ class TreeKernel:
             (:attr:`covered`; :func:`tree_kernel` passes the moving ancestors of the frames
             asked for, so that a subset of frames costs its own subtree, not the whole tree).
 
+        dfs: number the moving frames depth first, each its own level (one joint per step:
+            the forward of wide chunks, :attr:`wide`), instead of breadth first, a level per
+            depth (all joints of a depth in one step: few torch calls).
+
+    Attributes:
+        wide: the kernel for the forward alone on wide chunks: this one for a serial chain,
+            else its depth-first twin. Level by level, a breadth-first level of several
+            joints works on buffers several joints wide that leave the cache between its
+            steps; depth first, each joint continues its parent's product in place, as the
+            serial kernel does (the 29-frame tree at B = 1e4: see :func:`tree_transforms`).
+
     Raises:
         ValueError: a moving joint whose axis is not of unit length (pk's own FK then does not
             describe a rotation; the caller falls back to the lift route and names the joint).
     """
 
-    def __init__(self, chain: pk.Chain, keep: frozenset[int] | None = None) -> None:
+    def __init__(
+        self, chain: pk.Chain, keep: frozenset[int] | None = None, dfs: bool = False
+    ) -> None:
         dtype, device = chain.dtype, torch.device(chain.device)
         nf = int(chain._num_frames)
         parent = [int(v) for v in chain._direct_parent_idx.tolist()]
@@ -145,7 +160,10 @@ class TreeKernel:
                 anchor[f], rel[f] = f, eye
                 pre[f] = prel @ static[f]
                 level[f] = (level[pa] if pa >= 0 else 0) + 1
-        moving = sorted(level, key=lambda f: (level[f], f))
+        if dfs:
+            moving = _depth_first(level, [anchor[p] if p >= 0 else -1 for p in parent])
+        else:
+            moving = sorted(level, key=lambda f: (level[f], f))
         slot = {f: i + 1 for i, f in enumerate(moving)}  # slot 0: the identity / zero h
         slot[-1] = 0
         nm = len(moving)
@@ -159,8 +177,8 @@ class TreeKernel:
         self.level_parents: list[list[int]] = []
         i = 0
         while i < nm:
-            j = i
-            while j < nm and level[moving[j]] == level[moving[i]]:
+            j = i + 1
+            while not dfs and j < nm and level[moving[j]] == level[moving[i]]:
                 j += 1
             ps = [slot[anchor[parent[f]] if parent[f] >= 0 else -1] for f in moving[i:j]]
             if ps == list(range(ps[0], ps[0] + len(ps))):
@@ -171,6 +189,10 @@ class TreeKernel:
             self.level_parents.append(ps)
             i = j
         self.depth = len(self.levels)
+        #: the same kernel with its moving frames in depth-first order, one per level (see
+        #: :attr:`wide`)
+        self.dfs = dfs
+        self.wide = TreeKernel(chain, keep, dfs=True) if not dfs and nm > self.depth else self
         # local factor x_f(q) = C_f M_f(q) = C + sin q X1 + (1 - cos q) X2 + q X3 (top 3x4)
         x0 = torch.zeros(nm, 3, 4, dtype=torch.float64)
         x1, x2, x3 = torch.zeros_like(x0), torch.zeros_like(x0), torch.zeros_like(x0)
@@ -397,6 +419,21 @@ class TreeKernel:
         return a
 
 
+def _depth_first(level: dict[int, int], up: Sequence[int]) -> list[int]:
+    """The moving frames of ``level`` in depth-first pre-order, children in frame order
+    (``up[f]``: the moving frame whose product frame f continues, -1 for the root)."""
+    kids: dict[int, list[int]] = {}
+    for f in sorted(level):
+        kids.setdefault(up[f], []).append(f)
+    out: list[int] = []
+    stack = list(reversed(kids.get(-1, [])))
+    while stack:
+        f = stack.pop()
+        out.append(f)
+        stack.extend(reversed(kids.get(f, [])))
+    return out
+
+
 def _compose(t: Tensor, x: Tensor) -> Tensor:
     """Affine composition of top rows, (..., 3, 4, b) each: ``[R t][R' t'] = [R R' | R t' + t]``."""
     out = _rot_mul(t, x)
@@ -499,7 +536,8 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
     blocks = output_blocks(kern, shapes, qc)
     if batch > 0 and nfr > 0:
-        plan = kern.plan(order, step, tuple(frames), keep=False)
+        wide = kern.wide if DEPTH_FIRST and step >= _tree_plan._LEVEL_LANES else kern
+        plan = wide.plan(order, step, tuple(frames), keep=False)
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.load(qb, b0, r)
@@ -510,6 +548,9 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
     views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
     return [v[:, i] for v in views for i in range(v.shape[1])]
 
+
+#: wide chunks of a tree run depth first (:attr:`TreeKernel.wide`); False: breadth first
+DEPTH_FIRST = True
 
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20

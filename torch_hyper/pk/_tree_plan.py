@@ -11,8 +11,12 @@ Two orders of the same ops, chosen by the plan:
   fewest torch calls, every joint's values kept;
 * ``keep=False`` on wide chunks (the forward alone): poses and screws of all joints, then *one
   level at a time* its increments ``A``, products ``H`` and frame outputs, in buffers one level
-  wide (``H`` of two levels, alternating), which stay in cache from level to level and chunk to
-  chunk; each frame goes into the caller's result as soon as its level is done.
+  wide (``H`` of the levels still read, :func:`~torch_hyper.pk._tree_pool.level_buffers`), which
+  stay in cache from level to level and chunk to chunk; each frame goes into the caller's result
+  as soon as its level is done. A tree takes the depth-first twin of its kernel here
+  (:attr:`TreeKernel.wide <torch_hyper.pk._tree.TreeKernel>`): one joint per level, each run of
+  a chain of joints forming its poses and screws at its start, each joint continuing its
+  parent's ``H`` in place as in the serial kernel.
 
 Outputs are formed in the plan's (K+1, F, 4, 4, b) buffer (one level of frames wide when
 ``keep=False``), whose bottom rows are set once, and copied into the result; into per-frame
@@ -32,7 +36,7 @@ import torch
 from torch import Tensor
 
 from ._tree_out import _OutputOps, _ranges
-from ._tree_pool import fuse
+from ._tree_pool import _chain_runs, fuse, level_buffers
 
 __all__ = ["_Plan"]
 
@@ -156,61 +160,50 @@ class _Plan(_OutputOps):
         else:  # loaded in the moving frames' order (one gather, no copy of q first)
             qm = self.q = buf(K + 1, nm, b)
             self.q_gather = kern.joint_of
-        q0 = qm[0]
         self.revm = revm = kern.rev.to(dt)
         self.prism = 1.0 - revm
         rev_list = [bool(r) for r in kern.rev.tolist()]
         self.rev_list = rev_list
         # A: local factors x_f = C + sin q X1 + (1 - cos q) X2 + q X3, all moving frames
-        x = buf(nm, 3, 4, b)
-        if kern.any_rev:
-            sin0, omc0 = buf(nm, b), buf(nm, b)
-            op(torch.sin, q0, out=sin0)
-            op(torch.cos, q0, out=omc0)
-            op(Tensor.neg_, omc0)
-            op(Tensor.add_, omc0, 1.0)
-            # x = C + sin q X1 in one op, no copy of C (29-frame tree, B = 1e4: 4 % faster)
-            c0, c1 = kern.x0[..., None], kern.x1[..., None]
-            op(torch.addcmul, c0, c1, sin0[:, None, None, :], out=x)
-            op(Tensor.addcmul_, x, kern.x2[..., None], omc0[:, None, None, :])
-        else:
-            op(Tensor.copy_, x, kern.x0[..., None])
-        if not kern.all_rev:
-            op(Tensor.addcmul_, x, kern.x3[..., None], q0[:, None, None, :])
+        # depth first by level (``kern.dfs``), the first level of each run of a chain of joints
+        # forms the poses and screws of its joints (:meth:`_run_start`), then each its level
+        dfs = by_level and kern.dfs
+        self.x = x = buf(nm, 3, 4, b)
+        self.sin0: Tensor | None = buf(nm, b) if kern.any_rev else None
+        self.omc0: Tensor | None = buf(nm, b) if kern.any_rev else None
+        self.qm = qm
+        self._factors(op, 0, nm)
         t = buf(nm + 1, 3, 4, b)
         t[0] = kern.base[:, :, None]
         slots: list[int] = []
         for _, _, sel in kern.levels:
             slots += list(range(sel.start, sel.stop)) if isinstance(sel, slice) else sel.tolist()
         tp_view = slots == list(range(nm))
-        tp_all = t[:nm] if tp_view else buf(nm, 3, 4, b)
+        # depth first by level, the poses and screws read the parents' poses where they lie
+        tp_all = t[:nm] if tp_view or dfs else buf(nm, 3, 4, b)
         w0 = kern.levels[0][1]  # the first level: the root's children, whose parent pose is I
         tp_all[:w0] = kern.base[:, :, None]  # (a view of t[0] already where tp_view)
         self.t, self.x, self.tp, self.qm = t, x, tp_all, qm
         self.saved = dict(qm=qm, x=x, tp=tp_all, t=t)
         widest = max(j - i for i, j, _ in kern.levels)
         #: screws level by level into buffers one level wide (see the by-level stages)
-        self.narrow = scratch and not tp_view
+        self.narrow = scratch and not tp_view and not kern.dfs
+        #: per level: the level holding its parents (None: the root), whether its product
+        #: continues their H in place, and the buffer of ``hs`` holding its H
+        self.plevel, self.inplace, self.hsel = level_buffers(kern.levels, kern.level_parents)
         if K:
             rows = widest if self.narrow else nm
             self.wc, self.jj = buf(rows, 3, 2, b), buf(rows, 3, 8, b)
             self.s, self.d = buf(K, nm, b), buf(K, nm, b)
             self.a = buf(K, widest if scratch else nm, 3, 4, b)
             if scratch:
-                # H of the previous and of the current level, alternating, except where a
-                # level's joints continue the previous level's one to one: updated in place
-                self.hs = [buf(K, widest, 3, 4, b), buf(K, widest, 3, 4, b)]
-                self.hsel, self.inplace = [0], [False]
-                for li in range(1, len(kern.levels)):
-                    start = kern.levels[li - 1][0] + 1
-                    ps = [p - start for p in kern.level_parents[li]]
-                    same = ps == list(range(kern.levels[li - 1][1] + 1 - start))
-                    self.inplace.append(same)
-                    self.hsel.append(self.hsel[-1] if same else 1 - self.hsel[-1])
+                # H of the levels whose H is still read (breadth first: the previous and the
+                # current level, alternating; see level_buffers)
+                self.hs = [buf(K, widest, 3, 4, b) for _ in range(max(self.hsel) + 1)]
             else:
                 self.h = buf(K, nm + 1, 3, 4, b)
             self.hbuf = buf(K, widest, 3, 4, b)
-            self._series(op, qm[1:])
+            self._series(op, qm[1:], 0, nm)
             self._constant_screws(w0)
         # the stages: one per level (by_level), or all levels in one stage
         level_of_slot = [0] * (nm + 1)
@@ -224,9 +217,12 @@ class _Plan(_OutputOps):
             # they lie (no gather of a slice of them): the 29-frame tree at B = 1e4 about 4 %
             # faster (82.1 against 85.4 ms, interleaved, AMD EPYC)
             per_level = self.narrow
-            parents = [self._poses(op, lev, tp_view, gather=not per_level) for lev in kern.levels]
-            if K and not per_level and nm > w0:
+            levels = [] if dfs else kern.levels  # depth first: the poses by run (_run_start)
+            parents = [self._poses(op, lev, tp_view, not per_level) for lev in levels]
+            if K and not per_level and nm > w0 and not dfs:
                 self._screws(op, w0, nm)
+            # runs of slots whose parents are the slots before them (their poses a view)
+            runs = {i: (i, j, p) for i, j, p in _chain_runs(kern.level_parents, 0)} if dfs else {}
             for li, lev in enumerate(kern.levels):
                 fr = [f for f in moving if level_of_slot[self.anchors[f]] == li]
                 if scratch:
@@ -237,10 +233,12 @@ class _Plan(_OutputOps):
                 cops: list[Op] = []
                 self.stages.append((ops, gops, fr, self.own, cops))
                 lop = rec(ops)
+                if li in runs:
+                    self._run_start(lop, *runs[li], w0)
                 if K and per_level and li > 0:
                     self._screws(lop, lev[0], lev[1], parents[li])
                 if K:
-                    self._increments(lop, lev[0], lev[1])
+                    self._increments(lop, lev[0], lev[1], li)
                     self._products(lop, li)
                 self._outputs(lop, rec(gops), fr, li, rec(cops))
         else:
@@ -281,9 +279,9 @@ class _Plan(_OutputOps):
         i, j, sel = lev
         t, x = self.t, self.x
         dst, tp, xl = t[i + 1 : j + 1], self.tp[i:j], x[i:j]
-        if i == 0:  # the root's children: T = I x (tp holds the identity, set once)
+        if i == 0 or (isinstance(sel, slice) and sel == slice(0, 1)):  # the root's children
             op(Tensor.copy_, dst, xl)
-            return tp
+            return tp if i == 0 else t[sel]  # (tp[:w0] holds the identity, set once)
         if not tp_view:
             if isinstance(sel, slice) and not gather:
                 tp = t[sel]
@@ -296,6 +294,40 @@ class _Plan(_OutputOps):
         op(Tensor.addcmul_, dst, tp[:, :, 2, None, :], xl[:, None, 2])
         op(Tensor.add_, dst[:, :, 3], tp[:, :, 3])
         return tp
+
+    def _factors(self, op: Callable[..., None], i: int, j: int) -> None:
+        """A: local factors ``x = C + sin q X1 + (1 - cos q) X2 + q X3`` of joints i:j."""
+        kern, q0, x = self._kern, self.qm[0, i:j], self.x[i:j]
+        if kern.any_rev:
+            assert self.sin0 is not None and self.omc0 is not None
+            sin0, omc0 = self.sin0[i:j], self.omc0[i:j]
+            op(torch.sin, q0, out=sin0)
+            op(torch.cos, q0, out=omc0)
+            op(Tensor.neg_, omc0)
+            op(Tensor.add_, omc0, 1.0)
+            # x = C + sin q X1 in one op, no copy of C (29-frame tree, B = 1e4: 4 % faster)
+            c0, c1 = kern.x0[i:j, ..., None], kern.x1[i:j, ..., None]
+            op(torch.addcmul, c0, c1, sin0[:, None, None, :], out=x)
+            op(Tensor.addcmul_, x, kern.x2[i:j, ..., None], omc0[:, None, None, :])
+        else:
+            op(Tensor.copy_, x, kern.x0[i:j, ..., None])
+        if not kern.all_rev:
+            op(Tensor.addcmul_, x, kern.x3[i:j, ..., None], q0[:, None, None, :])
+
+    def _run_start(self, op: Callable[..., None], i: int, j: int, p: int, w0: int) -> None:
+        """Depth first: poses and screws of the run of joints i:j, whose parents are the slots
+        ``p:p + j - i`` (their poses a view; the screws of the first ``w0`` joints are constant).
+
+        In the stage of the run's first level, so that they are still in cache when its levels
+        read them. The 29-frame tree at B = 1e4 runs about 8 % faster depth first than breadth
+        first (median of 40-60 interleaved pairs, AMD EPYC), the same with the factors and
+        series formed per run too.
+        """
+        for lev in self._kern.levels[i:j]:
+            self._poses(op, lev, False, gather=False)
+        r0 = max(i, w0)
+        if self.order and r0 < j:
+            self._screws(op, r0, j, self.t[p + r0 - i : p + j - i])
 
     def _screws(self, op: Callable[..., None], i: int, j: int, tp: Tensor | None = None) -> None:
         """C: current screws ``[J | J^2]`` of joints i:j (eq. (50)): direction w, axis point c,
@@ -353,9 +385,9 @@ class _Plan(_OutputOps):
         self.jj0 = self.jj
         self.wc, self.jj = wc, jj
 
-    def _series(self, op: Callable[..., None], xq: Tensor) -> None:
-        """D: series of sin(dq) and 1 - cos(dq) of all joints (eq. (31)); prismatic: dq, 0."""
-        K, s, d = self.order, self.s, self.d
+    def _series(self, op: Callable[..., None], xq: Tensor, r0: int, r1: int) -> None:
+        """D: series of sin(dq) and 1 - cos(dq) of joints r0:r1 (eq. (31)); prismatic: dq, 0."""
+        K, s, d, xq = self.order, self.s[:, r0:r1], self.d[:, r0:r1], xq[:, r0:r1]
         for m in range(1, K + 1):
             op(Tensor.copy_, s[m - 1], xq[m - 1])
             for i in range(1, m - 1):
@@ -366,14 +398,15 @@ class _Plan(_OutputOps):
                 for i in range(2, m):
                     op(Tensor.addcmul_, d[m - 1], xq[i - 1], s[m - i - 1], value=i / m)
         if not self._kern.all_rev:
-            op(Tensor.mul_, s, self.revm[:, None])
-            op(Tensor.addcmul_, s, xq, self.prism[:, None])
+            op(Tensor.mul_, s, self.revm[r0:r1, None])
+            op(Tensor.addcmul_, s, xq, self.prism[r0:r1, None])
 
-    def _increments(self, op: Callable[..., None], i: int, j: int) -> None:
-        """E1: ``A = s J + d J^2`` of joints i:j (J^2 is zero for prismatic joints)."""
+    def _increments(self, op: Callable[..., None], i: int, j: int, li: int | None = None) -> None:
+        """E1: ``A = s J + d J^2`` of joints i:j (J^2 is zero for prismatic joints); by level
+        (``li``), the root's children have ``H = A``, formed in place."""
         a = self.a[:, : j - i] if self.scratch else self.a[:, i:j]
-        if self.scratch and i == 0:  # the first level: H = A, formed in place
-            a = self._level_h(0)
+        if self.scratch and li is not None and self.plevel[li] is None:
+            a = self._level_h(li)
         r0 = 0 if self.narrow else i
         s, d, jj = self.s[:, i:j], self.d[:, i:j], self.jj[r0 : r0 + j - i]
         if self.narrow and i == 0:  # the first level's constant screws
@@ -397,7 +430,7 @@ class _Plan(_OutputOps):
         i, j, sel = kern.levels[li]
         dst = self._level_h(li)
         al = self.a[:, : j - i] if self.scratch else self.a[:, i:j]
-        if li == 0:  # H = A (formed in place by _increments when scratch)
+        if self.plevel[li] is None:  # H = A (formed in place by _increments when scratch)
             if not self.scratch:
                 op(Tensor.copy_, dst, al)
             return
@@ -421,10 +454,12 @@ class _Plan(_OutputOps):
         # the parents' H: views of runs of consecutive parents (at most _RUNS of them), else
         # gathered into ``hbuf``
         pieces: list[tuple[Tensor, Tensor, Tensor]] = []  # (H of the parents, A, H)
-        if self.scratch:  # parents: positions in the previous level
-            start = kern.levels[li - 1][0] + 1
+        if self.scratch:  # parents: positions in their level
+            lp = self.plevel[li]
+            assert lp is not None  # (the root's children returned above)
+            start = kern.levels[lp][0] + 1
             ps = [p - start for p in kern.level_parents[li]]
-            src = self.hs[self.hsel[li - 1]]
+            src = self.hs[self.hsel[lp]]
         else:
             ps, src = kern.level_parents[li], self.h
         runs = _consecutive(ps)

@@ -1,4 +1,5 @@
-"""Result blocks of the frame-tree kernel, reused across calls once the caller dropped them."""
+"""Memory of the frame-tree kernel: result blocks reused across calls once the caller dropped
+them, chunks of samples, the buffers of a level plan's products, fused op runs."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from torch import Tensor
 
 from .._reuse import SOLE, use_count
 
-__all__ = ["chunking", "fuse", "output_blocks"]
+__all__ = ["chunking", "fuse", "level_buffers", "output_blocks"]
 
 
 def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
@@ -107,3 +108,61 @@ def fuse(ops: Sequence[Op]) -> list[Op]:
             out.append((f, args, kw))
     flush()
     return out
+
+
+def level_buffers(
+    levels: Sequence[tuple[int, int, Any]], parents: Sequence[Sequence[int]]
+) -> tuple[list[int | None], list[bool], list[int]]:
+    """Buffers of the products ``H`` of a plan run level by level (levels in run order).
+
+    Returns, per level: the level that holds its parents' slots (None: the root, whose ``H``
+    is zero), whether it continues its parents' ``H`` in place (it is the last level to read
+    them and its joints continue them one to one), and the index of the buffer holding its
+    ``H``. A level's ``H`` lives until the last level reading it is done; a new one takes the
+    first buffer nothing live holds. Breadth first that is two buffers, alternating; depth
+    first (one joint per level) one per branch still to be continued, plus one.
+    """
+    of_slot = {s: li for li, (i, j, _) in enumerate(levels) for s in range(i + 1, j + 1)}
+    plevel: list[int | None] = []
+    for li, ps in enumerate(parents):
+        src = {of_slot.get(p) for p in ps}
+        if len(src) != 1:
+            raise AssertionError(f"level {li} has parents in several levels: {sorted(ps)}")
+        plevel.append(src.pop())
+    last = {lp: li for li, lp in enumerate(plevel) if lp is not None}
+    inplace: list[bool] = []
+    hsel: list[int] = []
+    owner: list[int] = []  # the level whose H each buffer holds
+    for li, lp in enumerate(plevel):
+        same = (
+            lp is not None
+            and last[lp] == li
+            and [p - levels[lp][0] - 1 for p in parents[li]]
+            == list(range(levels[lp][1] - levels[lp][0]))
+        )
+        if same and lp is not None:
+            buf = hsel[lp]
+        else:
+            free = [k for k, o in enumerate(owner) if last.get(o, o) < li]
+            buf = free[0] if free else len(owner)
+            if not free:
+                owner.append(li)
+        owner[buf] = li
+        inplace.append(same)
+        hsel.append(buf)
+    return plevel, inplace, hsel
+
+
+def _chain_runs(parents: Sequence[Sequence[int]], start: int) -> list[tuple[int, int, int]]:
+    """Runs ``(i, j, p)`` of levels of one joint each, from ``start``: rows ``i:j`` whose
+    parents are the slots ``p:p + j - i`` (their poses a view, no gather)."""
+    ps = [pl[0] for pl in parents]
+    runs: list[tuple[int, int, int]] = []
+    i = start
+    while i < len(ps):
+        j = i + 1
+        while j < len(ps) and ps[j] == ps[j - 1] + 1:
+            j += 1
+        runs.append((i, j, ps[i]))
+        i = j
+    return runs
