@@ -44,7 +44,7 @@ def level_plans(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def _level_plan_taken(chain: pk.Chain, order: int, frames: list[int]) -> bool:
     kern = _tree.tree_kernel(chain)
-    wide = kern.wide if _tree.DEPTH_FIRST else kern
+    wide = kern.wide if _tree_plan.DEPTH_FIRST else kern
     plan = wide.plan(order, 32, tuple(frames), keep=False)
     return plan.scratch or kern.nm == 0
 
@@ -63,7 +63,7 @@ def test_level_plans_match_the_lift_route_every_order(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     # trees run their wide chunks depth first (TreeKernel.wide), or breadth first
-    monkeypatch.setattr(_tree, "DEPTH_FIRST", depth_first)
+    monkeypatch.setattr(_tree_plan, "DEPTH_FIRST", depth_first)
     if per_frame:  # one result block per frame (what large results get)
         monkeypatch.setattr(_tree, "_ONE_BLOCK", 0)
     chain = _chain(name)

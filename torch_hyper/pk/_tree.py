@@ -536,8 +536,7 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
     blocks = output_blocks(kern, shapes, qc)
     if batch > 0 and nfr > 0:
-        wide = kern.wide if DEPTH_FIRST and step >= _tree_plan._LEVEL_LANES else kern
-        plan = wide.plan(order, step, tuple(frames), keep=False)
+        plan = _tree_plan.forward_plan(kern, order, step, tuple(frames))
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.load(qb, b0, r)
@@ -548,9 +547,6 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
     views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
     return [v[:, i] for v in views for i in range(v.shape[1])]
 
-
-#: wide chunks of a tree run depth first (:attr:`TreeKernel.wide`); False: breadth first
-DEPTH_FIRST = True
 
 #: result size (bytes) above which every frame gets its own block
 _ONE_BLOCK = 8 << 20

@@ -39,6 +39,7 @@ from torch.autograd.function import once_differentiable
 
 from .._origin import origin_block, origin_column
 from .._reuse import reusable
+from ._tree_plan import forward_plan
 from ._tree_pool import chunking, fuse, output_blocks
 from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
 
@@ -277,7 +278,7 @@ class TreeFunction(torch.autograd.Function):
         shape = (order + 1, 1, 4, 4, lanes)
         blocks = [blk[:, 0] for blk in output_blocks(kern, [shape] * len(frames), qc)]
         qb = qc.detach().permute(0, 2, 1)
-        plan = kern.plan(order, step, frames, keep=False)
+        plan = forward_plan(kern, order, step, frames)
         b0 = 0
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)

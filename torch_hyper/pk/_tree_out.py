@@ -31,6 +31,7 @@ class _OutputOps:
     h: Tensor
     bottom: Tensor
     direct: dict[int, tuple[Tensor, ...]]
+    gtmp: Tensor
     _kern: Any
 
     def _level_h(self, li: int) -> Tensor:
@@ -95,25 +96,20 @@ class _OutputOps:
 
     def _write(self, per_frame: Sequence[Tensor], src: Tensor, frames: Sequence[int]) -> None:
         """The hyper transforms of ``frames`` into their results ``per_frame[f]`` (K+1, 4, 4, b)
-        each: the pose from its slot (or ``src``), coefficients 1..K ``G_j = H_j T_f`` formed
-        in place there, the bottom rows ([0, 0, 0, 1], zeros above) copied; or all of it copied
-        from ``src`` (a frame without a moving ancestor). Every entry is written once.
+        each: the pose from its slot (or ``src``), coefficients 1..K ``G_j = H_j T_f``, the
+        bottom rows ([0, 0, 0, 1], zeros above) copied; or all of it copied from ``src`` (a frame
+        without a moving ancestor). Every entry is written once.
 
-        Each sub-block is one ``as_strided`` view, and the ops go by kind over the level's
-        frames: the products ``G`` first (the first touch of each result block is the product
-        itself), the copies of the poses and bottom rows last. Measured (iiwa 7, all frames,
-        B = 1e4, order 4, 1 thread): about 6-10 % faster than a pose copy, the product and a
-        zeroing of the bottom rows per frame, and faster than the same ops as foreach calls or
-        with the copies first.
+        ``G`` is formed in the plan's one-frame buffer ``gtmp``, which stays in cache, and its
+        last multiply-add writes it into the result: one pass over the result's memory instead
+        of the four of forming it there (iiwa 7, all frames, B = 1e4, order 4: about 7 % faster,
+        median of 30-40 interleaved pairs, AMD EPYC; the 29-frame tree about the same). Each
+        sub-block of the result is one ``as_strided`` view.
         """
         K = self.order
-        cols: list[Tensor] = []
-        xs: list[Tensor] = []
-        ys: list[Tensor] = []
         dst: list[Tensor] = []
         srcs: list[Tensor] = []
-        tops: list[Tensor] = []
-        ts: list[Tensor] = []
+        tmp = self.gtmp
         for fr in frames:
             dest = per_frame[fr]
             ops = self.direct.get(fr)
@@ -123,21 +119,14 @@ class _OutputOps:
             st, off = dest.stride(), dest.storage_offset()
             b = dest.shape[-1]
             pose, h0, h1, h2, p0, p1, p2, t = ops
-            g = dest.as_strided((K, 3, 4, b), st, off + st[0])
-            torch.mul(h0, p0, out=g)
-            cols += [g, g]
-            xs += [h1, h2]
-            ys += [p1, p2]
-            tops.append(dest.as_strided((K, 3, b), (st[0], st[1], st[3]), off + st[0] + 3 * st[2]))
-            ts.append(t)
+            torch.mul(h0, p0, out=tmp)
+            tmp.addcmul_(h1, p1)
+            tmp[:, :, 3].add_(t)
+            torch.addcmul(tmp, h2, p2, out=dest.as_strided((K, 3, 4, b), st, off + st[0]))
             dst.append(dest.as_strided((3, 4, b), st[1:], off))
             srcs.append(pose)
             dst.append(dest.as_strided((K + 1, 4, b), (st[0], st[2], st[3]), off + 3 * st[1]))
             srcs.append(self.bottom)
-        for args in zip(cols, xs, ys):
-            args[0].addcmul_(*args[1:])
-        for u, v in zip(tops, ts):
-            u.add_(v)
         for u, v in zip(dst, srcs):
             u.copy_(v)
 

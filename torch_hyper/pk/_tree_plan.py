@@ -44,6 +44,16 @@ Op = tuple[object, tuple[object, ...], dict[str, object]]
 
 #: chunks of at least this many lanes run level by level (see the module docstring)
 _LEVEL_LANES = 256
+#: wide chunks of a tree run depth first (``TreeKernel.wide``); False: breadth first
+DEPTH_FIRST = True
+
+
+def forward_plan(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
+    """The plan of a forward alone (no tape) on chunks of ``b`` lanes: a level plan of the
+    kernel's depth-first twin on wide chunks of a tree (:data:`DEPTH_FIRST`), else the
+    kernel's own."""
+    wide = kern.wide if DEPTH_FIRST and b >= _LEVEL_LANES else kern
+    return wide.plan(order, b, frames, keep=False)  # type: ignore[no-any-return]
 
 
 class _Plan(_OutputOps):
@@ -128,6 +138,8 @@ class _Plan(_OutputOps):
         self.bottom = buf(K + 1, 4, 1)
         self.bottom[0, 3] = 1.0
         self.bottom = self.bottom.expand(K + 1, 4, b)
+        #: ``G = H T`` of one frame, formed here (in cache) and written to its result once
+        self.gtmp = buf(K, 3, 4, b) if by_level and K else buf(0)
         self.t = buf(1, 3, 4, b)
         self.h = buf(K, 1, 3, 4, b)
         self.saved: dict[str, Tensor] = {}
