@@ -37,8 +37,10 @@ _chain = named_chain
 
 @pytest.fixture
 def level_plans(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Small batches take the wide-chunk route: 75 samples in 3 chunks of 32 lanes."""
+    """Small batches take the wide-chunk route: 75 samples in 3 chunks of 32 lanes (a tree's
+    depth first, unless a test sets ``_tree_plan.DEPTH_FIRST``)."""
     monkeypatch.setattr(_tree_plan, "_LEVEL_LANES", 1)
+    monkeypatch.setattr(_tree_plan, "_DEPTH_FIRST_LANES", 1)
     monkeypatch.setattr(_tree, "CHUNK", 32)
 
 
@@ -266,3 +268,15 @@ def test_level_buffers_refuse_a_level_with_parents_in_two_levels() -> None:
     levels = [(0, 1, None), (1, 2, None), (2, 4, None)]
     with pytest.raises(AssertionError, match="several levels"):
         _tree_pool.level_buffers(levels, [[0], [1], [1, 2]])
+
+
+def test_forward_plan_runs_wide_chunks_of_a_tree_depth_first() -> None:
+    frames = {n: tuple(range(_chain(n)._num_frames)) for n in ("branched", "iiwa7")}
+    tree = _tree.tree_kernel(_chain("branched"))
+    wide = _tree_plan.forward_plan(tree, 4, _tree_plan._DEPTH_FIRST_LANES, frames["branched"])
+    assert wide._kern is tree.wide is not tree and wide.by_level
+    narrow = _tree_plan.forward_plan(tree, 4, _tree_plan._LEVEL_LANES, frames["branched"])
+    assert narrow._kern is tree and narrow.by_level
+    serial = _tree.tree_kernel(_chain("iiwa7"))
+    plan = _tree_plan.forward_plan(serial, 4, _tree_plan._DEPTH_FIRST_LANES, frames["iiwa7"])
+    assert plan._kern is serial

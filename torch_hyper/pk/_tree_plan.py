@@ -46,13 +46,18 @@ Op = tuple[object, tuple[object, ...], dict[str, object]]
 _LEVEL_LANES = 256
 #: wide chunks of a tree run depth first (``TreeKernel.wide``); False: breadth first
 DEPTH_FIRST = True
+#: from this many lanes: below it the depth-first plan's extra torch calls (a level per joint)
+#: cost more than its buffers one joint wide save (29-frame tree, order 4, medians of 150
+#: interleaved pairs against breadth first: 1.05 at 300 lanes, 1.03 at 600, 0.985 at 1500;
+#: 0.86-0.93 at 2000, B = 1e4)
+_DEPTH_FIRST_LANES = 1024
 
 
 def forward_plan(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
     """The plan of a forward alone (no tape) on chunks of ``b`` lanes: a level plan of the
-    kernel's depth-first twin on wide chunks of a tree (:data:`DEPTH_FIRST`), else the
-    kernel's own."""
-    wide = kern.wide if DEPTH_FIRST and b >= _LEVEL_LANES else kern
+    kernel's depth-first twin on chunks of a tree of at least :data:`_DEPTH_FIRST_LANES`
+    lanes (:data:`DEPTH_FIRST`), else the kernel's own."""
+    wide = kern.wide if DEPTH_FIRST and b >= max(_LEVEL_LANES, _DEPTH_FIRST_LANES) else kern
     return wide.plan(order, b, frames, keep=False)  # type: ignore[no-any-return]
 
 
