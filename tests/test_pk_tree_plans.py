@@ -38,15 +38,15 @@ _chain = named_chain
 @pytest.fixture
 def level_plans(monkeypatch: pytest.MonkeyPatch) -> None:
     """Small batches take the wide-chunk route: 75 samples in 3 chunks of 32 lanes (a tree's
-    depth first, unless a test sets ``_tree_plan.DEPTH_FIRST``)."""
+    depth first, unless a test sets ``_tree_pool.DEPTH_FIRST``)."""
     monkeypatch.setattr(_tree_plan, "_LEVEL_LANES", 1)
-    monkeypatch.setattr(_tree_plan, "_DEPTH_FIRST_LANES", 1)
+    monkeypatch.setattr(_tree_pool, "_DEPTH_FIRST_LANES", 1)
     monkeypatch.setattr(_tree, "CHUNK", 32)
 
 
 def _level_plan_taken(chain: pk.Chain, order: int, frames: list[int]) -> bool:
     kern = _tree.tree_kernel(chain)
-    wide = kern.wide if _tree_plan.DEPTH_FIRST else kern
+    wide = kern.wide if _tree_pool.DEPTH_FIRST else kern
     plan = wide.plan(order, 32, tuple(frames), keep=False)
     return plan.scratch or kern.nm == 0
 
@@ -65,7 +65,7 @@ def test_level_plans_match_the_lift_route_every_order(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     # trees run their wide chunks depth first (TreeKernel.wide), or breadth first
-    monkeypatch.setattr(_tree_plan, "DEPTH_FIRST", depth_first)
+    monkeypatch.setattr(_tree_pool, "DEPTH_FIRST", depth_first)
     if per_frame:  # one result block per frame (what large results get)
         monkeypatch.setattr(_tree, "_ONE_BLOCK", 0)
     chain = _chain(name)
@@ -273,10 +273,28 @@ def test_level_buffers_refuse_a_level_with_parents_in_two_levels() -> None:
 def test_forward_plan_runs_wide_chunks_of_a_tree_depth_first() -> None:
     frames = {n: tuple(range(_chain(n)._num_frames)) for n in ("branched", "iiwa7")}
     tree = _tree.tree_kernel(_chain("branched"))
-    wide = _tree_plan.forward_plan(tree, 4, _tree_plan._DEPTH_FIRST_LANES, frames["branched"])
+    wide = _tree_pool.forward_plan(tree, 4, _tree_pool._DEPTH_FIRST_LANES, frames["branched"])
     assert wide._kern is tree.wide is not tree and wide.by_level
-    narrow = _tree_plan.forward_plan(tree, 4, _tree_plan._LEVEL_LANES, frames["branched"])
+    narrow = _tree_pool.forward_plan(tree, 4, _tree_plan._LEVEL_LANES, frames["branched"])
     assert narrow._kern is tree and narrow.by_level
     serial = _tree.tree_kernel(_chain("iiwa7"))
-    plan = _tree_plan.forward_plan(serial, 4, _tree_plan._DEPTH_FIRST_LANES, frames["iiwa7"])
+    plan = _tree_pool.forward_plan(serial, 4, _tree_pool._DEPTH_FIRST_LANES, frames["iiwa7"])
     assert plan._kern is serial
+
+
+@pytest.mark.parametrize("order", [1, 4])
+@pytest.mark.parametrize("name", [n for n in CHAINS if n != "iiwa7"])
+def test_depth_first_kernel_on_a_narrow_chunk_matches_the_lift_route(
+    name: str, order: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # below _LEVEL_LANES the depth-first twin runs its one-stage plan (every level at once)
+    monkeypatch.setattr(_tree_pool, "_DEPTH_FIRST_LANES", 1)
+    chain = _chain(name)
+    qc = Trajectory.random(chain.n_joints, seed=5).coeffs(TIMES, order)
+    kern = _tree.tree_kernel(chain)
+    plan = _tree_pool.forward_plan(kern, order, TIMES.shape[0], tuple(range(chain._num_frames)))
+    assert plan._kern is kern.wide is not kern and not plan.by_level
+    got = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+    ref = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")
+    for k in ref:
+        _close(got[k].coeffs, ref[k].coeffs, 1e-12, f"{name}/{k} order {order}")

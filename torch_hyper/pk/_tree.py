@@ -50,7 +50,7 @@ from .._series import sin_1mcos_nilpotent
 from . import _tree_plan
 from ._tree_grad import TreeFunction
 from ._tree_plan import _Plan
-from ._tree_pool import chunking, output_blocks
+from ._tree_pool import chunking, forward_plan, output_blocks
 
 __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 
@@ -536,7 +536,7 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
     blocks = output_blocks(kern, shapes, qc)
     if batch > 0 and nfr > 0:
-        plan = _tree_plan.forward_plan(kern, order, step, tuple(frames))
+        plan = forward_plan(kern, order, step, tuple(frames))
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.load(qb, b0, r)

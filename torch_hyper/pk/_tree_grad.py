@@ -39,8 +39,7 @@ from torch.autograd.function import once_differentiable
 
 from .._origin import origin_block, origin_column
 from .._reuse import reusable
-from ._tree_plan import forward_plan
-from ._tree_pool import chunking, fuse, output_blocks
+from ._tree_pool import chunking, forward_plan, fuse, output_blocks
 from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
 
 __all__ = ["TreeFunction"]

@@ -44,21 +44,6 @@ Op = tuple[object, tuple[object, ...], dict[str, object]]
 
 #: chunks of at least this many lanes run level by level (see the module docstring)
 _LEVEL_LANES = 256
-#: wide chunks of a tree run depth first (``TreeKernel.wide``); False: breadth first
-DEPTH_FIRST = True
-#: from this many lanes: below it the depth-first plan's extra torch calls (a level per joint)
-#: cost more than its buffers one joint wide save (29-frame tree, order 4, medians of 150
-#: interleaved pairs against breadth first: 1.05 at 300 lanes, 1.03 at 600, 0.985 at 1500;
-#: 0.86-0.93 at 2000, B = 1e4)
-_DEPTH_FIRST_LANES = 1024
-
-
-def forward_plan(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> _Plan:
-    """The plan of a forward alone (no tape) on chunks of ``b`` lanes: a level plan of the
-    kernel's depth-first twin on chunks of a tree of at least :data:`_DEPTH_FIRST_LANES`
-    lanes (:data:`DEPTH_FIRST`), else the kernel's own."""
-    wide = kern.wide if DEPTH_FIRST and b >= max(_LEVEL_LANES, _DEPTH_FIRST_LANES) else kern
-    return wide.plan(order, b, frames, keep=False)  # type: ignore[no-any-return]
 
 
 class _Plan(_OutputOps):
@@ -200,6 +185,10 @@ class _Plan(_OutputOps):
         tp_all = t[:nm] if tp_view or dfs else buf(nm, 3, 4, b)
         w0 = kern.levels[0][1]  # the first level: the root's children, whose parent pose is I
         tp_all[:w0] = kern.base[:, :, None]  # (a view of t[0] already where tp_view)
+        if not (tp_view or dfs):  # gathered parents' poses: every root child's is I, set once
+            for (i, j, _), ps in zip(kern.levels, kern.level_parents):
+                if not any(ps):
+                    tp_all[i:j] = kern.base[:, :, None]
         self.t, self.x, self.tp, self.qm = t, x, tp_all, qm
         self.saved = dict(qm=qm, x=x, tp=tp_all, t=t)
         widest = max(j - i for i, j, _ in kern.levels)

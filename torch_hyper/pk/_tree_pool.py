@@ -13,7 +13,7 @@ from torch import Tensor
 
 from .._reuse import SOLE, use_count
 
-__all__ = ["chunking", "fuse", "level_buffers", "output_blocks"]
+__all__ = ["chunking", "forward_plan", "fuse", "level_buffers", "output_blocks"]
 
 
 def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
@@ -166,3 +166,21 @@ def _chain_runs(parents: Sequence[Sequence[int]], start: int) -> list[tuple[int,
         runs.append((i, j, ps[i]))
         i = j
     return runs
+
+
+#: wide chunks of a tree run depth first (``TreeKernel.wide``); False: breadth first
+DEPTH_FIRST = True
+#: from this many lanes: below it the depth-first plan's extra torch calls (a level per joint)
+#: cost more than its buffers one joint wide save (29-frame tree, order 4, medians of 150
+#: interleaved pairs against breadth first: 1.05 at 300 lanes, 1.03 at 600, 0.985 at 1500;
+#: 0.86-0.93 at 2000, B = 1e4)
+_DEPTH_FIRST_LANES = 1024
+
+
+def forward_plan(kern: Any, order: int, b: int, frames: tuple[int, ...]) -> Any:
+    """The plan (:class:`~torch_hyper.pk._tree_plan._Plan`) of a forward alone (no tape) on
+    chunks of ``b`` lanes: on chunks of a tree of at least :data:`_DEPTH_FIRST_LANES` lanes
+    (:data:`DEPTH_FIRST`) the level plan of the kernel's depth-first twin, else the kernel's
+    own."""
+    wide = kern.wide if DEPTH_FIRST and b >= _DEPTH_FIRST_LANES else kern
+    return wide.plan(order, b, frames, keep=False)
