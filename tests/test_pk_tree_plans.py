@@ -266,7 +266,7 @@ def test_level_buffers_keep_every_h_until_its_last_reader(name: str) -> None:
 
 def test_level_buffers_refuse_a_level_with_parents_in_two_levels() -> None:
     levels = [(0, 1, None), (1, 2, None), (2, 4, None)]
-    with pytest.raises(AssertionError, match="several levels"):
+    with pytest.raises(RuntimeError, match="several levels"):
         _tree_pool.level_buffers(levels, [[0], [1], [1, 2]])
 
 

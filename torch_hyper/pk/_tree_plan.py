@@ -30,7 +30,7 @@ Runs of in-place multiply-adds are fused into foreach calls
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import Tensor
@@ -171,8 +171,8 @@ class _Plan(_OutputOps):
         # forms the poses and screws of its joints (:meth:`_run_start`), then each its level
         dfs = by_level and kern.dfs
         self.x = x = buf(nm, 3, 4, b)
-        self.sin0: Tensor | None = buf(nm, b) if kern.any_rev else None
-        self.omc0: Tensor | None = buf(nm, b) if kern.any_rev else None
+        self.sin0 = buf(nm, b) if kern.any_rev else buf(0)  # sin q, 1 - cos q
+        self.omc0 = buf(nm, b) if kern.any_rev else buf(0)
         self.qm = qm
         self._factors(op, 0, nm)
         t = buf(nm + 1, 3, 4, b)
@@ -305,7 +305,6 @@ class _Plan(_OutputOps):
         """A: local factors ``x = C + sin q X1 + (1 - cos q) X2 + q X3`` of joints i:j."""
         kern, q0, x = self._kern, self.qm[0, i:j], self.x[i:j]
         if kern.any_rev:
-            assert self.sin0 is not None and self.omc0 is not None
             sin0, omc0 = self.sin0[i:j], self.omc0[i:j]
             op(torch.sin, q0, out=sin0)
             op(torch.cos, q0, out=omc0)
@@ -461,8 +460,7 @@ class _Plan(_OutputOps):
         # gathered into ``hbuf``
         pieces: list[tuple[Tensor, Tensor, Tensor]] = []  # (H of the parents, A, H)
         if self.scratch:  # parents: positions in their level
-            lp = self.plevel[li]
-            assert lp is not None  # (the root's children returned above)
+            lp = cast(int, self.plevel[li])  # (the root's children returned above)
             start = kern.levels[lp][0] + 1
             ps = [p - start for p in kern.level_parents[li]]
             src = self.hs[self.hsel[lp]]

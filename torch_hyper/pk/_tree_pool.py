@@ -127,7 +127,7 @@ def level_buffers(
     for li, ps in enumerate(parents):
         src = {of_slot.get(p) for p in ps}
         if len(src) != 1:
-            raise AssertionError(f"level {li} has parents in several levels: {sorted(ps)}")
+            raise RuntimeError(f"internal: level {li} has parents in several levels: {sorted(ps)}")
         plevel.append(src.pop())
     last = {lp: li for li, lp in enumerate(plevel) if lp is not None}
     inplace: list[bool] = []
