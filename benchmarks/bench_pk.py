@@ -28,9 +28,10 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
 Targets (issue 10): tree all within 2x of screw end (iiwa 7), the tree's all frames within 3x
 of its longest path, f+b within 3x of forward (all frames and the end frame). Times are the
 minimum of interleaved repeats (the kernel with its baselines; lift and jvp, much slower, in
-rounds of their own).
+rounds of their own), taken over ``--passes`` sweeps of every robot and size (3 by default), so
+that one slow phase of a shared machine cannot cover every repeat of a row.
 
-Usage: python benchmarks/bench_pk.py [--sizes 1 101 10000] [--threads 1] [--quick]
+Usage: python benchmarks/bench_pk.py [--sizes 1 101 10000] [--threads 1] [--quick] [--passes 3]
 """
 
 from __future__ import annotations
@@ -89,7 +90,19 @@ def robots() -> dict[str, tuple[object, object, str]]:
     }
 
 
-def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # noqa: ANN001
+class Case:
+    """One robot at B samples: the kernel with its baselines (``fns``, the ratios' operands),
+    the slow references (``refs``: lift, nested jvp) and the accuracy check (:meth:`error`)."""
+
+    def __init__(self, name: str, chain, screw, end: str, b: int) -> None:  # noqa: ANN001
+        self.name, self.chain, self.b = name, chain, b
+        self.fns, self.refs, self._check = _candidates(chain, screw, end, b)
+
+    def error(self) -> str:
+        return self._check()
+
+
+def _candidates(chain, screw, end: str, b: int):  # noqa: ANN001, ANN202
     qf, cf = _traj(chain.n_joints)
     t = torch.linspace(0.0, 2 * math.pi, b, dtype=torch.float64)
     qc = cf(t)
@@ -139,17 +152,55 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
     }
     if path is not None:
         fns["tree_path"] = lambda: thpk.forward_kinematics(path, qs)
-    refs = {}
-    if not quick or b <= 101:
-        refs["lift_all"] = lambda: thpk.forward_kinematics(chain, q, method="lift")
-        refs["jvp_all"] = lambda: nested_jvp_derivatives(
+    refs = {
+        "lift_all": lambda: thpk.forward_kinematics(chain, q, method="lift"),
+        "jvp_all": lambda: nested_jvp_derivatives(
+            lambda s: chain.forward_kinematics_tensor(qf(s), analytical_grad=False), t, ORDER
+        ),
+    }
+
+    def check() -> str:
+        # accuracy: tree vs nested jvp (all frames, orders 0..4), relative to max(1, |ref|)
+        got = thpk.forward_kinematics(chain, q)
+        ref = nested_jvp_derivatives(
             lambda s: chain.forward_kinematics_tensor(qf(s), analytical_grad=False), t, ORDER
         )
-    # the kernel and its baselines (the ratios' operands) interleaved among themselves, many
-    # rounds (on a shared machine the minimum needs them to settle); the slow references apart
-    best = interleaved_min(fns, rounds=60 if b <= 101 else 12, budget_s=40.0)
-    best.update(interleaved_min(refs, rounds=10 if b <= 101 else 2, budget_s=30.0))
-    row: dict = {"robot": name, "B": b, "frames": chain._num_frames}
+        err = 0.0
+        for k, v in got.items():
+            i = chain.frame_to_idx[k]
+            for j in range(ORDER + 1):
+                scale = max(1.0, float(ref[j][i].abs().max()))
+                err = max(err, float((v.derivative(j) - ref[j][i]).abs().max()) / scale)
+        return f"{err:.1e}"
+
+    return fns, refs, check
+
+
+def measure(cases: list[Case], passes: int, quick: bool) -> list[dict]:
+    """Every case's row: the minimum of each candidate over ``passes`` sweeps of all cases.
+
+    In each sweep a case's candidates are interleaved among themselves for a share of the
+    rounds. A slow phase of the shared machine (tens of seconds) can cover the whole time one
+    case takes, and it slows short and long calls differently; spread over several sweeps, each
+    case's minimum has several phases to find a calm stretch. The slow references (lift, nested
+    jvp) run in the first sweep alone.
+    """
+    best: list[dict[str, float]] = [{} for _ in cases]
+    for p in range(passes):
+        for c, got in zip(cases, best):
+            small = c.b <= 101
+            rounds = -(-(60 if small else 12) // passes)
+            times = interleaved_min(c.fns, rounds=max(rounds, 4), budget_s=40.0 / passes)
+            if p == 0 and (not quick or small):
+                times.update(interleaved_min(c.refs, rounds=10 if small else 2, budget_s=30.0))
+            for k, v in times.items():
+                got[k] = min(v, got.get(k, v))
+            print(f"pass {p + 1}/{passes}: {c.name} B={c.b}", flush=True)
+    return [_row(c, got) for c, got in zip(cases, best)]
+
+
+def _row(c: Case, best: dict[str, float]) -> dict:
+    row: dict = {"robot": c.name, "B": c.b, "frames": c.chain._num_frames}
     for k, v in best.items():
         row[k] = fmt_time(v)
         row[k + "_s"] = v
@@ -165,19 +216,8 @@ def measure(name: str, chain, screw, end: str, b: int, quick: bool) -> dict:  # 
     if "lift_all" in best:
         row["lift/tree"] = f"{best['lift_all'] / best['tree_all']:.1f}"
         row["jvp/tree"] = f"{best['jvp_all'] / best['tree_all']:.1f}"
-    # accuracy: tree vs nested jvp (all frames, orders 0..4), relative to max(1, |ref|)
-    if b <= 101:
-        got = thpk.forward_kinematics(chain, q)
-        ref = nested_jvp_derivatives(
-            lambda s: chain.forward_kinematics_tensor(qf(s), analytical_grad=False), t, ORDER
-        )
-        err = 0.0
-        for k, v in got.items():
-            i = chain.frame_to_idx[k]
-            for j in range(ORDER + 1):
-                scale = max(1.0, float(ref[j][i].abs().max()))
-                err = max(err, float((v.derivative(j) - ref[j][i]).abs().max()) / scale)
-        row["err vs jvp"] = f"{err:.1e}"
+    if c.b <= 101:
+        row["err vs jvp"] = c.error()
     return row
 
 
@@ -214,23 +254,26 @@ def main() -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 101, 10_000])
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="skip lift and jvp at B > 101")
+    ap.add_argument(
+        "--passes", type=int, default=3, help="sweeps of all cases; each time is their minimum"
+    )
     args = ap.parse_args()
     set_threads(args.threads)
     print("bench_pk: all frames at order 4, float64, CPU")
     print(describe())
-    rows = []
-    for name, (chain, screw, end) in robots().items():
-        for b in args.sizes:
-            rows.append(measure(name, chain, screw, end, b, args.quick))
-            print(
-                f"{name} B={b}: "
-                + ", ".join(f"{h}={rows[-1][k]}" for h, k in COLUMNS[2:] if k in rows[-1])
-            )
+    cases = [Case(name, *r, b) for name, r in robots().items() for b in args.sizes]
+    rows = measure(cases, args.passes, args.quick)
+    for row in rows:
+        print(
+            f"{row['robot']} B={row['B']}: "
+            + ", ".join(f"{h}={row[k]}" for h, k in COLUMNS[2:] if k in row)
+        )
     md = table(rows, COLUMNS)
     print()
     print(md)
     command = "python benchmarks/bench_pk.py " + " ".join(
         ["--sizes", *map(str, args.sizes), "--threads", str(args.threads)]
+        + ["--passes", str(args.passes)]
         + (["--quick"] if args.quick else [])
     )
     path = write_results("bench_pk", rows, markdown=md, command=command)

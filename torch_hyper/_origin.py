@@ -11,7 +11,7 @@ the reductions' weights come from :func:`torch_hyper._quadrature.sample_weights`
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -22,6 +22,7 @@ from . import _series as S
 __all__ = [
     "origin_block",
     "origin_column",
+    "origin_mark",
     "squared_origin_derivative_sum",
     "squared_origin_derivative_sums",
 ]
@@ -97,12 +98,11 @@ def _column_cotangents(cols: Tensor, shape: torch.Size, j: int) -> list[Tensor]:
     zs = reuse.lazy_zeros((k1, 4, 4, n, bf), cols)
     block = zs[j, 3, :3]
     block.copy_(cols.reshape(n, bf, 3).permute(2, 0, 1))
-    mark = (j, zs._version)  # views share their base's version counter
+    version = zs._version  # views share their base's version counter
     # (N, K+1, Bf, 4, 4) as a view (Bf has stride 1, so it splits into B), one per stack
     out = zs.permute(3, 0, 4, 2, 1).reshape((n,) + tuple(shape)).unbind(0)
     for k, v in enumerate(out):
-        setattr(v, _ORIGIN_MARK, mark)
-        setattr(v, _ORIGIN_BLOCK, (block, k))
+        setattr(v, _ORIGIN_MARK, (j, version, block, k))
     return list(out)
 
 
@@ -171,11 +171,25 @@ class _SquaredOriginDerivatives(torch.autograd.Function):
         return (None, None, *(v if n else None for v, n in zip(views, need)))
 
 
-#: attribute of the cotangent :class:`_SquaredOriginDerivative` hands to autograd: ``(j,
-#: version)``. While the tensor's version is unchanged (nothing summed into it in place) it is
+#: attribute of the cotangents :func:`_column_cotangents` hands to autograd: ``(j, version,
+#: block, k)``. While the tensor's version is unchanged (nothing summed into it in place) it is
 #: zero except ``[j, ..., :3, 3]``, and a consumer (the pk tree kernel's backward) may read that
-#: column alone (:func:`origin_column`)
+#: column alone (:func:`origin_column`): ``block`` (3, N, Bf) holds the translation columns of
+#: the N cotangents of one backward (samples flattened), this one's as ``block[:, k]``
 _ORIGIN_MARK = "_torch_hyper_origin_column"
+
+
+def origin_mark(g: Tensor) -> tuple[int, Tensor, int] | None:
+    """``(j, block, k)`` when ``g`` is an origin penalty's cotangent as written: zero but
+    ``g[j, ..., :3, 3]``, which is ``block[:, k]`` of the block of its backward's columns
+    (:func:`origin_block`). None for any other tensor, and
+    for that cotangent once edited in place (autograd summing another cotangent into it, a
+    hook): its version then differs from the one recorded. One attribute read: the pk tree
+    kernel's backward asks this of every frame's cotangent."""
+    mark = getattr(g, _ORIGIN_MARK, None)
+    if mark is None or mark[1] != g._version:
+        return None
+    return mark[0], mark[2], mark[3]
 
 
 def origin_column(g: Tensor) -> int | None:
@@ -184,21 +198,13 @@ def origin_column(g: Tensor) -> int | None:
     None for any other tensor, and for that cotangent once edited in place (autograd summing
     another cotangent into it, a hook): its version then differs from the one recorded.
     """
-    mark = getattr(g, _ORIGIN_MARK, None)
-    if mark is None or mark[1] != g._version:
-        return None
-    return int(mark[0])
-
-
-#: attribute of those cotangents: ``(block, k)``, the (3, N, Bf) block of the N columns of one
-#: backward (:func:`_column_cotangents`) and this cotangent's index k in it
-_ORIGIN_BLOCK = "_torch_hyper_origin_block"
+    mark = origin_mark(g)
+    return None if mark is None else mark[0]
 
 
 def origin_block(g: Tensor) -> tuple[Tensor, int] | None:
     """``(block, k)`` when :func:`origin_column` holds for ``g``: ``block`` (3, N, Bf) holds
     the translation columns of the N cotangents of one penalty's backward (samples
     flattened), ``g``'s as ``block[:, k]``, so that a consumer copies them in one call."""
-    if origin_column(g) is None:
-        return None
-    return cast(tuple[Tensor, int], getattr(g, _ORIGIN_BLOCK, None))
+    mark = origin_mark(g)
+    return None if mark is None else (mark[1], mark[2])

@@ -37,7 +37,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from .._origin import origin_block, origin_column
+from .._origin import origin_mark
 from .._reuse import reusable
 from ._tree_pool import chunking, forward_plan, fuse, output_blocks
 from ._tree_wrench import output_adjoint, outputs_suffice, subtree_sums
@@ -218,32 +218,47 @@ def _cross_acc(op: Any, out: Tensor, a: Tensor, b: Tensor) -> None:
 
 
 def _column_block(
-    grads: tuple[Tensor | None, ...], col: list[int | None], at: list[int], device: torch.device
+    marks: list[tuple[int, Tensor, int] | None], at: list[int], device: torch.device
 ) -> tuple[Tensor, Tensor, int, list[int]] | None:
-    """``(src, idx, j, frames)`` when the column cotangents (``col``) of at least two frames are
-    views of one block (:func:`torch_hyper._origin.origin_block`, one penalty's backward) at
-    consecutive places k0.., all of coefficient j: ``src`` (m, 3, B) their columns, ``idx``
-    their entries in ``gout`` (``at``), ``frames`` their positions in ``grads``. Else None."""
-    found: list[tuple[int, int]] = []
-    block: Tensor | None = None
-    j = None
-    for f, gr in enumerate(grads):
-        if col[f] is None:
-            continue
-        got = origin_block(cast(Tensor, gr))
-        if got is None or (block is not None and got[0] is not block) or (j not in (None, col[f])):
-            return None
-        block, j = got[0], col[f]
-        found.append((got[1], f))
-    if len(found) < 2 or block is None or j is None:
+    """``(src, idx, j, frames)`` when the column cotangents of at least two frames (``marks``:
+    :func:`torch_hyper._origin.origin_mark` of each frame's, None for the others) are views of
+    one block (one penalty's backward) at consecutive places k0.., all of coefficient j:
+    ``src`` (m, 3, B) their columns, ``idx`` their entries in ``gout`` (``at``), ``frames``
+    their positions in ``grads``. Else None."""
+    found = [(mk[2], f) for f, mk in enumerate(marks) if mk is not None]
+    if len(found) < 2:
         return None
+    j, block = None, None
+    for mk in marks:
+        if mk is None:
+            continue
+        if block is None:
+            j, block = mk[0], mk[1]
+        elif mk[1] is not block or mk[0] != j:
+            return None
     found.sort()
     k0 = found[0][0]
     if [k for k, _ in found] != list(range(k0, k0 + len(found))):
         return None
     frames = [f for _, f in found]
-    idx = torch.tensor([at[f] for f in frames], dtype=torch.long, device=device)
-    return block[:, k0 : k0 + len(found)].transpose(0, 1), idx, j, frames
+    idx = _index([at[f] for f in frames], device)
+    return cast(Tensor, block)[:, k0 : k0 + len(found)].transpose(0, 1), idx, cast(int, j), frames
+
+
+#: index tensors of :func:`_column_block`, by (entries, device): a penalty's backward asks for
+#: the same few on every call
+_INDEX: dict[tuple[tuple[int, ...], torch.device], Tensor] = {}
+
+
+def _index(entries: list[int], device: torch.device) -> Tensor:
+    key = (tuple(entries), device)
+    idx = _INDEX.get(key)
+    if idx is None:
+        if len(_INDEX) >= 64:
+            _INDEX.clear()
+        with torch.inference_mode(False):
+            idx = _INDEX[key] = torch.tensor(entries, dtype=torch.long, device=device)
+    return idx
 
 
 class TreeFunction(torch.autograd.Function):
@@ -262,7 +277,7 @@ class TreeFunction(torch.autograd.Function):
     (not views of one stacked result) keep autograd from zero-filling the whole result once per
     frame. A cotangent the same for every sample (a sum) is written once, and where every
     cotangent is, the adjoint reads them from one broadcast lane. An origin penalty's
-    (:func:`torch_hyper._origin.origin_column`: zero but one translation column) is read by
+    (:func:`torch_hyper._origin.origin_mark`: zero but one translation column) is read by
     that column alone, the columns of one penalty's frames in one copy per chunk, and where
     every cotangent is zero but in one coefficient the adjoint forms only the terms that can
     be nonzero.
@@ -325,8 +340,9 @@ class TreeFunction(torch.autograd.Function):
         # an origin penalty's cotangent, zero but coefficient j's translation column: zeroed
         # once, that column alone copied per chunk (a 20th of the cotangent at order 4); the
         # columns of one penalty's frames lie in one block: one copy per chunk for all of them
-        col = [None if gr is None or same[f] else origin_column(gr) for f, gr in enumerate(grads)]
-        block = _column_block(grads, col, at, gout.device)
+        marks = [None if gr is None or same[f] else origin_mark(gr) for f, gr in enumerate(grads)]
+        col = [None if mk is None else mk[0] for mk in marks]
+        block = _column_block(marks, at, gout.device)
         zeroed = all(gr is None or col[f] is not None for f, gr in enumerate(grads))
         if zeroed:
             gout.zero_()  # every frame's entry in one call (the adjoint's own ones it sets)
