@@ -11,6 +11,8 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
       backward reads the frames' results, which hold every parent frame: no rerun);
   snap f+b: the same with a per-sample loss, the squared snap coefficient of every frame's
       origin (the cotangents differ per sample and are full-size tensors from autograd);
+  dense f+b: the kernel alone under dense cotangents: forward, then backward of every frame's
+      coefficients with fixed random cotangents of their full size (no loss ops, no indexing);
   penalty f+b: ``losses.snap_penalty`` of the frames' dict (every frame origin's snap, mean over
       samples, summed; one node for all frames), forward plus backward;
   states fwd / states f+b: ``torch_hyper.pk.hyper_states`` (every frame's hyper-state,
@@ -128,6 +130,13 @@ def _candidates(chain, screw, end: str, b: int):  # noqa: ANN001, ANN202
         total = sum(v.coeffs[ORDER, :, :3, 3].square().sum() for v in out.values())
         total.backward()  # type: ignore[union-attr]
 
+    # fixed dense cotangents of every frame's full size: the kernel without any loss ops
+    cots = [torch.randn_like(v.coeffs) for v in thpk.forward_kinematics(chain, q).values()]
+
+    def dense_fb() -> None:
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg))
+        torch.autograd.backward([v.coeffs for v in out.values()], cots)
+
     def penalty_fb() -> None:
         # the snap penalty of every frame's origin, all frames in one call (one node)
         losses.snap_penalty(thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qg))).backward()
@@ -146,6 +155,7 @@ def _candidates(chain, screw, end: str, b: int):  # noqa: ANN001, ANN202
         "screw_end": lambda: screw.hyper_state(qs),
         "tree_fb": fb,
         "snap_fb": snap_fb,
+        "dense_fb": dense_fb,
         "penalty_fb": penalty_fb,
         "states_fb": states_fb,
         "end_fb": end_fb,
@@ -209,6 +219,7 @@ def _row(c: Case, best: dict[str, float]) -> dict:
         row["all/path"] = f"{best['tree_all'] / best['tree_path']:.2f}"
     row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
     row["snap fb/fwd"] = f"{best['snap_fb'] / best['tree_all']:.2f}"
+    row["dense fb/fwd"] = f"{best['dense_fb'] / best['tree_all']:.2f}"
     row["penalty fb/fwd"] = f"{best['penalty_fb'] / best['tree_all']:.2f}"
     # the states route against its own forward (the tree kernel, then h of every frame)
     row["states fb/fwd"] = f"{best['states_fb'] / best['states_fwd']:.2f}"
@@ -231,6 +242,7 @@ COLUMNS = [
     ("states fwd", "states_fwd"),
     ("tree f+b", "tree_fb"),
     ("snap f+b", "snap_fb"),
+    ("dense f+b", "dense_fb"),
     ("penalty f+b", "penalty_fb"),
     ("states f+b", "states_fb"),
     ("end f+b", "end_fb"),
@@ -240,6 +252,7 @@ COLUMNS = [
     ("all/path", "all/path"),
     ("f+b/fwd", "fb/fwd"),
     ("snap f+b/fwd", "snap fb/fwd"),
+    ("dense f+b/fwd", "dense fb/fwd"),
     ("penalty f+b/fwd", "penalty fb/fwd"),
     ("states f+b/fwd", "states fb/fwd"),
     ("end f+b/fwd", "end fb/fwd"),
