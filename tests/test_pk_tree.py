@@ -23,7 +23,7 @@ from tests.pk_models import (
     named_chain,
     random_tree_urdf,
 )
-from torch_hyper import HyperTensor
+from torch_hyper import HyperTensor, losses
 from torch_hyper.baselines import nested_jvp_derivatives
 from torch_hyper.pk import _tree, _tree_grad
 
@@ -279,3 +279,31 @@ def test_reused_result_memory_never_overwrites_a_held_result(grad: bool) -> None
         _close(again[k].coeffs.detach(), refs[3][k].coeffs, 1e-12, f"reused {k}")
     _close(view.detach(), refs[1]["link_6"].coeffs[1, 3:9], 1e-12, "view")
     _close(torch.from_numpy(arr), refs[2]["tool_a"].coeffs, 1e-12, "numpy")
+
+
+@pytest.mark.parametrize("batch", [3, 300, 20000])
+def test_inference_mode_calls_and_the_calls_after_them(batch: int) -> None:
+    """Under ``torch.inference_mode()`` the kernel (one-block, chunked and per-frame results)
+    and ``hyper_states`` give the values they give outside it, and the plans and pooled result
+    blocks made there serve later calls outside it, with and without gradients (they are made
+    outside inference mode: an inference tensor cannot be written outside it)."""
+    chain = _chain("iiwa7")
+    _tree.release()  # the first calls of this kernel are the inference-mode ones
+    g = torch.Generator().manual_seed(11)
+    qc = torch.randn(5, batch, chain.n_joints, generator=g, dtype=torch.float64)
+    with torch.inference_mode():
+        frames = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+        got = {k: v.coeffs.clone() for k, v in frames.items()}
+        states = thpk.hyper_states(chain, HyperTensor.from_coeffs(qc))
+        pen = float(losses.snap_penalty(states))
+    del frames, states
+    ref = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc[:, :3]), method="lift")
+    for k, v in ref.items():
+        _close(got[k][:, :3], v.coeffs, 1e-12, f"inference {k}")
+    again = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc))
+    for k, v in again.items():
+        torch.testing.assert_close(v.coeffs, got[k], rtol=0, atol=0)
+    assert float(losses.snap_penalty(thpk.hyper_states(chain, HyperTensor.from_coeffs(qc)))) == pen
+    leaf = qc.clone().requires_grad_(True)
+    losses.snap_penalty(thpk.forward_kinematics(chain, HyperTensor.from_coeffs(leaf))).backward()
+    assert leaf.grad is not None and bool(torch.isfinite(leaf.grad).all())

@@ -107,8 +107,10 @@ class HyperSE3:
         return state
 
     def _set_source(self, stack: Tensor) -> None:
-        """Record the hyper transform stack this state is the normalisation of."""
-        self._source, self._source_version = stack, stack._version
+        """Record the hyper transform stack this state is the normalisation of (not for an
+        inference tensor, which keeps no version counter: an edit could not be seen)."""
+        if not stack.is_inference():
+            self._source, self._source_version = stack, stack._version
 
     def _origin_source(self) -> Tensor | None:
         """The source stack (:meth:`from_transform`) while it is as it was, else None."""
