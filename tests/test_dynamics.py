@@ -843,3 +843,29 @@ def test_fast_backward_under_torch_func(monkeypatch):
         )
     gs = torch.func.vmap(torch.func.grad(loss))(qs)
     np.testing.assert_allclose(gs[0].numpy(), g.numpy(), rtol=1e-12, atol=1e-12)
+
+
+def test_a_first_call_under_inference_mode_serves_later_gradients() -> None:
+    """A model's constants are made on its first call; made under ``torch.inference_mode()``
+    they must still serve later calls under autograd (an inference tensor cannot be saved for
+    backward), with the values a model used only outside inference mode gives."""
+    urdf = iiwa7().urdf_path
+    g = torch.Generator().manual_seed(21)
+    q = torch.randn(6, 7, generator=g, dtype=torch.float64)
+    qc = torch.randn(4, 6, 7, generator=g, dtype=torch.float64)
+    fresh, ref = D.from_urdf(urdf), D.from_urdf(urdf)
+    with torch.inference_mode():
+        tau_inf = fresh.inverse_dynamics(q, q, q)
+        series_inf = fresh.inverse_dynamics(th.HyperTensor.from_coeffs(qc)).coeffs
+    torch.testing.assert_close(tau_inf, ref.inverse_dynamics(q, q, q), rtol=0, atol=0)
+    torch.testing.assert_close(
+        series_inf, ref.inverse_dynamics(th.HyperTensor.from_coeffs(qc)).coeffs, rtol=0, atol=0
+    )
+    for model in (fresh, ref):
+        qg, cg = q.clone().requires_grad_(True), qc.clone().requires_grad_(True)
+        model.inverse_dynamics(qg, qg, qg).square().sum().backward()
+        model.inverse_dynamics(th.HyperTensor.from_coeffs(cg)).coeffs.square().sum().backward()
+        if model is fresh:
+            got = (qg.grad, cg.grad)
+    torch.testing.assert_close(got[0], qg.grad, rtol=0, atol=0)
+    torch.testing.assert_close(got[1], cg.grad, rtol=0, atol=0)

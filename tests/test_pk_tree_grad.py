@@ -339,3 +339,65 @@ def test_frames_sharing_a_slot_fold_into_one_wrench_series(
     # a's slot, is joint jd's parent frame and keeps its own series), four in the branched tree
     merged = len(adj.g_at) - len(adj.needs_output)
     assert merged == {"iiwa7": 1, "branched": 4, "prismatic": 1}[name]
+
+
+def _hvp(loss, qc: Tensor, v: Tensor) -> Tensor:  # noqa: ANN001
+    """Hessian-vector product of ``loss(q)`` at ``qc`` by double reverse mode."""
+    q = qc.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(loss(q), q, create_graph=True)
+    (hv,) = torch.autograd.grad((g * v).sum(), q)
+    return hv
+
+
+@pytest.mark.parametrize(("name", "batch"), [("iiwa7", 4), ("branched", 4), ("iiwa7", 1100)])
+def test_hessian_vector_products_match_the_lift_route(name: str, batch: int) -> None:
+    """Second order through the kernel (``create_graph=True``: its backward differentiates the
+    out-of-place twin) equals double autograd through pk's own FK on HyperTensors, for a loss
+    of every frame's coefficients, the jerk penalty of the frames, that of their hyper-states
+    and of the end frame alone (at 1100 samples its single-frame route is the screw kernel's),
+    each with a term of its own in q: an HVP missing the kernel's part would still be nonzero.
+    Order 3 (jerk); 1100 samples cross the wide chunks' depth-first plans."""
+    from torch_hyper import HyperSE3, losses
+
+    chain = named_chain(name)
+    end = chain.get_frame_names()[-1]
+    g = torch.Generator().manual_seed(12)
+    qc = 0.5 * torch.randn(4, batch, chain.n_joints, generator=g, dtype=torch.float64)
+    v = torch.randn(qc.shape, generator=g, dtype=torch.float64)
+
+    def frames(q: Tensor, method: str, subset: list[str] | None = None) -> dict:
+        return thpk.forward_kinematics(
+            chain, HyperTensor.from_coeffs(q), frames=subset, method=method
+        )
+
+    def states(q: Tensor, method: str) -> dict:
+        if method == "tree":
+            return thpk.hyper_states(chain, HyperTensor.from_coeffs(q))
+        return {k: HyperSE3.from_transform(x) for k, x in frames(q, "lift").items()}
+
+    cases = {
+        "squares": lambda q, m: sum((x.coeffs**2).sum() for x in frames(q, m).values()),
+        "penalty": lambda q, m: losses.jerk_penalty(frames(q, m)),
+        "states": lambda q, m: losses.jerk_penalty(states(q, m), rotation_weight=0.5),
+        "end": lambda q, m: (frames(q, m, [end])[end].coeffs ** 2).sum(),
+    }
+    for what, loss in cases.items():
+        got = _hvp(lambda q: loss(q, "tree") + (q**2).sum(), qc, v)  # noqa: B023
+        ref = _hvp(lambda q: loss(q, "lift") + (q**2).sum(), qc, v)  # noqa: B023
+        _close(got, ref, 1e-12, f"{name} B={batch} {what}")
+
+
+def test_gradgradcheck_through_the_kernel() -> None:
+    """``gradgradcheck`` (finite differences of the first derivatives) on a small tree case:
+    three frames of the branched tree, two of them on different branches, order 2."""
+    chain = named_chain("branched")
+    kern = _tree.tree_kernel(chain)
+    n = chain._num_frames
+    frames = (n // 3, n // 2, n - 1)
+    g = torch.Generator().manual_seed(13)
+    qc = torch.randn(3, 1, chain.n_joints, generator=g, dtype=torch.float64, requires_grad=True)
+
+    def fn(q: Tensor) -> tuple[Tensor, ...]:
+        return _tree_grad.TreeFunction.apply(q, kern, frames)
+
+    assert torch.autograd.gradgradcheck(fn, (qc,), eps=1e-6, atol=1e-6, rtol=1e-5)

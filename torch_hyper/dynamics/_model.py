@@ -91,55 +91,63 @@ class RigidBodyModel:
 
     def _consts(self, device: torch.device) -> RneaConsts:
         if device not in self._cache:
-            t = self._tree
-
-            def ten(x: object) -> Tensor:
-                return torch.tensor(x, dtype=torch.float64)
-
-            base = {
-                "rot_tree": ten(t.rot_tree),
-                "pos_tree": ten(t.pos_tree),
-                "axis": ten(t.axis),
-                "mass": ten(t.mass),
-                "first_moment": ten(t.first_moment),
-                "inertia": ten(t.inertia),
-            }
-            c64 = {
-                **base,
-                **derived_constants(**base),
-                "gravity": self._g64,
-                "damping": self._damp64,
-                "armature": self._arm64,
-            }
-            self._cache[device] = RneaConsts(
-                parent=tuple(t.parent),
-                revolute=tuple(t.revolute),
-                use_damping=bool((self._damp64 != 0).any()),
-                use_armature=bool((self._arm64 != 0).any()),
-                **{k: v.to(dtype=self.dtype, device=device) for k, v in c64.items()},
-            )
+            with torch.inference_mode(False):  # constants outlive an inference_mode block
+                self._cache[device] = self._make_consts(device)
         return self._cache[device]
+
+    def _make_consts(self, device: torch.device) -> RneaConsts:
+        t = self._tree
+
+        def ten(x: object) -> Tensor:
+            return torch.tensor(x, dtype=torch.float64)
+
+        base = {
+            "rot_tree": ten(t.rot_tree),
+            "pos_tree": ten(t.pos_tree),
+            "axis": ten(t.axis),
+            "mass": ten(t.mass),
+            "first_moment": ten(t.first_moment),
+            "inertia": ten(t.inertia),
+        }
+        c64 = {
+            **base,
+            **derived_constants(**base),
+            "gravity": self._g64,
+            "damping": self._damp64,
+            "armature": self._arm64,
+        }
+        return RneaConsts(
+            parent=tuple(t.parent),
+            revolute=tuple(t.revolute),
+            use_damping=bool((self._damp64 != 0).any()),
+            use_armature=bool((self._arm64 != 0).any()),
+            **{k: v.to(dtype=self.dtype, device=device) for k, v in c64.items()},
+        )
 
     def _plain_consts(self, device: torch.device) -> PlainConsts:
         if device not in self._plain_cache:
-            t = self._tree
-
-            def ten(x: object) -> Tensor:
-                return torch.tensor(x, dtype=torch.float64)
-
-            c64 = plain_constants(
-                tuple(t.parent),
-                tuple(t.revolute),
-                rot_tree=ten(t.rot_tree),
-                pos_tree=ten(t.pos_tree),
-                axis=ten(t.axis),
-                mass=ten(t.mass),
-                first_moment=ten(t.first_moment),
-                inertia=ten(t.inertia),
-                gravity=self._g64,
-            )
-            self._plain_cache[device] = c64.to(self.dtype, device)
+            with torch.inference_mode(False):  # constants outlive an inference_mode block
+                self._plain_cache[device] = self._make_plain_consts(device)
         return self._plain_cache[device]
+
+    def _make_plain_consts(self, device: torch.device) -> PlainConsts:
+        t = self._tree
+
+        def ten(x: object) -> Tensor:
+            return torch.tensor(x, dtype=torch.float64)
+
+        c64 = plain_constants(
+            tuple(t.parent),
+            tuple(t.revolute),
+            rot_tree=ten(t.rot_tree),
+            pos_tree=ten(t.pos_tree),
+            axis=ten(t.axis),
+            mass=ten(t.mass),
+            first_moment=ten(t.first_moment),
+            inertia=ten(t.inertia),
+            gravity=self._g64,
+        )
+        return c64.to(self.dtype, device)
 
     def _plain_torques(self, q: Tensor, qd: Tensor, qdd: Tensor, gravity: bool = True) -> Tensor:
         """The plain kernel on broadcast (..., n) inputs, with damping and armature."""

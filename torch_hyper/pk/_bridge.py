@@ -262,6 +262,12 @@ def forward_kinematics(
     one-line ``UserWarning`` naming the joint. ``method="lift"`` runs pk's own FK on
     HyperTensors (the reference; same numbers to rounding).
 
+    Gradients w.r.t. the joint coefficients (every order): reverse mode runs the kernel's
+    hand-derived, chunked adjoint (:mod:`torch_hyper.pk._tree_grad`); ``torch.func``
+    transforms, forward-mode AD and second order (``create_graph=True``, e.g. a
+    Hessian-vector product) differentiate its out-of-place twin. The chain's geometry is a
+    constant. Calls under ``torch.inference_mode()`` work, and so do later calls outside it.
+
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain``.
         q: HyperTensor (..., n) hyper joint values (order K), joints in the order of

@@ -35,7 +35,6 @@ from typing import Any, cast
 
 import torch
 from torch import Tensor
-from torch.autograd.function import once_differentiable
 
 from .._origin import origin_mark
 from .._reuse import reusable
@@ -311,7 +310,6 @@ class TreeFunction(torch.autograd.Function):
         return tuple(blk[..., :batch].permute(0, 3, 1, 2) for blk in blocks)
 
     @staticmethod
-    @once_differentiable
     def backward(ctx: Any, *grads: Tensor | None) -> tuple[Tensor | None, None, None]:  # type: ignore[override]
         (qc,) = ctx.saved_tensors
         k1, batch, n = qc.shape
@@ -319,6 +317,14 @@ class TreeFunction(torch.autograd.Function):
         if all(gr is None for gr in grads):
             return None, None, None
         kern, frames = ctx.kern, ctx.frames
+        if torch.is_grad_enabled():
+            # create_graph=True: the gradient itself must be differentiable (a Hessian-vector
+            # product); the adjoint's in-place buffers are not, so differentiate the
+            # out-of-place twin instead. (Marking the backward once-differentiable would not
+            # do: ``torch.autograd.grad(..., inputs=q)`` prunes its error node, which hangs off
+            # a detached alias, and the kernel's second-order part would silently be missing.)
+            ctx.plan = None
+            return _twin_grad(kern, qc, frames, grads), None, None
         step = chunking(batch, kern.lanes(k1 - 1, len(frames), backward=True))[0]
         plan, fresh = ctx.plan, False
         if plan is not None and step >= batch and plan.b == step and not plan.by_level:
@@ -423,3 +429,24 @@ class TreeFunction(torch.autograd.Function):
             g[:, b0 : b0 + r].copy_(gq[..., :r].permute(0, 2, 1))
         ctx.plan = None
         return g.detach(), None, None  # a new tensor on the pooled memory: autograd keeps it
+
+
+def _twin_grad(
+    kern: Any, qc: Tensor, frames: tuple[int, ...], grads: tuple[Tensor | None, ...]
+) -> Tensor | None:
+    """``dL/dqc`` for the frames' cotangents ``grads`` through the out-of-place twin
+    (``TreeKernel.run``), as a differentiable function of ``qc`` and ``grads``: the frames'
+    top rows are the twin's (the bottom rows are constants, their cotangents do not matter)."""
+    with torch.enable_grad():
+        top = kern.run(qc.permute(0, 2, 1), frames)  # (K+1, F, 3, 4, B)
+        used = [f for f, gr in enumerate(grads) if gr is not None]
+        # the cotangents as grad_outputs, not as factors of a scalar: their own dependence on
+        # qc is autograd's to follow (a factor would be differentiated here too)
+        (gq,) = torch.autograd.grad(
+            [top[:, f] for f in used],
+            qc,
+            [cast(Tensor, grads[f])[:, :, :3, :].permute(0, 2, 3, 1) for f in used],
+            create_graph=True,
+            allow_unused=True,
+        )
+    return gq
