@@ -349,3 +349,22 @@ def test_default_tape_policy_keeps_every_chunk_in_a_tape_slot(
     runs = count_runs(monkeypatch, chain, 4)  # forward runs and reruns alike
     assert _rel(_grads(chain, qc, wh, wp, "fast", chunk=chunk), ref) < 1e-12
     assert len(runs) == runs_expected
+
+
+def test_hessian_vector_product_of_plain_forward_kinematics():
+    """Second order through the plain (order-0) kernel, whose h stack is a constant: the twin's
+    backward differentiates only what depends on q. Reference: double reverse mode through
+    the HyperTensor POE route (``transform``) at order 1, its coefficient 0."""
+    chain = _chain(5, seed=9, prismatic=(2,))
+    gen = torch.Generator().manual_seed(3)
+    q0 = torch.randn(6, 5, generator=gen, dtype=F64)
+    v = torch.randn(6, 5, generator=gen, dtype=F64)
+
+    def hvp(fk):
+        x = q0.clone().requires_grad_(True)
+        (g,) = torch.autograd.grad(fk(x).pow(2).sum() + x.pow(3).sum(), x, create_graph=True)
+        (hv,) = torch.autograd.grad((g * v).sum(), x)
+        return hv
+
+    ref = hvp(lambda x: chain.transform(th.variable(x, 1)).coeffs[0])
+    assert _rel(hvp(chain.forward_kinematics), ref) < 1e-10

@@ -276,8 +276,14 @@ class _Theorem2(torch.autograd.Function):
                 hc, pose = _twin(qc, consts)
                 if end is not None:
                     pose = _end_pose(pose, *end)
+                # at order 0 the h stack is the constant base: only what depends on qc
+                outs = [(o, g) for o, g in ((hc, g_hc), (pose, g_pose)) if o.requires_grad]
                 (gq,) = torch.autograd.grad(
-                    (hc, pose), qc, (g_hc, g_pose), create_graph=True, allow_unused=True
+                    [o for o, _ in outs],
+                    qc,
+                    [g for _, g in outs],
+                    create_graph=True,
+                    allow_unused=True,
                 )
             return gq, None, None, None
         if end is not None:
