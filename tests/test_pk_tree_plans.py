@@ -119,56 +119,39 @@ def test_level_plans_reuse_result_blocks_without_stale_values(level_plans: None)
 
 
 @pytest.mark.parametrize("grad", [False, True])
-def test_reused_blocks_skip_their_bottom_rows_only_while_nothing_wrote_into_them(
+def test_reused_blocks_keep_no_edit_not_even_one_no_version_counter_saw(
     grad: bool, level_plans: None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A result set written in full and then dropped untouched comes back primed, and the
-    frame writes leave its bottom rows; one whose bottom rows a caller edited in place before
-    dropping it does not (also where the blocks were made under inference mode), and every
-    call's results equal the lift route's, bottom rows included."""
+    """One block per frame, reused across calls: edits a caller made before dropping its
+    results, in place (version counters see them) or through numpy (they do not), bottom rows
+    included, never reach the next call's results, with and without gradients."""
     monkeypatch.setattr(_tree, "_ONE_BLOCK", 0)  # one block per frame: the frame writes
     chain = _chain("branched")
-    handed: list[bool] = []
-
-    def spy(*args: object) -> _tree_pool.Blocks:
-        got = real(*args)
-        handed.append(got.primed)
-        return got
-
-    real = _tree_pool.output_blocks
-    monkeypatch.setattr(_tree, "output_blocks", spy)
-    import torch_hyper.pk._tree_grad as tree_grad
-
-    monkeypatch.setattr(tree_grad, "output_blocks", spy)
     g = torch.Generator().manual_seed(5)
-    qs = [torch.randn(5, 75, chain.n_joints, generator=g, dtype=torch.float64) for _ in range(5)]
+    qs = [torch.randn(5, 75, chain.n_joints, generator=g, dtype=torch.float64) for _ in range(4)]
     refs = [thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q), method="lift") for q in qs]
+    ptrs: list[set[int]] = []
 
-    def call(i: int, edit: float | None = None, inference: bool = False) -> None:
+    def call(i: int, edit: str | None = None) -> None:
         q = qs[i].clone().requires_grad_(grad)
-        with torch.inference_mode(inference):
-            out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q))
+        out = thpk.forward_kinematics(chain, HyperTensor.from_coeffs(q))
+        ptrs.append({v.coeffs.data_ptr() for v in out.values()})
         for k in refs[i]:
             _close(out[k].coeffs.detach(), refs[i][k].coeffs, 1e-12, f"call {i} {k}")
-        if edit is not None:  # a caller's in-place edit of the bottom rows, then dropped
-            with torch.no_grad():
-                for v in out.values():
-                    v.coeffs[:, :, 3].fill_(edit)
+        for v in out.values():
+            if edit == "in place":
+                with torch.no_grad():
+                    v.coeffs.fill_(float("nan"))
+            elif edit == "numpy":
+                a = v.coeffs.detach().numpy()
+                a[:, :, 3, :] = 7.0
+                a[:, :, 0, 1] = float("nan")
 
-    call(0)
-    call(1)
-    call(2, edit=float("nan"))
-    call(3)  # not primed: the edit bumped the blocks' versions
-    call(4)  # primed again
-    assert handed == [False, True, True, False, True]
-    if not grad:  # blocks made in inference mode are normal tensors: their edits are seen
-        _tree.release()
-        handed.clear()
-        call(0, inference=True)
-        call(1, inference=True, edit=7.0)
-        call(2, inference=True)
-        call(3)
-        assert handed == [False, True, False, True]
+    call(0, "numpy")
+    call(1, "in place")
+    call(2, "numpy")
+    call(3)
+    assert len(set.intersection(*ptrs)) > 0  # the same memory served every call
 
 
 @pytest.mark.parametrize("name", ["iiwa7", "branched", "humanoid"])

@@ -50,7 +50,7 @@ from .._series import sin_1mcos_nilpotent
 from . import _tree_plan
 from ._tree_grad import TreeFunction
 from ._tree_plan import _Plan
-from ._tree_pool import Blocks, chunking, forward_plan, output_blocks
+from ._tree_pool import chunking, forward_plan, output_blocks
 
 __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 
@@ -232,7 +232,7 @@ class TreeKernel:
             vecp[i, 3, 1] = 1.0
         self.vec_parent = cast(vecp)
         self._plans: dict[tuple[int, int, tuple[int, ...], bool, int], _Plan] = {}
-        self._out_pool: dict[tuple[object, ...], Blocks] = {}
+        self._out_pool: dict[tuple[object, ...], list[Tensor]] = {}
         #: backward plans from the results (:func:`._tree_wrench.output_adjoint`)
         self._out_adjoints: dict[tuple[object, ...], object] = {}
         #: pruned kernels of frame subsets (:func:`tree_kernel`), by their moving frames
@@ -528,27 +528,24 @@ def tree_transforms(kern: TreeKernel, qc: Tensor, frames: Sequence[int]) -> list
         return [full[:, i] for i in range(nfr)]
     step, lanes = chunking(batch, kern.lanes(order, nfr))
     # batch-last storage (padded to whole chunks), returned as (K+1, B, 4, 4) views: the plan
-    # copies every frame into it as soon as the frame is done (the bottom rows only where a
-    # reused block's may have changed since a call wrote them, see _tree_pool.Blocks). Large
+    # copies every frame (bottom rows included) into it as soon as the frame is done: a reused
+    # block never keeps what was in it, even edits no version counter saw (through numpy). Large
     # results get one block per frame: a block above glibc's mmap threshold (32 MB) is fresh
     # memory on every call, and its page faults cost more than the kinematics.
     per_frame = nfr > 1 and (order + 1) * nfr * 16 * lanes * qc.element_size() > _ONE_BLOCK
     shapes = [(order + 1, 1 if per_frame else nfr, 4, 4, lanes)]
     if per_frame:
         shapes += [(order + 1, 1, 4, 4, lanes)] * (nfr - 1)
-    got = output_blocks(kern, shapes, qc)
-    blocks = got.blocks
+    blocks = output_blocks(kern, shapes, qc)
     if batch > 0 and nfr > 0:
         plan = forward_plan(kern, order, step, tuple(frames))
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.load(qb, b0, r)
             if per_frame:
-                dest = [blk[:, 0, ..., b0 : b0 + step] for blk in blocks]
-                plan.run(per_frame=dest, bottom=not got.primed)
+                plan.run(per_frame=[blk[:, 0, ..., b0 : b0 + step] for blk in blocks])
             else:
                 plan.run(blocks[0][..., b0 : b0 + step])
-        got.written()
     views = [blk[..., :batch].permute(0, 1, 4, 2, 3) for blk in blocks]
     return [v[:, i] for v in views for i in range(v.shape[1])]
 

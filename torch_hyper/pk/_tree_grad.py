@@ -289,16 +289,14 @@ class TreeFunction(torch.autograd.Function):
         step, lanes = chunking(batch, kern.lanes(order, len(frames)))
         # the no-grad route's per-frame block shape: both routes share one reusable set
         shape = (order + 1, 1, 4, 4, lanes)
-        got = output_blocks(kern, [shape] * len(frames), qc)
-        blocks = [blk[:, 0] for blk in got.blocks]
+        blocks = [blk[:, 0] for blk in output_blocks(kern, [shape] * len(frames), qc)]
         qb = qc.detach().permute(0, 2, 1)
         plan = forward_plan(kern, order, step, frames)
         b0 = 0
         for b0 in range(0, batch, step):
             r = min(step, batch - b0)
             plan.load(qb, b0, r)
-            plan.run(per_frame=[blk[..., b0 : b0 + step] for blk in blocks], bottom=not got.primed)
-        got.written()
+            plan.run(per_frame=[blk[..., b0 : b0 + step] for blk in blocks])
         ctx.save_for_backward(qc)
         ctx.set_materialize_grads(False)
         ctx.kern, ctx.frames, ctx.step = kern, frames, step

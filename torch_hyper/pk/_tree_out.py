@@ -94,14 +94,11 @@ class _OutputOps:
                 gop(Tensor.addcmul_, g, hf[:, :, :, 2, None, :], pose[None, :, None, 2])
                 gop(Tensor.add_, g[:, :, :, 3], hf[:, :, :, 3])
 
-    def _write(
-        self, per_frame: Sequence[Tensor], src: Tensor, frames: Sequence[int], bottom: bool = True
-    ) -> None:
+    def _write(self, per_frame: Sequence[Tensor], src: Tensor, frames: Sequence[int]) -> None:
         """The hyper transforms of ``frames`` into their results ``per_frame[f]`` (K+1, 4, 4, b)
         each: the pose from its slot (or ``src``), coefficients 1..K ``G_j = H_j T_f``, the
-        bottom rows ([0, 0, 0, 1], zeros above) copied unless ``bottom`` is False (the results
-        hold them already); or all of it copied from ``src`` (a frame without a moving
-        ancestor). Every entry is written at most once.
+        bottom rows ([0, 0, 0, 1], zeros above) copied; or all of it copied from ``src`` (a frame
+        without a moving ancestor). Every entry is written once.
 
         ``G`` is formed in the plan's one-frame buffer ``gtmp``, which stays in cache, and its
         last multiply-add writes it into the result: one pass over the result's memory instead
@@ -128,9 +125,8 @@ class _OutputOps:
             torch.addcmul(tmp, h2, p2, out=dest.as_strided((K, 3, 4, b), st, off + st[0]))
             dst.append(dest.as_strided((3, 4, b), st[1:], off))
             srcs.append(pose)
-            if bottom:
-                dst.append(dest.as_strided((K + 1, 4, b), (st[0], st[2], st[3]), off + 3 * st[1]))
-                srcs.append(self.bottom)
+            dst.append(dest.as_strided((K + 1, 4, b), (st[0], st[2], st[3]), off + 3 * st[1]))
+            srcs.append(self.bottom)
         for u, v in zip(dst, srcs):
             u.copy_(v)
 

@@ -21,10 +21,8 @@ Two orders of the same ops, chosen by the plan:
 Outputs are formed in the plan's (K+1, F, 4, 4, b) buffer (one level of frames wide when
 ``keep=False``), whose bottom rows are set once, and copied into the result; into per-frame
 results, a level plan copies only the poses and forms ``G_j = H_j T_f`` straight in the result
-(the result is written once, not written to the buffer, read and written again), and leaves
-the bottom rows of a reused result block that nothing wrote into since a call wrote it in full
-(:class:`~torch_hyper.pk._tree_pool.Blocks`, by version counters). Every other entry of the
-result is written, so a reused result block never keeps a caller's edits.
+(the result is written once, not written to the buffer, read and written again). Either way
+every entry of the result is written, so a reused result block never keeps a caller's edits.
 Runs of in-place multiply-adds are fused into foreach calls
 (:func:`torch_hyper.pk._tree_pool.fuse`).
 """
@@ -519,20 +517,12 @@ class _Plan(_OutputOps):
             self._back = _BackPlan(self._kern, self)
         return self._back
 
-    def run(
-        self,
-        dest: Tensor | None = None,
-        per_frame: Sequence[Tensor] | None = None,
-        bottom: bool = True,
-    ) -> None:
+    def run(self, dest: Tensor | None = None, per_frame: Sequence[Tensor] | None = None) -> None:
         """Compute from ``self.q`` (K+1, n, b), copying each frame out when its level is done.
 
         Args:
             dest: (K+1, F, 4, 4, b) for all frames at once, or None.
             per_frame: F tensors (K+1, 4, 4, b), one per frame, or None.
-            bottom: False where the results' bottom rows hold ``[0 0 0 1]`` and zeros already
-                (:class:`~torch_hyper.pk._tree_pool.Blocks`): the per-frame writes of the level
-                plans leave them (every other write copies whole frames).
 
         With neither, a ``keep=True`` plan leaves the results in ``self.own``.
         """
@@ -549,7 +539,7 @@ class _Plan(_OutputOps):
             if not self.by_level or not frames:
                 continue
             if per_frame is not None:
-                self._write(per_frame, src, frames, bottom)
+                self._write(per_frame, src, frames)
             elif dest is not None:
                 for g0, g1 in _ranges(frames):
                     dest[:, g0:g1].copy_(src[:, pos[g0] : pos[g0] + g1 - g0])

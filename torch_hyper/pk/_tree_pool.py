@@ -13,53 +13,13 @@ from torch import Tensor
 
 from .._reuse import SOLE, use_count
 
-__all__ = ["Blocks", "chunking", "forward_plan", "fuse", "level_buffers", "output_blocks"]
+__all__ = ["chunking", "forward_plan", "fuse", "level_buffers", "output_blocks"]
 
 
-class Blocks:
-    """A set of result blocks from :func:`output_blocks`, and whether their bottom rows hold
-    the constant ``[0 0 0 1]`` (coefficient 0) and zeros (coefficients 1..K) already.
-
-    The forward's frame writes (:meth:`~torch_hyper.pk._tree_out._Out._write`) skip the bottom
-    rows of blocks that are :attr:`primed`: blocks an earlier call wrote in full (it called
-    :meth:`written` at the end) and that nothing wrote into since, their version counters (which
-    every in-place write bumps, through any view, a caller's edit of a result it then dropped
-    included) unchanged. A quarter of every result's memory is then not written again (the iiwa
-    7's all frames at B = 1e4: about 6-8 % faster, the 29-frame tree about 4 %; medians of
-    30-60 interleaved pairs). Inference tensors keep no version counter: never primed.
-
-    Attributes:
-        blocks: the result blocks.
-        primed: their bottom rows are set (decided when handed out, before any write).
-    """
-
-    __slots__ = ("blocks", "primed", "_versions")
-
-    def __init__(self, blocks: list[Tensor]) -> None:
-        self.blocks = blocks
-        self.primed = False
-        self._versions: list[int] | None = None
-
-    def _hand_out(self) -> Blocks:
-        self.primed = self._versions is not None and self._versions == _versions(self.blocks)
-        self._versions = None
-        return self
-
-    def written(self) -> None:
-        """Record that every lane of every block, bottom rows included, holds this call's result."""
-        self._versions = _versions(self.blocks)
-
-
-def _versions(blocks: list[Tensor]) -> list[int] | None:
-    if any(b.is_inference() for b in blocks):
-        return None
-    return [b._version for b in blocks]
-
-
-def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> Blocks:
+def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
     """Result blocks of ``shapes`` (dtype and device of ``like``): an earlier call's blocks of
     the same shapes when nothing outside this cache refers to their memory any more, else new
-    ones (see :class:`Blocks` for which rows a reused set needs written).
+    ones.
 
     Fresh memory is paid for in page faults on first touch, a large part of the cost at large
     B (all frames of the iiwa 7 at B = 1e4, order 4, are 57 MB: about 20 ms to fill fresh, 6 ms
@@ -73,19 +33,19 @@ def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) ->
     key = (threading.get_ident(), like.dtype, like.device, tuple(shapes))
     pool = kern._out_pool
     got = pool.pop(key, None)
-    if got is None or not all(use_count(b) == SOLE for b in got.blocks):
+    if got is None or not all(use_count(b) == SOLE for b in got):
         with torch.inference_mode(False):  # pooled: a later call outside the block writes them
-            got = Blocks([like.new_empty(s) for s in shapes])
+            got = [like.new_empty(s) for s in shapes]
     pool[key] = got  # most recent last
     mine = [k for k in pool if k[0] == key[0]]
     total = 0
     for k in reversed(mine):  # keep the most recent sets within the budget
-        size = sum(b.numel() * b.element_size() for b in pool[k].blocks)
+        size = sum(b.numel() * b.element_size() for b in pool[k])
         if total + size > _POOL_BYTES or mine.index(k) < len(mine) - _POOL_SETS:
             del pool[k]
         else:
             total += size
-    return got._hand_out()
+    return got
 
 
 #: most bytes of result blocks kept for reuse per kernel and thread, and most sets of shapes.
