@@ -19,6 +19,7 @@ LAYERS = {
     "_series": 0,
     "_checks": 0,
     "_reuse": 0,
+    "_constants": 0,
     "baselines": 0,
     "_tensor": 1,
     "rules": 1,

@@ -19,6 +19,7 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from . import _series as S
+from ._constants import building_constants
 from ._tensor import HyperTensor
 
 __all__ = [
@@ -117,18 +118,23 @@ def _check_grid(
     raise ValueError(f"rule must be 'trapezoid' or 'simpson', got {rule!r}")
 
 
-@functools.lru_cache(maxsize=64)
-def _cached_simpson_weights(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+def _simpson_ones(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
     w = torch.ones(n, dtype=dtype, device=device)
     w[1:-1:2] = 4.0
     w[2:-1:2] = 2.0
     return w
 
 
+@functools.lru_cache(maxsize=64)
+def _cached_simpson_weights(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+    with building_constants():  # kept: a plain tensor whatever this call's mode
+        return _simpson_ones(n, dtype, device)
+
+
 def _simpson_weights(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
     """``[1, 4, 2, 4, ..., 2, 4, 1]`` (n,); cached (read-only use) outside compile/inference."""
     if torch.compiler.is_compiling() or torch.is_inference_mode_enabled():
-        return _cached_simpson_weights.__wrapped__(n, dtype, device)
+        return _simpson_ones(n, dtype, device)
     return _cached_simpson_weights(n, dtype, device)
 
 
@@ -221,8 +227,12 @@ def _sample_weights(
     return w.reshape(view)
 
 
-#: :func:`_sample_weights` for hashable arguments (``times`` None, ``dt`` a Python number)
-_cached_sample_weights = functools.lru_cache(maxsize=64)(_sample_weights)
+@functools.lru_cache(maxsize=64)
+def _cached_sample_weights(*args: Any) -> Tensor:
+    """:func:`_sample_weights` for hashable arguments (``times`` None, ``dt`` a Python number),
+    kept as a plain tensor whatever the mode of the call that made it."""
+    with building_constants():
+        return _sample_weights(*args)
 
 
 # -- fused penalties: derivative, square, weights and reduction as one autograd node --------------

@@ -18,6 +18,8 @@ from collections.abc import Callable, Iterable
 import torch
 from torch import Tensor
 
+from ._constants import building_constants
+
 __all__ = [
     "check_order",
     "factorial",
@@ -126,9 +128,10 @@ def constant(x: Tensor, order: int) -> Tensor:
 def _pair_index(order: int, device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
     """Index pairs (p, q) with p + q <= K, and their sum: the terms of a Cauchy product."""
     p, q = zip(*[(p, q) for p in range(order + 1) for q in range(order + 1 - p)])
-    pi = torch.tensor(p, device=device)
-    qi = torch.tensor(q, device=device)
-    return pi, qi, pi + qi
+    with building_constants():  # kept: plain tensors whatever this call's mode
+        pi = torch.tensor(p, device=device)
+        qi = torch.tensor(q, device=device)
+        return pi, qi, pi + qi
 
 
 # Above this many elements per coefficient, a Python loop over the (K+1)(K+2)/2 coefficient

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import Tensor
 
+from .._constants import building_constants
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor
 from ._backward import _functorch_or_dual, plain_poe, theorem2_state
@@ -179,9 +180,9 @@ class ScrewChain:
     def _consts(self, dtype: torch.dtype, device: torch.device) -> tuple[object, ...]:
         key = (dtype, device)
         if key not in self._cache:
-            # cached for later calls: never inference tensors, which later autograd or
-            # in-place use outside inference mode would reject
-            with torch.inference_mode(False):
+            # cached for later calls: plain tensors whatever the mode of this one (never
+            # inference tensors nor torch.func wrappers, see torch_hyper._constants)
+            with building_constants():
                 axes = self._axes.to(dtype=dtype, device=device)
                 points = self._points.to(dtype=dtype, device=device)
                 home = self.home.to(dtype=dtype, device=device)
@@ -341,7 +342,7 @@ class ScrewChain:
         row = self._bottom.get(key)
         if row is None:
             home = self._consts(dtype, device)[2]
-            with torch.inference_mode(False), torch.no_grad():
+            with building_constants(), torch.no_grad():
                 row = torch.tensor([[[0.0, 0.0, 0.0, 1.0]]], dtype=dtype, device=device)
                 if self._home is not None:
                     row = row @ home  # type: ignore[operator]

@@ -10,6 +10,7 @@ import torch
 from torch import Tensor
 
 from .. import _series as S
+from .._constants import building_constants
 from .._tensor import HyperTensor
 from ._plain import PlainConsts, plain_constants, plain_rnea
 from ._rnea import RneaConsts, derived_constants, mass_matrix_coeffs, rnea_coeffs
@@ -91,7 +92,7 @@ class RigidBodyModel:
 
     def _consts(self, device: torch.device) -> RneaConsts:
         if device not in self._cache:
-            with torch.inference_mode(False):  # constants outlive an inference_mode block
+            with building_constants():  # plain whatever the mode of this call
                 self._cache[device] = self._make_consts(device)
         return self._cache[device]
 
@@ -126,7 +127,7 @@ class RigidBodyModel:
 
     def _plain_consts(self, device: torch.device) -> PlainConsts:
         if device not in self._plain_cache:
-            with torch.inference_mode(False):  # constants outlive an inference_mode block
+            with building_constants():  # plain whatever the mode of this call
                 self._plain_cache[device] = self._make_plain_consts(device)
         return self._plain_cache[device]
 

@@ -46,6 +46,7 @@ import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
+from .._constants import building_constants
 from .._series import sin_1mcos_nilpotent
 from . import _tree_plan
 from ._tree_grad import TreeFunction
@@ -258,7 +259,10 @@ class TreeKernel:
                 got = self
             else:
                 moving = frozenset(keep)
-                got = self._pruned.pop(moving, None) or TreeKernel(chain, moving)
+                got = self._pruned.pop(moving, None)
+                if got is None:
+                    with building_constants():
+                        got = TreeKernel(chain, moving)
                 self._pruned[moving] = got
                 while len(self._pruned) > _PRUNED:
                     self._pruned.pop(next(iter(self._pruned)))
@@ -299,7 +303,7 @@ class TreeKernel:
         key = (order, b, frames, keep, threading.get_ident())
         plan = self._plans.pop(key, None)
         if plan is None:
-            with torch.inference_mode(False):  # buffers outlive an inference_mode block
+            with building_constants():  # buffers outlive this call's mode
                 plan = _Plan(self, order, b, frames, keep)
         self._plans[key] = plan  # most recent last
         while len(self._plans) > 4:
@@ -488,7 +492,8 @@ def tree_kernel(chain: pk.Chain, frames: Sequence[int] | None = None) -> TreeKer
     ):
         kern = cached[3]
     else:
-        kern = TreeKernel(chain)
+        with building_constants():  # cached on the chain: plain whatever this call's mode
+            kern = TreeKernel(chain)
         setattr(
             chain,
             _CACHE_ATTR,

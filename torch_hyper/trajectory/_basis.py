@@ -28,6 +28,8 @@ import torch
 import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
+from .._constants import building_constants
+
 __all__ = [
     "BasisCache",
     "BASIS_CACHE",
@@ -177,8 +179,10 @@ class BasisCache:
         size = _numel(built) + t.numel()
         bound = self.max_entry_elements if max_elements is None else max_elements
         if size <= min(bound, self.max_total_elements):
+            with building_constants():  # a clone inside torch.func.grad is a wrapper again
+                stored = plain_value(t).detach().clone()
             with self._lock:
-                self._entries.append((full_key, plain_value(t).detach().clone(), built))
+                self._entries.append((full_key, stored, built))
                 self._total += size
                 while self._entries and (
                     len(self._entries) > self.max_entries or self._total > self.max_total_elements
