@@ -113,7 +113,8 @@ def _tree_route(chain: pk.Chain, q: HyperTensor, idx: list[int]) -> list[Tensor]
         )
         return None
     batch = tuple(q.shape[:-1])
-    qc = q.coeffs.reshape(q.order + 1, -1, chain.n_joints)
+    # the sample count explicitly: a chain without joints has n = 0 and no -1 to infer
+    qc = q.coeffs.reshape(q.order + 1, math.prod(batch), chain.n_joints)
     one = _one_frame(chain, kern, qc, idx) if len(idx) == 1 else None
     out = tree_transforms(kern, qc, idx) if one is None else [one]
     shape = (q.order + 1,) + batch + (4, 4)
@@ -231,7 +232,7 @@ def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor, method: str = "tr
 def _lift_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
     batch = tuple(q.shape[:-1])
     # pk's kernel wants (B, n); flatten any batch shape (a 0-d batch becomes B = 1).
-    flat = q.reshape(-1, chain.n_joints)
+    flat = q.reshape(math.prod(batch), chain.n_joints)
     with lift(q.order):
         # analytical_grad=False: pk's default would attach a first-order custom backward to FK
         # run on a detached q, cutting the coefficients' autograd graph.

@@ -10,8 +10,9 @@ The URDF builders here keep pk's frame tree, names, joint order, limits and conv
 compute every joint offset, link offset and joint axis in float64 from the parsed numbers and
 round it once to the requested dtype, then build an ordinary :class:`pytorch_kinematics.Chain`
 (or ``SerialChain``) from that tree. They take what pk takes: text (str or bytes, with or
-without an ``<?xml ...?>`` declaration) or a path; fixed joints ignore their axis; a link with
-two parent joints is refused by name. MJCF (:mod:`._mjcf`, MuJoCo's own kinematics) and SDF
+without an ``<?xml ...?>`` declaration) or a path; they read what urdfdom reads (a moving joint
+without ``<axis>`` turns about x; fixed joints ignore their axis) and refuse by name what is not
+one tree of one-axis joints (urdfdom refuses it too, pk silently kept a part of it). MJCF (:mod:`._mjcf`, MuJoCo's own kinematics) and SDF
 (:mod:`._sdf`, the SDFormat specification) build their trees themselves.
 """
 
@@ -56,11 +57,46 @@ def _origin_transform(origin, dtype: torch.dtype) -> Transform3d:
     return matrix_to_transform(rpy_xyz_matrix(rpy, xyz), dtype)
 
 
-def _exact_urdf_tree(data: str, dtype: torch.dtype) -> pk_frame.Frame:
-    """pk's frame tree for ``data`` with all offsets and axes recomputed exactly."""
-    robot = URDF.from_xml_string(data)
+#: URDF joint types with one degree of freedom or none: what pk's chains represent
+_URDF_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+
+#: the axis of a moving joint without ``<axis>``: the URDF specification's (and urdfdom's,
+#: pinocchio's) default; pk's own reader takes +z
+_URDF_DEFAULT_AXIS = (1.0, 0.0, 0.0)
+
+
+def _urdf_root(robot: URDF) -> tuple[str, dict[str, object]]:
+    """The root link of a URDF that is one tree, and each child link's joint.
+
+    Raises:
+        ValueError: naming the element: a link or joint defined twice, a joint type with
+            several degrees of freedom (or unknown), a joint naming an undefined link, a link
+            with two parent joints, a link ``<origin>`` (not URDF), several root links, or
+            links not connected to the root (a cycle).
+    """
+    for kind, items in (("link", robot.links), ("joint", robot.joints)):
+        seen: set[str] = set()
+        for item in items:
+            if item.name in seen:
+                raise ValueError(f"{kind} {item.name!r} is defined twice; names must be unique")
+            seen.add(item.name)
+    links = robot.link_map
+    for link in robot.links:
+        if getattr(link, "origin", None) is not None:
+            raise ValueError(
+                f"link {link.name!r} has an <origin>, which is not part of URDF (urdfdom and "
+                "pinocchio ignore it, pytorch-kinematics applies it); put it on the joint"
+            )
     joint_by_child: dict[str, object] = {}
     for j in robot.joints:
+        if j.type not in _URDF_TYPES:
+            raise ValueError(
+                f"joint {j.name!r} has type {j.type!r}; supported: {', '.join(_URDF_TYPES)} "
+                "(model a floating or planar joint as a chain of one-axis joints)"
+            )
+        for end in (j.parent, j.child):
+            if end not in links:
+                raise ValueError(f"joint {j.name!r} names link {end!r}, which is not defined")
         if j.child in joint_by_child:
             other = joint_by_child[j.child].name  # type: ignore[attr-defined]
             raise ValueError(
@@ -68,17 +104,43 @@ def _exact_urdf_tree(data: str, dtype: torch.dtype) -> pk_frame.Frame:
                 "URDF must be a tree"
             )
         joint_by_child[j.child] = j
-    links = robot.link_map
+    roots = [link.name for link in robot.links if link.name not in joint_by_child]
+    if len(roots) > 1:
+        raise ValueError(
+            f"the URDF has {len(roots)} root links {roots}; a URDF must be one tree "
+            "(connect them by a joint)"
+        )
+    children: dict[str, list[str]] = {}
     for j in robot.joints:
-        for end in (j.parent, j.child):
-            if end not in links:
-                raise ValueError(f"joint {j.name!r} names link {end!r}, which is not defined")
-    root = pk.build_chain_from_urdf(data)._root
+        children.setdefault(j.parent, []).append(j.child)
+    reached = set(roots)
+    todo = list(roots)
+    while todo:
+        for c in children.get(todo.pop(), []):
+            reached.add(c)
+            todo.append(c)
+    lost = [link.name for link in robot.links if link.name not in reached]
+    if lost:
+        raise ValueError(
+            f"links {lost} are not connected to a root link: their joints form a cycle; a "
+            "URDF must be a tree"
+        )
+    return roots[0], joint_by_child
+
+
+def _exact_urdf_tree(data: str, dtype: torch.dtype) -> pk_frame.Frame:
+    """pk's frame tree for ``data`` with all offsets and axes recomputed exactly."""
+    robot = URDF.from_xml_string(data)
+    root_name, joint_by_child = _urdf_root(robot)
+    links = robot.link_map
+    if robot.joints:
+        root = pk.build_chain_from_urdf(data)._root
+    else:  # one link (pk's reader needs a joint)
+        root = pk_frame.Frame(root_name, link=pk_frame.Link(root_name), joint=pk_frame.Joint())
 
     def patch(fr: pk_frame.Frame, is_root: bool) -> None:
-        link = links[fr.link.name]
-        fr.link.offset = _origin_transform(getattr(link, "origin", None), dtype)
         _cast_visuals(fr.link, dtype)
+        fr.link.offset = Transform3d(dtype=dtype)
         if is_root:
             fr.joint.axis = fr.joint.axis.to(dtype)
         else:
@@ -89,10 +151,13 @@ def _exact_urdf_tree(data: str, dtype: torch.dtype) -> pk_frame.Frame:
                 fr.joint.axis = torch.tensor([0.0, 0.0, 1.0], dtype=dtype)
             else:
                 name = j.name  # type: ignore[attr-defined]
-                fr.joint.axis = unit_axis(j.axis, dtype, what=f"joint {name!r}")  # type: ignore[attr-defined]
+                axis = j.axis if j.axis is not None else _URDF_DEFAULT_AXIS  # type: ignore[attr-defined]
+                fr.joint.axis = unit_axis(axis, dtype, what=f"joint {name!r}")
         for child in fr.children:
             patch(child, False)
 
+    if links[root_name].name != root.name:
+        raise RuntimeError(f"internal: pk's root {root.name!r} is not {root_name!r}")
     patch(root, True)
     return root
 
@@ -108,7 +173,11 @@ def build_chain_from_urdf(
     only the numbers differ: pk's float32 offsets (about 1e-7 relative error) are replaced by
     offsets computed in float64 from the parsed ``xyz``/``rpy`` and rounded once to ``dtype``.
 
-    Fixed joints ignore their axis (``<axis xyz="0 0 0"/>`` on a fixed joint is fine).
+    Read as urdfdom (and pinocchio) read URDF: a moving joint without ``<axis>`` turns about
+    (or slides along) x, the specification's default (pk's own reader takes z); fixed joints
+    ignore their axis (``<axis xyz="0 0 0"/>`` on a fixed joint is fine); a robot of one link
+    and no joint is a chain of one frame. Text in UTF-8, -16 or -32 is decoded by its
+    byte-order mark or its declared encoding.
 
     Args:
         data: URDF text (str or bytes, with or without an ``<?xml ...?>`` declaration) or a
@@ -121,8 +190,11 @@ def build_chain_from_urdf(
 
     Raises:
         TypeError: ``data`` is not text, bytes or a path, or ``dtype`` is not floating.
-        ValueError: a link with two parent joints, a joint naming an undefined link, or a
-            moving joint with a zero axis (each named).
+        ValueError: what is not one tree of one-axis joints, each named: a link or joint
+            defined twice, a floating or planar joint, a joint naming an undefined link, a
+            link with two parent joints, several root links, links in a cycle, a link
+            ``<origin>`` (not URDF: urdfdom ignores it, pk applies it), or a moving joint with
+            a zero axis.
     """
     check_dtype(dtype)
     text, _ = read_xml(data, "URDF")

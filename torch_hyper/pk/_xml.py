@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import codecs
 import math
 import os
 import re
@@ -24,11 +25,27 @@ _DECL = re.compile(r"^\s*<\?xml[^>]*\?>", re.S)
 _ENC = re.compile(rb"""^\s*<\?xml[^>]*encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""")
 
 
+#: byte-order marks, longest first (UTF-32's LE mark starts with UTF-16's)
+_BOMS = (
+    (codecs.BOM_UTF32_LE, "utf-32"),
+    (codecs.BOM_UTF32_BE, "utf-32"),
+    (codecs.BOM_UTF8, "utf-8-sig"),
+    (codecs.BOM_UTF16_LE, "utf-16"),
+    (codecs.BOM_UTF16_BE, "utf-16"),
+)
+
+
 def _decode(raw: bytes) -> str:
-    if raw.startswith(b"\xef\xbb\xbf"):
-        return raw[3:].decode("utf-8")
+    """XML bytes as text: by the byte-order mark, else the declared encoding, else UTF-8."""
+    for bom, codec in _BOMS:
+        if raw.startswith(bom):
+            return raw.decode(codec)
     enc = _ENC.match(raw[:400])
-    return raw.decode(enc.group(1).decode("ascii") if enc else "utf-8")
+    name = enc.group(1).decode("ascii") if enc else "utf-8"
+    try:
+        return raw.decode(name)
+    except LookupError:
+        raise ValueError(f"unknown encoding {name!r} in the XML declaration") from None
 
 
 def read_xml(data: object, kind: str) -> tuple[str, Path | None]:
