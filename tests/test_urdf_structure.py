@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+import pytorch_kinematics as pk
 import torch
 
 import torch_hyper.pk as thpk
@@ -196,3 +197,25 @@ def test_urdf_in_any_unicode_encoding_with_its_byte_order_mark(codec: str, tmp_p
 def test_an_unknown_declared_encoding_is_named() -> None:
     raw = _DECLARED.format(enc="no-such-codec").encode("ascii")
     _one_line_error(ValueError, "unknown encoding 'no-such-codec'", thpk.build_chain_from_urdf, raw)
+
+
+def test_elements_pk_refuses_but_kinematics_ignores() -> None:
+    """pr2's old-style ``<transmission>`` and icub's ``<texture>`` without a file: pk's parser
+    refuses both files; the kinematics are those of the file without them (pinocchio)."""
+    extras = (
+        '<material name="metal"><texture/></material>'
+        '<transmission name="t"><actuator name="m"/><joint name="j1"/></transmission>'
+        "<gazebo><plugin/></gazebo>"
+    )
+    urdf = _robot(_joint("j1", "a", "b", "0 0 1"), _joint("j2", "b", "c", "0 1 0"), extras)
+    with pytest.raises(Exception, match="ParseError|Required"):
+        pk.build_chain_from_urdf(urdf)
+    chain = thpk.build_chain_from_urdf(urdf)
+    ref = _pinocchio_frames(urdf, {"j1": 0.3, "j2": -1.1})
+    got = chain.forward_kinematics(torch.tensor([[0.3, -1.1]], dtype=torch.float64))
+    for name in "abc":
+        np.testing.assert_allclose(got[name].get_matrix()[0].numpy(), ref[name], atol=1e-15)
+    # a refused kinematic element is still refused, with pk's message
+    bad = _robot(_joint("j1", "a", "b", "0 0 1"), extras).replace('type="revolute"', "")
+    with pytest.raises(Exception, match="j1|type"):
+        thpk.build_chain_from_urdf(bad)

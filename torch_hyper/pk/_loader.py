@@ -7,22 +7,26 @@ joint axes are normalised in float32. A float64 pk chain therefore carries a rel
 error of about 1e-7, and no derivative computed from it can be more exact than that.
 
 The URDF builders here keep pk's frame tree, names, joint order, limits and conventions, but
-compute every joint offset, link offset and joint axis in float64 from the parsed numbers and
-round it once to the requested dtype, then build an ordinary :class:`pytorch_kinematics.Chain`
-(or ``SerialChain``) from that tree. They take what pk takes: text (str or bytes, with or
-without an ``<?xml ...?>`` declaration) or a path; they read what urdfdom reads (a moving joint
-without ``<axis>`` turns about x; fixed joints ignore their axis) and refuse by name what is not
-one tree of one-axis joints (urdfdom refuses it too, pk silently kept a part of it). MJCF (:mod:`._mjcf`, MuJoCo's own kinematics) and SDF
-(:mod:`._sdf`, the SDFormat specification) build their trees themselves.
+compute every joint offset and joint axis in float64 from the parsed numbers and round it once
+to the requested dtype, then build an ordinary :class:`pytorch_kinematics.Chain` (or
+``SerialChain``) from that tree. They take what pk takes: text (str or bytes, with or without an
+``<?xml ...?>`` declaration) or a path. They read what urdfdom reads (a moving joint without
+``<axis>`` turns about x; fixed joints ignore their axis), also files whose non-kinematic
+elements pk's parser refuses, and refuse by name what is not one tree of one-axis joints
+(urdfdom refuses it too; pk silently kept a part of it). MJCF (:mod:`._mjcf`, MuJoCo's own
+kinematics) and SDF (:mod:`._sdf`, the SDFormat specification) build their trees themselves.
 """
 
 from __future__ import annotations
+
+import xml.etree.ElementTree as ET
 
 import pytorch_kinematics as pk
 import torch
 from pytorch_kinematics import frame as pk_frame
 from pytorch_kinematics.transforms import Transform3d
 from pytorch_kinematics.urdf_parser_py.urdf import URDF
+from pytorch_kinematics.urdf_parser_py.xml_reflection.core import ParseError
 
 from ._mjcf import build_chain_from_mjcf as build_chain_from_mjcf
 from ._mjcf import build_serial_chain_from_mjcf as build_serial_chain_from_mjcf
@@ -128,9 +132,40 @@ def _urdf_root(robot: URDF) -> tuple[str, dict[str, object]]:
     return roots[0], joint_by_child
 
 
+#: URDF elements that play no part in kinematics, where pk's strict parser refuses real files
+#: (pr2: a ``<transmission>`` of the old format; icub: a ``<texture>`` without a file)
+_NON_KINEMATIC = ("transmission", "gazebo", "material", "visual", "collision")
+
+
+def _kinematics_only(data: str) -> str:
+    """``data`` without the :data:`_NON_KINEMATIC` elements (anywhere in the tree)."""
+    root = ET.fromstring(data)
+    for parent in list(root.iter()):
+        for child in list(parent):
+            if child.tag in _NON_KINEMATIC:
+                parent.remove(child)
+    return ET.tostring(root, encoding="unicode")
+
+
+def _parse_urdf(data: str) -> tuple[URDF, str]:
+    """pk's parse of ``data``, and the text it parsed: where pk's parser refuses an element
+    that plays no part in kinematics, the text without those elements (the chain's links then
+    have no visuals)."""
+    try:
+        return URDF.from_xml_string(data), data
+    except ParseError as err:
+        lean = _kinematics_only(data)
+        if lean == data:
+            raise
+        try:
+            return URDF.from_xml_string(lean), lean
+        except ParseError:
+            raise err from None
+
+
 def _exact_urdf_tree(data: str, dtype: torch.dtype) -> pk_frame.Frame:
     """pk's frame tree for ``data`` with all offsets and axes recomputed exactly."""
-    robot = URDF.from_xml_string(data)
+    robot, data = _parse_urdf(data)
     root_name, joint_by_child = _urdf_root(robot)
     links = robot.link_map
     if robot.joints:
@@ -177,7 +212,11 @@ def build_chain_from_urdf(
     (or slides along) x, the specification's default (pk's own reader takes z); fixed joints
     ignore their axis (``<axis xyz="0 0 0"/>`` on a fixed joint is fine); a robot of one link
     and no joint is a chain of one frame. Text in UTF-8, -16 or -32 is decoded by its
-    byte-order mark or its declared encoding.
+    byte-order mark or its declared encoding. Where pk's strict parser refuses an element that
+    plays no part in kinematics (an old-style ``<transmission>``, a ``<texture>`` without a
+    file), the file is read without its transmission, gazebo, material, visual and collision
+    elements (its links then have no visuals). ``<mimic>`` is not applied: a mimic joint is a
+    joint of its own (pinocchio's default reading).
 
     Args:
         data: URDF text (str or bytes, with or without an ``<?xml ...?>`` declaration) or a
