@@ -73,6 +73,23 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
     body_name = [m.body(i).name or f"body{i}" for i in range(m.nbody)]
     body_name[0] = m.body(0).name or "world"
     names: dict[str, str] = {}
+    # pk indexes q by joint name: a generated name must not repeat any joint name of the model
+    # (named ones, other generated ones, the fixed helpers below), whatever the root
+    taken = {m.joint(j).name for j in range(m.njnt)} - {""}
+
+    def fresh(base: str) -> str:
+        name, n = base, 0
+        while name in taken:
+            n += 1
+            name = f"{base}_{n}"
+        taken.add(name)
+        return name
+
+    joint_name = []
+    for j in range(m.njnt):
+        b = int(m.jnt_bodyid[j])
+        gen = f"{body_name[b]}_joint{j - int(m.body_jntadr[b])}"
+        joint_name.append(m.joint(j).name or fresh(gen))
 
     def claim(name: str, what: str) -> str:
         if name in names:
@@ -110,7 +127,7 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
         for k in range(int(m.body_jntnum[bid])):
             jid = int(m.body_jntadr[bid]) + k
             jtype = int(m.jnt_type[jid])
-            jname = m.joint(jid).name or f"{name}_joint{k}"
+            jname = joint_name[jid]
             if jtype not in (hinge, slide):
                 raise ValueError(
                     f"joint {jname!r} of body {name!r} is a {kinds.get(jtype, jtype)} joint; "
@@ -127,7 +144,7 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
             fr = pk_frame.Frame(
                 name=name,
                 link=pk_frame.Link(name, offset=_tf(offset, dtype)),
-                joint=pk_frame.Joint(name + "_fixed_joint", dtype=dtype),
+                joint=pk_frame.Joint(fresh(name + "_fixed_joint"), dtype=dtype),
             )
             fr.link.visuals = visuals(bid)
             return fr, fr
@@ -158,7 +175,7 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
                     name=name,
                     link=pk_frame.Link(name),
                     joint=pk_frame.Joint(
-                        name + "_fixed_joint", offset=_tf(back, dtype), dtype=dtype
+                        fresh(name + "_fixed_joint"), offset=_tf(back, dtype), dtype=dtype
                     ),
                 )
             )
@@ -207,8 +224,9 @@ def _model(data: str | bytes | object, assets: dict[str, bytes] | None):  # noqa
     import mujoco
 
     text, path = read_xml(data, "MJCF")
-    if path is not None and not assets:
-        return mujoco.MjModel.from_xml_path(str(path))
+    if path is not None:
+        # from the path, so that <include> and asset files resolve next to the file
+        return mujoco.MjModel.from_xml_path(str(path), assets)
     return mujoco.MjModel.from_xml_string(text, assets=assets)
 
 
@@ -223,10 +241,17 @@ def build_chain_from_mjcf(
 
     Bodies and sites are frames named after them (unnamed ones get ``body<id>``,
     ``site<id>``; the world body is ``world`` unless named); joint values are MuJoCo's ``qpos``
-    for hinge and slide joints (``ref`` and joint ``pos`` are honoured; bodies with an off-origin
-    hinge or several joints get virtual frames ``"<body>/<joint>"``, see the module docstring).
-    A joint that MuJoCo marks unlimited gets no limits (pk would report (0, 0)). Works with
-    mujoco 4.0.1, where pk 0.10.0's own MJCF reader fails on models with joints.
+    for hinge and slide joints, in MuJoCo's order (``ref`` and joint ``pos`` are honoured; bodies
+    with an off-origin hinge or several joints get virtual frames ``"<body>/<joint>"``, see the
+    module docstring). A joint that MuJoCo marks unlimited gets no limits (pk would report
+    (0, 0)). Works with mujoco 4.0.1, where pk 0.10.0's own MJCF reader fails on models with
+    joints.
+
+    Joint names: a named joint keeps its name. The k-th joint of body ``<body>`` (counting
+    from 0 within the body), if unnamed, is ``"<body>_joint<k>"``, or, if the model has a joint
+    of that name, the first of ``"<body>_joint<k>_1"``, ``"_2"``, ... that is free, taken in
+    MuJoCo's joint order; the fixed joints of body frames are ``"<body>_fixed_joint"``, suffixed
+    the same way. So no two joints share a name, whichever body is the root.
 
     Args:
         data: MJCF text (str or bytes, with or without an XML declaration) or a path to a file.
@@ -234,7 +259,9 @@ def build_chain_from_mjcf(
         body: name or id of the root body; None for MuJoCo's world body.
         dtype: floating dtype of the chain.
         device: device of the chain.
-        assets: optional MuJoCo assets dict, passed to ``MjModel.from_xml_string``.
+        assets: optional MuJoCo assets dict (file name -> bytes), passed to
+            ``MjModel.from_xml_path`` for a path (files not in it, ``<include>`` among them,
+            are read relative to the file's directory) or ``MjModel.from_xml_string`` for text.
 
     Returns:
         An ordinary ``pytorch_kinematics.Chain``.
@@ -242,7 +269,8 @@ def build_chain_from_mjcf(
     Raises:
         TypeError: ``data`` is not text, bytes or a path, or ``dtype`` is not floating.
         ValueError: a ball or free joint (named), a root body with joints, or two frames with
-            the same name.
+            the same name (a generated body, site or virtual frame name is refused, not renamed,
+            when another frame has it).
     """
     check_dtype(dtype)
     m = _model(data, assets)

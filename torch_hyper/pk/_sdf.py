@@ -10,14 +10,20 @@ SDFormat 1.7+, with the 1.4-1.6 ``use_parent_model_frame`` axis flag):
   joint's pose is relative to its child link; a ``<frame>``'s pose is relative to its
   ``attached_to`` frame (default the model frame);
 * a joint's axis ``<xyz>`` is expressed in the joint frame unless ``expressed_in`` names
-  another frame (or, before 1.7, ``<use_parent_model_frame>`` is true: the model frame);
+  another frame; before 1.7, in the model frame when ``<use_parent_model_frame>`` is true, and
+  before 1.5 (which has no such element: sdformat's 1.4 -> 1.5 conversion sets it true on every
+  joint) in the model frame unless the element says false;
 * at joint value q the child moves relative to the parent by rotating (revolute, continuous)
   about, or translating (prismatic) along, that axis through the joint frame origin:
   ``X_C(q) = X_P(q) X_P0^-1 X_J0 M(axis, q) X_J0^-1 X_C0`` with ``X_*0`` the poses at q = 0.
 
-Frames of the chain: one per link (named after it, in the model frame), and for a joint whose
-frame is not at its child link's origin a virtual moving frame ``"<child>/<joint>"`` before it.
-The chain's root is the model frame's root link (or ``world`` when a joint names it as parent).
+Frames of the chain: one per link (named after it, in the model frame), for a joint whose
+frame is not at its child link's origin a virtual moving frame ``"<child>/<joint>"`` before it,
+and one per ``<frame>``, fixed to the link it is attached to (``attached_to`` a joint: its child
+link; another frame: that frame's link; the model frame, the default: the canonical link,
+``canonical_link`` or the first ``<link>``). The chain's root is the model's root link (or
+``world`` when a joint names it as parent). ``<include>``, nested ``<model>`` and a non-empty
+1.5/1.6 ``<pose frame>`` (declared but given no semantics) are refused, not skipped.
 pk's own ``build_chain_from_sdf`` ignores joint poses and builds rpy rotations as
 ``Rz(r) Ry(p) Rx(y)`` (roll and yaw swapped), so it is wrong for most non-trivial models.
 """
@@ -62,6 +68,12 @@ def _pose(el: ET.Element | None, where: str) -> tuple[np.ndarray, str | None]:
         m = np.array(quat_pos_matrix([w, x, y, z], vals[:3]))
     else:
         raise ValueError(f"<pose> of {where}: cannot read {el.text!r} as {fmt}")
+    if (el.get("frame") or "").strip():
+        # 1.5/1.6 declared //pose/@frame without defining its semantics (sdformat ignored it)
+        raise ValueError(
+            f"<pose frame={el.get('frame')!r}> of {where}: the frame attribute has no defined "
+            "semantics; use relative_to (SDFormat 1.7+)"
+        )
     rel = el.get("relative_to")
     return m, (rel.strip() if rel else None)
 
@@ -81,17 +93,31 @@ def _text(el: ET.Element, tag: str, where: str) -> str:
     return (sub.text or "").strip()
 
 
+def _refuse_include(parent: ET.Element, where: str) -> None:
+    """Refuse an ``<include>``: the model it names would be missing from the chain."""
+    inc = parent.find("include")
+    if inc is not None:
+        uri = (inc.findtext("uri") or "").strip()
+        raise ValueError(
+            f"{where} has an <include>{f' {uri!r}' if uri else ''}; included models are not "
+            "supported (merge them into one <model>, e.g. with `gz sdf -p`)"
+        )
+
+
 def _model_element(text: str) -> tuple[ET.Element, tuple[int, ...]]:
     root = ET.fromstring(text)
     if root.tag != "sdf":
         raise ValueError(f"not an SDFormat document: root element <{root.tag}>")
     version = tuple(int(v) for v in root.get("version", "1.7").split(".")[:2])
+    for w in root.findall("world"):
+        _refuse_include(w, f"world {w.get('name')!r}")
     models = root.findall("model") or [m for w in root.findall("world") for m in w.iter("model")]
     if len(models) != 1:
         raise ValueError(f"expected one <model>, found {len(models)}")
     model = models[0]
     if model.find("model") is not None:
         raise ValueError(f"model {model.get('name')!r} has nested models; not supported")
+    _refuse_include(model, f"model {model.get('name')!r}")
     return model, version
 
 
@@ -166,6 +192,30 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
     def tf(m: np.ndarray):  # noqa: ANN202
         return matrix_to_transform(m.tolist(), dtype)
 
+    # each <frame> is a fixed frame on the link it is attached to: a link, a joint's child link,
+    # another frame's link, or (the model frame) the canonical link
+    elems = {f.get("name") or "": f for f in model.findall("frame")}
+    canonical = model.get("canonical_link") or (links[0] if links else "")
+
+    def attached_link(name: str, seen: tuple[str, ...]) -> str:
+        if name in links or (name == "world" and name == roots[0]):
+            return name
+        if name in joints:
+            return _text(joints[name], "child", f"joint {name!r}")
+        if name in (_MODEL, ""):
+            if canonical not in links:
+                raise ValueError(f"canonical_link {canonical!r} is not a link of the model")
+            return canonical
+        if name in seen:
+            raise ValueError(f"frames attached_to form a cycle: {' -> '.join(seen + (name,))}")
+        if name in elems:
+            return attached_link(elems[name].get("attached_to") or _MODEL, seen + (name,))
+        raise ValueError(f"frame {seen[-1]!r} is attached to {name!r}, which is not in the model")
+
+    frames_on: dict[str, list[str]] = {}
+    for fname in elems:
+        frames_on.setdefault(attached_link(fname, ()), []).append(fname)
+
     def joint_frames(name: str, parent: str) -> tuple[pk_frame.Frame, pk_frame.Frame]:
         j = joints[name]
         kind = j.get("type", "")
@@ -190,8 +240,13 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
         a = np.array([float(v) for v in (xyz_el.text or "").split()])
         frame_of_axis = xyz_el.get("expressed_in")
         upm = axis_el.find("use_parent_model_frame")
-        if frame_of_axis is None and version < (1, 7) and upm is not None:
-            if (upm.text or "").strip().lower() in ("true", "1"):
+        if frame_of_axis is None and version < (1, 7):
+            # 1.4 axes are in the parent model frame (sdformat's 1.4 -> 1.5 conversion adds
+            # use_parent_model_frame=true to every joint); 1.5 and 1.6 default to false
+            in_model = version < (1, 5)
+            if upm is not None:
+                in_model = (upm.text or "").strip().lower() in ("true", "1")
+            if in_model:
                 frame_of_axis = _MODEL
         if frame_of_axis:
             if frame_of_axis not in x0:
@@ -223,12 +278,30 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
         moving.children = [body]
         return moving, body
 
+    claimed: set[str] = set()
+
+    def claim(fr: pk_frame.Frame) -> pk_frame.Frame:
+        # a virtual "<child>/<joint>" frame may meet a link or frame whose name has a "/"
+        if fr.name in claimed:
+            raise ValueError(f"frame name {fr.name!r} is used twice in the chain; rename one")
+        claimed.add(fr.name)
+        return fr
+
     def recurse(fr: pk_frame.Frame, link: str) -> None:
         out = []
         for jn in kids.get(link, []):
             first, last = joint_frames(jn, link)
+            claim(first)
+            if last is not first:
+                claim(last)
             recurse(last, _text(joints[jn], "child", jn))
             out.append(first)
+        for fname in frames_on.get(link, []):
+            off = tf(_rel(x0[link], x0[fname]))
+            leaf = pk_frame.Frame(
+                name=fname, link=pk_frame.Link(fname, offset=off), joint=pk_frame.Joint(dtype=dtype)
+            )
+            out.append(claim(leaf))
         fr.children = out
 
     root_name = roots[0]
@@ -237,7 +310,7 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
         link=pk_frame.Link(root_name, offset=tf(x0[root_name])),
         joint=pk_frame.Joint(dtype=dtype),
     )
-    recurse(root, root_name)
+    recurse(claim(root), root_name)
     return root
 
 
@@ -262,7 +335,9 @@ def build_chain_from_sdf(
     Raises:
         TypeError: ``data`` is not text, bytes or a path, or ``dtype`` is not floating.
         ValueError: an unsupported joint type, a link with two parent joints, several root
-            links, an unknown or cyclic pose frame, a missing element (each named).
+            links, an unknown or cyclic pose frame or ``attached_to``, a missing element, an
+            ``<include>`` or nested model, a ``<pose frame>``, two chain frames with one name
+            (each named).
     """
     check_dtype(dtype)
     text, _ = read_xml(data, "SDF")
