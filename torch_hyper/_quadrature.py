@@ -66,6 +66,8 @@ def time_integral(
         raise TypeError("time_integral takes plain sampled values (e.g. x.derivative(j) ** 2)")
     if values.ndim == 0:
         raise ValueError("values must have a time axis")
+    if not -values.ndim <= dim < values.ndim:
+        raise IndexError(f"dim {dim} is out of range for values of {values.ndim} axes")
     n = values.shape[dim]
     times, h = _check_grid(n, times, dt, dim, rule, values.dtype, values.device)
     if rule == "trapezoid":
@@ -85,11 +87,12 @@ def _check_grid(
     rule: str,
     dtype: torch.dtype,
     device: torch.device,
-) -> tuple[Tensor | None, float]:
+) -> tuple[Tensor | None, Any]:
     """Validate a grid of ``n`` samples for ``rule``: ``(times as a tensor or None, step)``.
 
     The step is ``dt``, or for Simpson on ``times`` their mean spacing (0.0 for trapezoid on
-    ``times``, which uses the times themselves).
+    ``times``, which uses the times themselves): a float, or a 0-d tensor where ``times``
+    requires grad (the integral depends on the times through the step).
     """
     if (times is None) == (dt is None):
         raise ValueError("give exactly one of times (N,) or dt (uniform spacing)")
@@ -110,10 +113,11 @@ def _check_grid(
             raise ValueError(f"Simpson's rule needs an odd number >= 3 of samples, got {n}")
         if times is not None:
             steps = times[1:] - times[:-1]
-            h = float(steps.mean())
+            mean = steps.mean()
+            h = float(mean.detach())
             if not bool(torch.allclose(steps, steps.new_full(steps.shape, h), rtol=1e-9)):
                 raise ValueError("Simpson's rule here needs a uniform grid; use 'trapezoid'")
-            return times, h
+            return times, mean if times.requires_grad else h
         return None, float(dt)  # type: ignore[arg-type]
     raise ValueError(f"rule must be 'trapezoid' or 'simpson', got {rule!r}")
 

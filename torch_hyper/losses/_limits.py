@@ -63,6 +63,16 @@ def _position_bounds(lower: Tensor, upper: Tensor, q0: Tensor) -> tuple[Tensor, 
         raise ValueError("lower and upper must have shape (n,) matching q")
     if not bool((hi > lo).all()):
         raise ValueError("every upper limit must exceed its lower limit")
+    # the hinge is relative to the range u - l: a joint with one infinite side would get an
+    # infinite range and so no hinge on its finite side (both infinite: no limit, no hinge)
+    one_sided = torch.isinf(lo) != torch.isinf(hi)
+    if bool(one_sided.any()):
+        k = int(one_sided.flatten().nonzero()[0])
+        raise ValueError(
+            f"joint {k} has one infinite position limit ({float(lo.flatten()[k])}, "
+            f"{float(hi.flatten()[k])}); the hinge is relative to the range, so give both "
+            "limits finite (or both infinite: no position limit)"
+        )
     return lo, hi
 
 
@@ -97,7 +107,8 @@ def position_limit_penalty(
 
     Args:
         q: (..., n) joint values, HyperTensor (its primal is used) or plain.
-        lower: (n,) lower limits. upper: (n,) upper limits (> lower).
+        lower: (n,) lower limits. upper: (n,) upper limits (> lower); a joint whose limits
+            are both infinite has no position hinge, one infinite limit is refused.
         reduction, times, dt, time_dim: as in :func:`derivative_penalty`.
     """
     q0 = q.primal if isinstance(q, HyperTensor) else q

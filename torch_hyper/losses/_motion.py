@@ -191,7 +191,12 @@ def motion_penalty(
         if total is None:
             r = x.translation if point is None else point
             # derivative j of the body point alone, on the plain stack (eq. (2))
-            total = C._squared_penalty(x.point_derivative(r, j), None, **kw)
+            d = x.point_derivative(r, j)
+            # time_dim is an axis of x's batch: a point that broadcasts it to more leading axes
+            # (several points per sample) moves it by as many axes
+            lead = d.ndim - 1 - len(x.shape)
+            at = C._batch_dim(time_dim, len(x.shape)) + lead
+            total = C._squared_penalty(d, None, **{**kw, "time_dim": at})
         if translation_weight != 1.0:
             total = translation_weight * total
     if rotation_weight != 0.0:

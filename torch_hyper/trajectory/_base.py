@@ -65,13 +65,35 @@ def _vmapped(t: Tensor) -> bool:
     return False
 
 
-def check_duration(duration: Any) -> float:
+def check_not_differentiated(value: Any, what: str) -> None:
+    """Refuse a tensor ``value`` that requires grad where a family keeps it as a number.
+
+    Raises:
+        TypeError: naming ``what``: the gradient through it would be silently missing.
+    """
+    if isinstance(value, torch.Tensor) and value.requires_grad:
+        raise TypeError(
+            f"{what} must be a number or a tensor that does not require grad: gradients "
+            f"through the {what} are not supported (they would be silently missing); "
+            "optimise a time scale outside the trajectory instead"
+        )
+
+
+def check_duration(duration: Any, what: str = "duration") -> float:
+    """A positive finite duration (or period, reference time) as a Python float.
+
+    Raises:
+        TypeError: not a real number, or a tensor that requires grad: the family keeps its
+            times as numbers, so a gradient through them would be silently missing.
+        ValueError: not finite, or not > 0.
+    """
+    check_not_differentiated(duration, what)
     try:
         d = float(duration)
     except (TypeError, ValueError):
-        raise TypeError(f"duration must be a real number, got {duration!r}") from None
+        raise TypeError(f"{what} must be a real number, got {duration!r}") from None
     if not math.isfinite(d) or d <= 0.0:
-        raise ValueError(f"duration must be finite and > 0, got {duration!r}")
+        raise ValueError(f"{what} must be finite and > 0, got {duration!r}")
     return d
 
 
@@ -289,11 +311,14 @@ class Trajectory:
     # -- the hyper-arithmetic route -----------------------------------------------------------
 
     def _as_time(self, t: Tensor | float) -> Tensor:
-        if isinstance(t, HyperTensor):
-            return t
+        # times of a lower precision than the parameters are promoted first: the family's
+        # arithmetic on them (t / h - piece, powers) would otherwise run in their dtype and
+        # return a result of the parameters' dtype with the time's accuracy
         if not isinstance(t, Tensor):
             return torch.as_tensor(t, dtype=self.dtype, device=self.device)
-        return t if t.is_floating_point() else t.to(self.dtype)
+        if not t.is_floating_point() or torch.promote_types(t.dtype, self.dtype) != t.dtype:
+            return t.to(self.dtype)
+        return t
 
     def _hyper(self, t: Tensor) -> Tensor:
         """The family's formula in hyper arithmetic, with the outside policy."""

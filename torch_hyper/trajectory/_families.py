@@ -12,7 +12,14 @@ from collections.abc import Hashable, Sequence
 import torch
 from torch import Tensor
 
-from ._base import Trajectory, as_param, check_duration, check_outside, horner
+from ._base import (
+    Trajectory,
+    as_param,
+    check_duration,
+    check_not_differentiated,
+    check_outside,
+    horner,
+)
 
 __all__ = ["Polynomial", "Sinusoid", "Fourier", "MinimumJerk", "MinimumSnap"]
 
@@ -33,6 +40,7 @@ class Polynomial(Trajectory):
         if c.shape[0] < 1 or c.shape[1] < 1:
             raise ValueError(f"coefficients must have shape (d+1, n), got {tuple(c.shape)}")
         self.coefficients = c
+        check_not_differentiated(t_ref, "t_ref")
         self.t_ref = float(t_ref)
         self.dof = c.shape[1]
         self.dtype = c.dtype
@@ -121,7 +129,7 @@ class Fourier(Trajectory):
                 f"and n = len(offset) = {a0.shape[0]}; got {tuple(a.shape)} and {tuple(b.shape)}"
             )
         self.offset, self.cos_coefficients, self.sin_coefficients = a0, a, b
-        self.period = check_duration(period)
+        self.period = check_duration(period, "period")
         self.dof = a0.shape[0]
         self.dtype = torch.promote_types(torch.promote_types(a0.dtype, a.dtype), b.dtype)
         self.device = a0.device
