@@ -360,13 +360,17 @@ def test_csv_samples_fit_equals_npz_dt_fit(tmp_path, capsys):
     ]
     src = tmp_path / "s.csv"
     src.write_text("\n".join(lines) + "\n")
+    # the same file as a spreadsheet exports it: UTF-8 with a byte-order mark
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + src.read_bytes())
     base = ["profile", "--urdf", urdf, "--end-link", "tool", "--json"]
     docs = []
-    for path in (npz, src):
+    for path in (npz, src, bom):
         rc, out, err = _run_main(base + ["--input", path], capsys)
         assert rc == 0, err
         docs.append(json.loads(out))
     assert docs[1]["fit"]["method"] == "interpolating B-spline"
+    assert docs[2]["trajectories"] == docs[1]["trajectories"]
     a, b = _doc_arrays(docs[0]), _doc_arrays(docs[1])
     # dt recovered from the CSV times differs from 0.02 by rounding (~1e-15 relative); the knots
     # i * dt then round differently, and the fit's 4th differences amplify rounding by about

@@ -130,7 +130,8 @@ def _check_grid(path: str, t: FileArray) -> float:
 
 def load_csv(path: str) -> ProfileInput:
     try:
-        fh = open(path, newline="")
+        # utf-8-sig: a byte-order mark (spreadsheet exports) is not part of the header
+        fh = open(path, newline="", encoding="utf-8-sig")
     except FileNotFoundError:
         raise fail(path, "no such file") from None
     except OSError as exc:
