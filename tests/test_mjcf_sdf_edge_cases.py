@@ -246,3 +246,26 @@ def test_sdf_refuses_what_it_would_misplace() -> None:
         '<frame name="g" attached_to="f"><pose relative_to="a"/></frame>'
     )
     _one_line_error(ValueError, "attached_to form a cycle", thpk.build_chain_from_sdf, _sdf(cyc))
+
+
+def test_mujoco_compile_errors_and_unknown_root_bodies_are_one_line() -> None:
+    """MuJoCo's compiler errors span lines ('XML Error: ...\\nElement ..., line N'); an unknown
+    root body was MuJoCo's KeyError."""
+    ok = (
+        '<mujoco><worldbody><body name="a"><joint type="hinge" axis="0 0 1"/>'
+        '<geom size="0.1"/></body></worldbody></mujoco>'
+    )
+    _one_line_error(
+        ValueError,
+        r"MuJoCo cannot compile the MJCF: XML Error: invalid keyword: 'bogus'; Element 'geom'",
+        thpk.build_chain_from_mjcf,
+        ok.replace('size="0.1"', 'size="0.1" type="bogus"'),
+    )
+    for body in ("zz", 7):
+        _one_line_error(
+            ValueError,
+            rf"body {body!r} is not in the model; bodies: \['world', 'a'\]",
+            thpk.build_chain_from_mjcf,
+            ok,
+            body=body,
+        )

@@ -224,10 +224,28 @@ def _model(data: str | bytes | object, assets: dict[str, bytes] | None):  # noqa
     import mujoco
 
     text, path = read_xml(data, "MJCF")
-    if path is not None:
-        # from the path, so that <include> and asset files resolve next to the file
-        return mujoco.MjModel.from_xml_path(str(path), assets)
-    return mujoco.MjModel.from_xml_string(text, assets=assets)
+    try:
+        if path is not None:
+            # from the path, so that <include> and asset files resolve next to the file
+            return mujoco.MjModel.from_xml_path(str(path), assets)
+        return mujoco.MjModel.from_xml_string(text, assets=assets)
+    except ValueError as err:  # MuJoCo's compiler: "XML Error: ...\nElement '...', line N\n"
+        raise ValueError("MuJoCo cannot compile the MJCF: " + "; ".join(_lines(err))) from None
+
+
+def _lines(err: BaseException) -> list[str]:
+    return [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+
+
+def _root_body(m, body: str | int | None) -> int:  # noqa: ANN001
+    """The id of the root body ``body`` (name or id; None: the world body)."""
+    if body is None:
+        return 0
+    try:
+        return int(m.body(body).id)
+    except (KeyError, IndexError):
+        names = [m.body(i).name or f"body{i}" for i in range(m.nbody)]
+        raise ValueError(f"body {body!r} is not in the model; bodies: {names}") from None
 
 
 def build_chain_from_mjcf(
@@ -274,7 +292,7 @@ def build_chain_from_mjcf(
     """
     check_dtype(dtype)
     m = _model(data, assets)
-    root_id = 0 if body is None else int(m.body(body).id)
+    root_id = _root_body(m, body)
     root = _mjcf_tree(m, root_id, dtype)
     return pk.Chain(root, dtype=dtype).to(device=device)
 
