@@ -64,10 +64,16 @@ def _chain(name: str) -> pk.Chain:
 
 @pytest.fixture
 def taken(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
-    """Counts the chunks each adjoint ran (``"outputs"``: from the results, ``"rerun"``)."""
+    """Counts the chunks each adjoint ran (``"outputs"``: from the results, ``"rerun"``,
+    ``"frames"``: from the results frame by frame)."""
     seen: Counter[str] = Counter()
-    for cls, key in ((_tree_wrench._OutputAdjoint, "outputs"), (_tree_grad._BackPlan, "rerun")):
-        run = cls.run
+    routes = (
+        (_tree_wrench._OutputAdjoint, "run", "outputs"),
+        (_tree_grad._BackPlan, "run", "rerun"),
+        (_tree_wrench._OutputAdjoint, "run_frames", "frames"),
+    )
+    for cls, attr, key in routes:
+        run = getattr(cls, attr)
 
         def spy(
             self: object, *args: object, run: object = run, key: str = key, **kw: object
@@ -75,7 +81,7 @@ def taken(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
             seen[key] += 1
             run(self, *args, **kw)  # type: ignore[operator]
 
-        monkeypatch.setattr(cls, "run", spy)
+        monkeypatch.setattr(cls, attr, spy)
     return seen
 
 
@@ -98,6 +104,33 @@ def test_backward_from_the_outputs_every_order_over_chunks(
         got = kernel_grad(kern, qc, frames, w)
         _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order}")
     assert taken["outputs"] == 6 * 3 and taken["rerun"] == 0
+
+
+@pytest.mark.parametrize("name", [*CHAINS, "shared"])
+def test_dense_cotangents_frame_by_frame_over_chunks(name: str, taken: Counter[str]) -> None:
+    # every frame with a cotangent of its own per sample, from 512 samples: the results and
+    # cotangents are read frame by frame where they lie (_OutputAdjoint.run_frames), in chunks
+    # of up to 2048 lanes (2100 samples: two, the last one short); frames reordered and
+    # repeated (merged frames fold into their slot's first one); against the twin
+    chain = _chain(name)
+    kern = _tree.tree_kernel(chain)
+    nf = chain._num_frames
+    g = torch.Generator().manual_seed(31)
+    cases = [(0, 2100, list(range(nf))), (4, 2100, list(range(nf))), (2, 600, list(range(nf)))]
+    cases.append((3, 2100, [*reversed(range(nf)), nf - 1, 0, nf // 2]))
+    for order, batch, frames in cases:
+        qc, w = tree_case(order, batch, chain.n_joints, len(frames), g)
+        got = kernel_grad(kern, qc, frames, w)
+        _close(got, twin_grad(kern, qc, frames, w), 1e-12, f"{name} order {order} B {batch}")
+    # a loss of every third frame only: the others have no cotangent (None)
+    qc, w = tree_case(4, 2100, chain.n_joints, nf, g)
+    used = [f % 3 == 1 for f in range(nf)]
+    out = _tree.tree_transforms(kern, qc, list(range(nf)))
+    loss = sum((o * w[:, f]).sum() for f, o in enumerate(out) if used[f])
+    (got,) = torch.autograd.grad(loss, qc)
+    w = w * torch.tensor(used, dtype=w.dtype)[None, :, None, None, None]
+    _close(got, twin_grad(kern, qc, list(range(nf)), w), 1e-12, f"{name} some frames unused")
+    assert taken["frames"] == 2 + 2 + 1 + 2 + 2 and taken["outputs"] == 0 and taken["rerun"] == 0
 
 
 @pytest.mark.parametrize("name", ["random0", "branched", "prismatic"])
@@ -157,7 +190,9 @@ def test_a_second_backward_agrees_with_the_first(taken: Counter[str]) -> None:
     ref = twin_grad(kern, qc, frames, w)
     _close(first, ref, 1e-12, "first")
     _close(second, ref, 1e-12, "second")
-    assert taken["outputs"] > 0 and taken["rerun"] > 0  # the second has no results to read
+    # the first reads the results (frame by frame: dense cotangents, 600 samples), the second
+    # has none to read
+    assert taken["frames"] > 0 and taken["rerun"] > 0
 
 
 @pytest.mark.parametrize("name", ["prismatic", "shared"])

@@ -267,7 +267,8 @@ class TreeFunction(torch.autograd.Function):
     the no-grad route returns). The forward runs the preallocated plan chunk by chunk and keeps
     ``qc`` and its result blocks. Where the frames include every moving frame's parent frame
     (:func:`._tree_wrench.outputs_suffice`) and the results were not edited in place since, the
-    backward reads them (:class:`._tree_wrench._OutputAdjoint`: no forward again). Otherwise
+    backward reads them (:class:`._tree_wrench._OutputAdjoint`: no forward again; dense
+    cotangents on :data:`_FRAME_WISE_MIN` samples or more frame by frame). Otherwise
     it reruns the forward in its own, smaller chunks (except the last one when the chunks agree
     and it is still in the plan's buffers: the forward of few lanes runs the backward's own
     plan; wide ones run the forward-only level plan) and replays :class:`_BackPlan` on each.
@@ -331,7 +332,13 @@ class TreeFunction(torch.autograd.Function):
             plan = kern.plan(k1 - 1, step, frames)
             fresh = plan is ctx.plan and plan.stamp == ctx.stamp
         at = list(range(len(grads)))  # the gout entry of each frame's cotangent
-        if blocks is not None and not fresh and [blk._version for blk in blocks] == ctx.versions:
+        outputs_ok = (
+            blocks is not None and not fresh and [blk._version for blk in blocks] == ctx.versions
+        )
+        if outputs_ok and batch >= _FRAME_WISE_MIN and FRAME_WISE and _dense(grads):
+            ctx.plan = None
+            return _frame_wise_grad(kern, qc, frames, blocks, grads), None, None
+        if outputs_ok:
             # every cotangent the same for every sample (a sum's): the adjoint's of one lane
             flat = all(gr is None or gr.stride(1) == 0 for gr in grads) and LANE_CONSTANT
             adj = output_adjoint(kern, k1 - 1, step, frames, lane_constant=flat)
@@ -427,6 +434,41 @@ class TreeFunction(torch.autograd.Function):
             g[:, b0 : b0 + r].copy_(gq[..., :r].permute(0, 2, 1))
         ctx.plan = None
         return g.detach(), None, None  # a new tensor on the pooled memory: autograd keeps it
+
+
+#: ``False`` keeps dense cotangents on the all-frames adjoint (benchmarks and debugging only)
+FRAME_WISE = True
+#: samples from which dense cotangents of every frame take the frame-wise adjoint
+#: (:meth:`._tree_wrench._OutputAdjoint.run_frames`), and its chunk: one frame's output and
+#: cotangent of this many lanes (about 1.3 MB at order 4 in float64) stay in cache while its
+#: wrench series is formed, where the all-frames chunks copy every frame's short runs into
+#: buffers that do not
+_FRAME_WISE_LANES = 2048
+_FRAME_WISE_MIN = 512
+
+
+def _dense(grads: tuple[Tensor | None, ...]) -> bool:
+    """Every cotangent given differs between samples and is no origin penalty's (those have
+    cheaper routes, the all-frames adjoint reading one lane or one column)."""
+    return all(gr is None or (gr.stride(1) != 0 and origin_mark(gr) is None) for gr in grads)
+
+
+def _frame_wise_grad(
+    kern: Any, qc: Tensor, frames: tuple[int, ...], blocks: list[Tensor], grads: tuple[Any, ...]
+) -> Tensor:
+    """``dL/dqc`` by the frame-wise adjoint from the results ``blocks`` and dense cotangents."""
+    k1, batch, n = qc.shape
+    step = chunking(batch, _FRAME_WISE_LANES)[0]
+    adj = output_adjoint(kern, k1 - 1, step, frames, frame_wise=True)
+    outputs = [blk[:, :3].transpose(1, 2) for blk in blocks]  # (K+1, 4, 3, L) column by column
+    # (K+1, 4, 3, B) column by column; None: zero
+    cotangents = [None if gr is None else gr[:, :, :3, :].permute(0, 3, 2, 1) for gr in grads]
+    (g,) = reusable("tree.gq", [(k1, batch, n)], qc)
+    for b0 in range(0, batch, step):
+        r = min(step, batch - b0)
+        adj.run_frames(outputs, cotangents, b0, r)
+        g[:, b0 : b0 + r].copy_(adj.gq[..., :r].permute(0, 2, 1))
+    return g.detach()
 
 
 def _twin_grad(

@@ -22,7 +22,11 @@ themselves hold everything the adjoint needs, and the forward is not run again:
 * ``dL/dq_(i,c) = sum_(a=0..K-c) <W_(i,a+c), Sh_(i,a)>`` (see :mod:`._tree_grad`).
 
 :class:`_OutputAdjoint` records it in the buffer style of the forward plan (buffers and a fixed
-list of ops, replayed per chunk); the caller copies each chunk's outputs and cotangents in.
+list of ops, replayed per chunk). Either the caller copies each chunk's outputs and cotangents of
+all frames in (cotangents the same for every sample, origin penalties', few samples), or, for
+dense cotangents on many samples, :meth:`_OutputAdjoint.run_frames` reads them frame by frame,
+in wide chunks, into one frame's buffers that stay in cache for its wrench series and its
+joints' axes (the 29-frame tree at B = 1e4: forward + backward 0.72x the all-frames route's).
 Checked against autograd through the out-of-place twin ``TreeKernel.run`` and central
 differences (tests/test_pk_tree.py, tests/test_pk_tree_grad.py).
 """
@@ -72,7 +76,13 @@ class _OutputAdjoint:
     """
 
     def __init__(
-        self, kern: Any, order: int, b: int, frames: tuple[int, ...], lane_constant: bool = False
+        self,
+        kern: Any,
+        order: int,
+        b: int,
+        frames: tuple[int, ...],
+        lane_constant: bool = False,
+        frame_wise: bool = False,
     ) -> None:
         dt, dev = kern.dtype, kern.device
         K, nm, nfr = order, kern.nm, len(frames)
@@ -119,29 +129,43 @@ class _OutputAdjoint:
             self.g_at[k] = nk + len(merged) + i
         #: the frame positions whose outputs the caller copies into ``tt``, in its order
         self.needs_output = kept
-        self.tt = tt = buf(K + 1, nk, 4, 3, b)
-        # cotangents the same in every sample (a sum's): one lane, broadcast by the ops
-        self.gout = g = buf(K + 1, nk + len(merged) + len(reps), 4, 5, 1 if lane_constant else b)
+        self.frame_wise = frame_wise
+        if frame_wise:
+            # one frame at a time (see :meth:`run_frames`): its output and folded cotangent
+            self.tt = tt = buf(K + 1, 1, 4, 3, b)
+            self.gout = g = buf(K + 1, 1, 4, 5, b)
+        else:
+            self.tt = tt = buf(K + 1, nk, 4, 3, b)
+            # cotangents the same in every sample (a sum's): one lane, broadcast by the ops
+            lanes = 1 if lane_constant else b
+            self.gout = g = buf(K + 1, nk + len(merged) + len(reps), 4, 5, lanes)
         self.gq = buf(K + 1, kern.n_joints, b)
         identity_joints = bool(torch.equal(kern.joint_of.cpu(), torch.arange(kern.n_joints)))
         gqm = self.gq if identity_joints else buf(K + 1, nm, b)
         self.prep: list[tuple[Any, tuple[object, ...], dict[str, object]]] = []
         self._prep_j: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
-        for k1 in reps:
-            self.prep.append(
-                (Tensor.copy_, (g[:, inner[k1], :, :3], g[:, self.g_at[k1], :, :3]), {})
-            )
+        if not frame_wise:
+            for k1 in reps:
+                self.prep.append(
+                    (Tensor.copy_, (g[:, inner[k1], :, :3], g[:, self.g_at[k1], :, :3]), {})
+                )
         eye = torch.eye(4, dtype=dt, device=dev)
+        #: frame-wise: per kept position, the merged positions folded into it and their C
+        self.folds: dict[int, list[tuple[int, Tensor]]] = {}
         for k2, k1 in merged:
             rel1, rel2 = eye.clone(), eye.clone()
             rel1[:3] = kern.frame_rel[frames[k1]]
             rel2[:3] = kern.frame_rel[frames[k2]]
             c = torch.linalg.solve(rel1, rel2)  # rel_f1^-1 rel_f2
+            self.folds.setdefault(k1, []).append((k2, c))
+            if frame_wise:
+                continue
             dst, src = g[:, inner[k1], :, :3], g[:, self.g_at[k2]]
             for col in range(4):  # G^f1[:, n] += sum_col G^f2[:, col] C[n, col]
                 self.prep.append(
                     (Tensor.addcmul_, (dst, src[:, col, None, :3], c[:, col, None, None]), {})
                 )
+        positions = kept
         frames = tuple(frames[k] for k in kept)
         nfr = nk
         # 1. every frame's wrench series (frames without a moving ancestor left out where they
@@ -155,34 +179,31 @@ class _OutputAdjoint:
         if hi - lo != len(moved):
             lo, hi = 0, nfr
         gm, tm = g[:, lo:hi], tt[:, lo:hi]
-        # the cyclic rows 3, 4 of the cotangents (after the folds): per chunk, or once for
-        # cotangents that are the same for every chunk (see :meth:`run`)
-        self.prep.append((Tensor.copy_, (gm[:, :, :, 3:], gm[:, :, :, :2]), {}))
         # one frame more than the moved ones: a zero wrench for the slots without a frame
         nw = hi - lo
         wf = buf(K + 1, nw + 1, 8, b)
         x = wf[:, :nw, :5]
-        # the first term of rows 0..2 by mul, of rows 3, 4 from a zero scalar (no zeroing)
-        op(torch.mul, tm[None, 0, :, 0], gm[:, :, 0, 1:4], out=x[:, :, 0:3])
         zero = torch.zeros((), dtype=dt, device=dev)
-        t1 = tm[None, 0, :, 0, 1:3]  # rows 1, 2 of column 0: the second pass's rows 3, 4
-        op(torch.addcmul, zero, t1, gm[:, :, 0, 3:5], value=-1.0, out=x[:, :, 3:5])
-        for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
-            for lag in range(K + 1):
-                for n in range(4):
-                    if lag == 0 and n == 0:
-                        if sign < 0:  # row 2 gains it; rows 3, 4 were formed above
-                            t0 = tm[None, 0, :, 0, 0]
-                            op(Tensor.addcmul_, x[:, :, 2], t0, gm[:, :, 0, 2], value=sign)
-                        continue
-                    op(
-                        Tensor.addcmul_,
-                        x[: K + 1 - lag, :, x0 : x0 + 3],
-                        tm[None, lag, :, n],
-                        gm[lag:, :, n, g0 : g0 + 3],
-                        value=sign,
-                    )
-        op(Tensor.copy_, wf[:, :nw, 5:], gm[:, :, 3, :3])
+        #: frame-wise, per kept position: its wrench series from its cotangent (cyclic rows,
+        #: step 1), the zeroing of that series (no cotangent), its joints' axes (a parent)
+        self.wrench_ops: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
+        self.zero_ops: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
+        self.axis_ops: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
+        if frame_wise:
+            for k in range(lo, hi):
+                if anchors[k] == 0:
+                    continue
+                own: list[tuple[Any, tuple[object, ...], dict[str, object]]] = []
+                own.append((Tensor.copy_, (g[:, :, :, 3:], g[:, :, :, :2]), {}))
+                at = slice(k - lo, k - lo + 1)
+                _step1_ops(own.append, tt, g, wf[:, at, :5], wf[:, at, 5:], K, zero)
+                self.wrench_ops[positions[k]] = own
+                self.zero_ops[positions[k]] = [(Tensor.zero_, (wf[:, at],), {})]
+        else:
+            # the cyclic rows 3, 4 of the cotangents (after the folds): per chunk, or once for
+            # cotangents that are the same for every chunk (see :meth:`run`)
+            self.prep.append((Tensor.copy_, (gm[:, :, :, 3:], gm[:, :, :, :2]), {}))
+            _step1_ops(lambda o: ops.append(o), tm, gm, x, wf[:, :nw, 5:], K, zero)
         n1 = len(ops)  # the end of step 1 (see :meth:`_ops_at`)
         self._step1 = (x, tm, gm, wf, nw, zero)
         # 2. into the anchor slots (runs of consecutive anchors as views; slot 0, the root,
@@ -211,16 +232,25 @@ class _OutputAdjoint:
         for k, f in enumerate(frames):
             pos.setdefault(f, k)
         pp = [pos[p] for p in kern.joint_parent_frame]
-        if pp == list(range(pp[0], pp[0] + nm)):
-            tp = tt[:, pp[0] : pp[0] + nm]
-        else:
-            tp = buf(K + 1, nm, 4, 3, b)
-            op(torch.index_select, tt, 1, torch.tensor(pp, dtype=torch.long, device=dev), out=tp)
         wc = buf(K + 1, nm, 2, 3, b)  # direction and point series [w | c] = T_p [S_R a, S_t; 0 1]
         vec = kern.vec_parent[None, :, :, :, None, None]  # (1, nm, 4, 2, 1, 1)
-        op(torch.mul, tp[:, :, None, 0], vec[:, :, 0], out=wc)
-        for n in range(1, 4):
-            op(Tensor.addcmul_, wc, tp[:, :, None, n], vec[:, :, n])
+        if frame_wise:  # each parent frame's joints while its output is in ``tt``
+            i = 0
+            while i < nm:
+                i1 = i + 1
+                while i1 < nm and pp[i1] == pp[i]:
+                    i1 += 1
+                own = self.axis_ops.setdefault(positions[pp[i]], [])
+                _axis_ops(own.append, tt, vec[:, i:i1], wc[:, i:i1])
+                i = i1
+        else:
+            if pp == list(range(pp[0], pp[0] + nm)):
+                tp = tt[:, pp[0] : pp[0] + nm]
+            else:
+                tp = buf(K + 1, nm, 4, 3, b)
+                index = torch.tensor(pp, dtype=torch.long, device=dev)
+                op(torch.index_select, tt, 1, index, out=tp)
+            _axis_ops(lambda o: ops.append(o), tp, vec, wc)
         w, cp = wc[:, :, 0], wc[:, :, 1]  # (K+1, nm, 3, b)
         vh = buf(K + 1, nm, 3, b)  # revolute: v = c x w, as series
         if kern.any_rev:
@@ -268,6 +298,11 @@ class _OutputAdjoint:
             op(Tensor.index_add_, self.gq, 1, kern.joint_of, gqm)
         self.ops = fuse(ops)
         self._rest = ops[n1:]
+        for table in (self.wrench_ops, self.axis_ops):
+            for k in table:
+                table[k] = fuse(table[k])
+        #: frame-wise: every kept position with work of its own, in the order it is run
+        self.frame_order = sorted(set(self.wrench_ops) | set(self.axis_ops))
         self._ops_j: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
 
     def run(self, prep: bool = True, j: int | None = None) -> None:
@@ -281,6 +316,57 @@ class _OutputAdjoint:
         """
         ops = self.ops if j is None else self._ops_at(j)
         for f, args, kw in (self.prep + ops) if prep else ops:
+            f(*args, **kw)  # type: ignore[operator]
+
+    def run_frames(
+        self, outputs: list[Tensor], cotangents: list[Tensor | None], b0: int, r: int
+    ) -> None:
+        """Frame-wise (``frame_wise=True``): ``gq`` of lanes ``b0:b0 + r`` read off the
+        frames' results and cotangents where they lie, one frame at a time.
+
+        Each frame's output and cotangent (with those of the frames merged into it) are copied
+        into one frame's buffers, which stay in cache for its wrench series and its joints'
+        axes; the all-frames buffers of the other mode, many chunks of them, do not (29-frame
+        tree, B = 1e4, dense cotangents: see ``_FRAME_WISE_LANES`` in ._tree_grad).
+
+        Args:
+            outputs: per frame position, (K+1, 4, 3, L) its result's top rows column by column
+                (``blocks[f][:, :3].transpose(1, 2)``), L >= b0 + r.
+            cotangents: per frame position, (K+1, 4, 3, B) its cotangent column by column, or
+                None (zero).
+            b0, r: the lanes (r <= the chunk's lanes).
+        """
+        t1 = self.tt[:, 0, :, :, :r]
+        g1 = self.gout[:, 0, :, :3, :r]
+        for k in self.frame_order:
+            axes = self.axis_ops.get(k, ())
+            series = self.wrench_ops.get(k)
+            given = (
+                []
+                if series is None
+                else [cotangents[k], *(cotangents[k2] for k2, _ in self.folds.get(k, ()))]
+            )
+            wanted = any(c is not None for c in given)
+            if wanted or axes:
+                t1.copy_(outputs[k][..., b0 : b0 + r])
+            if wanted:
+                own = cotangents[k]
+                if own is None:
+                    g1.zero_()
+                else:
+                    g1.copy_(own[..., b0 : b0 + r])
+                for k2, c in self.folds.get(k, ()):
+                    src = cotangents[k2]
+                    if src is None:
+                        continue
+                    src = src[..., b0 : b0 + r]
+                    for col in range(4):  # G^f1[:, n] += sum_col G^f2[:, col] C[n, col]
+                        g1.addcmul_(src[:, col, None], c[:, col, None, None])
+            first = series if wanted and series is not None else self.zero_ops.get(k, [])
+            ops = [*first, *axes]
+            for f, args, kw in ops:
+                f(*args, **kw)  # type: ignore[operator]
+        for f, args, kw in self.ops:
             f(*args, **kw)  # type: ignore[operator]
 
     def _ops_at(self, j: int) -> list[tuple[Any, tuple[object, ...], dict[str, object]]]:
@@ -356,16 +442,59 @@ class _OutputAdjoint:
         return got
 
 
+def _step1_ops(
+    add: Any, tm: Tensor, gm: Tensor, x: Tensor, f_rows: Tensor, order: int, zero: Tensor
+) -> None:
+    """Record step 1 of :class:`_OutputAdjoint`: the frames' wrench series ``x`` (rows tau_2,
+    tau_0, tau_1, then two rows of partial sums) and ``f_rows`` (f) from their hyper poses
+    ``tm`` (K+1, F, 4, 3, b) and cotangents ``gm`` (K+1, F, 4, 5, b, cyclic rows 3, 4 set).
+
+    ``tau += t_n x g_n`` is ``tau_(r-1) += t_r g_(r+1)``, ``tau_(r+1) -= t_r g_(r+2)`` (all of one
+    sign, then the other: each run is one fused call). ``add(op)`` records ``(f, args, kw)``.
+    """
+    K = order
+    # the first term of rows 0..2 by mul, of rows 3, 4 from a zero scalar (no zeroing)
+    add((torch.mul, (tm[None, 0, :, 0], gm[:, :, 0, 1:4]), {"out": x[:, :, 0:3]}))
+    t1 = tm[None, 0, :, 0, 1:3]  # rows 1, 2 of column 0: the second pass's rows 3, 4
+    add((torch.addcmul, (zero, t1, gm[:, :, 0, 3:5]), {"value": -1.0, "out": x[:, :, 3:5]}))
+    for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
+        for lag in range(K + 1):
+            for n in range(4):
+                if lag == 0 and n == 0:
+                    if sign < 0:  # row 2 gains it; rows 3, 4 were formed above
+                        t0 = tm[None, 0, :, 0, 0]
+                        add((Tensor.addcmul_, (x[:, :, 2], t0, gm[:, :, 0, 2]), {"value": sign}))
+                    continue
+                dst, src = x[: K + 1 - lag, :, x0 : x0 + 3], gm[lag:, :, n, g0 : g0 + 3]
+                add((Tensor.addcmul_, (dst, tm[None, lag, :, n], src), {"value": sign}))
+    add((Tensor.copy_, (f_rows, gm[:, :, 3, :3]), {}))
+
+
+def _axis_ops(add: Any, tp: Tensor, vec: Tensor, wc: Tensor) -> None:
+    """Record ``wc = T_p [S_R a, S_t; 0 1]`` (the joints' direction and point series, (K+1, m,
+    2, 3, b)) from their parent frames' hyper poses ``tp`` (K+1, m or 1, 4, 3, b) and the
+    constants ``vec`` (1, m, 4, 2, 1, 1)."""
+    add((torch.mul, (tp[:, :, None, 0], vec[:, :, 0]), {"out": wc}))
+    for n in range(1, 4):
+        add((Tensor.addcmul_, (wc, tp[:, :, None, n], vec[:, :, n]), {}))
+
+
 def output_adjoint(
-    kern: Any, order: int, b: int, frames: tuple[int, ...], lane_constant: bool = False
+    kern: Any,
+    order: int,
+    b: int,
+    frames: tuple[int, ...],
+    lane_constant: bool = False,
+    frame_wise: bool = False,
 ) -> _OutputAdjoint:
     """The cached :class:`_OutputAdjoint` of (order, lanes, frames, ``lane_constant``: the
-    cotangents the same in every sample, ``gout`` of one lane) in this thread (a few kept)."""
+    cotangents the same in every sample, ``gout`` of one lane; ``frame_wise``: see
+    :meth:`_OutputAdjoint.run_frames`) in this thread (a few kept)."""
     cache = kern._out_adjoints
-    key = (order, b, frames, lane_constant, threading.get_ident())
+    key = (order, b, frames, lane_constant, frame_wise, threading.get_ident())
     adj = cache.pop(key, None)
     if adj is None:
-        adj = _OutputAdjoint(kern, order, b, frames, lane_constant)
+        adj = _OutputAdjoint(kern, order, b, frames, lane_constant, frame_wise)
     cache[key] = adj  # most recent last
     while len(cache) > 4:
         cache.pop(next(iter(cache)))
