@@ -106,8 +106,15 @@ def scale_to_derivatives(c: Tensor, dim: int = 0) -> Tensor:
 
 
 def scale_to_coeffs(d: Tensor, dim: int = 0) -> Tensor:
-    """Derivatives -> normalised coefficients: slot ``j`` along ``dim`` divided by ``j!``."""
-    f = factorials(d.shape[dim] - 1, d)
+    """Derivatives -> normalised coefficients: slot ``j`` along ``dim`` divided by ``j!``.
+
+    Where ``j!`` overflows a lower-precision dtype the quotient is formed in float64 (``d / inf``
+    would be 0 although ``d / j!`` is often representable).
+    """
+    order = d.shape[dim] - 1
+    if _overflows(order, d.dtype):
+        return scale_to_coeffs(d.to(torch.float64), dim).to(d.dtype)
+    f = factorials(order, d)
     return d / f.reshape((-1,) + (1,) * (d.ndim - 1 - dim % d.ndim))
 
 
@@ -160,16 +167,18 @@ def bilinear(f: Callable[[Tensor, Tensor], Tensor], a: Tensor, b: Tensor) -> Ten
     """
     order = a.shape[0] - 1
     if max(a[0].numel(), b[0].numel()) > _LOOP_THRESHOLD:
+        # slices keep a length-1 leading axis: ``f`` may index it (an einsum's order letter)
         out = []
         for j in range(order + 1):
-            acc = f(a[0], b[j])
+            acc = f(a[0:1], b[j : j + 1])
             for p in range(1, j + 1):
-                acc = acc + f(a[p], b[j - p])
+                acc = acc + f(a[p : p + 1], b[j - p : j - p + 1])
             out.append(acc)
-        return torch.stack(out, 0)
+        return torch.cat(out, 0)
     pi, qi, si = _pair_index(order, a.device)
     terms = f(a[pi], b[qi])
-    out_t = terms.new_zeros((order + 1,) + terms.shape[1:])
+    # -0.0 is the exact identity of addition (0.0 + -0.0 would turn a product's -0.0 into 0.0)
+    out_t = terms.new_full((order + 1,) + terms.shape[1:], -0.0)
     return out_t.index_add(0, si, terms)
 
 
@@ -254,18 +263,69 @@ def sinh_cosh(x: Tensor) -> tuple[Tensor, Tensor]:
     return _trig_pair(x, hyperbolic=True)
 
 
-def pow_scalar(x: Tensor, r: float) -> Tensor:
-    """``x ** r`` for a real exponent, from ``x y' = r x' y``.
+def _pow_at_zero(x1: Tensor, r: float | Tensor, order: int) -> list[Tensor]:
+    """Coefficients ``1..K`` of ``x ** r`` at a zero primal (``x = x1 e + ...``, real ``r``).
 
-    ``x_0 j y_j = sum_{p=1..j} (r p - (j - p)) x_p y_(j-p)``. Needs a nonzero primal for the
-    higher coefficients (torch's inf/nan otherwise, as for the derivative of ``x ** r`` at 0).
+    ``x ** r = O(e^r)``, so every coefficient ``j < r`` is exactly 0; for ``j > r`` the
+    derivative is infinite, with the sign of torch's derivative of ``x ** r`` along ``x1``:
+    ``binom(r, j) sign(x1)^j inf`` (NaN where ``x1 == 0``, decided by higher terms). (``j == r``
+    is an integer exponent, which callers send to :func:`pow_int`.) Detached: an infinite value
+    has no gradient, and an untaken ``torch.where`` branch must not make NaNs.
+    """
+    rt = torch.as_tensor(r, dtype=x1.dtype, device=x1.device)
+    s1 = torch.sign(x1.detach())
+    falling = torch.ones_like(rt)
+    out = []
+    for j in range(1, order + 1):
+        falling = falling * (rt - (j - 1))
+        big = torch.sign(falling) * s1**j * math.inf
+        out.append(torch.where(j < rt, torch.zeros_like(big), big))
+    return out
+
+
+def _concrete(t: Tensor) -> bool:
+    """Whether ``t``'s values may decide a Python branch: eager, not inside a ``torch.func``
+    transform or a trace (``torch.compile``, fake tensors)."""
+    if torch.compiler.is_compiling() or torch._subclasses.fake_tensor.is_fake(t):
+        return False
+    wrapped = getattr(torch._C._functorch, "is_functorch_wrapped_tensor", None)
+    return wrapped is None or not wrapped(t)
+
+
+def _pow_series(x: Tensor, r: float | Tensor) -> Tensor:
+    """``x ** r`` by the recurrence ``x_0 j y_j = sum_{p=1..j} (r p - (j - p)) x_p y_(j-p)``.
+
+    A zero primal takes :func:`_pow_at_zero`; the recurrence itself runs on a base whose zero
+    primals are replaced by 1 (double ``where``: no 0/0 in its values or its backward).
     """
     order = x.shape[0] - 1
-    out = [torch.pow(x[0], r)]
+    x0 = x[0]
+    zero = x0 == 0
+    if _concrete(x0) and not bool(zero.any()):  # the common case: no zero primal to guard
+        out = [torch.pow(x0, r)]
+        for j in range(1, order + 1):
+            acc = _total((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
+            out.append(acc / (j * x0))
+        return torch.stack(torch.broadcast_tensors(*out), 0)
+    safe = torch.where(zero, torch.ones_like(x0), x0)
+    out = [torch.pow(safe, r)]
     for j in range(1, order + 1):
         acc = _total((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
-        out.append(acc / (j * x[0]))
-    return torch.stack(out, 0)
+        out.append(acc / (j * safe))
+    p0 = torch.pow(x0, r)
+    at0 = _pow_at_zero(x[1], r, order) if order else []  # (order 0: compose_derivative's f')
+    hi = [torch.where(zero, at0[j - 1], out[j]) for j in range(1, order + 1)]
+    return torch.stack(torch.broadcast_tensors(p0, *hi), 0)
+
+
+def pow_scalar(x: Tensor, r: float) -> Tensor:
+    """``x ** r`` for a real exponent, from ``x y' = r x' y`` (see :func:`_pow_series`).
+
+    At a zero primal the coefficients ``j < r`` are 0 and those past ``r`` are infinite (as
+    torch's derivatives of ``x ** r`` at 0); integer exponents belong to :func:`pow_int`, which
+    is exact there.
+    """
+    return _pow_series(x, r)
 
 
 def pow_int(x: Tensor, n: int) -> Tensor:
@@ -370,23 +430,18 @@ def pow_tensor(x: Tensor, r: Tensor) -> Tensor:
 
     The primal is ``torch.pow`` (so a negative base with an integer exponent is exact and with a
     non-integer one NaN, as in torch). Higher coefficients come from ``x y' = r x' y`` (valid
-    for any nonzero base); where ``r`` is an integer in [0, 64] they come from repeated squaring
-    instead, which is also exact at a zero base.
+    for any nonzero base; at a zero base see :func:`_pow_at_zero`); where ``r`` is an integer in
+    [0, max(64, K)] they come from repeated squaring instead, which is also exact at a zero base.
 
     Args:
         x: (K+1, *shape) base series.
         r: (*shape_r) real exponents.
     """
-    order = x.shape[0] - 1
-    out = [torch.pow(x[0], r)]
-    for j in range(1, order + 1):
-        acc = _total((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
-        out.append(acc / (j * x[0]))
-    y = torch.stack(torch.broadcast_tensors(*out), 0)
-    small = (r == torch.round(r)) & (r >= 0) & (r <= 64)
+    y = _pow_series(x, r)
+    small = (r == torch.round(r)) & (r >= 0) & (r <= max(64, x.shape[0] - 1))
     for n in torch.unique(r[small]).tolist():
         y = torch.where(r == n, pow_int(x, int(n)), y)
-    return torch.cat([out[0].expand(y.shape[1:]).unsqueeze(0), y[1:]], 0)
+    return torch.cat([torch.pow(x[0], r).expand(y.shape[1:]).unsqueeze(0), y[1:]], 0)
 
 
 def inv(a: Tensor) -> Tensor:

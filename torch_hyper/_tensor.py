@@ -16,9 +16,12 @@ Design (recorded here because it decides everything downstream):
   ``jax.experimental.jet``); they register themselves here with :func:`implements`. This module
   imports none of them, so there is no import cycle; ``torch_hyper/__init__`` imports the rules.
 
-Division (and ``log``, ``sqrt``, real powers, ...) at a zero primal follows torch's convention:
-the primal is whatever torch gives for the real function (``inf``/``nan``), and every higher
-coefficient that divides by the primal is ``inf`` or ``nan`` as well. Nothing is clamped.
+Division (and ``log``, ...) at a zero primal follows torch's convention: the primal is whatever
+torch gives for the real function (``inf``/``nan``), and every higher coefficient that divides by
+the primal is ``inf`` or ``nan`` as well. Nothing is clamped. Real powers (``sqrt``, ``x ** r``)
+at a zero primal are exact where the series exists (coefficients below ``r`` are 0) and carry
+torch's signed infinite derivatives above. Primals, result dtypes and errors are torch's own on
+the primals; complex dtypes are refused (the rules are written for real series).
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ __all__ = [
 ]
 
 _TABLE: dict[Callable[..., Any], Callable[..., Any]] = {}
+# Rules that implement ``out=`` themselves; every other rule refuses it in the dispatcher.
+_TAKES_OUT: set[Callable[..., Any]] = set()
 
 # Metadata queries answered by the wrapper itself (its logical shape, dtype, device).
 _METADATA: set[Callable[..., Any]] = {
@@ -74,15 +79,22 @@ _METADATA: set[Callable[..., Any]] = {
 }
 
 
-def implements(*funcs: Callable[..., Any]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+def implements(
+    *funcs: Callable[..., Any], takes_out: bool = False
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Register ``impl`` as the hyper rule for each torch function in ``funcs``.
 
-    The implementation is called with the torch function's own arguments.
+    The implementation is called with the torch function's own arguments. Unless ``takes_out``,
+    the dispatcher refuses ``out=`` for these functions (and drops ``out=None``).
     """
 
     def deco(impl: Callable[..., Any]) -> Callable[..., Any]:
         for f in funcs:
             _TABLE[f] = impl
+            if takes_out:
+                _TAKES_OUT.add(f)
+            else:
+                _TAKES_OUT.discard(f)
         return impl
 
     return deco
@@ -115,7 +127,13 @@ class HyperTensor(Tensor):
                 f"coefficient stack must have shape (K+1, *shape) with K >= 1, got "
                 f"{tuple(coeffs.shape)}"
             )
-        if not (coeffs.is_floating_point() or coeffs.is_complex()):
+        if coeffs.is_complex():
+            # The rules are written for real series (conjugation, norms, in-place casts).
+            raise TypeError(
+                f"torch_hyper: complex HyperTensors are not supported (got {coeffs.dtype}; "
+                "the series are real floating point): carry x.real and x.imag as two series"
+            )
+        if not coeffs.is_floating_point():
             raise TypeError(f"HyperTensor needs a floating dtype, got {coeffs.dtype}")
         r = Tensor._make_wrapper_subclass(  # type: ignore[attr-defined]
             cls,
@@ -222,6 +240,13 @@ class HyperTensor(Tensor):
         kwargs = kwargs or {}
         impl = _TABLE.get(func)
         if impl is not None:
+            if "out" in kwargs and func not in _TAKES_OUT:
+                if kwargs["out"] is not None:
+                    raise NotImplementedError(
+                        f"torch_hyper: {_user_name(func)}(..., out=) is not supported for "
+                        "HyperTensor; assign the result instead"
+                    )
+                kwargs = {k: v for k, v in kwargs.items() if k != "out"}
             return impl(*args, **kwargs)
         if func in _METADATA:
             with torch._C.DisableTorchFunctionSubclass():
@@ -244,6 +269,14 @@ class HyperTensor(Tensor):
 _lift._HYPER.append(HyperTensor)
 # torch.load's default weights_only=True unpickler accepts only registered globals.
 torch.serialization.add_safe_globals([HyperTensor])
+
+
+def _user_name(func: Any) -> str:
+    """The spelling a user wrote: ``torch.mm``, where ``resolve_name`` says ``torch.spmm``."""
+    own = getattr(func, "__name__", None)
+    if own and getattr(torch, own, None) is func:
+        return f"torch.{own}"
+    return _name(func)
 
 
 def _name(func: Any) -> str:

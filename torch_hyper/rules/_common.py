@@ -21,6 +21,8 @@ __all__ = [
     "plain",
     "coeffs_of",
     "pair",
+    "result_dtype",
+    "as_dtype",
     "dim",
     "dims",
     "primal_of",
@@ -93,11 +95,46 @@ def coeffs_of(x: Any, order: int, like: Tensor) -> Tensor:
     return S.constant(plain(x, like).to(like.device), order)
 
 
+def result_dtype(a: Any, b: Any) -> torch.dtype:
+    """torch's result dtype of a binary op: ``torch.result_type`` of the primals as given.
+
+    Decided on the primals, not the stacks: the order axis makes a 0-d operand dimensioned,
+    which would change torch's promotion (a 0-d tensor does not promote a dimensioned one).
+    """
+    # the common cases without building primals: a HyperTensor is real floating, so operands
+    # of its dtype, and Python real numbers (which never promote a floating tensor), keep it
+    da = _dtype_of(a)
+    db = _dtype_of(b)
+    if da is not None and (db == da or (db is None and isinstance(b, numbers.Real))):
+        return da
+    if db is not None and da is None and isinstance(a, numbers.Real):
+        return db
+    dt = torch.result_type(primal_of(a), primal_of(b))
+    if dt.is_complex:  # not TypeError: a dunder would turn that into NotImplemented
+        raise NotImplementedError(
+            f"torch_hyper: complex HyperTensors are not supported (this op would promote to {dt})"
+        )
+    return dt
+
+
+def _dtype_of(x: Any) -> torch.dtype | None:
+    # a HyperTensor's own dtype attribute goes through __torch_function__ (microseconds)
+    if isinstance(x, HyperTensor):
+        return x._coeffs.dtype
+    return x.dtype if isinstance(x, Tensor) else None
+
+
+def as_dtype(x: Tensor, dt: torch.dtype) -> Tensor:
+    """``x`` in dtype ``dt`` (itself when it has it: ``Tensor.to`` costs a dispatch)."""
+    return x if x.dtype == dt else x.to(dt)
+
+
 def pair(a: Any, b: Any) -> tuple[Tensor, Tensor, int]:
-    """Two operands as aligned coefficient stacks of one order."""
+    """Two operands as aligned coefficient stacks of one order, cast to torch's result dtype."""
     order = common_order(a, b)
     like = a._coeffs if is_hyper(a) else b._coeffs
-    ca, cb = coeffs_of(a, order, like), coeffs_of(b, order, like)
+    dt = result_dtype(a, b)
+    ca, cb = as_dtype(coeffs_of(a, order, like), dt), as_dtype(coeffs_of(b, order, like), dt)
     nd = max(ca.ndim, cb.ndim) - 1
     return align(ca, nd), align(cb, nd), order
 

@@ -148,7 +148,8 @@ def einsum(equation: str, *operands: Any) -> Any:
         raise NotImplementedError("torch_hyper: einsum needs an explicit '->' output")
     if "..." in eq:
         raise NotImplementedError("torch_hyper: einsum with '...' is not supported; name the axes")
-    torch.einsum(equation, *[primal_of(o) for o in operands])  # torch's checks
+    # torch's checks, and the primal (torch's contraction order may differ from the fold below)
+    p0 = torch.einsum(equation, *[primal_of(o) for o in operands])
     lhs, out = eq.split("->")
     subs = lhs.split(",")
     used = set(eq)
@@ -167,7 +168,9 @@ def einsum(equation: str, *operands: Any) -> Any:
             acc = wrap(torch.einsum(f"{k}{acc_sub}->{k}{out}", acc._coeffs))
         else:
             acc = torch.einsum(f"{acc_sub}->{out}", acc)
-    return acc
+    if not is_hyper(acc):
+        return acc
+    return wrap(torch.cat([p0.unsqueeze(0), acc._coeffs[1:].to(p0.dtype)], 0))
 
 
 def _einsum_pair(sa: str, a: Any, sb: str, b: Any, so: str, k: str, order: int) -> Any:

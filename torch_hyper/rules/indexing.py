@@ -49,12 +49,19 @@ def setitem(a: Any, idx: Any, value: Any) -> None:
     c = a._coeffs
     if is_hyper(value):
         common_order(a, value)
+        v = value._coeffs
+        # The primal first: torch's own checks (shapes, overlapping memory) on the logical
+        # tensors, before anything is written. The stacks' order axis would defeat its overlap
+        # check (x[1:] = x[:-1] silently smeared one value).
+        c[0][ix] = v[0]
         if basic:
             target_ndim = c[0][ix].ndim
-            c[(slice(None),) + ix] = align(value._coeffs, target_ndim)
+            while v.ndim - 1 > target_ndim and v.shape[1] == 1:
+                v = v.squeeze(1)  # torch drops a value's leading singleton dims
+            c[(slice(1, None),) + ix] = align(v, target_ndim)[1:]
         else:
-            for j in range(c.shape[0]):
-                c[j][ix] = value._coeffs[j]
+            for j in range(1, c.shape[0]):
+                c[j][ix] = v[j]
     else:
         v = plain(value, c)
         c[0][ix] = v

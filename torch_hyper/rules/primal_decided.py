@@ -31,16 +31,22 @@ def _nan(x: Any) -> Tensor:
 
 @implements(torch.where)
 def where(condition: Any, input: Any = None, other: Any = None) -> HyperTensor:
-    """``where``: the condition acts on primals (a HyperTensor condition uses its primal)."""
+    """``where`` with a plain boolean condition (torch rejects any other dtype)."""
     if input is None or other is None:
         raise NotImplementedError(
             "torch_hyper: torch.where(condition) (the nonzero form) has no hypercomplex rule; "
             "use torch.where(x.primal) for the indices"
         )
-    cond = primal_of(condition)
-    if not isinstance(cond, Tensor):
-        cond = torch.as_tensor(cond)
-    return select(cond.to(torch.bool), input, other)
+    if not isinstance(condition, Tensor):
+        raise TypeError(
+            f"where(): argument 'condition' must be a Tensor, not {type(condition).__name__}"
+        )
+    if is_hyper(condition) or condition.dtype != torch.bool:
+        raise RuntimeError(
+            "where expected condition to be a boolean tensor, but got a tensor with dtype "
+            f"{condition.dtype}"
+        )
+    return select(condition, input, other)
 
 
 @implements(Tensor.where)

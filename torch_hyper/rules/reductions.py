@@ -15,6 +15,8 @@ from ._common import dims, no_out, ops, wrap
 def _reduce_dims(a: HyperTensor, dim: Any) -> tuple[int, ...]:
     # torch: dim=None and dim=() both reduce every dimension; a 0-d tensor has none.
     if a.ndim == 0:
+        if dim is not None:
+            dims(dim, 0)  # torch's range check: a 0-d tensor takes dim 0 or -1
         return ()
     if dim is None or (isinstance(dim, (tuple, list)) and len(dim) == 0):
         return tuple(range(1, a.ndim + 1))
@@ -56,10 +58,16 @@ def _two_norm(a: HyperTensor, dim: Any, keepdim: bool, dtype: Any) -> HyperTenso
     d = _reduce_dims(a, dim)
     sq = S.mul(c, c)
     s = torch.sum(sq, dim=d, keepdim=keepdim) if d else sq
-    out = S.pow_scalar(s, 0.5)
     # At a zero norm the series of |x| is not analytic; torch's derivative there is 0 (the
-    # subgradient convention of abs at 0), and so are the higher coefficients here.
-    return wrap(torch.where(s[0] == 0, torch.zeros_like(out), out))
+    # subgradient convention of abs at 0), and so are the higher coefficients here. Double
+    # where: the root runs on 1 there, so the untaken branch has no 1/0 in its backward.
+    zero = s[0] == 0
+    one = S.constant(torch.ones_like(s[0]), s.shape[0] - 1)
+    out = S.pow_scalar(torch.where(zero, one, s), 0.5)
+    out = torch.where(zero, torch.zeros_like(out), out)[1:]
+    # the primal is torch's own norm (its reduction rounds differently from sqrt(sum x^2))
+    p0 = torch.linalg.vector_norm(c[0], 2, tuple(i - 1 for i in d) or None, keepdim)
+    return wrap(torch.cat([p0.unsqueeze(0), out], 0))
 
 
 def _matrix_case(a: HyperTensor, ord: Any, dim: Any) -> bool:

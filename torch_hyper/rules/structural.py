@@ -7,9 +7,10 @@ lets torch itself decide the op's semantics (dims, negative dims, keyword spelli
 * :func:`per_slice`: run the op on every coefficient slice and stack the results (a plain
   floating operand is a constant series: itself in slice 0, zeros above). Exact for any such
   op; the result is a new tensor.
-* :func:`reshape_like`: ops whose result is a reshape (view, reshape, flatten, unsqueeze,
-  squeeze, atleast_*): torch runs the op on the primal, the stack is reshaped to that shape
-  (a view where torch's is one).
+* :func:`reshape_like`: ops whose result is a reshape (reshape, flatten, unsqueeze, squeeze,
+  atleast_*): torch runs the op on the primal, the stack is reshaped to that shape (a view
+  where torch's is one). ``view``/``view_as`` are views of the stack, raising where torch's
+  view of the primal raises (never a silent copy); a dtype view is refused.
 * :func:`expand_like`: expand / expand_as / broadcast_to: torch gives the output shape, the
   stack is padded with leading singleton axes and expanded (new leading dims are logical dims,
   never the order axis).
@@ -164,8 +165,42 @@ def _reshape_fast(slow: Callable[..., Any]) -> Callable[..., Any]:
     return impl
 
 
-for _f in [*ops("reshape"), Tensor.view]:
+for _f in ops("reshape"):
     implements(_f)(_reshape_fast(reshape_like(_f)))
+
+
+@implements(Tensor.view)
+def _view(a: HyperTensor, *shape: Any, **kwargs: Any) -> HyperTensor:
+    """``x.view(shape)``: a view of the stack exactly when torch's view of the primal is one.
+
+    (The stack's order axis is outermost, so the stack's view exists iff the primal's does; a
+    reshape would silently copy where torch raises, and later in-place writes would be lost.)
+    """
+    dt = kwargs.pop("dtype", None)
+    if dt is None and len(shape) == 1 and isinstance(shape[0], torch.dtype):
+        dt = shape[0]
+    if dt is not None:
+        if dt == a.dtype and not kwargs and len(shape) <= 1:
+            return wrap(a._coeffs.view(a._coeffs.shape))
+        raise NotImplementedError(
+            f"torch_hyper: Tensor.view({dt}) reinterprets the bits of the coefficients, which "
+            "is meaningless for a Taylor series; use x.to(dtype) or view x.coeffs explicitly"
+        )
+    s = _shape_arg(shape, kwargs)
+    if kwargs:
+        raise TypeError(f"view() got unexpected keyword arguments {sorted(kwargs)}")
+    if not all(isinstance(n, int) for n in s):
+        s = tuple(a.primal.view(s).shape)
+    try:
+        return wrap(a._coeffs.view((a.order + 1,) + s))
+    except RuntimeError:
+        a.primal.view(s)  # torch's own error for the logical tensor
+        raise
+
+
+@implements(Tensor.view_as)
+def _view_as(a: HyperTensor, other: Tensor) -> HyperTensor:
+    return _view(a, tuple(other.shape))
 
 
 def _unsqueeze(a: HyperTensor, dim: int) -> HyperTensor:
@@ -254,11 +289,15 @@ def _dims_arg(args: tuple, kwargs: dict, key: str) -> tuple:
 
 def _permute(a: HyperTensor, *args: Any, **kwargs: Any) -> HyperTensor:
     d = _dims_arg(args, kwargs, "dims")
+    if a.ndim == 0:
+        a.primal.permute(d)  # torch's checks (dim() would accept dim 0 of a 0-d tensor)
+        return a
     return wrap(a._coeffs.permute(0, *[dim(x, a.ndim) for x in d]))
 
 
 def _transpose(a: HyperTensor, dim0: int, dim1: int) -> HyperTensor:
     if a.ndim == 0:
+        a.primal.transpose(dim0, dim1)  # torch's range check
         return a  # torch: a 0-d tensor is its own transpose
     return wrap(a._coeffs.transpose(dim(dim0, a.ndim), dim(dim1, a.ndim)))
 
@@ -268,6 +307,10 @@ def _t(a: HyperTensor) -> HyperTensor:
 
 
 def _movedim(a: HyperTensor, source: Any, destination: Any) -> HyperTensor:
+    if a.ndim == 0:
+        a.primal.movedim(source, destination)  # torch's checks
+        return a
+
     def sh(x: Any) -> Any:
         return dim(x, a.ndim) if isinstance(x, int) else tuple(dim(d, a.ndim) for d in x)
 
@@ -343,7 +386,7 @@ def _iter(a: HyperTensor):
     return iter(_unbind(a, 0))
 
 
-@implements(torch.cat, torch.concat, torch.concatenate)
+@implements(torch.cat, torch.concat, torch.concatenate, takes_out=True)
 def cat(tensors: Sequence[Any], dim: int = 0, **kw: Any) -> HyperTensor:
     """torch.cat on series (``out=`` must be a HyperTensor of the result's shape and order)."""
     out = kw.pop("out", None)
@@ -354,16 +397,25 @@ def cat(tensors: Sequence[Any], dim: int = 0, **kw: Any) -> HyperTensor:
     tensors = list(tensors)
     order = common_order(*tensors)
     like = next(t._coeffs for t in tensors if is_hyper(t))
-    top = max(t.ndim if isinstance(t, Tensor) else 0 for t in tensors)
+    for i, t in enumerate(tensors):
+        if not isinstance(t, Tensor):
+            raise TypeError(
+                f"expected Tensor as element {i} in argument 0, but got {type(t).__name__}"
+            )
+    # logical shapes from the stacks (a HyperTensor's own ndim/shape go through dispatch)
+    shapes = [t._coeffs.shape[1:] if isinstance(t, HyperTensor) else t.shape for t in tensors]
+    top = max(len(sh) for sh in shapes)
     cs = []
-    for t in tensors:
-        if isinstance(t, Tensor) and top > 1 and t.ndim == 1 and t.shape[0] == 0:
+    for i, (t, sh) in enumerate(zip(tensors, shapes)):
+        if len(sh) == 0:
+            raise RuntimeError(f"zero-dimensional tensor (at position {i}) cannot be concatenated")
+        if top > 1 and len(sh) == 1 and sh[0] == 0:
             continue  # torch skips legacy empty (0,) pieces
-        if is_hyper(t):
+        if isinstance(t, HyperTensor):
             cs.append(t._coeffs)
         else:
             cs.append(S.constant(plain(t, like).to(like.device), order))
-    res = torch.cat(cs, dim=dim % (cs[0].ndim - 1) + 1)
+    res = torch.cat(cs, dim=_shift(dim, cs[0].ndim - 1))  # torch's range check and message
     if out is None:
         return wrap(res)
     if not is_hyper(out) or out.order != order or tuple(out.shape) != tuple(res.shape[1:]):
