@@ -24,7 +24,7 @@ from tests._refs import assert_grads_match_central
 from tests._trees import close as _close
 from tests._trees import kernel_grad, tree_case, twin_grad
 from tests.pk_models import Trajectory, named_chain
-from torch_hyper import HyperTensor
+from torch_hyper import HyperTensor, losses
 from torch_hyper.baselines import nested_jvp_derivatives
 from torch_hyper.pk import _bridge, _tree, _tree_grad, _tree_wrench
 
@@ -131,6 +131,37 @@ def test_dense_cotangents_frame_by_frame_over_chunks(name: str, taken: Counter[s
     w = w * torch.tensor(used, dtype=w.dtype)[None, :, None, None, None]
     _close(got, twin_grad(kern, qc, list(range(nf)), w), 1e-12, f"{name} some frames unused")
     assert taken["frames"] == 2 + 2 + 1 + 2 + 2 and taken["outputs"] == 0 and taken["rerun"] == 0
+
+
+@pytest.mark.parametrize("name", ["branched", "humanoid"])
+def test_penalties_and_sums_frame_by_frame(name: str, taken: Counter[str]) -> None:
+    # on a wide tree (its all-frames chunk of results over 2 MB), origin penalties of one order
+    # (every frame, or a subset: the others have no cotangent) and cotangents the same for
+    # every sample read the results frame by frame too; against autograd through pk's own FK
+    # on HyperTensors
+    chain = _chain(name)
+    g = torch.Generator().manual_seed(32)
+    qc = torch.randn(5, 2100, chain.n_joints, generator=g, dtype=torch.float64)
+    qc.requires_grad_(True)
+    w = torch.randn(5, chain._num_frames, 1, 4, 4, generator=g, dtype=torch.float64)
+
+    def losses_of(fk: dict[str, HyperTensor]) -> list[Tensor]:
+        names = list(fk)
+        some = {n: fk[n] for n in names[1::2]}
+        summed = sum(
+            (v.coeffs.sum(1, keepdim=True) * w[:, f]).sum() for f, v in enumerate(fk.values())
+        )
+        return [losses.snap_penalty(fk), losses.jerk_penalty(some), summed]
+
+    for k in range(3):
+        got_loss = losses_of(thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc)))[k]
+        (got,) = torch.autograd.grad(got_loss, qc)
+        ref_loss = losses_of(
+            thpk.forward_kinematics(chain, HyperTensor.from_coeffs(qc), method="lift")
+        )[k]
+        (ref,) = torch.autograd.grad(ref_loss, qc)
+        _close(got, ref, 1e-11, f"{name} loss {k}")
+    assert taken["frames"] == 3 * 2 and taken["outputs"] == 0 and taken["rerun"] == 0
 
 
 @pytest.mark.parametrize("name", ["random0", "branched", "prismatic"])
@@ -367,7 +398,9 @@ def test_frames_sharing_a_slot_fold_into_one_wrench_series(
     mask = torch.tensor(same)[None, :, None, None, None]
     ref = twin_grad(kern, qc, frames, torch.where(mask, wv.expand_as(w), w))
     _close(got, ref, 1e-12, f"{name} mixed cotangents")
-    assert taken["outputs"] > 1  # several chunks from the outputs
+    # from the outputs: several all-frames chunks, or (every cotangent the same for every
+    # sample, a wide tree) frame by frame
+    assert taken["outputs"] > 1 or (pattern == "same" and taken["frames"] == 1)
     adj = next(reversed(kern._out_adjoints.values()))  # this call's
     assert adj.gout.shape[-1] == (1 if pattern == "same" else adj.tt.shape[-1])
     # frames merged: the iiwa 7's flange frame into link 7, the slides' tip into d (c, also in

@@ -267,8 +267,8 @@ class TreeFunction(torch.autograd.Function):
     the no-grad route returns). The forward runs the preallocated plan chunk by chunk and keeps
     ``qc`` and its result blocks. Where the frames include every moving frame's parent frame
     (:func:`._tree_wrench.outputs_suffice`) and the results were not edited in place since, the
-    backward reads them (:class:`._tree_wrench._OutputAdjoint`: no forward again; dense
-    cotangents on :data:`_FRAME_WISE_MIN` samples or more frame by frame). Otherwise
+    backward reads them (:class:`._tree_wrench._OutputAdjoint`: no forward again; on
+    :data:`_FRAME_WISE_MIN` samples or more frame by frame, see ``_frame_wise_grad``). Otherwise
     it reruns the forward in its own, smaller chunks (except the last one when the chunks agree
     and it is still in the plan's buffers: the forward of few lanes runs the backward's own
     plan; wide ones run the forward-only level plan) and replays :class:`_BackPlan` on each.
@@ -335,12 +335,19 @@ class TreeFunction(torch.autograd.Function):
         outputs_ok = (
             blocks is not None and not fresh and [blk._version for blk in blocks] == ctx.versions
         )
-        if outputs_ok and batch >= _FRAME_WISE_MIN and FRAME_WISE and _dense(grads):
-            ctx.plan = None
-            return _frame_wise_grad(kern, qc, frames, blocks, grads), None, None
+        # every cotangent the same for every sample (a sum's): the adjoint's of one lane
+        flat = all(gr is None or gr.stride(1) == 0 for gr in grads) and LANE_CONSTANT
+        # cotangents the same for every sample are one lane on either route: only the results
+        # read frame by frame differ, which pays where the all-frames chunk of them is large
+        # (and so are origin penalties' columns)
+        wide = qc.element_size() * k1 * 12 * len(frames) * step > _FRAME_WISE_BYTES
+        column = _one_column(grads) if wide else None
+        if outputs_ok and batch >= _FRAME_WISE_MIN and FRAME_WISE:
+            if (flat and wide) or column is not None or (not flat and _dense(grads)):
+                ctx.plan = None
+                g = _frame_wise_grad(kern, qc, frames, blocks, grads, flat, column)
+                return g, None, None
         if outputs_ok:
-            # every cotangent the same for every sample (a sum's): the adjoint's of one lane
-            flat = all(gr is None or gr.stride(1) == 0 for gr in grads) and LANE_CONSTANT
             adj = output_adjoint(kern, k1 - 1, step, frames, lane_constant=flat)
             gout = adj.gout[:, :, :, :3].transpose(2, 3)  # (K+1, F', 3, 4, b) views
             at = adj.g_at
@@ -445,6 +452,11 @@ FRAME_WISE = True
 #: buffers that do not
 _FRAME_WISE_LANES = 2048
 _FRAME_WISE_MIN = 512
+#: cotangents the same for every sample (a sum's) and origin penalties' take the frame-wise
+#: adjoint where the all-frames route's results of one chunk exceed this: at B = 1e4, order 4,
+#: the 29-frame tree (3.6 MB per 256-lane chunk) 0.84x (sum) and 0.85x (snap penalty), the
+#: iiwa 7 (2.2 MB per 512-lane chunk) 1.02x and 0.99x: break-even (medians of interleaved pairs)
+_FRAME_WISE_BYTES = 2 << 20
 
 
 def _dense(grads: tuple[Tensor | None, ...]) -> bool:
@@ -453,20 +465,44 @@ def _dense(grads: tuple[Tensor | None, ...]) -> bool:
     return all(gr is None or (gr.stride(1) != 0 and origin_mark(gr) is None) for gr in grads)
 
 
+def _one_column(grads: tuple[Tensor | None, ...]) -> int | None:
+    """j when every cotangent given is an origin penalty's of coefficient j, else None."""
+    cols = set()
+    for gr in grads:
+        if gr is not None:
+            mark = origin_mark(gr)
+            if mark is None:
+                return None
+            cols.add(mark[0])
+    return cols.pop() if len(cols) == 1 else None
+
+
 def _frame_wise_grad(
-    kern: Any, qc: Tensor, frames: tuple[int, ...], blocks: list[Tensor], grads: tuple[Any, ...]
+    kern: Any,
+    qc: Tensor,
+    frames: tuple[int, ...],
+    blocks: list[Tensor],
+    grads: tuple[Any, ...],
+    lane_constant: bool,
+    column: int | None,
 ) -> Tensor:
-    """``dL/dqc`` by the frame-wise adjoint from the results ``blocks`` and dense cotangents."""
+    """``dL/dqc`` by the frame-wise adjoint from the results ``blocks`` and dense cotangents
+    (or, ``lane_constant``, cotangents the same for every sample; ``column``, origin
+    penalties' of that coefficient, read from their penalty's block of columns)."""
     k1, batch, n = qc.shape
     step = chunking(batch, _FRAME_WISE_LANES)[0]
-    adj = output_adjoint(kern, k1 - 1, step, frames, frame_wise=True)
+    adj = output_adjoint(kern, k1 - 1, step, frames, lane_constant, frame_wise=True)
     outputs = [blk[:, :3].transpose(1, 2) for blk in blocks]  # (K+1, 4, 3, L) column by column
-    # (K+1, 4, 3, B) column by column; None: zero
-    cotangents = [None if gr is None else gr[:, :, :3, :].permute(0, 3, 2, 1) for gr in grads]
+    cotangents: list[Tensor | None]
+    if column is not None:  # (3, B) each: the translation column of coefficient ``column``
+        marks = [None if gr is None else origin_mark(gr) for gr in grads]
+        cotangents = [None if mk is None else mk[1][:, mk[2]] for mk in marks]
+    else:  # (K+1, 4, 3, B) column by column; None: zero
+        cotangents = [None if gr is None else gr[:, :, :3, :].permute(0, 3, 2, 1) for gr in grads]
     (g,) = reusable("tree.gq", [(k1, batch, n)], qc)
     for b0 in range(0, batch, step):
         r = min(step, batch - b0)
-        adj.run_frames(outputs, cotangents, b0, r)
+        adj.run_frames(outputs, cotangents, b0, r, column)
         g[:, b0 : b0 + r].copy_(adj.gq[..., :r].permute(0, 2, 1))
     return g.detach()
 

@@ -23,10 +23,11 @@ themselves hold everything the adjoint needs, and the forward is not run again:
 
 :class:`_OutputAdjoint` records it in the buffer style of the forward plan (buffers and a fixed
 list of ops, replayed per chunk). Either the caller copies each chunk's outputs and cotangents of
-all frames in (cotangents the same for every sample, origin penalties', few samples), or, for
-dense cotangents on many samples, :meth:`_OutputAdjoint.run_frames` reads them frame by frame,
-in wide chunks, into one frame's buffers that stay in cache for its wrench series and its
-joints' axes (the 29-frame tree at B = 1e4: forward + backward 0.72x the all-frames route's).
+all frames in (few samples; a narrow tree's sums and origin penalties), or, on many samples,
+:meth:`_OutputAdjoint.run_frames` reads them frame by frame, in wide chunks, into one frame's
+buffers that stay in cache for its wrench series and its joints' axes (the 29-frame tree at
+B = 1e4, forward + backward against the all-frames route's: 0.72x under dense cotangents,
+0.85x for a sum or a snap penalty; origin penalties' cotangents read as their one column).
 Checked against autograd through the out-of-place twin ``TreeKernel.run`` and central
 differences (tests/test_pk_tree.py, tests/test_pk_tree_grad.py).
 """
@@ -133,7 +134,7 @@ class _OutputAdjoint:
         if frame_wise:
             # one frame at a time (see :meth:`run_frames`): its output and folded cotangent
             self.tt = tt = buf(K + 1, 1, 4, 3, b)
-            self.gout = g = buf(K + 1, 1, 4, 5, b)
+            self.gout = g = buf(K + 1, 1, 4, 5, 1 if lane_constant else b)
         else:
             self.tt = tt = buf(K + 1, nk, 4, 3, b)
             # cotangents the same in every sample (a sum's): one lane, broadcast by the ops
@@ -189,6 +190,11 @@ class _OutputAdjoint:
         self.wrench_ops: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
         self.zero_ops: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
         self.axis_ops: dict[int, list[tuple[Any, tuple[object, ...], dict[str, object]]]] = {}
+        self._wf_at: dict[int, slice] = {}
+        self._wf, self._zero = wf, zero
+        #: frame-wise, per coefficient j: each position's wrench ops for cotangents zero but in
+        #: coefficient j's translation column (origin penalties'), made on first use
+        self._wrench_j: dict[int, dict[int, list[Any]]] = {}
         if frame_wise:
             for k in range(lo, hi):
                 if anchors[k] == 0:
@@ -199,6 +205,7 @@ class _OutputAdjoint:
                 _step1_ops(own.append, tt, g, wf[:, at, :5], wf[:, at, 5:], K, zero)
                 self.wrench_ops[positions[k]] = own
                 self.zero_ops[positions[k]] = [(Tensor.zero_, (wf[:, at],), {})]
+                self._wf_at[positions[k]] = at
         else:
             # the cyclic rows 3, 4 of the cotangents (after the folds): per chunk, or once for
             # cotangents that are the same for every chunk (see :meth:`run`)
@@ -319,7 +326,12 @@ class _OutputAdjoint:
             f(*args, **kw)  # type: ignore[operator]
 
     def run_frames(
-        self, outputs: list[Tensor], cotangents: list[Tensor | None], b0: int, r: int
+        self,
+        outputs: list[Tensor],
+        cotangents: list[Tensor | None],
+        b0: int,
+        r: int,
+        j: int | None = None,
     ) -> None:
         """Frame-wise (``frame_wise=True``): ``gq`` of lanes ``b0:b0 + r`` read off the
         frames' results and cotangents where they lie, one frame at a time.
@@ -333,11 +345,18 @@ class _OutputAdjoint:
             outputs: per frame position, (K+1, 4, 3, L) its result's top rows column by column
                 (``blocks[f][:, :3].transpose(1, 2)``), L >= b0 + r.
             cotangents: per frame position, (K+1, 4, 3, B) its cotangent column by column, or
-                None (zero).
+                None (zero); with ``j``, (3, B) the translation column of its coefficient j.
             b0, r: the lanes (r <= the chunk's lanes).
+            j: the cotangents are zero but in coefficient j's translation column (origin
+                penalties of one order): step 1 forms only the terms that can be nonzero.
         """
+        if j is not None:
+            self._run_columns(outputs, cotangents, b0, r, j)
+            return
         t1 = self.tt[:, 0, :, :, :r]
-        g1 = self.gout[:, 0, :, :3, :r]
+        # cotangents the same for every sample (a sum's): their one lane, broadcast by the ops
+        w = 1 if self.gout.shape[-1] == 1 else r
+        g1 = self.gout[:, 0, :, :3, :w]
         for k in self.frame_order:
             axes = self.axis_ops.get(k, ())
             series = self.wrench_ops.get(k)
@@ -354,17 +373,61 @@ class _OutputAdjoint:
                 if own is None:
                     g1.zero_()
                 else:
-                    g1.copy_(own[..., b0 : b0 + r])
+                    g1.copy_(own[..., b0 : b0 + w])
                 for k2, c in self.folds.get(k, ()):
                     src = cotangents[k2]
                     if src is None:
                         continue
-                    src = src[..., b0 : b0 + r]
+                    src = src[..., b0 : b0 + w]
                     for col in range(4):  # G^f1[:, n] += sum_col G^f2[:, col] C[n, col]
                         g1.addcmul_(src[:, col, None], c[:, col, None, None])
             first = series if wanted and series is not None else self.zero_ops.get(k, [])
             ops = [*first, *axes]
             for f, args, kw in ops:
+                f(*args, **kw)  # type: ignore[operator]
+        for f, args, kw in self.ops:
+            f(*args, **kw)  # type: ignore[operator]
+
+    def _run_columns(
+        self, outputs: list[Tensor], columns: list[Tensor | None], b0: int, r: int, j: int
+    ) -> None:
+        """:meth:`run_frames` for origin penalties' cotangents of coefficient ``j``."""
+        ops_j = self._wrench_j.get(j)
+        if ops_j is None:
+            ops_j = self._wrench_j[j] = {}
+            gj = self.gout[j : j + 1]
+            for k, at in self._wf_at.items():
+                seq: list[Any] = [(Tensor.copy_, (gj[:, :, :, 3:], gj[:, :, :, :2]), {})]
+                wf = self._wf[:, at]
+                _step1_at_ops(
+                    seq.append, self.tt, self.gout, wf[:, :, :5], wf[:, :, 5:], j, self._zero
+                )
+                ops_j[k] = fuse(seq)
+        t1 = self.tt[:, 0, :, :, :r]
+        g1 = self.gout[j, 0, :, :3, :r]  # (4, 3, r): coefficient j, column by column
+        self.gout.zero_()  # every other coefficient stays zero
+        for k in self.frame_order:
+            axes = self.axis_ops.get(k, ())
+            series = ops_j.get(k)
+            given = (
+                []
+                if series is None
+                else [columns[k], *(columns[k2] for k2, _ in self.folds.get(k, ()))]
+            )
+            wanted = any(c is not None for c in given)
+            if wanted or axes:
+                t1.copy_(outputs[k][..., b0 : b0 + r])
+            if wanted:
+                g1.zero_()
+                col = columns[k]
+                if col is not None:
+                    g1[3].copy_(col[:, b0 : b0 + r])
+                for k2, c in self.folds.get(k, ()):
+                    src = columns[k2]
+                    if src is not None:  # G^f1[:, n] += G^f2[:, 3] C[n, 3]
+                        g1.addcmul_(src[None, :, b0 : b0 + r], c[:, 3, None, None])
+            first = series if wanted and series is not None else self.zero_ops.get(k, [])
+            for f, args, kw in [*first, *axes]:
                 f(*args, **kw)  # type: ignore[operator]
         for f, args, kw in self.ops:
             f(*args, **kw)  # type: ignore[operator]
@@ -379,38 +442,7 @@ class _OutputAdjoint:
             return got
         x, tm, gm, wf, nw, zero = self._step1
         ops: list[tuple[Any, tuple[object, ...], dict[str, object]]] = []
-
-        def op(f: object, *args: object, **kw: object) -> None:
-            ops.append((f, args, kw))
-
-        if j + 1 < x.shape[0]:
-            op(Tensor.zero_, x[j + 1 :])
-        gj = gm[j : j + 1]
-        for lag in range(j + 1):  # coefficient l = j - lag: its first terms (as in step 1)
-            xl, tl = x[j - lag : j - lag + 1], tm[None, lag]
-            op(torch.mul, tl[:, :, 0], gj[:, :, 0, 1:4], out=xl[:, :, 0:3])
-            op(
-                torch.addcmul,
-                zero,
-                tl[:, :, 0, 1:3],
-                gj[:, :, 0, 3:5],
-                value=-1.0,
-                out=xl[:, :, 3:5],
-            )
-        for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
-            for lag in range(j + 1):
-                xl, tl = x[j - lag : j - lag + 1], tm[None, lag]
-                if sign < 0:
-                    op(Tensor.addcmul_, xl[:, :, 2], tl[:, :, 0, 0], gj[:, :, 0, 2], value=sign)
-                for n in range(1, 4):
-                    op(
-                        Tensor.addcmul_,
-                        xl[:, :, x0 : x0 + 3],
-                        tl[:, :, n],
-                        gj[:, :, n, g0 : g0 + 3],
-                        value=sign,
-                    )
-        op(Tensor.copy_, wf[:, :nw, 5:], gm[:, :, 3, :3])
+        _step1_at_ops(ops.append, tm, gm, x, wf[:, :nw, 5:], j, zero)
         got = self._ops_j[j] = fuse(ops + self._rest)
         return got
 
@@ -477,6 +509,31 @@ def _axis_ops(add: Any, tp: Tensor, vec: Tensor, wc: Tensor) -> None:
     add((torch.mul, (tp[:, :, None, 0], vec[:, :, 0]), {"out": wc}))
     for n in range(1, 4):
         add((Tensor.addcmul_, (wc, tp[:, :, None, n], vec[:, :, n]), {}))
+
+
+def _step1_at_ops(
+    add: Any, tm: Tensor, gm: Tensor, x: Tensor, f_rows: Tensor, j: int, zero: Tensor
+) -> None:
+    """Record step 1 for cotangents zero but in coefficient j (see
+    :meth:`_OutputAdjoint._ops_at`); arguments as :func:`_step1_ops`."""
+    if j + 1 < x.shape[0]:
+        add((Tensor.zero_, (x[j + 1 :],), {}))
+    gj = gm[j : j + 1]
+    for lag in range(j + 1):  # coefficient l = j - lag: its first terms (as in step 1)
+        xl, tl = x[j - lag : j - lag + 1], tm[None, lag]
+        add((torch.mul, (tl[:, :, 0], gj[:, :, 0, 1:4]), {"out": xl[:, :, 0:3]}))
+        first = (zero, tl[:, :, 0, 1:3], gj[:, :, 0, 3:5])
+        add((torch.addcmul, first, {"value": -1.0, "out": xl[:, :, 3:5]}))
+    for x0, g0, sign in ((0, 1, 1.0), (2, 2, -1.0)):
+        for lag in range(j + 1):
+            xl, tl = x[j - lag : j - lag + 1], tm[None, lag]
+            if sign < 0:
+                row2 = (xl[:, :, 2], tl[:, :, 0, 0], gj[:, :, 0, 2])
+                add((Tensor.addcmul_, row2, {"value": sign}))
+            for n in range(1, 4):
+                args = (xl[:, :, x0 : x0 + 3], tl[:, :, n], gj[:, :, n, g0 : g0 + 3])
+                add((Tensor.addcmul_, args, {"value": sign}))
+    add((Tensor.copy_, (f_rows, gm[:, :, 3, :3]), {}))
 
 
 def output_adjoint(
