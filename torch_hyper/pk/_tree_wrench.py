@@ -350,25 +350,13 @@ class _OutputAdjoint:
             j: the cotangents are zero but in coefficient j's translation column (origin
                 penalties of one order): step 1 forms only the terms that can be nonzero.
         """
-        if j is not None:
-            self._run_columns(outputs, cotangents, b0, r, j)
-            return
-        t1 = self.tt[:, 0, :, :, :r]
-        # cotangents the same for every sample (a sum's): their one lane, broadcast by the ops
-        w = 1 if self.gout.shape[-1] == 1 else r
-        g1 = self.gout[:, 0, :, :3, :w]
-        for k in self.frame_order:
-            axes = self.axis_ops.get(k, ())
-            series = self.wrench_ops.get(k)
-            given = (
-                []
-                if series is None
-                else [cotangents[k], *(cotangents[k2] for k2, _ in self.folds.get(k, ()))]
-            )
-            wanted = any(c is not None for c in given)
-            if wanted or axes:
-                t1.copy_(outputs[k][..., b0 : b0 + r])
-            if wanted:
+        if j is None:
+            # cotangents the same for every sample (a sum's): one lane, broadcast by the ops
+            w = 1 if self.gout.shape[-1] == 1 else r
+            g1 = self.gout[:, 0, :, :3, :w]
+            series_of = self.wrench_ops
+
+            def load(k: int) -> None:  # the frame's cotangent, with those folded into it
                 own = cotangents[k]
                 if own is None:
                     g1.zero_()
@@ -376,22 +364,44 @@ class _OutputAdjoint:
                     g1.copy_(own[..., b0 : b0 + w])
                 for k2, c in self.folds.get(k, ()):
                     src = cotangents[k2]
-                    if src is None:
-                        continue
-                    src = src[..., b0 : b0 + w]
-                    for col in range(4):  # G^f1[:, n] += sum_col G^f2[:, col] C[n, col]
-                        g1.addcmul_(src[:, col, None], c[:, col, None, None])
+                    if src is not None:  # G^f1[:, n] += sum_col G^f2[:, col] C[n, col]
+                        src = src[..., b0 : b0 + w]
+                        for col in range(4):
+                            g1.addcmul_(src[:, col, None], c[:, col, None, None])
+
+        else:
+            series_of = self._column_ops(j)
+            gj = self.gout[j, 0, :, :3, :r]  # (4, 3, r): coefficient j, column by column
+            self.gout.zero_()  # every other coefficient stays zero
+
+            def load(k: int) -> None:  # the translation column, and those folded into it
+                gj.zero_()
+                own = cotangents[k]
+                if own is not None:
+                    gj[3].copy_(own[:, b0 : b0 + r])
+                for k2, c in self.folds.get(k, ()):
+                    src = cotangents[k2]
+                    if src is not None:  # G^f1[:, n] += G^f2[:, 3] C[n, 3]
+                        gj.addcmul_(src[None, :, b0 : b0 + r], c[:, 3, None, None])
+
+        t1 = self.tt[:, 0, :, :, :r]
+        for k in self.frame_order:
+            axes = self.axis_ops.get(k, [])
+            series = series_of.get(k)
+            folded = (cotangents[k2] for k2, _ in self.folds.get(k, ()))
+            wanted = series is not None and any(c is not None for c in (cotangents[k], *folded))
+            if wanted or axes:
+                t1.copy_(outputs[k][..., b0 : b0 + r])
+            if wanted:
+                load(k)
             first = series if wanted and series is not None else self.zero_ops.get(k, [])
-            ops = [*first, *axes]
-            for f, args, kw in ops:
+            for f, args, kw in [*first, *axes]:
                 f(*args, **kw)  # type: ignore[operator]
         for f, args, kw in self.ops:
             f(*args, **kw)  # type: ignore[operator]
 
-    def _run_columns(
-        self, outputs: list[Tensor], columns: list[Tensor | None], b0: int, r: int, j: int
-    ) -> None:
-        """:meth:`run_frames` for origin penalties' cotangents of coefficient ``j``."""
+    def _column_ops(self, j: int) -> dict[int, list[Any]]:
+        """Per position, the wrench ops for cotangents zero but in coefficient j (made once)."""
         ops_j = self._wrench_j.get(j)
         if ops_j is None:
             ops_j = self._wrench_j[j] = {}
@@ -403,34 +413,7 @@ class _OutputAdjoint:
                     seq.append, self.tt, self.gout, wf[:, :, :5], wf[:, :, 5:], j, self._zero
                 )
                 ops_j[k] = fuse(seq)
-        t1 = self.tt[:, 0, :, :, :r]
-        g1 = self.gout[j, 0, :, :3, :r]  # (4, 3, r): coefficient j, column by column
-        self.gout.zero_()  # every other coefficient stays zero
-        for k in self.frame_order:
-            axes = self.axis_ops.get(k, ())
-            series = ops_j.get(k)
-            given = (
-                []
-                if series is None
-                else [columns[k], *(columns[k2] for k2, _ in self.folds.get(k, ()))]
-            )
-            wanted = any(c is not None for c in given)
-            if wanted or axes:
-                t1.copy_(outputs[k][..., b0 : b0 + r])
-            if wanted:
-                g1.zero_()
-                col = columns[k]
-                if col is not None:
-                    g1[3].copy_(col[:, b0 : b0 + r])
-                for k2, c in self.folds.get(k, ()):
-                    src = columns[k2]
-                    if src is not None:  # G^f1[:, n] += G^f2[:, 3] C[n, 3]
-                        g1.addcmul_(src[None, :, b0 : b0 + r], c[:, 3, None, None])
-            first = series if wanted and series is not None else self.zero_ops.get(k, [])
-            for f, args, kw in [*first, *axes]:
-                f(*args, **kw)  # type: ignore[operator]
-        for f, args, kw in self.ops:
-            f(*args, **kw)  # type: ignore[operator]
+        return ops_j
 
     def _ops_at(self, j: int) -> list[tuple[Any, tuple[object, ...], dict[str, object]]]:
         """The op list for cotangents zero but in coefficient j: ``R_l = G_j T_(j-l)^T`` has one
