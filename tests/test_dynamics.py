@@ -869,3 +869,19 @@ def test_a_first_call_under_inference_mode_serves_later_gradients() -> None:
             got = (qg.grad, cg.grad)
     torch.testing.assert_close(got[0], qg.grad, rtol=0, atol=0)
     torch.testing.assert_close(got[1], cg.grad, rtol=0, atol=0)
+
+
+def test_joint_values_as_lists_take_the_models_dtype() -> None:
+    """Lists were made float32 by torch.as_tensor and refused by a float64 model with a
+    misleading dtype message."""
+    model = D.from_urdf(IIWA)
+    q = [0.1, -0.3, 0.2, 1.1, -0.4, 0.5, 0.0]
+    qd = [0.2] * 7
+    qdd = [-0.1] * 7
+    as_tensors = [torch.tensor(v, dtype=torch.float64) for v in (q, qd, qdd)]
+    torch.testing.assert_close(
+        model.inverse_dynamics(q, qd, qdd), model.inverse_dynamics(*as_tensors), rtol=0, atol=0
+    )
+    torch.testing.assert_close(
+        model.gravity_torques(q), model.gravity_torques(as_tensors[0]), rtol=0, atol=0
+    )

@@ -866,3 +866,11 @@ def test_torques_without_inertials_or_off_chain_joints_exit_2_one_line(tmp_path,
     args = ["profile", "--urdf", tree, "--end-link", "iiwa_link_ee", "--input", src7]
     line = _one_line_error(*_run_main(args + ["--torques"], capsys))
     assert "finger_joint" in line and "serial chain" in line
+
+
+def test_plot_index_without_plot_is_an_error(tmp_path, capsys):
+    """--plot-index alone was silently ignored."""
+    src = _npz(tmp_path / "t.npz", q=np.zeros((2, 8, 3)), dt=0.01)
+    args = ["profile", "--urdf", _rrp(tmp_path), "--end-link", "tool", "--input", src]
+    line = _one_line_error(*_run_main(args + ["--plot-index", "1"], capsys))
+    assert "--plot-index" in line and "--plot" in line

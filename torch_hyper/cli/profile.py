@@ -62,9 +62,9 @@ def add_parser(sub: Any) -> None:
         "--plot-index",
         type=int,
         nargs="+",
-        default=[0],
+        default=None,
         metavar="I",
-        help="trajectory indices to plot (default 0)",
+        help="trajectory indices to plot (with --plot; default 0)",
     )
     p.add_argument(
         "--chunk",
@@ -208,7 +208,10 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(f"{args.input}: {exc}") from None
     keep: list[int] = []
+    if args.plot is None and args.plot_index is not None:
+        raise UsageError("--plot-index chooses what --plot draws; give --plot FILE.png too")
     if args.plot is not None:
+        args.plot_index = [0] if args.plot_index is None else args.plot_index
         for i in args.plot_index:
             if not -n_traj <= i < n_traj:
                 raise UsageError(

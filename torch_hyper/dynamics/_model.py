@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import os
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -300,16 +301,25 @@ class RigidBodyModel:
                 "plain joint values need inverse_dynamics(q, qd, qdd); for trajectories pass "
                 "one HyperTensor q of order >= 2"
             )
+        plain = []
         for name, x in (("q", q), ("qd", qd), ("qdd", qdd)):
             if isinstance(x, HyperTensor):
                 raise TypeError(f"{name} is a HyperTensor; pass plain q, qd, qdd, or one hyper q")
-            self._check(torch.as_tensor(x), name)
-        q, qd, qdd = torch.broadcast_tensors(torch.as_tensor(q), qd, qdd)
+            t = self._as_values(x)
+            self._check(t, name)
+            plain.append(t)
+        q, qd, qdd = torch.broadcast_tensors(*plain)
         return self._plain_torques(q, qd, qdd)
+
+    def _as_values(self, x: Any) -> Tensor:
+        """A tensor as given; lists and numbers in the model's dtype (``torch.as_tensor`` would
+        make them float32, which a float64 model then refuses)."""
+        return x if isinstance(x, Tensor) else torch.as_tensor(x, dtype=self.dtype)
 
     def gravity_torques(self, q: Tensor) -> Tensor:
         """Torques holding the arm still at ``q``: ``g(q)`` (..., n) [N m]."""
-        z = torch.zeros_like(torch.as_tensor(q))
+        q = self._as_values(q)
+        z = torch.zeros_like(q)
         return self.inverse_dynamics(q, z, z)
 
     def mass_matrix(self, q: Tensor) -> Tensor:
