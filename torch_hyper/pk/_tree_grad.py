@@ -491,7 +491,7 @@ def _frame_wise_grad(
     penalties' of that coefficient, read from their penalty's block of columns)."""
     k1, batch, n = qc.shape
     step = chunking(batch, _FRAME_WISE_LANES)[0]
-    adj = output_adjoint(kern, k1 - 1, step, frames, lane_constant, frame_wise=True)
+    adj = output_adjoint(kern, k1 - 1, step, frames, lane_constant=lane_constant, frame_wise=True)
     outputs = [blk[:, :3].transpose(1, 2) for blk in blocks]  # (K+1, 4, 3, L) column by column
     cotangents: list[Tensor | None]
     if column is not None:  # (3, B) each: the translation column of coefficient ``column``

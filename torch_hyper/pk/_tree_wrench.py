@@ -520,21 +520,17 @@ def _step1_at_ops(
 
 
 def output_adjoint(
-    kern: Any,
-    order: int,
-    b: int,
-    frames: tuple[int, ...],
-    lane_constant: bool = False,
-    frame_wise: bool = False,
+    kern: Any, order: int, b: int, frames: tuple[int, ...], **modes: bool
 ) -> _OutputAdjoint:
-    """The cached :class:`_OutputAdjoint` of (order, lanes, frames, ``lane_constant``: the
-    cotangents the same in every sample, ``gout`` of one lane; ``frame_wise``: see
-    :meth:`_OutputAdjoint.run_frames`) in this thread (a few kept)."""
+    """The cached :class:`_OutputAdjoint` of (order, lanes, frames, ``modes``: its keyword
+    flags ``lane_constant``, the cotangents the same in every sample, ``gout`` of one lane, and
+    ``frame_wise``, see :meth:`_OutputAdjoint.run_frames`) in this thread (a few kept)."""
     cache = kern._out_adjoints
-    key = (order, b, frames, lane_constant, frame_wise, threading.get_ident())
+    on = tuple(sorted(name for name, flag in modes.items() if flag))
+    key = (order, b, frames, on, threading.get_ident())
     adj = cache.pop(key, None)
     if adj is None:
-        adj = _OutputAdjoint(kern, order, b, frames, lane_constant, frame_wise)
+        adj = _OutputAdjoint(kern, order, b, frames, **modes)
     cache[key] = adj  # most recent last
     while len(cache) > 4:
         cache.pop(next(iter(cache)))
