@@ -76,6 +76,77 @@ _METADATA: set[Callable[..., Any]] = {
     Tensor.element_size,
     Tensor.get_device,
     Tensor.__hash__,
+    Tensor.__dir__,
+    Tensor.itemsize.__get__,  # type: ignore[attr-defined]
+    Tensor.is_meta.__get__,  # type: ignore[attr-defined]
+    Tensor.is_cpu.__get__,  # type: ignore[attr-defined]
+    Tensor.is_xpu.__get__,  # type: ignore[attr-defined]
+    Tensor.is_mps.__get__,  # type: ignore[attr-defined]
+    Tensor.is_sparse.__get__,  # type: ignore[attr-defined]
+    Tensor.is_sparse_csr.__get__,  # type: ignore[attr-defined]
+    Tensor.is_mkldnn.__get__,  # type: ignore[attr-defined]
+    Tensor.is_quantized.__get__,  # type: ignore[attr-defined]
+    Tensor.is_nested.__get__,  # type: ignore[attr-defined]
+    torch.is_floating_point,
+    torch.is_complex,
+    torch.numel,
+}
+
+# Ops with no rule that users reach through torch's own machinery (optimisers, load_state_dict,
+# DataLoader workers): the generic message's hint (``x.primal``) would mislead, so these name
+# what to use instead. Consulted only after a table miss, never on the hot path.
+_AUTOGRAD_HINT = (
+    "is not defined on a HyperTensor: the wrapper is not an autograd node; its coefficient "
+    "stack x.coeffs (a plain tensor) carries autograd. Use x.requires_grad_(), x.coeffs.grad, "
+    "or backward() of a plain tensor such as x.coeff(j).sum()"
+)
+_STORAGE_HINT = (
+    "is not defined on a HyperTensor: it owns no storage, its coefficients live in the plain "
+    "tensor x.coeffs of shape (K+1, *shape); ask x.coeffs (a DataLoader worker's default "
+    "collate needs storage: pass collate_fn=torch.stack)"
+)
+
+
+def _accessor(name: str, kind: str = "__get__") -> Callable[..., Any]:
+    """``Tensor.<name>.__get__`` (or ``__set__``...): the function torch passes for a property."""
+    return getattr(getattr(Tensor, name), kind)  # type: ignore[no-any-return]
+
+
+_AUTOGRAD_OPS: list[Callable[..., Any]] = [
+    *(_accessor("grad", k) for k in ("__get__", "__set__", "__delete__")),
+    _accessor("requires_grad", "__set__"),
+    *(_accessor(n) for n in ("is_leaf", "grad_fn", "retains_grad", "data")),
+    _accessor("data", "__set__"),
+    Tensor.backward,
+    Tensor.retain_grad,
+    Tensor.register_hook,
+    Tensor.register_post_accumulate_grad_hook,
+    torch.autograd.grad,
+    torch.autograd.backward,
+]
+_STORAGE_OPS: list[Callable[..., Any]] = [
+    Tensor.storage,
+    Tensor.untyped_storage,
+    Tensor._typed_storage,
+    Tensor.data_ptr,
+    Tensor.storage_offset,
+    Tensor.stride,
+    Tensor.is_contiguous,
+    Tensor.share_memory_,
+    Tensor.is_shared,
+]
+_REFUSED: dict[Callable[..., Any], str] = {
+    **dict.fromkeys(_AUTOGRAD_OPS, _AUTOGRAD_HINT),
+    **dict.fromkeys(_STORAGE_OPS, _STORAGE_HINT),
+    Tensor.copy_: (
+        "has no hypercomplex rule: write the values with x[...] = src (a plain src gives a "
+        "constant series, higher coefficients zero); Module.load_state_dict(..., assign=True) "
+        "loads HyperTensor buffers"
+    ),
+}
+_REFUSED_NAMES = {
+    torch.autograd.grad: "torch.autograd.grad",
+    torch.autograd.backward: "torch.autograd.backward",
 }
 
 
@@ -251,6 +322,11 @@ class HyperTensor(Tensor):
         if func in _METADATA:
             with torch._C.DisableTorchFunctionSubclass():
                 return func(*args, **kwargs)
+        hint = _REFUSED.get(func)
+        if hint is not None:
+            raise NotImplementedError(
+                f"torch_hyper: {_REFUSED_NAMES.get(func) or _name(func)} {hint}"
+            )
         raise NotImplementedError(
             f"torch_hyper: {_name(func)} has no hypercomplex rule, so it cannot take a "
             "HyperTensor (applying it to the coefficients would give wrong derivatives). "
@@ -262,8 +338,32 @@ class HyperTensor(Tensor):
     def __torch_dispatch__(cls, func, types, args=(), kwargs=None):  # type: ignore[override]
         raise NotImplementedError(
             f"torch_hyper: aten op {func} reached a HyperTensor below __torch_function__; "
-            "this op has no hypercomplex rule."
+            "this op has no hypercomplex rule. This happens where torch bypasses "
+            "__torch_function__: a HyperTensor passed into or returned from a torch.func "
+            "transform (vmap/grad/jacrev: pass x.coeffs across and build HyperTensor(coeffs) "
+            "inside), torch.tensor(x) or torch's C++ directly; use x.coeffs there"
         )
+
+    # nn.Parameter(x) marks a custom tensor by setting ``_is_param``: refused here, because
+    # optimisers read ``p.grad`` and update ``p`` in place, neither of which exists for a series
+    # (e.g. Adam's ``grad * grad`` would be a Cauchy product).
+    @property
+    def _is_param(self) -> bool:
+        return False
+
+    @_is_param.setter
+    def _is_param(self, value: bool) -> None:
+        if value:
+            raise NotImplementedError(
+                "torch_hyper: nn.Parameter(HyperTensor) is not supported (optimisers update "
+                "p and read p.grad, which a series does not have); register "
+                "nn.Parameter(x.coeffs) and build HyperTensor(self.coeffs) in forward"
+            )
+
+    def __copy__(self) -> HyperTensor:
+        # copy.copy of a plain tensor: a new tensor sharing storage, with its own autograd
+        # identity; the same for the coefficient stack (the default would share ``_coeffs``).
+        return HyperTensor(copy.copy(self._coeffs))
 
 
 _lift._HYPER.append(HyperTensor)
