@@ -13,6 +13,8 @@ a coefficient stack, plus the plain pose ``g``.
 
 from __future__ import annotations
 
+import operator
+
 import torch
 from torch import Tensor
 
@@ -62,12 +64,25 @@ class HyperSE3:
 
     Raises:
         ValueError: inconsistent shapes.
+        TypeError: not real floating-point tensors of one dtype and device.
     """
 
     def __init__(self, coeffs: Tensor, pose: Tensor) -> None:
         if isinstance(coeffs, HyperTensor) or isinstance(pose, HyperTensor):
             raise TypeError("HyperSE3(coeffs, pose) takes plain tensors; see from_transform")
-        if coeffs.ndim < 3 or coeffs.shape[-2:] != (3, 4):
+        if not isinstance(coeffs, Tensor) or not isinstance(pose, Tensor):
+            raise TypeError(
+                f"HyperSE3(coeffs, pose) takes tensors, got {type(coeffs).__name__} and "
+                f"{type(pose).__name__}"
+            )
+        if not coeffs.dtype.is_floating_point:
+            raise TypeError(f"coeffs must be a real floating-point tensor, got {coeffs.dtype}")
+        if pose.dtype != coeffs.dtype or pose.device != coeffs.device:
+            raise TypeError(
+                f"pose ({pose.dtype}, {pose.device}) must have the dtype and device of coeffs "
+                f"({coeffs.dtype}, {coeffs.device})"
+            )
+        if coeffs.ndim < 3 or coeffs.shape[0] < 1 or coeffs.shape[-2:] != (3, 4):
             raise ValueError(f"coeffs must have shape (K+1, ..., 3, 4), got {tuple(coeffs.shape)}")
         if pose.shape[-2:] != (4, 4) or pose.shape[:-2] != coeffs.shape[1:-2]:
             raise ValueError(
@@ -160,6 +175,7 @@ class HyperSE3:
     @property
     def h(self) -> HyperTensor:
         """HyperTensor (..., 4, 4): ``h = [Phi^ a^; 0 1]`` (eq. (40))."""
+        self._check_hyper("h")
         bottom = self._c.new_zeros(self._c.shape[:-2] + (1, 4))
         bottom[0, ..., 0, 3] = 1.0
         return HyperTensor.from_coeffs(torch.cat([self._c, bottom], -2))
@@ -167,16 +183,19 @@ class HyperSE3:
     @property
     def phi_hat(self) -> HyperTensor:
         """HyperTensor (..., 3, 3): ``Phi^ = R~ R^T`` (eqs. (41), (43))."""
+        self._check_hyper("phi_hat")
         return HyperTensor.from_coeffs(self._c[..., :3])
 
     @property
     def a_hat(self) -> HyperTensor:
         """HyperTensor (..., 3): ``a^ = r~ - R~ R^T r`` (eqs. (42), (44))."""
+        self._check_hyper("a_hat")
         return HyperTensor.from_coeffs(self._c[..., 3])
 
     @property
     def transform(self) -> HyperTensor:
         """HyperTensor (..., 4, 4): the hyper pose ``g~ = h g``."""
+        self._check_hyper("transform")
         top = self._c @ self._pose  # (K+1, ..., 3, 4): coefficient-wise, g is plain
         bottom = self._c.new_zeros(self._c.shape[:-2] + (1, 4))
         bottom[0] = self._pose[..., 3:, :]
@@ -205,11 +224,24 @@ class HyperSE3:
             parts = self._parts = c.unbind(0)
         return parts[j]
 
-    def _check_j(self, j: int) -> None:
-        if isinstance(j, bool) or not isinstance(j, int):
-            raise TypeError(f"order index j must be an int, got {type(j).__name__}")
+    def _check_hyper(self, what: str) -> None:
+        if self.order < 1:
+            raise ValueError(
+                f"HyperSE3.{what} returns a HyperTensor, which needs order K >= 1; this state has "
+                "order 0 (use .pose, or .coeffs)"
+            )
+
+    def _check_j(self, j: int) -> int:
+        """``j`` as an int in ``[1, K]`` (numpy integers too; bools and floats are refused)."""
+        try:
+            if isinstance(j, bool):
+                raise TypeError
+            j = operator.index(j)
+        except TypeError:
+            raise TypeError(f"order index j must be an int, got {type(j).__name__}") from None
         if not 1 <= j <= self.order:
             raise ValueError(f"j must satisfy 1 <= j <= K = {self.order}, got {j}")
+        return j
 
     def phi(self, j: int) -> Tensor:
         """Invariant tensor ``Phi_j = R^(j) R^T`` (eqs. (3), (43)): a derivative, j! coeff j.
@@ -220,7 +252,7 @@ class HyperSE3:
         Returns:
             (..., 3, 3).
         """
-        self._check_j(j)
+        j = self._check_j(j)
         return self._coeff(j)[..., :3] * S.factorial(j)
 
     def a(self, j: int) -> Tensor:
@@ -232,7 +264,7 @@ class HyperSE3:
         Returns:
             (..., 3).
         """
-        self._check_j(j)
+        j = self._check_j(j)
         return self._coeff(j)[..., 3] * S.factorial(j)
 
     def invariants(self) -> tuple[Tensor, Tensor]:
@@ -276,8 +308,10 @@ class HyperSE3:
                 the batch shape.
 
         Returns:
-            HyperTensor (..., 3), primal ``r``.
+            HyperTensor (..., 3), primal ``r``, in the promoted dtype of the state and ``r``
+            (torch's rules: a float64 ``r`` on a float32 state computes in float64).
         """
+        self._check_hyper("point(r)")
         c, r1 = self._aligned(r)
         return HyperTensor.from_coeffs((c * r1.unsqueeze(-2)).sum(-1))
 
@@ -293,7 +327,7 @@ class HyperSE3:
         Returns:
             (..., 3) [units of the pose / s^j].
         """
-        self._check_j(j)
+        j = self._check_j(j)
         c, r1 = self._aligned(r)
         return (c[j] * r1.unsqueeze(-2)).sum(-1) * S.factorial(j)
 
@@ -305,14 +339,22 @@ class HyperSE3:
         """
         if isinstance(r, HyperTensor):
             raise TypeError("point(r) takes the plain current position r of the body point")
-        if not isinstance(r, Tensor) or r.dtype != self._c.dtype or r.device != self._c.device:
-            r = torch.as_tensor(r, dtype=self._c.dtype, device=self._c.device)
+        c = self._c
+        if not isinstance(r, Tensor):
+            r = torch.as_tensor(r, dtype=c.dtype, device=c.device)
+        elif r.dtype != c.dtype or r.device != c.device:
+            if r.is_complex():
+                raise TypeError(f"r must be real, got {r.dtype}")
+            # torch's promotion: a float64 r with a float32 state computes in float64
+            dtype = torch.promote_types(c.dtype, r.dtype)
+            r = r.to(dtype=dtype, device=c.device)
+            c = c.to(dtype=dtype)
         if r.ndim < 1 or r.shape[-1] != 3:
             raise ValueError(f"r must have shape (..., 3), got {tuple(r.shape)}")
         r1 = torch.nn.functional.pad(r, (0, 1), value=1.0)
         shape = self.shape
         if r.shape[:-1] == shape:
-            return self._c, r1
+            return c, r1
         try:
             batch = torch.broadcast_shapes(shape, r.shape[:-1])
         except RuntimeError:
@@ -322,7 +364,7 @@ class HyperSE3:
             ) from None
         # pad the batch axes of h so that extra leading axes of r never meet the coefficient axis
         pad = len(batch) - len(shape)
-        return self._c.reshape(self._c.shape[:1] + (1,) * pad + self._c.shape[1:]), r1
+        return c.reshape(c.shape[:1] + (1,) * pad + c.shape[1:]), r1
 
     def __repr__(self) -> str:
         return f"HyperSE3(shape={tuple(self.shape)}, order={self.order}, dtype={self.dtype})"

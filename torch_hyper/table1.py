@@ -10,6 +10,7 @@ printed Table I.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -33,17 +34,34 @@ def table1_values(t: float, order: int, dtype: str = "float64") -> dict[int, dic
     works (``j!`` exceeds int64 from j = 21 on).
 
     Args:
-        t: time [s].
+        t: time [s], one real number (a 0-d real tensor too; NaN gives NaN entries).
         order: highest order K >= 1.
         dtype: ``"float64"`` or ``"float32"``, the computation dtype.
 
     Returns:
         ``{j: {"Phi": [[...], [...], [...]], "a": [...]}}`` in table units.
+
+    Raises:
+        TypeError: ``t`` is not one real number.
     """
+    t = _time(t)
     check_choice("dtype", dtype, DTYPES)
     state = paper_hyper_state(t, order, getattr(torch, dtype))
     d = scale_to_derivatives(state.coeffs.to(torch.float64))  # (K+1, 3, 4)
     return {j: {"Phi": d[j, :, :3].tolist(), "a": d[j, :, 3].tolist()} for j in range(1, order + 1)}
+
+
+def _time(t: object) -> float:
+    """``t`` as a float when it is one real number (a bool, a string, a vector are refused)."""
+    if isinstance(t, torch.Tensor):
+        if t.ndim != 0 or t.is_complex() or t.dtype == torch.bool:
+            raise TypeError(
+                f"t must be one real number, got a tensor of shape {tuple(t.shape)} ({t.dtype})"
+            )
+        return float(t)
+    if isinstance(t, bool) or not isinstance(t, numbers.Real):
+        raise TypeError(f"t must be one real number, got {type(t).__name__}")
+    return float(t)
 
 
 def paper_values_at(t: float) -> dict[int, Any]:
@@ -68,7 +86,14 @@ def format_table1(
     dtype: str,
 ) -> str:
     """The text table: computed entries, and when ``paper`` is given the printed ones and the
-    differences, with a closing verdict (Phi to 5e-5, a_j to max(3e-4, 2e-7 |a|))."""
+    differences, with a closing verdict (Phi to 5e-5, a_j to max(3e-4, 2e-7 |a|)).
+
+    Raises:
+        ValueError: ``values`` lacks an order of 1..``order``.
+    """
+    missing = [j for j in range(1, order + 1) if j not in values]
+    if missing:
+        raise ValueError(f"values has no entries for orders {missing} (order = {order})")
     lines = [
         f"TABLE I. End-effector hyper-state coefficients at t = {t:.6f} s "
         f"({t / math.pi:.6g} pi), order {order}, {dtype}",

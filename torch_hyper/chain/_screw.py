@@ -45,6 +45,30 @@ __all__ = ["ScrewChain"]
 
 _JOINT_TYPES = ("revolute", "prismatic")
 
+#: largest ``|R^T R - I|`` accepted for the home pose's rotation (a float32 pk chain's rounding)
+_HOME_TOL = 1e-5
+
+
+def _geometry(name: str, value: object) -> Tensor:
+    """A geometry argument as a float64 CPU tensor of its own (a constant of the chain).
+
+    Raises:
+        TypeError: complex values (casting would drop the imaginary part).
+        ValueError: a tensor that requires grad (the geometry is a constant; its gradient
+            would silently be missing).
+    """
+    t = torch.as_tensor(value)
+    if t.is_complex():
+        raise TypeError(f"{name} must be real, got {t.dtype}")
+    if t.requires_grad:
+        raise ValueError(
+            f"{name} requires grad, but the chain geometry is a constant (no gradient would "
+            f"reach it); pass {name}.detach()"
+        )
+    # a copy: an in-place edit of the caller's tensor must not change the chain behind the
+    # back of its cached per-dtype constants
+    return t.to(dtype=torch.float64, device="cpu", copy=True)
+
 
 class ScrewChain:
     """Serial chain by product of exponentials of spatial screws (eq. (47)).
@@ -56,12 +80,14 @@ class ScrewChain:
             and the ``a_j`` of the hyper-state come out in the same unit). For a prismatic
             joint the point is not used.
         joint_types: n strings ``"revolute"`` or ``"prismatic"``; default all revolute.
-        home: optional (4, 4) pose of the end body at ``q = 0`` (the ``M`` of
+        home: optional (4, 4) rigid pose of the end body at ``q = 0`` (the ``M`` of
             ``g = prod exp(S_k q_k) M``). It changes ``pose`` but not ``h``, ``Phi_j``, ``a_j``.
 
     Raises:
-        ValueError: wrong shapes, zero or non-finite axes, unknown joint type, bad home pose.
-        TypeError: ``joint_types`` given as a single string.
+        ValueError: wrong shapes, zero or non-finite axes, unknown joint type, a home pose that
+            is not a rigid transform, geometry that requires grad (it is a constant: pass
+            ``.detach()``).
+        TypeError: ``joint_types`` given as a single string; complex geometry.
     """
 
     def __init__(
@@ -72,8 +98,8 @@ class ScrewChain:
         *,
         home: Tensor | Sequence[Sequence[float]] | None = None,
     ) -> None:
-        ax = torch.as_tensor(axes).detach().to(dtype=torch.float64, device="cpu")
-        pt = torch.as_tensor(points).detach().to(dtype=torch.float64, device="cpu")
+        ax = _geometry("axes", axes)
+        pt = _geometry("points", points)
         if ax.ndim != 2 or ax.shape[1] != 3 or ax.shape[0] < 1:
             raise ValueError(f"axes must have shape (n, 3) with n >= 1, got {tuple(ax.shape)}")
         if pt.shape != ax.shape:
@@ -82,8 +108,12 @@ class ScrewChain:
             )
         if not bool(torch.isfinite(ax).all()) or not bool(torch.isfinite(pt).all()):
             raise ValueError("axes and points must be finite")
-        norms = torch.linalg.vector_norm(ax, dim=1)
-        bad = (norms < 1e-12).nonzero().flatten().tolist()
+        # scaled by the largest component first: the norm of a huge axis (1e300) overflows to
+        # inf, which would turn its direction into zeros
+        scale = ax.abs().amax(dim=1, keepdim=True)
+        unit = ax / torch.where(scale > 0, scale, 1.0)
+        norms = torch.linalg.vector_norm(unit, dim=1, keepdim=True)
+        bad = (scale * norms < 1e-12).nonzero()[:, 0].tolist()
         if bad:
             raise ValueError(f"axis {bad[0]} has zero length; every joint needs a direction")
         n = ax.shape[0]
@@ -105,13 +135,22 @@ class ScrewChain:
         if home is None:
             hm = None
         else:
-            hm = torch.as_tensor(home).detach().to(dtype=torch.float64, device="cpu")
+            hm = _geometry("home", home)
             if hm.shape != (4, 4):
                 raise ValueError(f"home must be a (4, 4) pose, got {tuple(hm.shape)}")
             bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)
             if not torch.equal(hm[3], bottom) or not bool(torch.isfinite(hm).all()):
                 raise ValueError("home must be a finite homogeneous transform, last row 0 0 0 1")
-        self._axes = ax / norms.unsqueeze(1)
+            # the hyper POE route (method="poe") normalises by the closed-form rigid inverse
+            # [R^T, -R^T p] (eq. (39)): a home rotation that is not one gives a wrong h there
+            rot = hm[:3, :3]
+            err = float((rot.T @ rot - torch.eye(3, dtype=torch.float64)).abs().max())
+            if err > _HOME_TOL or float(torch.linalg.det(rot)) <= 0.0:
+                raise ValueError(
+                    "home must be a rigid transform: its rotation block must be orthonormal "
+                    f"with determinant +1 (|R^T R - I| = {err:.1e})"
+                )
+        self._axes = unit / norms
         self._points = pt
         self._types = tuple(types)
         self._revolute = tuple(jt == "revolute" for jt in types)
@@ -196,6 +235,22 @@ class ScrewChain:
         if not dtype.is_floating_point:
             raise TypeError(f"q must be a floating-point tensor, got {dtype}")
 
+    def _check_qc(self, qc: object, who: str) -> Tensor:
+        """``qc`` as a (K+1, ..., n) floating coefficient stack, K >= 0, or a one-line error."""
+        if isinstance(qc, HyperTensor):
+            raise TypeError(
+                f"{who} takes the plain coefficient stack (K+1, ..., {self.dof}), not a "
+                "HyperTensor: pass q.coeffs (or call hyper_state(q))"
+            )
+        qc = torch.as_tensor(qc)
+        if qc.ndim < 2 or qc.shape[0] < 1 or qc.shape[-1] != self.dof:
+            raise ValueError(
+                f"qc must have shape (K+1, ..., {self.dof}) with K >= 0, got {tuple(qc.shape)}"
+            )
+        if not qc.dtype.is_floating_point:
+            raise TypeError(f"qc must be a floating-point tensor, got {qc.dtype}")
+        return qc
+
     # -- plain kinematics ------------------------------------------------------------------
 
     def forward_kinematics(self, q: Tensor) -> Tensor:
@@ -261,6 +316,7 @@ class ScrewChain:
                 "hyper_state needs a HyperTensor q (e.g. torch_hyper.variable(q0, order) or "
                 "HyperTensor.from_derivatives(...))"
             )
+        self._check_q(q.shape, q.dtype)
         if method == "poe":
             return HyperSE3.from_transform(self.transform(q))
         if method != "theorem2":
@@ -276,10 +332,7 @@ class ScrewChain:
         Returns:
             :class:`HyperSE3` with batch shape ``qc.shape[1:-1]``.
         """
-        qc = torch.as_tensor(qc)
-        if qc.ndim < 2:
-            raise ValueError(f"qc must have shape (K+1, ..., {self.dof}), got {tuple(qc.shape)}")
-        self._check_q(qc.shape[1:], qc.dtype)
+        qc = self._check_qc(qc, "hyper_state_coeffs")
         axes, points, home, consts = self._consts(qc.dtype, qc.device)
         batch_shape = qc.shape[1:-1]
         order = qc.shape[0] - 1
@@ -318,10 +371,7 @@ class ScrewChain:
             (K+1, ..., 4, 4) tensor (on the fast route a view of a block with the samples
             innermost).
         """
-        qc = torch.as_tensor(qc)
-        if qc.ndim < 2:
-            raise ValueError(f"qc must have shape (K+1, ..., {self.dof}), got {tuple(qc.shape)}")
-        self._check_q(qc.shape[1:], qc.dtype)
+        qc = self._check_qc(qc, "hyper_transform_coeffs")
         axes, points, home, consts = self._consts(qc.dtype, qc.device)
         if torch.compiler.is_compiling() or _functorch_or_dual(qc):
             state = self.hyper_state_coeffs(qc)
