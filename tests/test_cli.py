@@ -271,3 +271,72 @@ def test_profile_torques_needs_inertials_subprocess(tmp_path):
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("torch-hyper profile: error: ")
     assert "--torques" in lines[0] and "'shoulder'" in lines[0] and "<inertial>" in lines[0]
+
+
+def _has_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_profile_csv_outputs_carry_the_files_traj_ids(tmp_path, capsys):
+    """Finding: for a CSV input every output named trajectories by their order of appearance
+    (ids 7, 3, 5 came out as 0, 1, 2) with no trace of the file's own ``traj`` ids. Expected:
+    ``index``/the JSON order/--plot-index stay positions (as for .npz), and the outputs carry
+    the ids: ``"traj"`` in JSON, a ``# traj`` line in CSV, and the ids in error messages. The
+    trajectory with id 3 is held still: its entry alone has zero velocity and snap."""
+    np = pytest.importorskip("numpy")
+    rng = np.random.default_rng(5)
+    ids = [7, 3, 5]
+    arrays = [rng.uniform(-1.0, 1.0, (3, 6, 7)) for _ in range(5)]  # q, qd, ..., qdddd
+    for d in arrays[1:]:
+        d[1] = 0.0  # id 3 (position 1) at rest
+    groups = ("q", "qd", "qdd", "qddd", "qdddd")
+    header = "traj,t," + ",".join(f"{g}{i}" for g in groups for i in range(7))
+    rows = [header]
+    for k, tid in enumerate(ids):
+        for s in range(6):
+            vals = [tid, 0.1 * s] + [a[k, s, j] for a in arrays for j in range(7)]
+            rows.append(",".join(repr(float(v)) for v in vals))
+    src = tmp_path / "ids.csv"
+    src.write_text("\n".join(rows) + "\n")
+    npz = tmp_path / "same.npz"
+    np.savez(npz, **dict(zip(groups, arrays)))
+    base = ["profile", "--robot", "iiwa7", "--no-progress", "--json", "--input"]
+    docs = []
+    for path in (src, npz):
+        assert main(base + [str(path)]) == 0
+        docs.append(json.loads(capsys.readouterr().out))
+    by_csv, by_npz = docs[0]["trajectories"], docs[1]["trajectories"]
+    assert [e["traj"] for e in by_csv] == ids
+    assert all("traj" not in e for e in by_npz)  # an .npz has no ids: its output is unchanged
+    assert [{k: v for k, v in e.items() if k != "traj"} for e in by_csv] == by_npz
+    assert by_csv[1]["velocity"] == {"peak": 0.0, "rms": 0.0} == by_csv[1]["snap"]
+    assert all(by_csv[k]["velocity"]["peak"] > 0 for k in (0, 2))
+    out = tmp_path / "out.csv"
+    assert main(base[:-2] + ["--input", str(src), "--output", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert "# traj (ids of the input, row by row): 7,3,5" in lines
+    table = [r.split(",") for r in lines if not r.startswith("#")]
+    assert [r[0] for r in table] == ["index", "0", "1", "2"]
+    assert float(table[2][1]) == 0.0 and float(table[1][1]) == by_csv[0]["velocity"]["peak"]
+    # errors name the id too: a time grid that is not uniform (no derivative columns)
+    bad = tmp_path / "grid.csv"
+    head = "traj,t," + ",".join(f"q{i}" for i in range(7))
+    grids = {4: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6], 9: [0.0, 0.1, 0.2, 0.3, 0.45, 0.5, 0.6]}
+    body = [f"{tid},{t}," + ",".join(["0.1"] * 7) for tid, ts in grids.items() for t in ts]
+    bad.write_text("\n".join([head, *body]) + "\n")
+    assert main(base + [str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "worst step is trajectory 1, samples 3..4 (traj id 9)" in err[0]
+    if _has_matplotlib():  # --plot needs the extra
+        png = tmp_path / "p.png"
+        args = base[:-2] + ["--input", str(src), "--plot", str(png), "--plot-index", "7"]
+        assert main(args) == 2
+        assert "is a position, not a traj id" in capsys.readouterr().err and not png.exists()
+    huge = tmp_path / "huge.csv"
+    huge.write_text(f"{head}\n9007199254740993,0," + ",".join(["0"] * 7) + "\n")
+    assert main(base + [str(huge)]) == 2
+    assert "below 2^53" in capsys.readouterr().err

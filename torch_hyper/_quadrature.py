@@ -96,6 +96,9 @@ def _check_grid(
     """
     if (times is None) == (dt is None):
         raise ValueError("give exactly one of times (N,) or dt (uniform spacing)")
+    # the stamps carry the rounding of the coarser of their own dtype and the values'
+    given = times.dtype if isinstance(times, Tensor) and times.is_floating_point() else dtype
+    eps = max(torch.finfo(given).eps, torch.finfo(dtype).eps)
     if times is not None:
         times = torch.as_tensor(times, dtype=dtype, device=device)
         if times.ndim != 1 or times.shape[0] != n:
@@ -115,11 +118,42 @@ def _check_grid(
             steps = times[1:] - times[:-1]
             mean = steps.mean()
             h = float(mean.detach())
-            if not bool(torch.allclose(steps, steps.new_full(steps.shape, h), rtol=1e-9)):
-                raise ValueError("Simpson's rule here needs a uniform grid; use 'trapezoid'")
+            _check_uniform(times, eps)
             return times, mean if times.requires_grad else h
         return None, float(dt)  # type: ignore[arg-type]
     raise ValueError(f"rule must be 'trapezoid' or 'simpson', got {rule!r}")
+
+
+#: relative tolerance of a step of a Simpson grid against the mean step (besides the rounding
+#: of the time stamps, :func:`_check_uniform`)
+GRID_RTOL = 1e-9
+#: how many ulps of the largest time stamp a step may be off: the rounding of two stamps, and
+#: of ``torch.linspace``/``arange`` in their dtype (float32 grids are off by up to ~3 ulps)
+GRID_ULPS = 8.0
+
+
+def _check_uniform(times: Tensor, eps: float) -> None:
+    """Refuse a grid whose steps are not uniform: every step within ``GRID_RTOL`` of the mean
+    step, plus ``GRID_ULPS`` ulps (``eps``: of the stamps' precision) of the largest stamp
+    ``max |t|``, so the test is relative to the grid (steps of 1e-9 s, or stamps near 1.7e9 s,
+    are judged at their own scale, not against an absolute tolerance).
+
+    Raises:
+        ValueError: naming the worst step and the mean step.
+    """
+    t = times.detach()
+    steps = t[1:] - t[:-1]
+    mean = steps.mean()
+    dev = (steps - mean).abs()
+    worst = dev.max()
+    tol = GRID_RTOL * mean.abs() + GRID_ULPS * eps * t.abs().max()
+    if not bool(worst <= tol):  # one synchronisation; the message's values only on failure
+        k = int(dev.argmax())
+        raise ValueError(
+            "Simpson's rule here needs a uniform grid; use 'trapezoid' (step "
+            f"{k}: {float(steps[k])!r} against the mean step {float(mean)!r}, off by more than "
+            f"{GRID_RTOL:g} relative plus {GRID_ULPS:g} ulps of max|t|)"
+        )
 
 
 def _simpson_ones(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
@@ -142,6 +176,15 @@ def _simpson_weights(n: int, dtype: torch.dtype, device: torch.device) -> Tensor
     return _cached_simpson_weights(n, dtype, device)
 
 
+def _check_mean(times: Tensor | None, dt: float | None) -> None:
+    if times is not None or dt is not None:
+        given = "times" if times is not None else f"dt={dt!r}"
+        raise ValueError(
+            f"reduction='mean' averages over the samples and takes no time grid, got {given}: "
+            "pass reduction='trapezoid' or 'simpson' to integrate over time, or drop it"
+        )
+
+
 def reduce_samples(
     per_sample: Tensor,
     reduction: str,
@@ -149,8 +192,20 @@ def reduce_samples(
     dt: float | None,
     time_dim: int,
 ) -> Tensor:
-    """Per-sample values (...) -> scalar: mean, or time integral then mean."""
+    """Per-sample values (...) -> scalar: mean, or time integral then mean.
+
+    ``"mean"`` is the plain mean over every sample and batch axis (``per_sample.mean()``):
+    no time grid, every sample weighs the same whatever its spacing, and the value is not an
+    integral (it has the units of the per-sample values, not those times seconds). The
+    integrating rules integrate along ``time_dim`` (:func:`time_integral` on ``times`` or
+    ``dt``) and then average the other axes.
+
+    Raises:
+        ValueError: ``times`` or ``dt`` with ``"mean"`` (it would ignore them: a mean where an
+            integral was meant, off by the duration); see :func:`time_integral` for the rest.
+    """
     if reduction == "mean":
+        _check_mean(times, dt)
         return per_sample.mean()
     if reduction not in REDUCTIONS:
         raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")
@@ -204,6 +259,7 @@ def _sample_weights(
     device: torch.device,
 ) -> Tensor:
     if reduction == "mean":
+        _check_mean(times, dt)
         return torch.full((), 1.0 / max(math.prod(shape), 1), dtype=dtype, device=device)
     if reduction not in REDUCTIONS:
         raise ValueError(f"reduction must be one of {REDUCTIONS}, got {reduction!r}")

@@ -64,7 +64,8 @@ def add_parser(sub: Any) -> None:
         nargs="+",
         default=None,
         metavar="I",
-        help="trajectory indices to plot (with --plot; default 0)",
+        help="trajectories to plot, by position in the input (0-based, negative from the end; "
+        "for a CSV the order of first appearance, not its traj id; with --plot; default 0)",
     )
     p.add_argument(
         "--chunk",
@@ -214,8 +215,9 @@ def run(args: argparse.Namespace) -> int:
         args.plot_index = [0] if args.plot_index is None else args.plot_index
         for i in args.plot_index:
             if not -n_traj <= i < n_traj:
+                ids = "" if data.ids is None else " (--plot-index is a position, not a traj id)"
                 raise UsageError(
-                    f"--plot-index {i} out of range: {args.input} has {n_traj} trajectories"
+                    f"--plot-index {i} out of range: {args.input} has {n_traj} trajectories{ids}"
                 )
         keep = list(args.plot_index)
     show = sys.stderr.isatty() if args.progress is None else args.progress
@@ -254,7 +256,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result.check_finite()
     except prof.NonFiniteResultError as exc:
-        raise UsageError(f"{args.input}: {exc}") from None
+        tid = "" if data.ids is None or exc.index < 0 else f" (traj id {data.ids[exc.index]})"
+        raise UsageError(f"{args.input}: {exc}{tid}") from None
     meta = {"input": str(args.input), **meta, "dtype": args.dtype}
     # everything is computed and checked; render every output, then commit them together
     stdout_text = None
@@ -263,14 +266,14 @@ def run(args: argparse.Namespace) -> int:
             outputs.add(args.plot, lambda fh: prof.plot(fh, result, data, keep), binary=True)
         if args.output is not None:
             if Path(args.output).suffix.lower() == ".json":
-                text = prof.json_text(result, meta)
+                text = prof.json_text(result, meta, data.ids)
             else:
-                text = prof.csv_text(result, meta)
+                text = prof.csv_text(result, meta, data.ids)
             outputs.add(args.output, lambda fh: fh.write(text), binary=False)
         elif args.json:
-            stdout_text = prof.json_text(result, meta) + "\n"
+            stdout_text = prof.json_text(result, meta, data.ids) + "\n"
         else:
-            stdout_text = prof.csv_text(result, meta)
+            stdout_text = prof.csv_text(result, meta, data.ids)
         outputs.commit()
     if stdout_text is not None:
         sys.stdout.write(stdout_text)

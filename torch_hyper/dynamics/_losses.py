@@ -17,7 +17,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from .._quadrature import relative_hinge, time_integral
+from .._quadrature import _check_mean, relative_hinge, time_integral
 from .._tensor import HyperTensor
 
 __all__ = [
@@ -33,6 +33,7 @@ def _reduce(
     per: Tensor, reduction: str, times: Tensor | None, dt: float | None, dim: int
 ) -> Tensor:
     if reduction == "mean":
+        _check_mean(times, dt)
         return per.mean()
     if reduction not in ("trapezoid", "simpson"):
         raise ValueError(f"reduction must be 'mean', 'trapezoid' or 'simpson', got {reduction!r}")

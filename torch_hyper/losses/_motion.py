@@ -42,13 +42,21 @@ def derivative_penalty(
         x: HyperTensor (..., d) of order >= j (a body point, joint values, ...).
         j: derivative order >= 1 (3: jerk, 4: snap).
         weights: optional (d,) or scalar weights per component.
-        reduction: ``"mean"``, ``"trapezoid"`` or ``"simpson"`` (see the module docstring).
-        times: (N,) times of the samples along ``time_dim`` (integrating reductions).
-        dt: uniform spacing instead of ``times``.
-        time_dim: batch axis of ``x`` that is time.
+        reduction: ``"mean"`` (default: the plain mean of the per-sample values over every
+            batch axis; no time grid, so not an integral and not scaled by the duration),
+            ``"trapezoid"`` or ``"simpson"`` (the integral over time along ``time_dim``, then
+            the mean over the other batch axes; see :mod:`torch_hyper.losses`).
+        times: (N,) times of the samples along ``time_dim``; integrating reductions only
+            (with ``"mean"`` it is an error, not ignored).
+        dt: uniform spacing instead of ``times`` (likewise integrating reductions only).
+        time_dim: batch axis of ``x`` that is time (integrating reductions).
 
     Returns:
         0-d tensor.
+
+    Raises:
+        ValueError: ``times`` or ``dt`` with ``reduction="mean"``; a grid that the rule cannot
+            use (:func:`torch_hyper.losses.time_integral`).
     """
     if isinstance(j, bool) or not isinstance(j, int) or j < 1:
         raise ValueError(f"j must be an int >= 1, got {j!r}")

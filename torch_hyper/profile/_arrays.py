@@ -97,6 +97,8 @@ class ProfileInput:
         dt: uniform sample step, or None.
         times: (N, T, 1) or (N, T) sample times for plots, or None (then plots use ``i dt``,
             or the sample index without ``dt``).
+        ids: the file's own trajectory ids (a CSV's ``traj`` column), ``ids[i]`` that of
+            trajectory i (the i-th in the file, the index of every output), or None.
     """
 
     path: str
@@ -104,6 +106,13 @@ class ProfileInput:
     derivs: list[Any] | None
     dt: float | None
     times: Any = None
+    ids: list[int] | None = None
+
+    def label(self, i: int) -> str:
+        """``"trajectory i"``, with the file's id where it has ids (for messages and plots)."""
+        if self.ids is None:
+            return f"trajectory {i}"
+        return f"trajectory {i} (traj id {self.ids[i]})"
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -136,8 +145,9 @@ def blocks(
                 yield b0, b0 + 1, s0, min(t, s0 + step)
 
 
-def check_finite(path: str, name: str, a: Any) -> None:
-    """Refuse NaN/inf, naming the count and the first [trajectory, sample, joint]."""
+def check_finite(path: str, name: str, a: Any, ids: list[int] | None = None) -> None:
+    """Refuse NaN/inf, naming the count and the first [trajectory, sample, joint] (with the
+    file's trajectory id where it has ``ids``)."""
     if a.dtype.kind != "f":
         return
     count, first = 0, None
@@ -150,14 +160,17 @@ def check_finite(path: str, name: str, a: Any) -> None:
             first = (b0 + i, s0 + s, j)
         count += k
     if first is not None:
+        tid = "" if ids is None else f" (traj id {ids[first[0]]})"
         raise fail(
             path,
             f"array {name!r} has {count} non-finite values (NaN/inf), first at "
-            f"[trajectory {first[0]}, sample {first[1]}, joint {first[2]}]",
+            f"[trajectory {first[0]}, sample {first[1]}, joint {first[2]}]{tid}",
         )
 
 
-def check_array(path: str, name: str, a: Any, shape: tuple[int, ...] | None) -> Any:
+def check_array(
+    path: str, name: str, a: Any, shape: tuple[int, ...] | None, ids: list[int] | None = None
+) -> Any:
     if a.dtype.kind not in "fiu":
         raise fail(path, f"array {name!r} must be numeric, got dtype {a.dtype}")
     try:
@@ -166,7 +179,7 @@ def check_array(path: str, name: str, a: Any, shape: tuple[int, ...] | None) -> 
         raise fail(path, str(exc)) from None
     if shape is not None and tuple(a.shape) != shape:
         raise fail(path, f"array {name!r} has shape {tuple(a.shape)}, but 'q' has shape {shape}")
-    check_finite(path, name, a)
+    check_finite(path, name, a, ids)
     return a
 
 

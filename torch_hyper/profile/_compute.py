@@ -55,7 +55,15 @@ _MIN_WINDOW = 256
 
 
 class NonFiniteResultError(ValueError):
-    """A result is NaN or inf (the input's scale or time step overflows float64)."""
+    """A result is NaN or inf (the input's scale or time step overflows float64).
+
+    Attributes:
+        index: the first trajectory with a non-finite result (its position in the input).
+    """
+
+    def __init__(self, msg: str, index: int = -1) -> None:
+        super().__init__(msg)
+        self.index = index
 
 
 def end_link_derivatives(screw_chain: Any, q_derivs: Tensor) -> Tensor:
@@ -140,7 +148,8 @@ class ProfileResult:
             raise NonFiniteResultError(
                 f"trajectory {i}: {what} is {value} (not finite): the joint values, their "
                 "derivatives or the time step overflow float64 in this computation; rescale "
-                "the input"
+                "the input",
+                i,
             )
 
 

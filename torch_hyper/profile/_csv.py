@@ -15,6 +15,8 @@ __all__ = ["GRID_RTOL", "load_csv"]
 
 #: relative tolerance of a time step against the grid step
 GRID_RTOL = 1e-6
+#: trajectory ids are read as float64: beyond this magnitude two ids can round to one
+_MAX_ID = 2**53
 
 
 def _csv_header(path: str, header: list[str]) -> tuple[int, list[str]]:
@@ -48,6 +50,7 @@ class _CsvTable:
         self.file: IO[bytes] = tempfile.TemporaryFile()
         self.rows = 0
         self.lengths: list[int] = []  # rows per trajectory, in order of appearance
+        self.ids: list[int] = []  # their ids, in the same order
         self._ids: set[float] = set()
         self._current: float | None = None
 
@@ -66,6 +69,11 @@ class _CsvTable:
         traj = data[:, 0]
         if not np.all(np.isfinite(traj)) or np.any(traj != np.round(traj)):
             raise fail(self.path, "column 'traj' must hold integer trajectory ids")
+        if np.any(np.abs(traj) >= _MAX_ID):
+            # read as float64, larger ids can round to their neighbours' and merge trajectories
+            raise fail(
+                self.path, f"column 'traj' must hold ids of magnitude below 2^53 = {_MAX_ID}"
+            )
         if not np.all(np.isfinite(data[:, 1])):
             raise fail(self.path, "column 't' has non-finite values")
         cuts = np.flatnonzero(traj[1:] != traj[:-1]) + 1
@@ -82,13 +90,15 @@ class _CsvTable:
             self._ids.add(tid)
             self._current = tid
             self.lengths.append(len(seg))
+            self.ids.append(int(tid))
         self.file.write(data.tobytes())
         self.rows += len(block)
 
 
-def _check_grid(path: str, t: FileArray) -> float:
+def _check_grid(path: str, t: FileArray, ids: list[int]) -> float:
     """The uniform step of the (N, T, 1) times; refuse a grid with any step off by more than
-    ``GRID_RTOL`` relative (plus the rounding of the stamps), naming the worst step."""
+    ``GRID_RTOL`` relative (plus the rounding of the stamps), naming the worst step (its
+    trajectory by position and by ``ids``)."""
     n, nt, _ = t.shape
     first, last = t[0:1, 0:1].item(), t[0:1, nt - 1 : nt].item()
     dt = (last - first) / (nt - 1)
@@ -115,7 +125,8 @@ def _check_grid(path: str, t: FileArray) -> float:
         raise fail(
             path,
             "without derivative columns the times must be one uniform grid (the same step "
-            f"for every trajectory); the worst step is trajectory {i}, samples {s}..{s + 1}: "
+            f"for every trajectory); the worst step is trajectory {i}, samples {s}..{s + 1} "
+            f"(traj id {ids[i]}): "
             f"{step!r} s against the grid step {dt!r} s (relative deviation "
             f"{worst / dt:.3g} > {GRID_RTOL:g}); give qd..qdddd columns for other time grids",
         )
@@ -172,15 +183,18 @@ def load_csv(path: str) -> ProfileInput:
     nt = lengths[0]
     cube = FileArray(table.file, 0, np.dtype(np.float64), (len(lengths), nt, table.width))
     times = cube.columns(slice(1, 2))
-    q = check_array(path, "q", cube.columns(slice(2, 2 + n)), None)
+    ids = table.ids
+    q = check_array(path, "q", cube.columns(slice(2, 2 + n)), None, ids)
     derivs, dt = None, None
     if present:
         derivs = [
-            check_array(path, k, cube.columns(slice(2 + n * (i + 1), 2 + n * (i + 2))), q.shape)
+            check_array(
+                path, k, cube.columns(slice(2 + n * (i + 1), 2 + n * (i + 2))), q.shape, ids
+            )
             for i, k in enumerate(DERIV_NAMES)
         ]
     else:
         if nt < 2:
             raise fail(path, "a spline fit needs at least 2 samples per trajectory")
-        dt = _check_grid(path, times)
-    return ProfileInput(path, q, derivs, dt, times)
+        dt = _check_grid(path, times, ids)
+    return ProfileInput(path, q, derivs, dt, times, ids)

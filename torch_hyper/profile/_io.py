@@ -10,12 +10,16 @@ Layouts (``--input``):
 
       traj,t,q0,q1,...,q{n-1}[,qd0,...,qd{n-1},qdd0,...,qddd0,...,qdddd0,...]
 
-  ``traj`` is an integer trajectory id; the rows of one trajectory are contiguous, in time
-  order, and every trajectory has the same number T of rows (output order is the order of
-  first appearance). With only the ``q`` columns the times must form one uniform grid (the
-  same step for all trajectories, start arbitrary; every step within a relative ``1e-6`` of
-  the grid step, plus the rounding of the time stamps themselves) and are fitted; with all four
-  derivative groups the derivatives are used as given and ``t`` only labels plots.
+  ``traj`` is an integer trajectory id (magnitude below 2^53); the rows of one trajectory are
+  contiguous, in time order, and every trajectory has the same number T of rows. Outputs
+  refer to a trajectory by its position in the file, in the order of first appearance
+  (``index``, ``--plot-index``), not by its id; the ids are carried alongside
+  (:attr:`ProfileInput.ids`: ``"traj"`` in JSON, a ``# traj`` line in CSV output, the plot's
+  legend, error messages; layouts in :mod:`torch_hyper.profile._write`). With only the ``q``
+  columns the times must form one uniform grid (the same step for all trajectories, start
+  arbitrary; every step within a relative ``1e-6`` of the grid step, plus the rounding of the
+  time stamps themselves) and are fitted; with all four derivative groups the derivatives are
+  used as given and ``t`` only labels plots.
 
 Nothing is loaded whole: the arrays of an ``.npz`` (members stored uncompressed, as
 ``np.savez`` writes them) are read in place, slice by slice; compressed members and CSV rows

@@ -7,8 +7,16 @@ JSON (``--json`` on stdout, or ``--output FILE.json``)::
 
 one entry per trajectory in input order; strict JSON (a non-finite number is an error, never
 ``Infinity``/``NaN``). CSV (default on stdout, or ``--output FILE.csv``): ``#`` header lines
-with the robot and the fit, then one row per trajectory. Units are the URDF's (metres): m/s,
-m/s^2, m/s^3, m/s^4. RMS is ``sqrt(mean_i |d^j r/dt^j (t_i)|^2)`` over the T samples.
+with the robot and the fit, then one row per trajectory, ``index`` its position in the input
+(0-based). Units are the URDF's (metres): m/s, m/s^2, m/s^3, m/s^4. RMS is
+``sqrt(mean_i |d^j r/dt^j (t_i)|^2)`` over the T samples.
+
+Trajectory ids: every output refers to a trajectory by its position in the input (``index``,
+the order of the JSON list, ``--plot-index``). A ``.csv`` input also has ids of its own (its
+``traj`` column, in the order of first appearance, not necessarily 0..N-1): they are carried
+as ``"traj": <id>`` in every JSON trajectory entry, as the header line
+``# traj (ids of the input, row by row): <id>,<id>,...`` of the CSV output (before the column
+header) and in the legend of the plot. An ``.npz`` has no ids; its output is unchanged.
 
 Extra metrics (:class:`~torch_hyper.profile.SampleMetric`, e.g. ``--torques``), only when
 there are any: in JSON one top-level object per group, ``"<group>": {"columns": [..],
@@ -40,6 +48,7 @@ from ._compute import QUANTITIES, UNITS, ProfileResult
 from ._io import ProfileInput
 
 __all__ = [
+    "TRAJ_IDS_LINE",
     "Outputs",
     "check_output_path",
     "csv_text",
@@ -48,6 +57,10 @@ __all__ = [
     "plot",
     "write_csv",
 ]
+
+
+#: start of the CSV output's header line with the input's trajectory ids (CSV input only)
+TRAJ_IDS_LINE = "# traj (ids of the input, row by row): "
 
 
 def check_output_path(path: str | os.PathLike[str]) -> str | None:
@@ -119,12 +132,16 @@ def _extras(result: ProfileResult) -> list[tuple[str, str, list[str], str]]:
     return out
 
 
-def json_doc(result: ProfileResult, meta: dict[str, Any]) -> dict[str, Any]:
-    """The JSON document (layout in the module docstring)."""
+def json_doc(
+    result: ProfileResult, meta: dict[str, Any], ids: Sequence[int] | None = None
+) -> dict[str, Any]:
+    """The JSON document (layout in the module docstring); ``ids``: the input's trajectory ids
+    (:attr:`ProfileInput.ids`), one per trajectory, or None."""
+    _check_ids(result, ids)
     extras = _extras(result)
     groups: dict[str, dict[str, Any]] = {}
     for name, group, cols, unit in extras:
-        if group in meta or group in ("fit", "units", "trajectories", *QUANTITIES):
+        if group in meta or group in ("fit", "units", "trajectories", "traj", *QUANTITIES):
             raise ValueError(f"metric group {group!r} clashes with a key of the document")
         g = groups.setdefault(group, {"columns": cols, "units": {}})
         if g["columns"] != cols:
@@ -132,10 +149,13 @@ def json_doc(result: ProfileResult, meta: dict[str, Any]) -> dict[str, Any]:
         g["units"][name] = unit
     trajs = []
     for i in range(result.peak.shape[0]):
-        entry: dict[str, Any] = {
-            name: {"peak": float(result.peak[i, j]), "rms": float(result.rms[i, j])}
-            for j, name in enumerate(QUANTITIES)
-        }
+        entry: dict[str, Any] = {} if ids is None else {"traj": int(ids[i])}
+        entry.update(
+            {
+                name: {"peak": float(result.peak[i, j]), "rms": float(result.rms[i, j])}
+                for j, name in enumerate(QUANTITIES)
+            }
+        )
         for name, group, _, _ in extras:
             tables = result.extra[name]
             values = entry.setdefault(group, {})
@@ -145,18 +165,29 @@ def json_doc(result: ProfileResult, meta: dict[str, Any]) -> dict[str, Any]:
     return {**meta, "fit": result.fit, "units": dict(UNITS), **groups, "trajectories": trajs}
 
 
-def json_text(result: ProfileResult, meta: dict[str, Any]) -> str:
+def _check_ids(result: ProfileResult, ids: Sequence[int] | None) -> None:
+    if ids is not None and len(ids) != result.peak.shape[0]:
+        raise ValueError(f"{len(ids)} trajectory ids for {result.peak.shape[0]} trajectories")
+
+
+def json_text(result: ProfileResult, meta: dict[str, Any], ids: Sequence[int] | None = None) -> str:
     """:func:`json_doc` as strict JSON text (``ValueError`` on NaN/inf, never ``Infinity``)."""
-    return json.dumps(json_doc(result, meta), indent=1, allow_nan=False)
+    return json.dumps(json_doc(result, meta, ids), indent=1, allow_nan=False)
 
 
-def write_csv(fh: IO[str], result: ProfileResult, meta: dict[str, Any]) -> None:
-    """The CSV output (header lines, then one row per trajectory)."""
+def write_csv(
+    fh: IO[str], result: ProfileResult, meta: dict[str, Any], ids: Sequence[int] | None = None
+) -> None:
+    """The CSV output (header lines, then one row per trajectory); ``ids`` as in
+    :func:`json_doc`, written as a ``# traj`` header line."""
+    _check_ids(result, ids)
     fh.write(f"# torch-hyper profile: {json.dumps(meta, allow_nan=False)}\n")
     fh.write(f"# fit: {json.dumps(result.fit, allow_nan=False)}\n")
     extras = _extras(result)
     units = [f"{k} {v}" for k, v in UNITS.items()] + [f"{k} {u}" for k, _, _, u in extras]
     fh.write("# units: " + ", ".join(units) + "\n")
+    if ids is not None:
+        fh.write(f"{TRAJ_IDS_LINE}{','.join(str(int(v)) for v in ids)}\n")
     w = csv.writer(fh, lineterminator="\n")
     head = ["index"] + [f"{q}_{s}" for q in QUANTITIES for s in ("peak", "rms")]
     for key, _, cols, _ in extras:
@@ -172,10 +203,10 @@ def write_csv(fh: IO[str], result: ProfileResult, meta: dict[str, Any]) -> None:
         w.writerow(row)
 
 
-def csv_text(result: ProfileResult, meta: dict[str, Any]) -> str:
+def csv_text(result: ProfileResult, meta: dict[str, Any], ids: Sequence[int] | None = None) -> str:
     """:func:`write_csv` into a string."""
     buf = io.StringIO(newline="")
-    write_csv(buf, result, meta)
+    write_csv(buf, result, meta, ids)
     return buf.getvalue()
 
 
@@ -196,7 +227,7 @@ def plot(fh: IO[bytes], result: ProfileResult, data: ProfileInput, indices: Sequ
             x = data.sample_times(k)
             x = np.arange(curve.shape[1]) if x is None else x
             for j, ax in enumerate(axes):
-                ax.plot(x, curve[j], label=f"trajectory {k}")
+                ax.plot(x, curve[j], label=data.label(k))
         for j, ax in enumerate(axes):
             ax.set_ylabel(f"|{QUANTITIES[j]}| [{UNITS[QUANTITIES[j]]}]")
             ax.grid(True, alpha=0.3)

@@ -115,7 +115,7 @@ def build_banded(spl: BSpline, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     # the weights of a chunk: its samples' powers of s times its piece's power-basis matrix
     laid = powers.new_zeros(chunks, k1, c, d1)
     laid[chunk, :, slot] = powers.transpose(0, 1)
-    a = spl._piece_matrix().to(powers.dtype)[piece]  # (chunks, d+1, d+1)
+    a = spl._piece_matrix(powers.dtype)[piece]  # (chunks, d+1, d+1), rounded once
     weights = torch.bmm(laid.reshape(chunks, k1 * c, d1), a).reshape(chunks, k1, c, d1)
     if code is not None:
         # hold: the end control point with weight 1 and zero derivatives (the hyper route's

@@ -183,7 +183,10 @@ class Trajectory:
         return self._hyper(t)
 
     def sample(self, times: Tensor, order: int) -> HyperTensor:
-        """Hyper joint values on a time grid: ``self(variable(times, order))``.
+        """Hyper joint values on a time grid: ``self(variable(times.to(self.dtype), order))``.
+
+        Unlike ``self(t)``, which keeps times of a higher precision than the parameters (and
+        returns their dtype), the times are first converted to the trajectory's dtype.
 
         Args:
             times: (...) plain times.

@@ -147,26 +147,38 @@ class BSpline(Trajectory):
     @property
     def knots(self) -> Tensor:
         """(m + p + 1,) the clamped uniform knot vector (for scipy and plotting)."""
+        return self._knot_vector(self.dtype)
+
+    def _knot_vector(self, dtype: torch.dtype) -> Tensor:
         p, L = self.degree, self.n_pieces
-        inner = torch.arange(1, L, dtype=self.dtype, device=self.device) * self._span / L
-        zeros = torch.zeros(p + 1, dtype=self.dtype, device=self.device)
+        inner = torch.arange(1, L, dtype=dtype, device=self.device) * self._span / L
+        zeros = torch.zeros(p + 1, dtype=dtype, device=self.device)
         return torch.cat([zeros, inner, zeros + self._span])
 
-    def piece_coefficients(self) -> Tensor:
+    def piece_coefficients(self, dtype: torch.dtype | None = None) -> Tensor:
         """Power-basis coefficients of every piece in its local variable ``s = t/h - i``.
+
+        Args:
+            dtype: of the result (default the control points'); a wider one keeps the exact
+                rational piece matrix at its precision (float32 control points at float64
+                times give a float64-accurate result, as torch's type promotion promises).
 
         Returns:
             (L, p+1, n): ``q(t) = sum_r C[i, r] s^r`` on piece i (``s`` in [0, 1]).
         """
+        a = self._piece_matrix(dtype)
         # windows of p+1 consecutive control points: (L, n, p+1)
-        win = self.control_points.unfold(0, self.degree + 1, 1)
-        return torch.einsum("irl,inl->irn", self._piece_matrix(), win)
+        win = self.control_points.unfold(0, self.degree + 1, 1).to(a.dtype)
+        return torch.einsum("irl,inl->irn", a, win)
 
-    def _piece_matrix(self) -> Tensor:
+    def _piece_matrix(self, dtype: torch.dtype | None = None) -> Tensor:
         """(L, p+1, p+1) ``A[i, r, l]``: coefficient of ``s^r`` on piece i in the basis function
-        of control point ``i + l`` (exact rationals, correctly rounded)."""
+        of control point ``i + l`` (exact rationals, correctly rounded to ``dtype``, default
+        the control points')."""
         p, L = self.degree, self.n_pieces
-        a = torch.tensor(_uniform_clamped_pieces(p, L), dtype=self.dtype, device=self.device)
+        a = torch.tensor(
+            _uniform_clamped_pieces(p, L), dtype=dtype or self.dtype, device=self.device
+        )
         return a.reshape(L, p + 1, p + 1)
 
     def _local(self, t: Tensor) -> tuple[Tensor, Tensor]:
@@ -183,14 +195,15 @@ class BSpline(Trajectory):
         t0 = (t.primal if isinstance(t, HyperTensor) else t).detach()
         # the piece is found among the knot values themselves (not by floor(t / h), whose
         # rounding can disagree with a knot by one ulp); side="left" sends knot times left
-        inner = self.knots[self.degree + 1 : self.degree + self.n_pieces].to(t0)
+        # (in the time's dtype, at least the control points': see Trajectory._as_time)
+        inner = self._knot_vector(t0.dtype)[self.degree + 1 : self.degree + self.n_pieces]
         idx = torch.searchsorted(inner, t0.contiguous(), right=self.side == "right")
         idx = idx.clamp(0, self.n_pieces - 1)
-        return idx, t / h - idx.to(self.dtype)
+        return idx, t / h - idx.to(t0.dtype)
 
     def _evaluate(self, t: Tensor) -> Tensor:
         idx, s = self._local(t)
-        coeffs = self.piece_coefficients()[idx].movedim(-2, 0)  # (p+1, ..., n)
+        coeffs = self.piece_coefficients(s.dtype)[idx].movedim(-2, 0)  # (p+1, ..., n)
         return horner(coeffs, s.unsqueeze(-1))
 
     def _endpoints(self) -> tuple[Tensor, Tensor]:

@@ -140,14 +140,16 @@ class Fourier(Trajectory):
         return self.cos_coefficients.shape[0]
 
     def _evaluate(self, t: Tensor) -> Tensor:
-        harmonics = self.harmonics
-        k = torch.arange(1, harmonics + 1, dtype=self.dtype, device=self.device)
+        # in the time's dtype (at least the coefficients', Trajectory._as_time): the frequencies
+        # at its precision, and the products of one dtype (a matrix product does not promote)
+        dtype = t.dtype
+        k = torch.arange(1, self.harmonics + 1, dtype=dtype, device=self.device)
         k = k * (2.0 * math.pi / self.period)
         phase = t.unsqueeze(-1) * k  # (..., H)
         return (
-            torch.cos(phase) @ self.cos_coefficients
-            + torch.sin(phase) @ self.sin_coefficients
-            + self.offset
+            torch.cos(phase) @ self.cos_coefficients.to(dtype)
+            + torch.sin(phase) @ self.sin_coefficients.to(dtype)
+            + self.offset.to(dtype)
         )
 
     def parameter_matrix(self) -> Tensor:
