@@ -385,6 +385,11 @@ def _extra() -> dict[str, tuple[Callable, list[Sample], Callable | None]]:
         [Sample(_t(3))],
         None,
     )
+    ex["torch.Tensor.copy_"] = (
+        lambda x, v: x.clone().copy_(v),
+        [Sample(_t(2, 3), (_t(2, 3),)), Sample(_t(2, 3), (_t(3),)), Sample(_t(3), (_t(1),))],
+        None,
+    )
     ex["torch.Tensor.type_as"] = (
         lambda x, o: x.type_as(o),
         [Sample(_t(3), (torch.zeros(2, dtype=torch.float32),))],

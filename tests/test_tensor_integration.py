@@ -27,25 +27,47 @@ class _WithBuffer(torch.nn.Module):
 
 
 # ------------------------------------------------------------------ nn.Module state dicts
-def test_load_state_dict_names_the_way_to_load_hyper_buffers():
-    """Finding: load_state_dict into a HyperTensor buffer failed on `is_meta` with the generic
-    "use x.primal" hint; the in-place copy_ it needs has no rule, so it must say so and name
-    assign=True, which loads the series exactly (also through torch.save, weights_only=True)."""
+def test_load_state_dict_loads_hyper_buffers_and_refuses_a_series_into_a_plain_one():
+    """Finding: load_state_dict into a HyperTensor buffer failed on `is_meta`, then on copy_,
+    which had no rule. It now loads the series exactly (in place, as for a plain buffer, and
+    with assign=True, also through torch.save with weights_only=True); a series into a plain
+    buffer is refused (its derivatives would be lost), the plain buffer untouched."""
     src = _WithBuffer(th.HyperTensor(_coeffs()))
     dst = _WithBuffer(th.constant(torch.zeros(2, dtype=f64), 3))
-    with pytest.raises(RuntimeError, match=r"copy_ has no hypercomplex rule.*assign=True"):
-        dst.load_state_dict(src.state_dict())
+    kept = dst.b
+    dst.load_state_dict(src.state_dict())
+    assert dst.b is kept  # copied in place, as torch does for a plain buffer
+    torch.testing.assert_close(dst.b.coeffs, _coeffs(), rtol=0, atol=0)
     buf = io.BytesIO()
     torch.save(src.state_dict(), buf)
     buf.seek(0)
-    dst.load_state_dict(torch.load(buf, weights_only=True), assign=True)
-    assert isinstance(dst.b, th.HyperTensor)
-    torch.testing.assert_close(dst.b.coeffs, _coeffs(), rtol=0, atol=0)
-    # a series into a plain buffer: refused with the same message, the plain buffer untouched
+    fresh = _WithBuffer(th.constant(torch.zeros(2, dtype=f64), 3))
+    fresh.load_state_dict(torch.load(buf, weights_only=True), assign=True)
+    assert isinstance(fresh.b, th.HyperTensor)
+    torch.testing.assert_close(fresh.b.coeffs, _coeffs(), rtol=0, atol=0)
+    # a series of another order into a hyper buffer: refused, the buffer untouched
+    other = _WithBuffer(th.constant(torch.ones(2, dtype=f64), 2))
+    with pytest.raises(RuntimeError, match="order"):
+        other.load_state_dict(src.state_dict())
+    assert other.b.coeffs.tolist() == [[1.0, 1.0], [0.0, 0.0], [0.0, 0.0]]
     plain = _WithBuffer(torch.full((2,), 5.0, dtype=f64))
-    with pytest.raises(RuntimeError, match=r"x\[\.\.\.\] = src"):
+    with pytest.raises(RuntimeError, match="derivatives"):
         plain.load_state_dict(src.state_dict())
     assert type(plain.b) is torch.Tensor and plain.b.tolist() == [5.0, 5.0]
+
+
+def test_copy_writes_the_series_as_setitem_does():
+    """``x.copy_(src)``: broadcast and cast to x's dtype like torch's copy_; a plain source is
+    a constant series (higher coefficients zero), a hyper one copies every coefficient."""
+    x = th.HyperTensor(torch.zeros(4, 2, 3, dtype=f64))
+    row = th.HyperTensor(torch.arange(12.0, dtype=torch.float32).view(4, 3))
+    assert x.copy_(row) is x
+    ref = row.coeffs.to(f64)[:, None, :].expand(4, 2, 3)
+    torch.testing.assert_close(x.coeffs, ref, rtol=0, atol=0)
+    x.copy_(torch.full((3,), 2.5))
+    assert x.coeffs[0].eq(2.5).all() and x.coeffs[1:].eq(0).all()
+    with pytest.raises(RuntimeError):
+        x.copy_(torch.zeros(4, dtype=f64))  # does not broadcast: torch's own error
 
 
 def test_module_conversions_and_metadata_queries_answer_for_the_logical_tensor():
@@ -165,3 +187,47 @@ def test_hyper_tensor_across_vmap_raises_naming_the_transform():
     t0 = torch.tensor([0.3, -1.2, 2.0], dtype=f64)
     got = torch.func.vmap(lambda t: torch.exp(2 * th.variable(t, 3)).derivative(3))(t0)
     torch.testing.assert_close(got, 8 * torch.exp(2 * t0))
+
+
+@pytest.mark.parametrize(
+    "call, ref",
+    [
+        (lambda x, y: torch.sin(input=x), lambda x, y: torch.sin(x)),
+        (lambda x, y: torch.exp(input=x), lambda x, y: torch.exp(x)),
+        (lambda x, y: torch.add(input=x, other=y), lambda x, y: x + y),
+        (lambda x, y: torch.add(x, other=y, alpha=2.0), lambda x, y: x + 2.0 * y),
+        (lambda x, y: x.mul(other=y), lambda x, y: x * y),
+        (lambda x, y: torch.atan2(input=x, other=y), lambda x, y: torch.atan2(x, y)),
+        (lambda x, y: torch.pow(x, exponent=3), lambda x, y: x * x * x),
+        (lambda x, y: x.pow(exponent=y), lambda x, y: torch.exp(y * torch.log(x))),
+        (lambda x, y: torch.sum(input=x, dim=0), lambda x, y: x[0] + x[1]),
+        (lambda x, y: torch.clamp(input=x, min=0.4), lambda x, y: torch.maximum(x, 0.4 + 0 * x)),
+        (lambda x, y: torch.where(x.primal > 0.4, input=x, other=y), lambda x, y: _pick(x, y)),
+    ],
+    ids=[
+        "sin",
+        "exp",
+        "add",
+        "add-alpha",
+        "mul-method",
+        "atan2",
+        "pow",
+        "pow-method",
+        "sum",
+        "clamp",
+        "where",
+    ],
+)
+def test_operands_given_by_keyword_as_torch_allows(call, ref):
+    """Finding: torch.sin(input=x), torch.add(x, other=y), x.pow(exponent=2)... raised
+    TypeError from the rule (valid torch calls); they now equal the positional call (the
+    references are built from other ops, never the same call)."""
+    x = th.HyperTensor(torch.tensor([[0.3, 0.5], [1.0, -0.5], [0.25, 2.0], [0.1, -0.3]]).T.T)
+    y = th.HyperTensor(torch.tensor([[0.7, 0.2], [0.5, 1.5], [-1.0, 0.5], [0.2, 0.1]]))
+    torch.testing.assert_close(call(x, y).coeffs, ref(x, y).coeffs, rtol=1e-12, atol=1e-12)
+
+
+def _pick(x: th.HyperTensor, y: th.HyperTensor) -> th.HyperTensor:
+    out = th.HyperTensor(y.coeffs.clone())
+    out[1] = x[1]  # primal 0.5 > 0.4 in the second entry only
+    return out

@@ -138,12 +138,31 @@ _STORAGE_OPS: list[Callable[..., Any]] = [
 _REFUSED: dict[Callable[..., Any], str] = {
     **dict.fromkeys(_AUTOGRAD_OPS, _AUTOGRAD_HINT),
     **dict.fromkeys(_STORAGE_OPS, _STORAGE_HINT),
-    Tensor.copy_: (
-        "has no hypercomplex rule: write the values with x[...] = src (a plain src gives a "
-        "constant series, higher coefficients zero); Module.load_state_dict(..., assign=True) "
-        "loads HyperTensor buffers"
-    ),
 }
+# torch's leading operands by keyword (``torch.sin(input=x)``, ``torch.add(x, other=y)``,
+# ``x.add(other=y)``): the rules take them by position. Functions whose rule already takes
+# these names (``where(condition, input, other)``) keep their keywords.
+_SECOND = ("other", "exponent")
+_OPERAND_NAMES = frozenset(("input", *_SECOND))
+
+
+def _leading_positional(
+    args: tuple[Any, ...], kwargs: dict[str, Any]
+) -> tuple[tuple[Any, ...], dict[str, Any]]:
+    """Move ``input`` (first) and ``other``/``exponent`` (second) from kwargs into args."""
+    kwargs = dict(kwargs)
+    if not args and "input" in kwargs:
+        args = (kwargs.pop("input"),)
+    if len(args) == 1:
+        for name in _SECOND:
+            if name in kwargs:
+                args = (args[0], kwargs.pop(name))
+                break
+    return args, kwargs
+
+
+_NAMED_INPUT: set[Callable[..., Any]] = {torch.where, Tensor.where}
+
 _REFUSED_NAMES = {
     torch.autograd.grad: "torch.autograd.grad",
     torch.autograd.backward: "torch.autograd.backward",
@@ -318,6 +337,8 @@ class HyperTensor(Tensor):
                         "HyperTensor; assign the result instead"
                     )
                 kwargs = {k: v for k, v in kwargs.items() if k != "out"}
+            if kwargs and not _OPERAND_NAMES.isdisjoint(kwargs) and func not in _NAMED_INPUT:
+                args, kwargs = _leading_positional(args, kwargs)
             return impl(*args, **kwargs)
         if func in _METADATA:
             with torch._C.DisableTorchFunctionSubclass():

@@ -1,4 +1,4 @@
-"""Indexing: ``x[idx]`` (every coefficient indexed alike) and ``x[idx] = v``.
+"""Indexing: ``x[idx]`` (every coefficient indexed alike), ``x[idx] = v`` and ``x.copy_(v)``.
 
 Basic indices (ints, slices, ``...``, ``None``) index the coefficient stack directly behind its
 order axis and give views. Advanced indices (tensors, lists, bools) go slice by slice: torch
@@ -70,3 +70,11 @@ def setitem(a: Any, idx: Any, value: Any) -> None:
         else:
             for j in range(1, c.shape[0]):
                 c[j][ix] = 0
+
+
+@implements(Tensor.copy_)
+def copy_(a: Any, src: Any, non_blocking: bool = False) -> Any:
+    """``a.copy_(src)`` is ``a[...] = src`` (broadcast, cast to ``a``'s dtype; a plain ``src``
+    is a constant series): what ``Module.load_state_dict`` does to a HyperTensor buffer."""
+    setitem(a, Ellipsis, src)
+    return a
