@@ -25,7 +25,10 @@ the base and mid-arm, revolute/continuous/prismatic/fixed), it times
   lift all: ``forward_kinematics(..., method="lift")``, pk's own FK on HyperTensors;
   jvp all: nested ``torch.func.jvp`` (4 levels) through pk's real FK, all frames;
   screw end: ``ScrewChain.hyper_state`` (Theorem 2, serial kernel) of the end frame (iiwa 7) or
-      of the tree's longest serial path; tree path: the tree kernel on that serial path.
+      of the tree's longest serial path; tree path: the tree kernel on that serial path;
+  serial, same joints: the tree kernel, all frames, on a serial chain of as many moving joints
+      as the tree (``serial_chain_urdf``): "all/serial" near 1 says a tree costs what its joints
+      cost in a chain, with nothing for its branches.
 
 Targets (issue 10): tree all within 2x of screw end (iiwa 7), the tree's all frames within 3x
 of its longest path, f+b within 3x of forward (all frames and the end frame). Times are the
@@ -46,7 +49,7 @@ from pathlib import Path
 import torch
 from _common import describe, fmt_time, interleaved_min, set_threads, table, write_results
 
-from torch_hyper.robots._generate import branched_tree_urdf
+from torch_hyper.robots._generate import branched_tree_urdf, serial_chain_urdf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -80,15 +83,17 @@ def _longest_path(chain) -> str:  # noqa: ANN001
     return max(depth, key=lambda n: (depth[n], n))
 
 
-def robots() -> dict[str, tuple[object, object, str]]:
-    """name -> (pk chain, serial screw chain of the end / longest path, end frame name)."""
+def robots() -> dict[str, tuple[object, object, str, object]]:
+    """name -> (pk chain, serial screw chain of the end / longest path, end frame name, a
+    serial chain of as many moving joints as the tree or None)."""
     r = iiwa7()
     tree = thpk.build_chain_from_urdf(branched_tree_urdf(0))
     end = _longest_path(tree)
     path = thpk.serial_chain(tree, end)
+    serial = thpk.build_chain_from_urdf(serial_chain_urdf(tree.n_joints))
     return {
-        "iiwa7": (r.chain, r.screw_chain, "iiwa_link_ee"),
-        "tree29": (tree, (thpk.screw_chain_from_pk(path), path), end),
+        "iiwa7": (r.chain, r.screw_chain, "iiwa_link_ee", None),
+        "tree29": (tree, (thpk.screw_chain_from_pk(path), path), end, serial),
     }
 
 
@@ -96,15 +101,15 @@ class Case:
     """One robot at B samples: the kernel with its baselines (``fns``, the ratios' operands),
     the slow references (``refs``: lift, nested jvp) and the accuracy check (:meth:`error`)."""
 
-    def __init__(self, name: str, chain, screw, end: str, b: int) -> None:  # noqa: ANN001
+    def __init__(self, name: str, chain, screw, end: str, serial, b: int) -> None:  # noqa: ANN001
         self.name, self.chain, self.b = name, chain, b
-        self.fns, self.refs, self._check = _candidates(chain, screw, end, b)
+        self.fns, self.refs, self._check = _candidates(chain, screw, end, serial, b)
 
     def error(self) -> str:
         return self._check()
 
 
-def _candidates(chain, screw, end: str, b: int):  # noqa: ANN001, ANN202
+def _candidates(chain, screw, end: str, serial, b: int):  # noqa: ANN001, ANN202
     qf, cf = _traj(chain.n_joints)
     t = torch.linspace(0.0, 2 * math.pi, b, dtype=torch.float64)
     qc = cf(t)
@@ -162,6 +167,10 @@ def _candidates(chain, screw, end: str, b: int):  # noqa: ANN001, ANN202
     }
     if path is not None:
         fns["tree_path"] = lambda: thpk.forward_kinematics(path, qs)
+    if serial is not None:
+        # the same kernel on a serial chain of as many moving joints: its cost per joint
+        qn = HyperTensor.from_coeffs(_traj(serial.n_joints)[1](t))
+        fns["tree_serial"] = lambda: thpk.forward_kinematics(serial, qn)
     refs = {
         "lift_all": lambda: thpk.forward_kinematics(chain, q, method="lift"),
         "jvp_all": lambda: nested_jvp_derivatives(
@@ -217,6 +226,8 @@ def _row(c: Case, best: dict[str, float]) -> dict:
     row["all/screw"] = f"{best['tree_all'] / best['screw_end']:.2f}"
     if "tree_path" in best:
         row["all/path"] = f"{best['tree_all'] / best['tree_path']:.2f}"
+    if "tree_serial" in best:
+        row["all/serial"] = f"{best['tree_all'] / best['tree_serial']:.2f}"
     row["fb/fwd"] = f"{best['tree_fb'] / best['tree_all']:.2f}"
     row["snap fb/fwd"] = f"{best['snap_fb'] / best['tree_all']:.2f}"
     row["dense fb/fwd"] = f"{best['dense_fb'] / best['tree_all']:.2f}"
@@ -239,6 +250,7 @@ COLUMNS = [
     ("tree end", "tree_end"),
     ("screw end/path", "screw_end"),
     ("tree on path", "tree_path"),
+    ("serial, same joints", "tree_serial"),
     ("states fwd", "states_fwd"),
     ("tree f+b", "tree_fb"),
     ("snap f+b", "snap_fb"),
@@ -250,6 +262,7 @@ COLUMNS = [
     ("jvp all", "jvp_all"),
     ("all/screw", "all/screw"),
     ("all/path", "all/path"),
+    ("all/serial", "all/serial"),
     ("f+b/fwd", "fb/fwd"),
     ("snap f+b/fwd", "snap fb/fwd"),
     ("dense f+b/fwd", "dense fb/fwd"),

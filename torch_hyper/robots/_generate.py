@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-__all__ = ["branched_tree_urdf", "random_tree_urdf"]
+__all__ = ["branched_tree_urdf", "random_tree_urdf", "serial_chain_urdf"]
 
 
 def _fmt(v: np.ndarray) -> str:
@@ -31,12 +31,35 @@ def branched_tree_urdf(seed: int = 0, arms: int = 4, depth: int = 6) -> str:
             edges.append((child, parent, kinds[(a + k) % 3]))
             parent = child
         edges.append((f"a{a}_tool", parent, "fixed"))
+    return _urdf(
+        f"branched_{seed}", ["base"] + [c for c, _, _ in edges], _random_joints(edges, rng)
+    )
+
+
+def _random_joints(edges: list[tuple[str, str, str]], rng: np.random.Generator) -> list[tuple]:
+    """(child, parent, type) edges -> :func:`_urdf` joints with random origins and axes."""
     joints = []
     for i, (child, parent, kind) in enumerate(edges):
         xyz, rpy = rng.uniform(-0.3, 0.3, 3), rng.uniform(-math.pi, math.pi, 3)
         axis = rng.normal(size=3) if kind != "fixed" else None
         joints.append((f"j{i}_{child}", kind, parent, child, xyz, rpy, axis))
-    return _urdf(f"branched_{seed}", ["base"] + [c for c, _, _ in edges], joints)
+    return joints
+
+
+def serial_chain_urdf(joints: int, seed: int = 0) -> str:
+    """A serial chain of ``joints`` moving joints with random geometry, then a fixed tool frame.
+
+    The joints are revolute, continuous and prismatic in turn, as in each arm of
+    :func:`branched_tree_urdf`: the benchmark's serial chain of as many joints as a tree.
+    """
+    if joints < 1:
+        raise ValueError(f"a serial chain needs at least one joint, got {joints}")
+    rng = np.random.default_rng(seed)
+    kinds = ["revolute", "continuous", "prismatic"]
+    edges = [(f"l{k + 1}", f"l{k}" if k else "base", kinds[k % 3]) for k in range(joints)]
+    edges.append(("tool", f"l{joints}", "fixed"))
+    links = ["base"] + [c for c, _, _ in edges]
+    return _urdf(f"serial_{joints}_{seed}", links, _random_joints(edges, rng))
 
 
 #: (child, parent, joint type) of :func:`random_tree_urdf`: a branch at link_1, fixed joints
