@@ -231,3 +231,14 @@ def _pick(x: th.HyperTensor, y: th.HyperTensor) -> th.HyperTensor:
     out = th.HyperTensor(y.coeffs.clone())
     out[1] = x[1]  # primal 0.5 > 0.4 in the second entry only
     return out
+
+
+def test_sparse_coefficient_stack_refused():
+    """Finding: HyperTensor(sparse stack) was accepted with the wrapper reporting a strided
+    layout; it is refused naming to_dense (the dense stack is accepted and equal)."""
+    dense = _coeffs()
+    with pytest.raises(TypeError, match="to_dense"):
+        th.HyperTensor(dense.to_sparse())
+    with pytest.raises(TypeError, match="strided"):
+        th.HyperTensor.from_coeffs(dense.to_sparse_csr())
+    assert th.HyperTensor(dense.to_sparse().to_dense()).coeffs.equal(dense)

@@ -225,6 +225,12 @@ class HyperTensor(Tensor):
             )
         if not coeffs.is_floating_point():
             raise TypeError(f"HyperTensor needs a floating dtype, got {coeffs.dtype}")
+        if coeffs.layout != torch.strided:
+            # the wrapper reports a strided layout and the rules index and write strided stacks
+            raise TypeError(
+                f"HyperTensor needs a dense (strided) coefficient stack, got {coeffs.layout}; "
+                "pass coeffs.to_dense()"
+            )
         r = Tensor._make_wrapper_subclass(  # type: ignore[attr-defined]
             cls,
             coeffs.shape[1:],
