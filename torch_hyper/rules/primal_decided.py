@@ -3,6 +3,12 @@
 A selection picks whole series, so its derivatives are those of the chosen operand. NaN follows
 torch: ``maximum``/``minimum``/``relu``/``clamp`` propagate a NaN primal (the NaN operand is the
 one chosen), ``fmax``/``fmin`` ignore it (the other operand is chosen).
+
+At a tie (equal primals) the function has a kink; the series is then what nested
+``torch.func.jvp`` through torch's own op gives, torch's convention for each op:
+``maximum``/``minimum`` average the two series, ``fmax`` takes the second operand's, ``fmin``
+the first's, ``relu`` at 0 gives 0; ``clamp`` with one tensor bound takes the bound's, with a
+number bound or two bounds the input's, and where ``min > max`` it is ``max``.
 """
 
 from __future__ import annotations
@@ -55,24 +61,41 @@ def where_method(input: Any, condition: Any, other: Any) -> HyperTensor:
     return where(condition, input, other)
 
 
-def _extremum(name: str, keep_a: Callable[[Any, Any], Any], nan_from_a: bool) -> Callable:
+def _tie_average(a: Any, b: Any, chosen: HyperTensor) -> HyperTensor:
+    """``chosen`` with its coefficients 1..K replaced by the mean of ``a``'s and ``b``'s where
+    the primals tie (torch's maximum/minimum convention; the primal stays the tied value)."""
+    pa, pb = primal_of(a), primal_of(b)
+    tie = torch.as_tensor(pa == pb)
+    ca, cb, _ = pair(a, b)
+    c = chosen._coeffs
+    nd = max(c.ndim - 1, tie.ndim)
+    mean = align(ca, nd)[1:] * 0.5 + align(cb, nd)[1:] * 0.5
+    c = align(c, nd)
+    return wrap(torch.cat([c[:1], torch.where(tie, mean, c[1:])], 0))
+
+
+def _extremum(
+    name: str, keep_a: Callable[[Any, Any], Any], nan_from_a: bool, average: bool
+) -> Callable:
     """The rule of ``name``: ``a`` where ``keep_a(primal a, primal b)`` or where the NaN-deciding
     input (``a`` for maximum/minimum, which propagate NaN; ``b`` for fmax/fmin, which ignore
-    it) is NaN, else ``b``: the whole series follows the primal's choice."""
+    it) is NaN, else ``b``: the whole series follows the primal's choice; with ``average``, the
+    mean of both series at ties (``keep_a`` then strict)."""
 
     @implements(*ops(name))
     def rule(a: Any, b: Any) -> HyperTensor:
         pa, pb = primal_of(a), primal_of(b)
-        return select(torch.as_tensor(keep_a(pa, pb)) | _nan(a if nan_from_a else b), a, b)
+        out = select(torch.as_tensor(keep_a(pa, pb)) | _nan(a if nan_from_a else b), a, b)
+        return _tie_average(a, b, out) if average else out
 
     rule.__name__ = rule.__qualname__ = name
     return rule
 
 
-maximum = _extremum("maximum", operator.ge, True)
-minimum = _extremum("minimum", operator.le, True)
-fmax = _extremum("fmax", operator.ge, False)
-fmin = _extremum("fmin", operator.le, False)
+maximum = _extremum("maximum", operator.gt, True, average=True)
+minimum = _extremum("minimum", operator.lt, True, average=True)
+fmax = _extremum("fmax", operator.gt, False, average=False)
+fmin = _extremum("fmin", operator.le, False, average=False)
 
 
 @implements(*ops("relu"), torch.nn.functional.relu)
@@ -91,12 +114,28 @@ def clamp(a: Any, min: Any = None, max: Any = None) -> HyperTensor:
         )
     if min is None and max is None:
         raise RuntimeError("torch.clamp: At least one of 'min' or 'max' must not be None")
-    out = a
-    if min is not None:
-        out = maximum(out, min)
-    if max is not None:
-        out = minimum(out, max)
+    x, lo, hi = a.primal, _bound(min), _bound(max)
+    # (condition, series) in torch's precedence, the first that holds wins; else the input
+    cases: list[tuple[Tensor, Any]] = []
+    if lo is not None:
+        cases.append((torch.isnan(lo), min))
+    if hi is not None:
+        cases.append((torch.isnan(hi), max))
+    if lo is not None and hi is not None:
+        cases += [(lo > hi, max), (x < lo, min), (x > hi, max)]
+    elif lo is not None:  # one bound: a tensor bound wins its ties, a number bound loses them
+        cases.append((x <= lo if isinstance(min, Tensor) else x < lo, min))
+    else:
+        cases.append((x >= hi if isinstance(max, Tensor) else x > hi, max))
+    out: Any = a
+    for cond, value in reversed(cases):
+        out = select(cond & ~torch.isnan(x), value, out)
     return out
+
+
+def _bound(b: Any) -> Tensor | None:
+    """A clamp bound's primal as a tensor (None stays None)."""
+    return None if b is None else torch.as_tensor(primal_of(b))
 
 
 def _compare(real: Callable[..., Tensor]) -> Callable[..., Tensor]:
