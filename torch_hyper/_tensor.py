@@ -57,14 +57,35 @@ _TABLE: dict[Callable[..., Any], Callable[..., Any]] = {}
 # Rules that implement ``out=`` themselves; every other rule refuses it in the dispatcher.
 _TAKES_OUT: set[Callable[..., Any]] = set()
 
+
+def _accessor(name: str, kind: str = "__get__") -> Callable[..., Any]:
+    """``Tensor.<name>.__get__`` (or ``__set__``...): the function torch passes for a property."""
+    return getattr(getattr(Tensor, name), kind)  # type: ignore[no-any-return]
+
+
 # Metadata queries answered by the wrapper itself (its logical shape, dtype, device).
 _METADATA: set[Callable[..., Any]] = {
-    Tensor.shape.__get__,  # type: ignore[attr-defined]
-    Tensor.dtype.__get__,  # type: ignore[attr-defined]
-    Tensor.device.__get__,  # type: ignore[attr-defined]
-    Tensor.ndim.__get__,  # type: ignore[attr-defined]
-    Tensor.layout.__get__,  # type: ignore[attr-defined]
-    Tensor.is_cuda.__get__,  # type: ignore[attr-defined]
+    *(
+        _accessor(name)
+        for name in (
+            "shape",
+            "dtype",
+            "device",
+            "ndim",
+            "layout",
+            "itemsize",
+            "is_cuda",
+            "is_meta",
+            "is_cpu",
+            "is_xpu",
+            "is_mps",
+            "is_sparse",
+            "is_sparse_csr",
+            "is_mkldnn",
+            "is_quantized",
+            "is_nested",
+        )
+    ),
     Tensor.dim,
     Tensor.ndimension,
     Tensor.size,
@@ -77,16 +98,6 @@ _METADATA: set[Callable[..., Any]] = {
     Tensor.get_device,
     Tensor.__hash__,
     Tensor.__dir__,
-    Tensor.itemsize.__get__,  # type: ignore[attr-defined]
-    Tensor.is_meta.__get__,  # type: ignore[attr-defined]
-    Tensor.is_cpu.__get__,  # type: ignore[attr-defined]
-    Tensor.is_xpu.__get__,  # type: ignore[attr-defined]
-    Tensor.is_mps.__get__,  # type: ignore[attr-defined]
-    Tensor.is_sparse.__get__,  # type: ignore[attr-defined]
-    Tensor.is_sparse_csr.__get__,  # type: ignore[attr-defined]
-    Tensor.is_mkldnn.__get__,  # type: ignore[attr-defined]
-    Tensor.is_quantized.__get__,  # type: ignore[attr-defined]
-    Tensor.is_nested.__get__,  # type: ignore[attr-defined]
     torch.is_floating_point,
     torch.is_complex,
     torch.numel,
@@ -105,11 +116,6 @@ _STORAGE_HINT = (
     "tensor x.coeffs of shape (K+1, *shape); ask x.coeffs (a DataLoader worker's default "
     "collate needs storage: pass collate_fn=torch.stack)"
 )
-
-
-def _accessor(name: str, kind: str = "__get__") -> Callable[..., Any]:
-    """``Tensor.<name>.__get__`` (or ``__set__``...): the function torch passes for a property."""
-    return getattr(getattr(Tensor, name), kind)  # type: ignore[no-any-return]
 
 
 _AUTOGRAD_OPS: list[Callable[..., Any]] = [
