@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import cast
 
 import pytorch_kinematics as pk
@@ -53,12 +53,13 @@ import torch
 from pytorch_kinematics.transforms import Transform3d
 from torch import Tensor
 
+from .._lift import suspend_lift
 from .._normalise import WIDE
 from .._se3 import HyperSE3
 from .._tensor import HyperTensor, lift
 from ..chain import ScrewChain
 from ._serial import serial_chain
-from ._tree import TreeKernel, _ad_mode, tree_kernel, tree_transforms
+from ._tree import _ROT_ULPS, TreeKernel, _ad_mode, tree_kernel, tree_transforms
 
 __all__ = ["forward_kinematics", "forward_kinematics_tensor", "hyper_states", "screw_chain_from_pk"]
 
@@ -72,9 +73,12 @@ def _check_chain(chain: object) -> pk.Chain:
 
 
 def _check_q(chain: pk.Chain, q: object) -> HyperTensor:
+    if isinstance(q, Mapping):
+        q = _from_dict(chain, q)
     if not isinstance(q, HyperTensor):
         raise TypeError(
-            "q must be a HyperTensor (..., n) of joint values, e.g. "
+            f"q must be a HyperTensor (..., n) of joint values or a dict {{joint name: "
+            f"HyperTensor}}, got {type(q).__name__}, e.g. "
             "torch_hyper.HyperTensor.from_coeffs(c) with c (K+1, ..., n); for plain joint values "
             "call pk's chain.forward_kinematics directly"
         )
@@ -94,6 +98,60 @@ def _check_q(chain: pk.Chain, q: object) -> HyperTensor:
     return cast(HyperTensor, q)
 
 
+def _from_dict(chain: pk.Chain, q: Mapping[object, object]) -> HyperTensor:
+    """``{joint name: value}`` (pk's dict form) -> HyperTensor (..., n) in pk's joint order.
+
+    As pk's ``Chain.ensure_tensor``, every joint needs a value and a name that is not a joint
+    is refused. Values are HyperTensors of one order (at least one) or plain numbers / tensors
+    (held constant); their batch shapes broadcast. Cast to the chain's dtype.
+    """
+    names = chain.get_joint_parameter_names()
+    extra = [k for k in q if k not in names]
+    if extra:
+        raise ValueError(f"q names {extra}, which are not joints of the chain; joints: {names}")
+    missing = [k for k in names if k not in q]
+    if missing:
+        raise ValueError(f"q has no value for the joints {missing}; a dict q needs every joint")
+    orders = {v.order for v in q.values() if isinstance(v, HyperTensor)}
+    if not orders:
+        raise TypeError(
+            "q is a dict of plain values; give the joints HyperTensor values (for plain joint "
+            "values call pk's chain.forward_kinematics directly)"
+        )
+    if len(orders) > 1:
+        raise ValueError(f"the HyperTensor values of q have different orders {sorted(orders)}")
+    order = orders.pop()
+    stacks = []
+    for name in names:
+        v = q[name]
+        if isinstance(v, HyperTensor):
+            c = v.coeffs
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            c = torch.zeros((order + 1,), dtype=chain.dtype, device=chain.device)
+            c[0] = v
+        elif isinstance(v, Tensor) and not (v.is_complex() or v.dtype == torch.bool):
+            c0 = v.to(dtype=chain.dtype)
+            c = torch.cat([c0[None], c0.new_zeros((order,) + c0.shape)], 0)
+        else:
+            raise TypeError(
+                f"q[{name!r}] must be a HyperTensor or a real number or tensor, "
+                f"got {type(v).__name__}"
+            )
+        if c.device != torch.device(chain.device):
+            raise ValueError(f"q[{name!r}] is on {c.device} but the chain is on {chain.device}")
+        stacks.append(c.to(chain.dtype))
+    try:
+        batch = torch.broadcast_shapes(*(c.shape[1:] for c in stacks))
+    except RuntimeError:
+        shapes = {name: tuple(c.shape[1:]) for name, c in zip(names, stacks)}
+        msg = f"the values of q have batch shapes that do not broadcast: {shapes}"
+        raise ValueError(msg) from None
+    full = (order + 1,) + tuple(batch)
+    # batch shapes align at their trailing axes, after the coefficient axis
+    aligned = [c.reshape(c.shape[:1] + (1,) * (len(full) - c.ndim) + c.shape[1:]) for c in stacks]
+    return HyperTensor.from_coeffs(torch.stack([c.expand(full) for c in aligned], -1))
+
+
 _METHODS = ("tree", "lift")
 
 
@@ -105,6 +163,10 @@ def _check_method(method: str) -> None:
 def _tree_route(chain: pk.Chain, q: HyperTensor, idx: list[int]) -> list[Tensor] | None:
     """Frame coefficient stacks (K+1, ..., 4, 4) by the tree kernel, or None to fall back."""
     try:
+        traced = [n for n in ("_static_offsets", "axes") if _ad_mode(getattr(chain, n)) != "none"]
+        if traced:
+            # the kernel holds the geometry as constants: pk's own FK differentiates it
+            raise ValueError(f"the chain's {' and '.join(traced)} are differentiated")
         kern = tree_kernel(chain, idx)  # a subset of frames runs just its subtree
     except ValueError as err:
         warnings.warn(
@@ -183,30 +245,55 @@ def _screw_route(
     return screw, None if identity else joints
 
 
-def _frame_indices(chain: pk.Chain, frames: Sequence[str] | None) -> list[int]:
+def _frame_indices(chain: pk.Chain, frames: object) -> list[int]:
+    """Frame names (or pk frame indices, as ``chain.get_frame_indices(...)`` gives them) ->
+    pk frame indices; None for every frame, in pk's dict order."""
     if frames is None:
         # pk's own order for its dicts (depth-first frame names), not its internal BFS order
         return [chain.frame_to_idx[n] for n in chain.get_frame_names(exclude_fixed=False)]
     if isinstance(frames, str):
         frames = [frames]
+    elif isinstance(frames, Tensor):
+        if frames.is_floating_point() or frames.is_complex() or frames.dtype == torch.bool:
+            raise TypeError(f"frame indices must be an integer tensor, got {frames.dtype}")
+        frames = frames.reshape(-1).tolist()
+    if not isinstance(frames, Iterable):
+        raise TypeError(
+            f"frames must be a frame name or a sequence of frame names, got {type(frames).__name__}"
+        )
+    nf = int(chain._num_frames)
     out = []
-    for name in frames:
-        if name not in chain.frame_to_idx:
-            raise ValueError(
-                f"frame {name!r} is not in the chain; frames: {list(chain.frame_to_idx)}"
+    for item in frames:
+        if isinstance(item, str):
+            if item not in chain.frame_to_idx:
+                raise ValueError(
+                    f"frame {item!r} is not in the chain; frames: {list(chain.frame_to_idx)}"
+                )
+            out.append(chain.frame_to_idx[item])
+            continue
+        if isinstance(item, Tensor) and item.numel() == 1 and not item.is_floating_point():
+            item = item.item()
+        if not isinstance(item, int) or isinstance(item, bool):
+            raise TypeError(
+                f"frames must be frame names (or pk frame indices), got {type(item).__name__}"
             )
-        out.append(chain.frame_to_idx[name])
+        if not 0 <= item < nf:
+            raise ValueError(f"frame index {item} is out of range for the {nf} frames")
+        out.append(item)
     return out
 
 
-def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor, method: str = "tree") -> HyperTensor:
+def forward_kinematics_tensor(
+    chain: pk.Chain, q: HyperTensor | Mapping[str, object], method: str = "tree"
+) -> HyperTensor:
     """Hyper transforms of all frames, stacked (same layout as pk's own batched FK).
 
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` (any tree; revolute, prismatic
             and fixed joints), of the same dtype as ``q``.
         q: HyperTensor (..., n) hyper joint values of order K, joints in the order of
-            ``chain.get_joint_parameter_names()``; cast to the chain's dtype.
+            ``chain.get_joint_parameter_names()`` (or a dict, as in :func:`forward_kinematics`);
+            cast to the chain's dtype.
         method: ``"tree"`` (default, the frame-tree kernel) or ``"lift"`` (pk's own FK on
             HyperTensors, the reference).
 
@@ -219,14 +306,15 @@ def forward_kinematics_tensor(chain: pk.Chain, q: HyperTensor, method: str = "tr
         TypeError: ``chain`` is not a pk chain or ``q`` is not a floating HyperTensor.
         ValueError: ``q`` has the wrong number of joints or is on another device.
     """
-    chain = _check_chain(chain)
-    q = _check_q(chain, q)
-    _check_method(method)
-    if method == "tree":
-        frames = _tree_route(chain, q, list(range(chain._num_frames)))
-        if frames is not None:
-            return HyperTensor.from_coeffs(torch.stack(frames, 1))
-    return _lift_tensor(chain, q)
+    with suspend_lift():  # plain buffers and kernels, even under a caller's lift
+        chain = _check_chain(chain)
+        q = _check_q(chain, q)
+        _check_method(method)
+        if method == "tree":
+            frames = _tree_route(chain, q, list(range(chain._num_frames)))
+            if frames is not None:
+                return HyperTensor.from_coeffs(torch.stack(frames, 1))
+        return _lift_tensor(chain, q)
 
 
 def _lift_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
@@ -248,10 +336,10 @@ def _lift_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
 
 def forward_kinematics(
     chain: pk.Chain,
-    q: HyperTensor,
-    frames: Sequence[str] | str | None = None,
+    q: HyperTensor | Mapping[str, object],
+    frames: Sequence[str] | str | Tensor | None = None,
     *,
-    frame_names: Sequence[str] | str | None = None,
+    frame_names: Sequence[str] | str | Tensor | None = None,
     method: str = "tree",
 ) -> dict[str, HyperTensor]:
     """Hyper transforms of the frames of a pk chain, one pass over the frame tree.
@@ -259,24 +347,35 @@ def forward_kinematics(
     The default ``method="tree"`` runs Theorem 2 (eq. (48)) along pk's frame tree (see
     :mod:`torch_hyper.pk._tree`): ``g~_f = h_f T_f`` with ``h_f = h_parent exp(J_f dq_f)``. It
     covers every pk chain (revolute, prismatic, fixed joints, any branching); a chain it cannot
-    take (a moving joint whose axis is not of unit length) runs the lift route instead, with a
-    one-line ``UserWarning`` naming the joint. ``method="lift"`` runs pk's own FK on
-    HyperTensors (the reference; same numbers to rounding).
+    take runs the lift route instead, with a one-line ``UserWarning`` naming why: a moving
+    joint whose axis is not of unit length, or an offset in front of a joint whose rotation
+    is not orthonormal to the chain's dtype rounding (pk's float32 readers moved to float64:
+    Theorem 2 would differ from pk's FK by about 1e-7 in the derivatives), or geometry
+    tensors being differentiated. ``method="lift"`` runs pk's own FK on HyperTensors (the
+    reference; same numbers to rounding).
 
     Gradients w.r.t. the joint coefficients (every order): reverse mode runs the kernel's
     hand-derived, chunked adjoint (:mod:`torch_hyper.pk._tree_grad`); ``torch.func``
     transforms, forward-mode AD and second order (``create_graph=True``, e.g. a
-    Hessian-vector product) differentiate its out-of-place twin. The chain's geometry is a
-    constant. Calls under ``torch.inference_mode()`` work, and so do later calls outside it.
+    Hessian-vector product) differentiate its out-of-place twin. The kernel holds the chain's
+    geometry as constants, rebuilt when pk's offset or axis tensors change (replaced, or
+    edited in place); a chain whose ``_static_offsets`` or ``axes`` require grad takes the
+    lift route, which differentiates them as pk does. Calls under ``torch.inference_mode()``
+    work, and so do later calls outside it.
 
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain``.
         q: HyperTensor (..., n) hyper joint values (order K), joints in the order of
-            ``chain.get_joint_parameter_names()``. Cast to the chain's dtype (a float32 q on a
-            float64 chain is computed in float64).
-        frames: frame names to return; None (default) for every frame of the chain, like pk.
-            The tree route runs only the joints above them (one hand of a humanoid costs its
-            arm, not the whole robot).
+            ``chain.get_joint_parameter_names()``, or, as pk takes it, a dict
+            ``{joint name: value}`` naming every joint (HyperTensors of one order; plain
+            numbers or tensors are held constant; batch shapes broadcast). Cast to the
+            chain's dtype (a float32 q on a float64 chain is computed in float64, a float64 q
+            on a float32 chain in float32). Plain tensors and lists are refused: call pk.
+        frames: frame names to return (a str for one), or pk frame indices (ints or an
+            integer tensor, e.g. ``chain.get_frame_indices(...)``); None (default) for every
+            frame of the chain, like pk. Keys are frame names; a frame named twice appears
+            once. The tree route runs only the joints above them (one hand of a humanoid costs
+            its arm, not the whole robot).
         frame_names: the same as ``frames`` (keyword spelling); give one of the two.
         method: ``"tree"`` (default) or ``"lift"``.
 
@@ -286,29 +385,33 @@ def forward_kinematics(
         With the tree kernel the coefficient stacks are views with the sample axis innermost.
 
     Raises:
-        TypeError: ``chain`` is not a pk chain or ``q`` is not a floating HyperTensor.
-        ValueError: wrong joint count, unknown frame name, devices differ, both ``frames`` and
-            ``frame_names`` given, or an unknown method.
+        TypeError: ``chain`` is not a pk chain, ``q`` is not a floating HyperTensor (or a dict
+            of them), or ``frames`` holds something that is not a name or an index.
+        ValueError: wrong joint count, a dict q missing a joint or naming a non-joint, unknown
+            frame name or index, devices differ, both ``frames`` and ``frame_names`` given, or
+            an unknown method.
     """
-    if frames is not None and frame_names is not None:
-        raise ValueError("give frames or frame_names, not both")
-    chain = _check_chain(chain)
-    idx = _frame_indices(chain, frame_names if frames is None else frames)
-    q = _check_q(chain, q)
-    _check_method(method)
-    if method == "tree":
-        out = _tree_route(chain, q, idx)
-        if out is not None:
-            return {chain.idx_to_frame[i]: HyperTensor.from_coeffs(c) for i, c in zip(idx, out)}
-    t = _lift_tensor(chain, q)
-    return {chain.idx_to_frame[i]: cast(HyperTensor, t[i]) for i in idx}
+    with suspend_lift():  # plain buffers and kernels, even under a caller's lift
+        if frames is not None and frame_names is not None:
+            raise ValueError("give frames or frame_names, not both")
+        chain = _check_chain(chain)
+        idx = _frame_indices(chain, frame_names if frames is None else frames)
+        q = _check_q(chain, q)
+        _check_method(method)
+        if method == "tree":
+            out = _tree_route(chain, q, idx)
+            if out is not None:
+                return {chain.idx_to_frame[i]: HyperTensor.from_coeffs(c) for i, c in zip(idx, out)}
+        t = _lift_tensor(chain, q)
+        return {chain.idx_to_frame[i]: cast(HyperTensor, t[i]) for i in idx}
 
 
 def hyper_states(
     chain: pk.Chain,
-    q: HyperTensor,
-    frames: Sequence[str] | str | None = None,
+    q: HyperTensor | Mapping[str, object],
+    frames: Sequence[str] | str | Tensor | None = None,
     *,
+    frame_names: Sequence[str] | str | Tensor | None = None,
     method: str = "tree",
 ) -> dict[str, HyperSE3]:
     """Hyper-states ``h = g~ g^-1`` (eqs. (39)-(40)) of the frames of a pk chain, one FK pass.
@@ -321,8 +424,10 @@ def hyper_states(
 
     Args:
         chain: a pytorch-kinematics ``Chain`` or ``SerialChain`` of q's dtype.
-        q: HyperTensor (..., n) hyper joint values of order K.
-        frames: frame names; None for every frame.
+        q: HyperTensor (..., n) hyper joint values of order K (or a dict, as in
+            :func:`forward_kinematics`).
+        frames: frame names (or pk frame indices); None for every frame.
+        frame_names: the same as ``frames`` (keyword spelling); give one of the two.
         method: ``"tree"`` (default) or ``"lift"``, as in :func:`forward_kinematics`.
 
     Returns:
@@ -332,22 +437,26 @@ def hyper_states(
     Raises:
         TypeError, ValueError: as :func:`forward_kinematics`.
     """
-    # a subset of frames runs only its subtree
-    out = forward_kinematics(chain, q, frames, method=method)
-    if math.prod(q.shape[:-1]) >= WIDE or len(out) == 1:
-        # per frame: the tree kernel's results are tensors of their own, so each frame's
-        # normalisation is its own autograd node (views of one stacked result would make
-        # autograd zero-fill the whole stack once per frame in the backward)
-        return {name: HyperSE3.from_transform(t) for name, t in out.items()}
-    # few samples: the op count dominates, so all frames are normalised in one call and
-    # handed out as views (their zero-filled cotangents are small)
-    stacked = HyperTensor.from_coeffs(torch.stack([t.coeffs for t in out.values()], 1))
-    states = HyperSE3.from_transform(stacked)
-    c, pose = states.coeffs, states.pose
-    views = {name: HyperSE3(c[:, k], pose[k]) for k, name in enumerate(out)}
-    for name, state in views.items():
-        state._set_source(out[name].coeffs)  # each state is its own frame's normalisation
-    return views
+    with suspend_lift():  # plain buffers and kernels, even under a caller's lift
+        # a subset of frames runs only its subtree
+        out = forward_kinematics(chain, q, frames, frame_names=frame_names, method=method)
+        if not out:
+            return {}
+        batch = next(iter(out.values())).shape[:-2]
+        if math.prod(batch) >= WIDE or len(out) == 1:
+            # per frame: the tree kernel's results are tensors of their own, so each frame's
+            # normalisation is its own autograd node (views of one stacked result would make
+            # autograd zero-fill the whole stack once per frame in the backward)
+            return {name: HyperSE3.from_transform(t) for name, t in out.items()}
+        # few samples: the op count dominates, so all frames are normalised in one call and
+        # handed out as views (their zero-filled cotangents are small)
+        stacked = HyperTensor.from_coeffs(torch.stack([t.coeffs for t in out.values()], 1))
+        states = HyperSE3.from_transform(stacked)
+        c, pose = states.coeffs, states.pose
+        views = {name: HyperSE3(c[:, k], pose[k]) for k, name in enumerate(out)}
+        for name, state in views.items():
+            state._set_source(out[name].coeffs)  # each state is its own frame's normalisation
+        return views
 
 
 # ---------------------------------------------------------------------------------------------
@@ -418,38 +527,57 @@ def screw_chain_from_pk(serial_chain: pk.Chain, tool: object = None) -> ScrewCha
         TypeError: not a pk chain.
         ValueError: the chain branches (pick an end frame) or has no moving joint.
     """
-    chain = _check_chain(serial_chain)
-    branch = _branch_point(chain)
-    if branch is not None:
-        name, kids = branch
-        raise ValueError(
-            f"ScrewChain.from_pk needs a serial chain, but this chain branches at frame "
-            f"{name!r} (children {kids}). Pick an end frame: "
-            f"pytorch_kinematics.SerialChain(chain, end_frame_name, dtype=chain.dtype) or "
-            f"torch_hyper.pk.build_serial_chain_from_urdf(data, end_link_name); "
-            f"end frames of this tree: {_leaves(chain)}"
-        )
-    n = chain.n_joints
-    if n == 0:
-        raise ValueError("the chain has no moving joint; a ScrewChain needs at least one")
-    zero = torch.zeros(1, n, dtype=chain.dtype, device=chain.device)
-    t0 = chain.forward_kinematics_tensor(zero, analytical_grad=False)[:, 0]
-    t0 = t0.detach().to(device="cpu", dtype=torch.float64)
-    ji = chain.joint_indices.tolist()
-    types = chain.joint_type_indices.tolist()
-    axes = torch.zeros(n, 3, dtype=torch.float64)
-    points = torch.zeros(n, 3, dtype=torch.float64)
-    kinds = [""] * n
-    for f, j in enumerate(ji):
-        if j < 0:
-            continue
-        local = chain.axes[j].detach().to(device="cpu", dtype=torch.float64)
-        axes[j] = t0[f, :3, :3] @ local
-        points[j] = t0[f, :3, 3]
-        kinds[j] = pk.frame.Joint.TYPES[types[f]]
-    # The end frame of a serial chain is its deepest frame (the single leaf).
-    end = _leaves(chain)[0]
-    home = t0[chain.frame_to_idx[end]]
-    if tool is not None:
-        home = home @ _tool_matrix(tool)
-    return ScrewChain(axes, points, kinds, home=home)
+    with suspend_lift():  # plain buffers and kernels, even under a caller's lift
+        chain = _check_chain(serial_chain)
+        branch = _branch_point(chain)
+        if branch is not None:
+            name, kids = branch
+            raise ValueError(
+                f"ScrewChain.from_pk needs a serial chain, but this chain branches at frame "
+                f"{name!r} (children {kids}). Pick an end frame: "
+                f"pytorch_kinematics.SerialChain(chain, end_frame_name, dtype=chain.dtype) or "
+                f"torch_hyper.pk.build_serial_chain_from_urdf(data, end_link_name); "
+                f"end frames of this tree: {_leaves(chain)}"
+            )
+        n = chain.n_joints
+        if n == 0:
+            raise ValueError("the chain has no moving joint; a ScrewChain needs at least one")
+        zero = torch.zeros(1, n, dtype=chain.dtype, device=chain.device)
+        t0 = chain.forward_kinematics_tensor(zero, analytical_grad=False)[:, 0]
+        t0 = t0.detach().to(device="cpu", dtype=torch.float64)
+        ji = chain.joint_indices.tolist()
+        types = chain.joint_type_indices.tolist()
+        axes = torch.zeros(n, 3, dtype=torch.float64)
+        points = torch.zeros(n, 3, dtype=torch.float64)
+        kinds = [""] * n
+        eps = torch.finfo(chain.dtype).eps
+        loose: list[tuple[str, float, float]] = []
+        for f, j in enumerate(ji):
+            if j < 0:
+                continue
+            local = chain.axes[j].detach().to(device="cpu", dtype=torch.float64)
+            rot = t0[f, :3, :3]
+            axes[j] = rot @ local
+            points[j] = t0[f, :3, 3]
+            kinds[j] = pk.frame.Joint.TYPES[types[f]]
+            orth = float((rot.T @ rot - torch.eye(3, dtype=torch.float64)).abs().max())
+            norm = float(torch.linalg.vector_norm(local))
+            if orth > _ROT_ULPS * eps or abs(norm - 1.0) > 8.0 * eps:
+                loose.append((chain.idx_to_frame[f], orth, norm - 1.0))
+        if loose:
+            # pk's float32 readers moved to float64: pk's FK multiplies matrices that are not
+            # rotations (or axes not of unit length) to float64 rounding; screws cannot
+            name, orth, dn = loose[0]
+            warnings.warn(
+                f"torch_hyper.pk: frame {name!r} of this chain is not rigid to {chain.dtype} "
+                f"rounding (|R^T R - I| = {orth:.1e}, |axis| = 1{dn:+.1e}; pk's float32 readers "
+                f"give that): the screw chain differs from pk's FK at that level; the loaders "
+                f"torch_hyper.pk.build_chain_from_* are exact",
+                stacklevel=2,
+            )
+        # The end frame of a serial chain is its deepest frame (the single leaf).
+        end = _leaves(chain)[0]
+        home = t0[chain.frame_to_idx[end]]
+        if tool is not None:
+            home = home @ _tool_matrix(tool)
+        return ScrewChain(axes, points, kinds, home=home)

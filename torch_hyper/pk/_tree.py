@@ -161,6 +161,7 @@ class TreeKernel:
                 anchor[f], rel[f] = f, eye
                 pre[f] = prel @ static[f]
                 level[f] = (level[pa] if pa >= 0 else 0) + 1
+                _check_rotation(pre[f], chain.idx_to_frame[f], dtype)
         if dfs:
             moving = _depth_first(level, [anchor[p] if p >= 0 else -1 for p in parent])
         else:
@@ -424,6 +425,31 @@ class TreeKernel:
         return a
 
 
+#: largest |R^T R - I| (in ulps of the chain's dtype) of the rotation in front of a moving joint
+#: that the kernel takes: the exact loaders give 2 ulp or less; pk's float32 readers, moved to
+#: float64, give about 1e9 (1e-8 to 1e-7)
+_ROT_ULPS = 64.0
+
+
+def _check_rotation(c: Tensor, frame: str, dtype: torch.dtype) -> None:
+    """Refuse a moving frame whose offset in front of its joint is not a rotation to ``dtype``
+    rounding (``c``: float64 (4, 4)).
+
+    Theorem 2 carries the joint's screw through the parent pose as ``R K R^T = [R a]``, which
+    holds for a rotation ``R`` only; pk's FK multiplies the matrices as they are stored. With
+    pk's float32 offsets moved to float64 (``|R^T R - I|`` about 1e-8) the two differ by about
+    1e-7 in every derivative (the poses themselves agree): such chains take the lift route.
+    """
+    rot = c[:3, :3]
+    err = float((rot.T @ rot - torch.eye(3, dtype=rot.dtype)).abs().max())
+    if err > _ROT_ULPS * torch.finfo(dtype).eps:
+        raise ValueError(
+            f"the offset in front of the joint of frame {frame!r} is not a rotation to {dtype} "
+            f"rounding (|R^T R - I| = {err:.1e}; pk's float32 readers give that, the exact "
+            f"loaders torch_hyper.pk.build_chain_from_* do not)"
+        )
+
+
 def _depth_first(level: dict[int, int], up: Sequence[int]) -> list[int]:
     """The moving frames of ``level`` in depth-first pre-order, children in frame order
     (``up[f]``: the moving frame whose product frame f continues, -1 for the root)."""
@@ -473,32 +499,76 @@ _CACHE_ATTR = "_torch_hyper_tree_kernel"
 _PRUNED = 8
 
 
+def _geometry_tensors(chain: pk.Chain) -> tuple[Tensor, ...]:
+    """The chain tensors a :class:`TreeKernel` is built from (pk's FK reads the same ones)."""
+    return (
+        chain._static_offsets,
+        chain.axes,
+        chain.joint_type_indices,
+        chain.joint_indices,
+        chain._direct_parent_idx,
+    )
+
+
+def _chain_key(chain: pk.Chain) -> tuple[object, ...]:
+    """What the cached kernel of ``chain`` was built from: pk's tensors (held, so that their ids
+    cannot be reused), their version counters (an in-place edit, ``optimizer.step()`` included,
+    bumps them), the dtype and the device."""
+    tensors = _geometry_tensors(chain)
+    return (tensors, tuple(t._version for t in tensors), chain.dtype, str(chain.device))
+
+
+def _snapshot(chain: pk.Chain) -> tuple[Tensor, ...] | None:
+    """Copies of the (small) offset and axis tensors of a CPU chain, compared on every call:
+    edits that no version counter sees (through ``.data`` or numpy) rebuild the kernel too. On
+    an accelerator the comparison would wait for the device on every call: versions only."""
+    if torch.device(chain.device).type != "cpu":
+        return None
+    return (chain._static_offsets.detach().clone(), chain.axes.detach().clone())
+
+
+def _same_chain(chain: pk.Chain, cached: tuple[Any, ...]) -> bool:
+    key, snap = cached[0], cached[1]
+    tensors = _geometry_tensors(chain)
+    if any(a is not b for a, b in zip(tensors, key[0])) or key[2:] != (
+        chain.dtype,
+        str(chain.device),
+    ):
+        return False
+    versions = tuple(t._version for t in tensors)
+    if snap is None:
+        return versions == key[1]
+    # offsets and axes by value (a version bump with the same values keeps the kernel)
+    return versions[2:] == key[1][2:] and bool(
+        torch.equal(chain._static_offsets.detach(), snap[0])
+        and torch.equal(chain.axes.detach(), snap[1])
+    )
+
+
 def tree_kernel(chain: pk.Chain, frames: Sequence[int] | None = None) -> TreeKernel:
-    """The (cached) :class:`TreeKernel` of ``chain`` for its current dtype and device.
+    """The (cached) :class:`TreeKernel` of ``chain`` for its current geometry, dtype and device.
 
     With ``frames``, the kernel of just their moving ancestors where that is fewer than all
     (:meth:`TreeKernel.for_frames`): the end frame of a humanoid's arm runs the arm's joints.
 
-    The cache lives on the chain object and holds pk's own offset and axis tensors, compared by
-    identity (held, so their ids cannot be reused), so ``chain.to(...)``, which replaces them,
-    rebuilds it. Editing those tensors in place is not seen: build a new chain instead.
+    The cache lives on the chain object and holds pk's own offset, axis and index tensors,
+    compared by identity (held, so their ids cannot be reused) and by version counter, and on
+    a CPU chain the offsets and axes by value: ``chain.to(...)``, which replaces them, and any
+    edit of them in place (an optimiser step on ``chain._static_offsets``, a write through
+    ``.data``) rebuild it, as pk's own FK reads the edited tensors.
     """
     cached = getattr(chain, _CACHE_ATTR, None)
-    if (
-        cached is not None
-        and cached[0] is chain._static_offsets
-        and cached[1] is chain.axes
-        and cached[2] == (chain.dtype, str(chain.device))
-    ):
-        kern = cached[3]
+    if cached is not None and _same_chain(chain, cached):
+        kern: TreeKernel | ValueError = cached[2]
     else:
-        with building_constants():  # cached on the chain: plain whatever this call's mode
-            kern = TreeKernel(chain)
-        setattr(
-            chain,
-            _CACHE_ATTR,
-            (chain._static_offsets, chain.axes, (chain.dtype, str(chain.device)), kern),
-        )
+        try:
+            with building_constants():  # cached on the chain: plain whatever this call's mode
+                kern = TreeKernel(chain)
+        except ValueError as err:  # a chain the kernel cannot take: the reason is cached too
+            kern = err
+        setattr(chain, _CACHE_ATTR, (_chain_key(chain), _snapshot(chain), kern))
+    if isinstance(kern, ValueError):
+        raise ValueError(str(kern))
     return kern if frames is None else kern.for_frames(chain, frames)
 
 
