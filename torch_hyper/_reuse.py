@@ -6,9 +6,16 @@ dear: on the 2-core test machine (a microVM) writing a fresh 10 MB gradient chun
 that are that large come from here: :func:`reusable` hands back an earlier call's buffers of
 the same shapes when their storage's use count shows that only the pool holds them (a result
 or gradient still held anywhere, as a view, a ``.grad``, in an autograd graph or a numpy
-array, keeps the count up and is never reused), else fresh ones. Small buffers (below
-:data:`MIN_BYTES`) are always fresh: malloc serves them from memory already touched; so are
-very large ones (above :data:`MAX_BYTES`), which the pool would keep in memory.
+array, keeps the count up and is never reused), else fresh ones. Nor is a buffer whose CPU
+storage has been moved to shared memory (``share_memory_()``, which ``torch.multiprocessing``
+does to a tensor it sends to another process): the receiver maps the same pages under a
+storage of its own, which this process's use count does not see (:func:`is_free`). Small
+buffers (below :data:`MIN_BYTES`) are always fresh: malloc serves them from memory already
+touched; so are very large ones (above :data:`MAX_BYTES`), which the pool would keep in memory.
+
+A caller that keeps the buffers it was handed beyond its call (rather than views of them)
+must not rely on the use count alone while it keeps them: the pool's own tensors add nothing
+to it.
 
 A gradient handed to autograd should be ``buf.detach()`` (a new tensor on the same memory):
 autograd then keeps it as the leaf's ``.grad`` instead of cloning it (it clones a gradient
@@ -22,6 +29,7 @@ import sys
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -32,7 +40,9 @@ __all__ = [
     "POOL_BYTES",
     "lazy_zeros",
     "release",
+    "is_free",
     "reusable",
+    "trim",
     "use_count",
 ]
 
@@ -40,6 +50,32 @@ __all__ = [
 def use_count(t: Tensor) -> int:
     """References to ``t``'s storage (tensors, views, autograd, numpy), plus the query's own."""
     return int(torch._C._storage_Use_Count(t.untyped_storage()._cdata))
+
+
+def trim(cache: dict[Any, Any], keep: int) -> None:
+    """Drop the oldest entries of an insertion-ordered ``cache`` beyond its last ``keep``.
+
+    Safe while other threads add and drop entries of their own: the keys are read in one step
+    (``list`` of a dict runs under the GIL) and an entry another thread dropped first is
+    skipped (``next(iter(d))`` then ``pop`` could raise ``KeyError`` or ``RuntimeError``).
+    """
+    if len(cache) > keep:
+        for k in list(cache)[: len(cache) - keep]:
+            cache.pop(k, None)
+
+
+def is_free(t: Tensor) -> bool:
+    """Whether nothing but the pool (and this query) refers to ``t``'s memory.
+
+    Its storage's use count is :data:`SOLE` and, on the CPU, the storage is not in shared
+    memory: a tensor sent to another process (``torch.multiprocessing``, a ``DataLoader``
+    worker's result) is moved there and the other process maps the same pages under a storage
+    of its own, so writing into it would change the receiver's tensor.
+    """
+    s = t.untyped_storage()
+    if torch._C._storage_Use_Count(s._cdata) != SOLE:
+        return False
+    return t.device.type != "cpu" or not s.is_shared()
 
 
 try:  # what a tensor nobody else shares storage with reports (the query holds one reference)
@@ -89,7 +125,7 @@ def reusable(
             old = _POOL.pop(key, None)
             if old is None:
                 break  # an empty slot: a fresh set goes there
-            if all(use_count(b) == SOLE for b in old):
+            if all(is_free(b) for b in old):
                 got = old
                 break
             if slots == 1:

@@ -77,7 +77,15 @@ class _FrameOut:
     def forward(self, consts: _ChainConsts, lanes: int, stamp: object | None = None) -> Any:
         """Run the plan; returns ``(g~ view (K+1, B, 4, 4), slots)``."""
         slots = run_chunks(self.qc, consts, lanes, self._put, stamp)
+        self.versions = (self.blk._version, self.hs._version)
         return self.blk.permute(0, 3, 1, 2), slots
+
+    def intact(self) -> bool:
+        """Whether ``blk`` and ``hs`` still hold this call's forward: the pool hands them to a
+        later call once nothing else refers to their memory, and a saved-tensor hook (offload,
+        non-reentrant checkpointing) replaces the saved result, which alone kept them held;
+        any later write bumps their version counters."""
+        return (self.blk._version, self.hs._version) == self.versions
 
     def _put(self, p: _Plan, b0: int, r: int, whole: bool) -> None:
         lanes = slice(b0, b0 + r)
@@ -173,12 +181,15 @@ class _FrameTheorem2(torch.autograd.Function):
     @staticmethod
     def backward(ctx: Any, gout: Tensor) -> tuple[Tensor | None, None, None, None, None]:
         qc, _ = ctx.saved_tensors
-        if torch.is_grad_enabled():  # create_graph: the gradient itself must be differentiable
+        out: _FrameOut = ctx.out
+        create = torch.is_grad_enabled()
+        # create_graph: the gradient itself must be differentiable; a block that a later call
+        # has written: the adjoint would read that call's H and G. Both take the twin.
+        if create or not out.intact():
             with torch.enable_grad():
                 hc, top = _twin(qc, ctx.consts)
                 frame = frame_series(hc, _end_pose(top, ctx.home, ctx.bottom))
-                (gq,) = torch.autograd.grad(frame, qc, gout, create_graph=True)
+                (gq,) = torch.autograd.grad(frame, qc, gout, create_graph=create)
             return gq, None, None, None, None
-        out: _FrameOut = ctx.out
         gq = out.backward(gout, ctx.consts, ctx.lanes, ctx.slots, ctx.stamp)
         return gq, None, None, None, None

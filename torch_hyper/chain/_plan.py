@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
+from .._reuse import trim
 from ._ops import (
     _ADD,
     _SET,
@@ -112,8 +113,7 @@ class _ChainConsts:
             with torch.inference_mode(False):  # buffers outlive an inference_mode block
                 plan = _Plan(self, order, b)
         self._plans[key] = plan  # most recent last
-        while len(self._plans) > 4:
-            self._plans.pop(next(iter(self._plans)))
+        trim(self._plans, 4)
         return plan
 
 

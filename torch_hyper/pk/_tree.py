@@ -47,6 +47,7 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from .._constants import building_constants
+from .._reuse import trim
 from .._series import sin_1mcos_nilpotent
 from . import _tree_plan
 from ._tree_grad import TreeFunction
@@ -265,11 +266,9 @@ class TreeKernel:
                     with building_constants():
                         got = TreeKernel(chain, moving)
                 self._pruned[moving] = got
-                while len(self._pruned) > _PRUNED:
-                    self._pruned.pop(next(iter(self._pruned)))
+                trim(self._pruned, _PRUNED)
         self._subsets[key] = got  # most recent last
-        while len(self._subsets) > 4 * _PRUNED:
-            self._subsets.pop(next(iter(self._subsets)))
+        trim(self._subsets, 4 * _PRUNED)
         return got
 
     def lanes(self, order: int, n_frames: int, backward: bool = False) -> int:
@@ -307,8 +306,7 @@ class TreeKernel:
             with building_constants():  # buffers outlive this call's mode
                 plan = _Plan(self, order, b, frames, keep)
         self._plans[key] = plan  # most recent last
-        while len(self._plans) > 4:
-            self._plans.pop(next(iter(self._plans)))
+        trim(self._plans, 4)
         return plan
 
     # ---------------------------------------------------------------------------------------

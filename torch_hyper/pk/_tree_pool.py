@@ -11,7 +11,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from .._reuse import SOLE, use_count
+from .._reuse import is_free
 
 __all__ = ["chunking", "forward_plan", "fuse", "level_buffers", "output_blocks"]
 
@@ -25,30 +25,41 @@ def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) ->
     B (all frames of the iiwa 7 at B = 1e4, order 4, are 57 MB: about 20 ms to fill fresh, 6 ms
     reused, on the 2-core test machine); a loop that drops each result before the next call
     reuses it instead. A result still held anywhere (a view, an autograd graph, a numpy array)
-    keeps its storage's use count up and is never reused. Per kernel and thread the sets of
-    the last :data:`_POOL_SETS` distinct shapes are kept (a loop that alternates, say, all
-    frames and one frame, or a forward and a forward + backward, reuses each), at most
-    :data:`_POOL_BYTES` in all, the most recent first.
+    keeps its storage's use count up and is never reused, nor is one sent to another process
+    (:func:`torch_hyper._reuse.is_free`). Per kernel and thread the sets of the last
+    :data:`_POOL_SETS` distinct shapes are kept (a loop that alternates, say, all frames and
+    one frame, or a forward and a forward + backward, reuses each), at most
+    :data:`_POOL_BYTES` per kernel in all (every thread's, a finished thread's too), the most
+    recent first.
     """
     key = (threading.get_ident(), like.dtype, like.device, tuple(shapes))
     pool = kern._out_pool
     got = pool.pop(key, None)
-    if got is None or not all(use_count(b) == SOLE for b in got):
+    if got is None or not all(is_free(b) for b in got):
         with torch.inference_mode(False):  # pooled: a later call outside the block writes them
             got = [like.new_empty(s) for s in shapes]
     pool[key] = got  # most recent last
-    mine = [k for k in pool if k[0] == key[0]]
+    # keep the most recent sets within the budget (all threads together) and the last
+    # _POOL_SETS of each thread. Other threads add and drop their own sets meanwhile: walk a
+    # snapshot of the keys (iterating the dict itself can raise) and drop tolerantly
     total = 0
-    for k in reversed(mine):  # keep the most recent sets within the budget
-        size = sum(b.numel() * b.element_size() for b in pool[k])
-        if total + size > _POOL_BYTES or mine.index(k) < len(mine) - _POOL_SETS:
-            del pool[k]
+    sets: dict[object, int] = {}
+    for k in reversed(list(pool)):
+        bufs = pool.get(k)
+        if bufs is None:
+            continue
+        size = sum(b.numel() * b.element_size() for b in bufs)
+        mine = sets.get(k[0], 0)
+        if total + size > _POOL_BYTES or mine >= _POOL_SETS:
+            pool.pop(k, None)
         else:
             total += size
+            sets[k[0]] = mine + 1
     return got
 
 
-#: most bytes of result blocks kept for reuse per kernel and thread, and most sets of shapes.
+#: most bytes of result blocks kept for reuse per kernel (all threads), and most sets of shapes
+#: per thread.
 #: The bytes are memory a kernel keeps after its call returns: kept at the first release's
 #: 256 MB (a larger pool only helped loops that alternate several big shapes).
 _POOL_BYTES = 256 << 20

@@ -40,6 +40,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from .._reuse import trim
 from ._tree_pool import fuse
 
 __all__ = ["output_adjoint", "outputs_suffice"]
@@ -532,8 +533,7 @@ def output_adjoint(
     if adj is None:
         adj = _OutputAdjoint(kern, order, b, frames, **modes)
     cache[key] = adj  # most recent last
-    while len(cache) > 4:
-        cache.pop(next(iter(cache)))
+    trim(cache, 4)
     return adj
 
 
