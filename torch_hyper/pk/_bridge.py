@@ -59,7 +59,8 @@ from .._se3 import HyperSE3
 from .._tensor import HyperTensor, lift
 from ..chain import ScrewChain
 from ._serial import serial_chain
-from ._tree import _ROT_ULPS, TreeKernel, _ad_mode, tree_kernel, tree_transforms
+from ._tree import TreeKernel, _ad_mode, tree_kernel, tree_transforms
+from ._tree_geometry import _ROT_ULPS
 
 __all__ = ["forward_kinematics", "forward_kinematics_tensor", "hyper_states", "screw_chain_from_pk"]
 
