@@ -457,7 +457,8 @@ def _snapshot(chain: pk.Chain) -> tuple[Tensor, ...] | None:
     an accelerator the comparison would wait for the device on every call: versions only."""
     if torch.device(chain.device).type != "cpu":
         return None
-    return (chain._static_offsets.detach().clone(), chain.axes.detach().clone())
+    with building_constants():  # kept on the chain: plain, even from inside a torch.func call
+        return (chain._static_offsets.detach().clone(), chain.axes.detach().clone())
 
 
 def _same_chain(chain: pk.Chain, cached: tuple[Any, ...]) -> bool:
