@@ -293,7 +293,13 @@ def _concrete(t: Tensor) -> bool:
 
 
 def _pow_series(x: Tensor, r: float | Tensor) -> Tensor:
-    """``x ** r`` by the recurrence ``x_0 j y_j = sum_{p=1..j} (r p - (j - p)) x_p y_(j-p)``.
+    """``x ** r`` by the recurrence ``j y_j = sum_{p=1..j} (r p - (j - p)) (x_p / x_0) y_(j-p)``.
+
+    The ratios ``x_p / x_0`` are formed before the products: ``x_p y_(j-p)`` overflows for a
+    base near 1e300 (and underflows near 1e-300) although every coefficient is representable,
+    while ``x_p / x_0`` is the relative size of the input's terms, ~1 in any sensible input
+    (it overflows only for a subnormal base with terms of order one, whose coefficients from
+    the second on overflow anyway; ``y_k / x_0`` would overflow at the ends for ``r < 0``).
 
     A zero primal takes :func:`_pow_at_zero`; the recurrence itself runs on a base whose zero
     primals are replaced by 1 (double ``where``: no 0/0 in its values or its backward).
@@ -301,17 +307,15 @@ def _pow_series(x: Tensor, r: float | Tensor) -> Tensor:
     order = x.shape[0] - 1
     x0 = x[0]
     zero = x0 == 0
-    if _concrete(x0) and not bool(zero.any()):  # the common case: no zero primal to guard
-        out = [torch.pow(x0, r)]
-        for j in range(1, order + 1):
-            acc = _total((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
-            out.append(acc / (j * x0))
-        return torch.stack(torch.broadcast_tensors(*out), 0)
-    safe = torch.where(zero, torch.ones_like(x0), x0)
+    guarded = not (_concrete(x0) and not bool(zero.any()))  # the common case: no zero primal
+    safe = torch.where(zero, torch.ones_like(x0), x0) if guarded else x0
+    u = x / safe
     out = [torch.pow(safe, r)]
     for j in range(1, order + 1):
-        acc = _total((r * p - (j - p)) * x[p] * out[j - p] for p in range(1, j + 1))
-        out.append(acc / (j * safe))
+        acc = _total((r * p - (j - p)) * u[p] * out[j - p] for p in range(1, j + 1))
+        out.append(acc / j)
+    if not guarded:
+        return torch.stack(torch.broadcast_tensors(*out), 0)
     p0 = torch.pow(x0, r)
     at0 = _pow_at_zero(x[1], r, order) if order else []  # (order 0: compose_derivative's f')
     hi = [torch.where(zero, at0[j - 1], out[j]) for j in range(1, order + 1)]
@@ -385,7 +389,9 @@ def compose_derivative(x: Tensor, f0: Tensor, fprime: Callable[[Tensor], Tensor]
     return integrate(f0, g)
 
 
-def riccati(x: Tensor, y0: Tensor, g: Callable[[Tensor], Tensor]) -> Tensor:
+def riccati(
+    x: Tensor, y0: Tensor, g: Callable[[Tensor], Tensor], g0: Tensor | None = None
+) -> Tensor:
     """Series ``y = f(x)`` for an ``f`` with ``f' = g(f)``: ``dy/dt = g(y) x'``.
 
     Used where ``f`` is bounded but the textbook identity overflows (``tanh = sinh / cosh`` is
@@ -396,14 +402,24 @@ def riccati(x: Tensor, y0: Tensor, g: Callable[[Tensor], Tensor]) -> Tensor:
         x: (K+1, *shape) argument series.
         y0: (*shape) ``f(x_0)`` from an accurate real implementation.
         g: polynomial kernel on coefficient stacks (``1 - y^2`` for tanh).
+        g0: (*shape) ``f'(x_0)`` from an accurate real implementation, replacing ``g(y)_0``:
+            where ``f`` saturates ``g(y_0)`` cancels (``1 - tanh(20)^2`` is 0 in float64, not
+            1.7e-17), and every coefficient is proportional to it.
     """
     order = x.shape[0] - 1
     y0, _ = torch.broadcast_tensors(y0, x[0])
     ys = [y0]
     for j in range(1, order + 1):
-        gy = g(torch.stack(ys, 0))
-        ys.append(_total(p * x[p] * gy[j - p] for p in range(1, j + 1)) / j)
-    return torch.stack(ys, 0)
+        if g0 is None:
+            gy = g(torch.stack(ys, 0))
+            ys.append(_total(p * x[p] * gy[j - p] for p in range(1, j + 1)) / j)
+            continue
+        acc = j * x[j] * g0
+        if j > 1:  # g(y)_1.. from the series, its slot 0 replaced by g0
+            gy = g(torch.stack(ys, 0))
+            acc = acc + _total(p * x[p] * gy[j - p] for p in range(1, j))
+        ys.append(acc / j)
+    return torch.stack(torch.broadcast_tensors(*ys), 0)
 
 
 def _one_minus_square(y: Tensor) -> Tensor:
@@ -413,7 +429,8 @@ def _one_minus_square(y: Tensor) -> Tensor:
 
 def tanh(x: Tensor) -> Tensor:
     """``tanh(x)`` from ``y' = (1 - y^2) x'``: finite for every finite primal."""
-    return riccati(x, torch.tanh(x[0]), _one_minus_square)
+    # tanh' = sech^2 = 1 / cosh^2, without the cancellation of 1 - tanh^2 (0 at |x| > 19)
+    return riccati(x, torch.tanh(x[0]), _one_minus_square, torch.cosh(x[0]).pow(-2))
 
 
 def sigmoid(x: Tensor) -> Tensor:
@@ -422,7 +439,9 @@ def sigmoid(x: Tensor) -> Tensor:
     def g(y: Tensor) -> Tensor:
         return y - mul(y, y)
 
-    return riccati(x, torch.sigmoid(x[0]), g)
+    # sigmoid' = sigmoid(x) sigmoid(-x), without the cancellation of y (1 - y) (0 at x > 37)
+    y0 = torch.sigmoid(x[0])
+    return riccati(x, y0, g, y0 * torch.sigmoid(-x[0]))
 
 
 def pow_tensor(x: Tensor, r: Tensor) -> Tensor:
