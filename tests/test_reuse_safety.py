@@ -112,6 +112,23 @@ def test_is_free_sees_holders_and_shared_memory():
     assert not reuse.is_free(buf)
 
 
+def _race(work, args: list, errors: list[BaseException], timeout: float) -> None:  # noqa: ANN001
+    """Run ``work(a)`` for every ``a`` in threads of their own, switching as often as the
+    interpreter can; every thread must finish and none may have recorded an error."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=work, args=(a,)) for a in args]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout)
+    finally:
+        sys.setswitchinterval(old)
+    assert not any(t.is_alive() for t in threads)
+    assert not errors, repr(errors[0])
+
+
 def test_result_blocks_tolerate_other_threads_changing_the_pool():
     """``output_blocks`` from several threads at once on one kernel (each thread its own sets):
     no thread sees the pool change under its walk over it (it raised ``RuntimeError:
@@ -130,18 +147,7 @@ def test_result_blocks_tolerate_other_threads_changing_the_pool():
         except BaseException as err:  # noqa: BLE001 - reported below
             errors.append(err)
 
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(1e-6)  # switch threads as often as the interpreter can
-    try:
-        threads = [threading.Thread(target=work, args=(s,)) for s in range(8)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join(60)
-    finally:
-        sys.setswitchinterval(old)
-    assert not any(t.is_alive() for t in threads)
-    assert not errors, repr(errors[0])
+    _race(work, list(range(8)), errors, timeout=60)
 
 
 def test_trim_keeps_the_newest_and_tolerates_entries_dropped_by_others():
@@ -180,18 +186,7 @@ def test_plan_caches_tolerate_threads_trimming_them():
         except BaseException as err:  # noqa: BLE001 - reported below
             errors.append(err)
 
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(1e-6)
-    try:
-        threads = [threading.Thread(target=work, args=(b,)) for b in sizes]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join(120)
-    finally:
-        sys.setswitchinterval(old)
-    assert not any(t.is_alive() for t in threads)
-    assert not errors, repr(errors[0])
+    _race(work, sizes, errors, timeout=120)
 
 
 def test_result_blocks_stay_within_the_budget_over_all_threads(monkeypatch):
