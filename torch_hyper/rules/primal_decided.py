@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import Tensor
 
+from .._series import _concrete
 from .._tensor import HyperTensor, implements
 from ._common import align, is_hyper, ops, pair, primal_of, wrap
 
@@ -66,6 +67,8 @@ def _tie_average(a: Any, b: Any, chosen: HyperTensor) -> HyperTensor:
     the primals tie (torch's maximum/minimum convention; the primal stays the tied value)."""
     pa, pb = primal_of(a), primal_of(b)
     tie = torch.as_tensor(pa == pb)
+    if _concrete(tie) and not bool(tie.any()):  # eager, no tie: the choice stands
+        return chosen
     ca, cb, _ = pair(a, b)
     c = chosen._coeffs
     nd = max(c.ndim - 1, tie.ndim)
@@ -115,22 +118,19 @@ def clamp(a: Any, min: Any = None, max: Any = None) -> HyperTensor:
     if min is None and max is None:
         raise RuntimeError("torch.clamp: At least one of 'min' or 'max' must not be None")
     x, lo, hi = a.primal, _bound(min), _bound(max)
-    # (condition, series) in torch's precedence, the first that holds wins; else the input
-    cases: list[tuple[Tensor, Any]] = []
-    if lo is not None:
-        cases.append((torch.isnan(lo), min))
-    if hi is not None:
-        cases.append((torch.isnan(hi), max))
+    keep = ~torch.isnan(x)  # a NaN input stays NaN
+    # torch's precedence: a NaN bound, then min > max (gives max), then x below min or above max
     if lo is not None and hi is not None:
-        cases += [(lo > hi, max), (x < lo, min), (x > hi, max)]
-    elif lo is not None:  # one bound: a tensor bound wins its ties, a number bound loses them
-        cases.append((x <= lo if isinstance(min, Tensor) else x < lo, min))
-    else:
-        cases.append((x >= hi if isinstance(max, Tensor) else x > hi, max))
-    out: Any = a
-    for cond, value in reversed(cases):
-        out = select(cond & ~torch.isnan(x), value, out)
-    return out
+        to_lo = keep & (torch.isnan(lo) | (~torch.isnan(hi) & ~(lo > hi) & (x < lo)))
+        to_hi = keep & ~to_lo & (torch.isnan(hi) | (lo > hi) | (x > hi))
+        return select(to_hi, max, select(to_lo, min, a))
+    # one bound: a tensor bound wins its ties, a number bound loses them
+    if lo is not None:
+        past = x <= lo if isinstance(min, Tensor) else x < lo
+        return select(keep & (torch.isnan(lo) | past), min, a)
+    top = cast(Tensor, hi)  # min is None here, so max is not (checked above)
+    past = x >= top if isinstance(max, Tensor) else x > top
+    return select(keep & (torch.isnan(top) | past), max, a)
 
 
 def _bound(b: Any) -> Tensor | None:
