@@ -21,6 +21,7 @@ __all__ = [
     "compiled_matches_eager",
     "nested_derivatives",
     "nested_jvp_derivatives",
+    "skew",
     "to_coeffs",
 ]
 
@@ -116,3 +117,15 @@ def compiled_matches_eager(f: Callable[[Tensor], Tensor], x: Tensor) -> tuple[Te
     (g_e,) = torch.autograd.grad(f(leaf), leaf)
     torch.testing.assert_close(g_c, g_e, rtol=1e-13, atol=0)
     return g_c, leaf
+
+
+def skew(w: Tensor) -> Tensor:
+    """(3,) -> (3, 3) cross-product matrix ``[w]x`` (differentiable, of ``w``'s dtype)."""
+    z = torch.zeros((), dtype=w.dtype, device=w.device)
+    return torch.stack(
+        [
+            torch.stack([z, -w[2], w[1]]),
+            torch.stack([w[2], z, -w[0]]),
+            torch.stack([-w[1], w[0], z]),
+        ]
+    )

@@ -24,7 +24,7 @@ from torch_hyper import dynamics as D
 from torch_hyper.dynamics import _rnea
 from torch_hyper.robots import iiwa7
 
-from ._refs import nested_derivatives
+from ._refs import nested_derivatives, skew
 
 IIWA = str(iiwa7().urdf_path)
 
@@ -313,22 +313,11 @@ def _rpy_np(rpy):
     return rz @ ry @ rx
 
 
-def _skew(x):
-    z = torch.zeros((), dtype=torch.float64)
-    return torch.stack(
-        [
-            torch.stack([z, -x[2], x[1]]),
-            torch.stack([x[2], z, -x[0]]),
-            torch.stack([-x[1], x[0], z]),
-        ]
-    )
-
-
 def _sx(v):
     """Spatial motion cross-product matrix of v = (w, v_lin) (6x6), Featherstone's crm."""
     w, u = v[:3], v[3:]
-    top = torch.cat([_skew(w), torch.zeros(3, 3, dtype=torch.float64)], 1)
-    bot = torch.cat([_skew(u), _skew(w)], 1)
+    top = torch.cat([skew(w), torch.zeros(3, 3, dtype=torch.float64)], 1)
+    bot = torch.cat([skew(u), skew(w)], 1)
     return torch.cat([top, bot], 0)
 
 
@@ -358,7 +347,7 @@ def plain_spatial_rnea(desc, names, q, qd, qdd, gravity=(0.0, 0.0, -9.81)):
         """Plücker transform from parent to child coordinates, child frame (rot, pos) in parent."""
         e = rot.T
         z = torch.zeros(3, 3, dtype=f64)
-        return torch.cat([torch.cat([e, z], 1), torch.cat([-e @ _skew(pos), e], 1)], 0)
+        return torch.cat([torch.cat([e, z], 1), torch.cat([-e @ skew(pos), e], 1)], 0)
 
     inertias = []
     parents = []

@@ -12,7 +12,7 @@ from torch_hyper import losses as L
 from torch_hyper.robots import iiwa7
 from torch_hyper.trajectory import BSpline
 
-from ._refs import nested_derivatives
+from ._refs import nested_derivatives, skew
 
 torch.set_default_dtype(torch.float64)
 
@@ -28,23 +28,12 @@ def _spline(seed=0, m=9, degree=7):
     return BSpline(0.8 * torch.randn(m, 7, generator=g), degree, T)
 
 
-def _skew(u):
-    z = torch.zeros((), dtype=u.dtype)
-    return torch.stack(
-        [
-            torch.stack([z, -u[2], u[1]]),
-            torch.stack([u[2], z, -u[0]]),
-            torch.stack([-u[1], u[0], z]),
-        ]
-    )
-
-
 def _fk(q):
     """Plain POE written here (Rodrigues per joint, axis through a point), flange pose (4, 4)."""
     g = torch.eye(4)
     for k in range(7):
         u, p = AXES[k], POINTS[k]
-        K = _skew(u)
+        K = skew(u)
         R = torch.eye(3) + torch.sin(q[k]) * K + (1 - torch.cos(q[k])) * (K @ K)
         top = torch.cat([R, ((torch.eye(3) - R) @ p).unsqueeze(1)], 1)
         g = g @ torch.cat([top, torch.tensor([[0.0, 0.0, 0.0, 1.0]])], 0)

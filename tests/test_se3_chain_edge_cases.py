@@ -14,22 +14,11 @@ import pytest
 import torch
 
 import torch_hyper as th
-from tests._refs import nested_derivatives, to_coeffs
+from tests._refs import nested_derivatives, skew, to_coeffs
 from torch_hyper import table1
 
 F64 = torch.float64
 TYPES = ["revolute", "prismatic", "revolute"]
-
-
-def _skew(w):
-    z = torch.zeros((), dtype=w.dtype)
-    return torch.stack(
-        [
-            torch.stack([z, -w[2], w[1]]),
-            torch.stack([w[2], z, -w[0]]),
-            torch.stack([-w[1], w[0], z]),
-        ]
-    )
 
 
 def _poe(axes, points, types, q, home=None):
@@ -38,7 +27,7 @@ def _poe(axes, points, types, q, home=None):
     for k, kind in enumerate(types):
         u = axes[k] / axes[k].norm()
         if kind == "revolute":
-            w = _skew(u)
+            w = skew(u)
             r = torch.eye(3, dtype=F64) + torch.sin(q[k]) * w + (1 - torch.cos(q[k])) * (w @ w)
             t = (torch.eye(3, dtype=F64) - r) @ points[k]
         else:
