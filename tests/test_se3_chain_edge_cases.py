@@ -257,3 +257,72 @@ def test_format_table1_refuses_missing_orders():
     values = table1.table1_values(1.0, 2)
     with pytest.raises(ValueError, match=r"no entries for orders \[3\]"):
         table1.format_table1(values, {}, 1.0, 3, "float64")
+
+
+# -- HyperSE3.from_transform on poses it cannot normalise --------------------------------------
+
+
+def _hyper_pose(dtype=F64, order=4, seed=3):
+    """Coefficient stack (K+1, 5, 4, 4) of a rigid motion by nested autograd of plain POE."""
+    axes, points = _geometry(seed)
+    gen = torch.Generator().manual_seed(seed)
+    qcs = torch.randn(5, order + 1, 3, dtype=F64, generator=gen) * 2.0
+
+    def one(qc):
+        g_of_t = lambda t: _poe(axes, points, TYPES, sum(qc[j] * t**j for j in range(order + 1)))  # noqa: E731
+        return to_coeffs(nested_derivatives(g_of_t, 0.0, order))
+
+    return torch.stack([one(qc) for qc in qcs], 1).to(dtype)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+def test_from_transform_takes_rigid_motions_and_matches_the_general_inverse(dtype):
+    """No false refusal, float32 included: h against g~ times the general inverse of g."""
+    c = _hyper_pose(dtype)
+    state = th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(c))
+    c64 = c.double()
+    want = (c64 @ torch.linalg.inv(c64[0]))[:, :, :3]
+    tol = 1e-9 if dtype == F64 else 2e-3
+    torch.testing.assert_close(state.coeffs.double(), want, rtol=tol, atol=tol * want.abs().max())
+
+
+@pytest.mark.parametrize("scale", [1.01, 2.0])
+def test_from_transform_refuses_a_scaled_rotation(scale):
+    """A primal rotation block scaled by 1.01 gave an h off the general-inverse value by 2 %:
+    the closed-form inverse R^T is not R^-1 there."""
+    c = _hyper_pose()
+    c[:, 2, :3, :3] *= scale
+    with pytest.raises(ValueError, match="not orthonormal"):
+        th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(c))
+
+
+@pytest.mark.parametrize("coeff", [0, 2])
+def test_from_transform_refuses_a_wrong_bottom_row(coeff):
+    """The bottom rows were ignored (h reads the top rows only): a moving bottom row gave an h
+    of another motion without a word."""
+    c = _hyper_pose()
+    c[coeff, 1, 3, 0] += 0.5
+    with pytest.raises(ValueError, match="bottom rows"):
+        th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(c))
+
+
+def test_from_transform_lets_nan_samples_propagate_and_skips_under_grad():
+    c = _hyper_pose()
+    c[:, 4] = float("nan")
+    state = th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(c))
+    assert torch.isnan(state.coeffs[:, 4]).all() and torch.isfinite(state.coeffs[:, :4]).all()
+    good = _hyper_pose()
+
+    def loss(x):
+        return th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(x)).coeffs.square().sum()
+
+    g = torch.func.grad(loss)(good)
+    x = good.clone().requires_grad_()
+    loss(x).backward()
+    torch.testing.assert_close(g, x.grad)
+
+
+def test_from_transform_check_false_skips_the_check():
+    c = _hyper_pose()
+    c[:, 2, :3, :3] *= 2.0
+    th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(c), check=False)

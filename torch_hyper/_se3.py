@@ -48,6 +48,34 @@ def vect(m: Tensor) -> Tensor:
     )
 
 
+def _check_rigid(c: Tensor) -> None:
+    """Refuse a hyper pose stack (K+1, ..., 4, 4) that eq. (39)'s closed-form inverse would
+    normalise wrongly: a primal rotation block that is not orthonormal, or bottom rows that are
+    not ``0 0 0 1`` (coefficient 0) and zero (the others), to ``max(1e-5, sqrt(eps))`` (a
+    float32-rounded rotation in a float64 stack, as pk's float32 reader leaves it, passes)."""
+    if c[0].numel() == 0:
+        return
+    tol = max(1e-5, torch.finfo(c.dtype).eps ** 0.5)
+    rot = c[0, ..., :3, :3]
+    gram = rot.transpose(-1, -2) @ rot
+    gram.diagonal(0, -2, -1).sub_(1.0)
+    err = float(gram.abs().amax())
+    if err > tol:
+        raise ValueError(
+            "from_transform needs a rigid primal pose: its rotation block is not orthonormal "
+            f"(max |R^T R - I| = {err:.1e} > {tol:.1e}); the closed-form inverse of eq. (39) "
+            "would give a wrong h"
+        )
+    bottom = c[..., 3, :].clone()
+    bottom[0, ..., 3] -= 1.0
+    err = float(bottom.abs().amax())
+    if err > tol:
+        raise ValueError(
+            "from_transform needs bottom rows 0 0 0 1 (coefficient 0) and 0 0 0 0 (the "
+            f"others): they are off by {err:.1e}"
+        )
+
+
 class HyperSE3:
     """Hyper-state of a rigid body: ``h = g~ g^-1`` (eqs. (39)-(40)) and the plain pose ``g``.
 
@@ -101,21 +129,35 @@ class HyperSE3:
     # -- construction ------------------------------------------------------------------------
 
     @classmethod
-    def from_transform(cls, g: HyperTensor) -> HyperSE3:
+    def from_transform(cls, g: HyperTensor, *, check: bool = True) -> HyperSE3:
         """Normalise a hyper homogeneous transform: ``h = g~ g^-1`` (eq. (39)).
 
         Args:
             g: HyperTensor (..., 4, 4) hyper pose ``g~`` (eq. (38)); its primal must be a rigid
-                transform (bottom row 0 0 0 1; the plain inverse ``[R^T, -R^T r]`` is used).
-                In eager mode this is one autograd node (:mod:`torch_hyper._normalise`).
+                transform (bottom row 0 0 0 1, an orthonormal rotation block: the closed-form
+                inverse ``[R^T, -R^T r]`` is used) and its higher coefficients must have zero
+                bottom rows. The higher coefficients are taken to be the series of a rigid
+                motion, as every FK route gives them. In eager mode this is one autograd node
+                (:mod:`torch_hyper._normalise`).
+            check: verify the conditions on the primal and the bottom rows (a batched 3x3
+                product, about 0.5 ms at 1e4 samples; NaN samples pass and propagate; skipped
+                under ``torch.compile`` and ``torch.func`` transforms, which cannot read a
+                value). Only for stacks known to be rigid, such as the library's own FK
+                results, pass False.
 
         Returns:
             HyperSE3 with batch shape ``g.shape[:-2]``.
+
+        Raises:
+            ValueError: ``g`` is not (..., 4, 4), or (with ``check``) its primal is not rigid
+                to ``max(1e-5, sqrt(eps))`` of its dtype or a bottom row is not ``0 0 0 1`` / zero.
         """
         if not isinstance(g, HyperTensor):
             raise TypeError("from_transform needs a HyperTensor (..., 4, 4)")
         if g.ndim < 2 or g.shape[-2:] != (4, 4):
             raise ValueError(f"g must have shape (..., 4, 4), got {tuple(g.shape)}")
+        if check and not _traced(g.coeffs):
+            _check_rigid(g.coeffs)
         h34, pose = normalise(g.coeffs)
         state = cls(h34, pose)
         state._set_source(g.coeffs)

@@ -448,11 +448,11 @@ def hyper_states(
             # per frame: the tree kernel's results are tensors of their own, so each frame's
             # normalisation is its own autograd node (views of one stacked result would make
             # autograd zero-fill the whole stack once per frame in the backward)
-            return {name: HyperSE3.from_transform(t) for name, t in out.items()}
+            return {name: HyperSE3.from_transform(t, check=False) for name, t in out.items()}
         # few samples: the op count dominates, so all frames are normalised in one call and
         # handed out as views (their zero-filled cotangents are small)
         stacked = HyperTensor.from_coeffs(torch.stack([t.coeffs for t in out.values()], 1))
-        states = HyperSE3.from_transform(stacked)
+        states = HyperSE3.from_transform(stacked, check=False)
         c, pose = states.coeffs, states.pose
         views = {name: HyperSE3(c[:, k], pose[k]) for k, name in enumerate(out)}
         for name, state in views.items():
