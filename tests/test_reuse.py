@@ -189,3 +189,74 @@ def test_lazy_zeros_fall_back_to_torch_zeros_without_a_mapping(monkeypatch) -> N
     monkeypatch.setattr(reuse.mmap, "mmap", refuse)
     z = reuse.lazy_zeros((3 << 20,), torch.empty(0, dtype=F64))
     assert z.shape == (3 << 20,) and z.dtype == F64 and bool((z == 0).all())
+
+
+# -- plan caches: many small plans stay, large ones are bounded by bytes -----------------------
+
+
+def _counted_builds(monkeypatch, cls):
+    built = []
+    init = cls.__init__
+
+    def counting(self, *a, **k):
+        built.append(a[2] if len(a) > 2 else None)
+        init(self, *a, **k)
+
+    monkeypatch.setattr(cls, "__init__", counting)
+    return built
+
+
+def test_cycling_batch_sizes_builds_each_plan_once(monkeypatch):
+    """Five batch sizes of about 100 samples in turn (a loop with odd batch sizes): each plan
+    is built once. Four cached plans whatever their size rebuilt one on every call."""
+    import torch_hyper.chain._plan as chain_plan
+    import torch_hyper.pk._tree_plan as tree_plan
+
+    robot = th.robots.iiwa7(F64)
+    serial = _counted_builds(monkeypatch, chain_plan._Plan)
+    tree = _counted_builds(monkeypatch, tree_plan._Plan)
+    sizes = [97, 99, 101, 103, 105, 107]
+    gen = torch.Generator().manual_seed(0)
+    qs = [torch.randn(5, b, 7, dtype=F64, generator=gen) for b in sizes]
+    for _ in range(3):
+        for qc in qs:
+            robot.screw_chain.hyper_state_coeffs(qc)
+            thpk.forward_kinematics(robot.chain, th.HyperTensor.from_coeffs(qc))
+    assert len(serial) == len(sizes) and len(tree) == len(sizes)
+
+
+def test_large_plans_stay_within_the_byte_budget(monkeypatch):
+    """Beyond the newest four, plans are kept only while they fit PLAN_BYTES together (a
+    budget of 1 MB here keeps just the newest four; the default keeps all seven)."""
+    import torch_hyper.chain._plan as chain_plan
+
+    chain = random_chain(7, seed=3)
+    sizes = [150, 160, 170, 180, 190, 200, 210]
+    gen = torch.Generator().manual_seed(1)
+    qs = [torch.randn(4, b, 7, dtype=F64, generator=gen) for b in sizes]
+    for budget, kept in [(1 << 20, sizes[-4:]), (chain_plan.PLAN_BYTES, sizes)]:
+        monkeypatch.setattr(chain_plan, "PLAN_BYTES", budget)
+        chain._cache.clear()
+        for qc in qs:
+            chain.hyper_state_coeffs(qc)
+        consts = chain._cache[(F64, torch.device("cpu"))][-1]
+        plans = list(consts._plans.values())
+        assert all(p.nbytes > 100_000 for p in plans)
+        assert [k[1] for k in consts._plans] == kept
+
+
+def test_trim_keeps_the_newest_and_fits_the_budget():
+    class E:
+        def __init__(self, n):
+            self.nbytes = n
+
+    cache = {i: E(n) for i, n in enumerate([50, 10, 10, 10, 40, 30, 20, 10])}
+    reuse.trim(cache, 2, budget=75)
+    # newest first: 10, 20 (the two kept whatever their size), 30 (60), then 40 would pass 75
+    assert list(cache) == [5, 6, 7]
+    cache = {i: E(1) for i in range(reuse.PLANS_MAX + 10)}
+    reuse.trim(cache, 4, budget=1 << 30)
+    assert len(cache) == reuse.PLANS_MAX
+    cache = {i: E(1) for i in range(10)}
+    reuse.trim(cache, 4)
+    assert list(cache) == [6, 7, 8, 9]

@@ -37,11 +37,14 @@ from torch import Tensor
 __all__ = [
     "MAX_BYTES",
     "MIN_BYTES",
+    "PLAN_BYTES",
+    "PLANS_MAX",
     "POOL_BYTES",
     "lazy_zeros",
     "release",
     "is_free",
     "reusable",
+    "storage_bytes",
     "trim",
     "use_count",
 ]
@@ -52,16 +55,64 @@ def use_count(t: Tensor) -> int:
     return int(torch._C._storage_Use_Count(t.untyped_storage()._cdata))
 
 
-def trim(cache: dict[Any, Any], keep: int) -> None:
+#: bytes the cached plans of one chain (or adjoints of one tree kernel) may hold together
+#: beyond their newest ``keep`` (:func:`trim`): many small plans (a training loop's odd batch
+#: sizes, several orders) stay built, while the count alone would rebuild them on every call
+PLAN_BYTES = 64 << 20
+
+#: most cached plans per cache (:func:`trim` with a budget)
+PLANS_MAX = 32
+
+
+def trim(cache: dict[Any, Any], keep: int, budget: int = 0) -> None:
     """Drop the oldest entries of an insertion-ordered ``cache`` beyond its last ``keep``.
+
+    With a ``budget`` (bytes), older entries stay too, newest first, while the entries kept
+    hold at most ``budget`` bytes together (each entry's ``nbytes`` attribute, see
+    :func:`storage_bytes`) and number at most :data:`PLANS_MAX`: cycling through five batch
+    sizes of about 100 samples rebuilt the iiwa 7's plan on every call (0.39 -> 3.0 ms a call)
+    when four entries were kept whatever their size.
 
     Safe while other threads add and drop entries of their own: the keys are read in one step
     (``list`` of a dict runs under the GIL) and an entry another thread dropped first is
     skipped (``next(iter(d))`` then ``pop`` could raise ``KeyError`` or ``RuntimeError``).
     """
-    if len(cache) > keep:
-        for k in list(cache)[: len(cache) - keep]:
-            cache.pop(k, None)
+    if len(cache) <= keep:
+        return
+    keys = list(cache)
+    stay = keep
+    if budget:
+        total = 0
+        for i, k in enumerate(reversed(keys)):
+            total += int(getattr(cache.get(k), "nbytes", 0))
+            if i >= keep and (total > budget or i >= PLANS_MAX):
+                break
+            stay = i + 1
+    for k in keys[: max(len(keys) - stay, 0)]:
+        cache.pop(k, None)
+
+
+def storage_bytes(obj: object) -> int:
+    """Bytes of the distinct storages of the tensors an object holds in its attributes and in
+    lists, tuples and dicts of them (not in other objects it refers to)."""
+    seen: set[int] = set()
+
+    def walk(x: Any, depth: int) -> int:
+        if isinstance(x, Tensor):
+            s = x.untyped_storage()
+            if s.data_ptr() in seen or x.device.type == "meta":
+                return 0
+            seen.add(s.data_ptr())
+            return int(s.nbytes())
+        if depth > 3:
+            return 0
+        if isinstance(x, dict):
+            return sum(walk(v, depth + 1) for v in x.values())
+        if isinstance(x, (list, tuple)):
+            return sum(walk(v, depth + 1) for v in x)
+        return 0  # other objects (the chain or kernel a plan refers to) are not its own
+
+    return sum(walk(v, 0) for v in vars(obj).values())
 
 
 def is_free(t: Tensor) -> bool:

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from .._reuse import trim
+from .._reuse import PLAN_BYTES, storage_bytes, trim
 from ._ops import (
     _ADD,
     _SET,
@@ -112,8 +112,9 @@ class _ChainConsts:
         if plan is None:
             with torch.inference_mode(False):  # buffers outlive an inference_mode block
                 plan = _Plan(self, order, b)
+                plan.nbytes = storage_bytes(plan)
         self._plans[key] = plan  # most recent last
-        trim(self._plans, 4)
+        trim(self._plans, 4, PLAN_BYTES)
         return plan
 
 
@@ -136,6 +137,9 @@ class _Plan:
     A tape slot (``root`` given, :mod:`._pool`) owns only the tape and shares all other
     buffers with its root plan: its backward reads the tape and recomputes nothing.
     """
+
+    #: bytes of its own buffers (:func:`torch_hyper._reuse.storage_bytes`), for its cache
+    nbytes: int = 0
 
     def __init__(self, cst: _ChainConsts, order: int, b: int, root: _Plan | None = None) -> None:
         self.order, self.b, self.cst = order, b, cst

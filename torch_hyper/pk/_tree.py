@@ -47,7 +47,7 @@ import torch.autograd.forward_ad as fwAD
 from torch import Tensor
 
 from .._constants import building_constants
-from .._reuse import trim
+from .._reuse import PLAN_BYTES, storage_bytes, trim
 from .._series import sin_1mcos_nilpotent
 from . import _tree_plan
 from ._tree_geometry import _check_rotation, _compose, _depth_first, _rot_mul, _skew3
@@ -293,8 +293,9 @@ class TreeKernel:
         if plan is None:
             with building_constants():  # buffers outlive this call's mode
                 plan = _Plan(self, order, b, frames, keep)
+                plan.nbytes = storage_bytes(plan)
         self._plans[key] = plan  # most recent last
-        trim(self._plans, 4)
+        trim(self._plans, 4, PLAN_BYTES)
         return plan
 
     # ---------------------------------------------------------------------------------------

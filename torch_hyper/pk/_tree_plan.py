@@ -64,6 +64,9 @@ class _Plan(_OutputOps):
         saved: views of the buffers the hand-derived backward reads.
     """
 
+    #: bytes of its own buffers (:func:`torch_hyper._reuse.storage_bytes`), for its cache
+    nbytes: int = 0
+
     def __init__(
         self, kern: Any, order: int, b: int, frames: tuple[int, ...], keep: bool = True
     ) -> None:

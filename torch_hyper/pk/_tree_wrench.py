@@ -40,7 +40,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from .._reuse import trim
+from .._reuse import PLAN_BYTES, storage_bytes, trim
 from ._tree_pool import fuse
 
 __all__ = ["output_adjoint", "outputs_suffice"]
@@ -76,6 +76,9 @@ class _OutputAdjoint:
             views).
         gq: (K+1, n, b) gradient of the joint coefficients (after :meth:`run`).
     """
+
+    #: bytes of its own buffers (:func:`torch_hyper._reuse.storage_bytes`), for its cache
+    nbytes: int = 0
 
     def __init__(
         self,
@@ -532,8 +535,9 @@ def output_adjoint(
     adj = cache.pop(key, None)
     if adj is None:
         adj = _OutputAdjoint(kern, order, b, frames, **modes)
+        adj.nbytes = storage_bytes(adj)
     cache[key] = adj  # most recent last
-    trim(cache, 4)
+    trim(cache, 4, PLAN_BYTES)
     return adj
 
 
