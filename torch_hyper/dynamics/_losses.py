@@ -52,6 +52,10 @@ def _per_joint(w: Any, n: int, like: Tensor, name: str, positive: bool) -> Tenso
         raise ValueError(f"{name} must be a number or have shape ({n},), got {tuple(t.shape)}")
     if positive and not bool((t > 0).all()):
         raise ValueError(f"{name} must be positive")
+    if not positive and not bool(((t >= 0) & torch.isfinite(t)).all()):
+        # a negative weight rewards the torque rates it should penalise (a minimiser drives the
+        # loss to -inf); NaN or inf would make the loss meaningless
+        raise ValueError(f"{name} must be finite and non-negative")
     return t
 
 
@@ -89,7 +93,7 @@ def torque_rate_penalty(
     Args:
         tau: HyperTensor (..., n) of order >= 1, ``model.inverse_dynamics(q)`` for q of
             order >= 3.
-        weights: optional (n,) or scalar weights per joint.
+        weights: optional (n,) or scalar non-negative weights per joint.
         reduction, times, dt, time_dim: see the module docstring.
 
     Returns:
@@ -132,6 +136,9 @@ def torque_limit_penalty(
         reduction, times, dt, time_dim: see the module docstring.
     """
     t = tau.primal if isinstance(tau, HyperTensor) else torch.as_tensor(tau)
+    if not t.dtype.is_floating_point:
+        # the limits are read in tau's dtype: an integer tau would truncate them
+        raise TypeError(f"tau must be a floating-point tensor, got dtype {t.dtype}")
     if t.ndim < 1:
         raise ValueError("tau must have shape (..., n) with a joint axis")
     return _hinge(t, limit, "limit", reduction, times, dt, time_dim)
@@ -208,6 +215,8 @@ def torque_profile(model: Any, q: HyperTensor, *, time_dim: int = 0) -> TorquePr
     tau = model.inverse_dynamics(q.truncate(3))
     d0, d1 = tau.derivative(0), tau.derivative(1)
     dim = time_dim % nb
+    if q.shape[dim] == 0:
+        raise ValueError(f"q has no samples along time_dim {time_dim} (shape {tuple(q.shape)})")
     return TorqueProfile(
         joint_names=tuple(model.joint_names),
         tau_peak=d0.abs().amax(dim),

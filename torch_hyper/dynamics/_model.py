@@ -25,6 +25,14 @@ def _check_dtype(dtype: torch.dtype) -> None:
         raise TypeError(f"dtype must be a floating-point torch.dtype, got {dtype!r}")
 
 
+def _numbers(x: Any, name: str, want: str) -> Tensor:
+    """``x`` as a detached float64 tensor; anything that is not numbers is a ValueError."""
+    try:
+        return torch.as_tensor(x, dtype=torch.float64).detach()
+    except (TypeError, ValueError, RuntimeError):
+        raise ValueError(f"{name} must be {want}, got {x!r}") from None
+
+
 class RigidBodyModel:
     """A fixed-base rigid-body tree with inverse dynamics on plain and hyper joint values.
 
@@ -55,12 +63,12 @@ class RigidBodyModel:
     ) -> None:
         _check_dtype(dtype)
         n = len(tree.joint_names)
-        g = torch.as_tensor(gravity, dtype=torch.float64).detach().flatten()
+        g = _numbers(gravity, "gravity", "3 finite numbers").flatten()
         if g.shape != (3,) or not bool(torch.isfinite(g).all()):
             raise ValueError(f"gravity must be 3 finite numbers, got {gravity!r}")
         arm = torch.zeros(n, dtype=torch.float64)
         if armature is not None:
-            arm = torch.as_tensor(armature, dtype=torch.float64).detach()
+            arm = _numbers(armature, "armature", f"a number or {n} non-negative numbers")
             if arm.ndim == 0:
                 arm = arm.expand(n).clone()
             if arm.shape != (n,) or not bool(torch.isfinite(arm).all()) or bool((arm < 0).any()):
@@ -175,6 +183,11 @@ class RigidBodyModel:
                 f"{name} has {got} joint values in its last axis, but the model has {self.dof} "
                 f"joints ({', '.join(self.joint_names)})"
             )
+        if not x.dtype.is_floating_point:
+            raise TypeError(
+                f"{name} has dtype {x.dtype}; joint values must be floating-point tensors "
+                f"of the model's dtype {self.dtype}"
+            )
         if x.dtype != self.dtype:
             raise TypeError(
                 f"{name} has dtype {x.dtype} but the model is {self.dtype}; build the model "
@@ -219,6 +232,10 @@ class RigidBodyModel:
             raise ValueError("com must have 3 entries and inertia shape (3, 3)")
         if not (float(mass) >= 0.0 and bool(torch.isfinite(c).all() & torch.isfinite(ic).all())):
             raise ValueError("payload mass must be >= 0 and com / inertia finite")
+        if not torch.allclose(ic, ic.T, rtol=1e-12, atol=1e-15):
+            # an inertia tensor is symmetric; the RNEA would use the matrix as given (its
+            # torques match no rigid body), so refuse rather than guess which half is meant
+            raise ValueError(f"payload inertia must be symmetric, got {ic.tolist()}")
         tree = copy.deepcopy(self._tree)
         add_rigid_inertia(tree, body, float(mass), rot, pos, c.tolist(), ic.tolist())
         return RigidBodyModel(
@@ -308,7 +325,11 @@ class RigidBodyModel:
             t = self._as_values(x)
             self._check(t, name)
             plain.append(t)
-        q, qd, qdd = torch.broadcast_tensors(*plain)
+        try:
+            q, qd, qdd = torch.broadcast_tensors(*plain)
+        except RuntimeError:
+            shapes = ", ".join(str(tuple(t.shape)) for t in plain)
+            raise ValueError(f"q, qd, qdd have shapes {shapes} that do not broadcast") from None
         return self._plain_torques(q, qd, qdd)
 
     def _as_values(self, x: Any) -> Tensor:
@@ -317,7 +338,21 @@ class RigidBodyModel:
         return x if isinstance(x, Tensor) else torch.as_tensor(x, dtype=self.dtype)
 
     def gravity_torques(self, q: Tensor) -> Tensor:
-        """Torques holding the arm still at ``q``: ``g(q)`` (..., n) [N m]."""
+        """Torques holding the arm still at ``q``: ``g(q)`` (..., n) [N m].
+
+        Args:
+            q: (..., n) plain joint values (a list is read in the model's dtype).
+
+        Raises:
+            TypeError: a HyperTensor ``q`` (its velocities would be dropped: along a
+                trajectory use ``inverse_dynamics(q)``), a wrong dtype.
+            ValueError: a last axis that is not n.
+        """
+        if isinstance(q, HyperTensor):
+            raise TypeError(
+                "gravity_torques takes plain joint values q (..., n); for torques along a "
+                "trajectory pass the HyperTensor to inverse_dynamics(q)"
+            )
         q = self._as_values(q)
         z = torch.zeros_like(q)
         return self.inverse_dynamics(q, z, z)
@@ -335,10 +370,18 @@ class RigidBodyModel:
 
         Returns:
             (..., n, n) plain tensor, or HyperTensor for a hyper ``q``.
+
+        Raises:
+            ValueError: a last axis that is not n (a 0-d ``q`` included).
+            TypeError: a dtype other than the model's.
         """
         hyper = isinstance(q, HyperTensor)
-        qc = q.coeffs if isinstance(q, HyperTensor) else torch.as_tensor(q)[None]
-        self._check(qc, "q")
+        if not hyper:
+            q = self._as_values(q)  # lists in the model's dtype, as inverse_dynamics
+        # the joint axis is checked on q itself: on the stack a 0-d q's coefficient axis
+        # would pass for the joint axis
+        self._check(q, "q")
+        qc = q.coeffs if isinstance(q, HyperTensor) else q[None]
         order = qc.shape[0] - 1
         batch = qc.shape[1:-1]
         n = self.dof

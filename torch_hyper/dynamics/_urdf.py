@@ -108,13 +108,22 @@ def add_rigid_inertia(
 # ----------------------------------------------------------------------------------- parsing
 def _root_element(data: str | bytes | os.PathLike[str]) -> ET.Element:
     if isinstance(data, os.PathLike):
-        raw = Path(data).read_bytes()
+        raw: str | bytes = Path(data).read_bytes()
     elif isinstance(data, bytes):
         raw = data
     elif isinstance(data, str):
-        raw = data.encode() if data.lstrip().startswith("<") else Path(data).read_bytes()
+        # text parses as text: its characters are already decoded, so an encoding declaration
+        # other than UTF-8 must not re-decode them (encoding to UTF-8 bytes first garbled every
+        # non-ASCII name); a byte-order mark or leading whitespace (a triple-quoted literal)
+        # before the declaration is dropped, as Pinocchio's parser accepts them
+        text = data.lstrip("\ufeff \t\r\n")
+        raw = text if text.startswith("<") else Path(data).read_bytes()
     else:
         raise TypeError(f"URDF data must be text, bytes or a path, got {type(data).__name__}")
+    if isinstance(raw, bytes):
+        stripped = raw.lstrip(b" \t\r\n")
+        if stripped.startswith(b"<"):  # ASCII-compatible bytes: whitespace before <?xml
+            raw = stripped
     try:
         root = ET.fromstring(raw)
     except ET.ParseError as exc:
@@ -157,7 +166,14 @@ def _link_inertial(link: ET.Element) -> tuple[float, Vec3, Mat3] | None:
     rot, com = _origin(el, what)
     ie = el.find("inertia")
     names = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
-    v = {k: (_floats(ie, k, 1, 0.0, what)[0] if ie is not None else 0.0) for k in names}
+    # all six are required (as urdfdom, Pinocchio's parser, requires them): a missing or
+    # misspelt attribute must not silently read as zero inertia
+    if ie is None:
+        raise ValueError(f"{what} has no <inertia ixx=... izz=...>")
+    missing = [k for k in names if ie.get(k) is None]
+    if missing:
+        raise ValueError(f"{what} <inertia> lacks {', '.join(missing)} (all six are required)")
+    v = {k: _floats(ie, k, 1, 0.0, what)[0] for k in names}
     ic = [
         [v["ixx"], v["ixy"], v["ixz"]],
         [v["ixy"], v["iyy"], v["iyz"]],
@@ -178,9 +194,11 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
     Raises:
         ValueError: malformed XML, a joint type other than revolute / continuous / prismatic /
             fixed, a movable joint without ``<axis>`` or with a zero axis, a mimic joint, no or
-            several root links, a link that is the child of two joints, a cycle, a negative
-            mass, or a movable joint that moves no link with an ``<inertial>`` (its torque would
-            be identically zero: the URDF lacks the inertias that dynamics needs).
+            several root links, a link that is the child of two joints, a cycle, two links or
+            two joints of one name, a negative mass, an ``<inertial>`` without ``<inertia>``
+            or with one of its six attributes missing, or a movable joint that moves no link
+            with an ``<inertial>`` (its torque would be identically zero: the URDF lacks the
+            inertias that dynamics needs).
     """
     root = _root_element(data)
     links = {}
@@ -188,13 +206,21 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
         name = el.get("name")
         if not name:
             raise ValueError("a <link> has no name")
+        if name in links:  # the later one would silently replace the first's inertial
+            raise ValueError(f"link {name!r} is defined twice")
         links[name] = el
     inertials = {name: _link_inertial(el) for name, el in links.items()}  # all validated
     joints = root.findall("joint")
     children: dict[str, list[ET.Element]] = {}
     child_of: dict[str, str] = {}
+    joint_names: set[str] = set()
     for j in joints:
-        jname = j.get("name", "?")
+        jname = j.get("name", "")
+        if not jname:
+            raise ValueError("a <joint> has no name")
+        if jname in joint_names:
+            raise ValueError(f"joint {jname!r} is defined twice")
+        joint_names.add(jname)
         pe, ce = j.find("parent"), j.find("child")
         parent = pe.get("link") if pe is not None else None
         child = ce.get("link") if ce is not None else None
