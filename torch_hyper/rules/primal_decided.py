@@ -1,4 +1,6 @@
-"""Ops decided on the primal: selections (where, max/min, relu, clamp) and comparisons.
+"""Ops decided on the primal: selections (where, maximum/minimum, relu, clamp), selections along
+dims (max/min, amax/amin, argmax/argmin, sort/argsort/msort, topk, median, kthvalue,
+cummax/cummin) and comparisons.
 
 A selection picks whole series, so its derivatives are those of the chosen operand. NaN follows
 torch: ``maximum``/``minimum``/``relu``/``clamp`` propagate a NaN primal (the NaN operand is the
@@ -9,10 +11,18 @@ At a tie (equal primals) the function has a kink; the series is then what nested
 ``maximum``/``minimum`` average the two series, ``fmax`` takes the second operand's, ``fmin``
 the first's, ``relu`` at 0 gives 0; ``clamp`` with one tensor bound takes the bound's, with a
 number bound or two bounds the input's, and where ``min > max`` it is ``max``.
+
+Along dims, torch runs on the primal (argument checks, errors, NaN as the largest, its
+tie-breaking) and the series follows: ops that return indices (max/min/median with a dim,
+kthvalue, sort, msort, topk, cummax/cummin) gather the series at them; amax/amin and the full
+max()/min()/median() give the mean of the series of all entries equal to the value (nested jvp
+shows both). Where that value is NaN, the NaN entries' series are averaged (nested jvp gives
+NaN derivatives there, a 0/0; see :func:`_evenly`). Integer outputs are torch's on the primal.
 """
 
 from __future__ import annotations
 
+import math
 import operator
 from collections.abc import Callable
 from typing import Any, cast
@@ -181,3 +191,169 @@ def to_python(a: HyperTensor, *args: Any, **kwargs: Any) -> Any:
         "torch_hyper: converting a HyperTensor to a Python or NumPy value would drop its "
         "derivatives; use x.primal, x.coeffs or x.derivatives() explicitly"
     )
+
+
+# ------------------------------------------------------------------ reductions that select
+# torch runs on the primal (its argument checks, errors, NaN ordering and tie-breaking); the
+# series follows. Two conventions, each what nested ``torch.func.jvp`` through torch's op gives:
+# ops returning indices gather the series at those indices; amax/amin and the full reductions
+# max()/min()/median() take the mean of the series of all entries equal to the value.
+
+
+def _dim_arg(args: tuple, kwargs: dict[str, Any], pos: int, default: Any) -> Any:
+    return args[pos] if len(args) > pos else kwargs.get("dim", default)
+
+
+def _follow(a: HyperTensor, idx: Tensor, d: int, shape: torch.Size) -> HyperTensor:
+    """The series of ``a`` at torch's indices ``idx`` along logical dim ``d``.
+
+    Args:
+        a: (*s) the input.
+        idx: integer indices along ``d``, of ``a.ndim`` dims or (keepdim=False) one fewer.
+        d: a dim torch accepted for ``a`` (negative allowed).
+        shape: torch's shape of the values.
+
+    Returns:
+        (K+1, *shape) as a series: coefficient j of the selected entries' coefficient j.
+    """
+    c = a._coeffs
+    if a.ndim == 0:  # a 0-d tensor: one entry, dim 0 or -1
+        c, idx, d = c.reshape(-1, 1), idx.reshape(-1), 0
+    else:
+        d %= a.ndim
+        if idx.ndim < a.ndim:
+            idx = idx.unsqueeze(d)
+    out = torch.take_along_dim(c, idx.unsqueeze(0), dim=d + 1)
+    return wrap(out.reshape((c.shape[0],) + tuple(shape)))
+
+
+def _with_values(r: Any, values: HyperTensor) -> Any:
+    """torch's named tuple ``r`` (values, indices) with the series as its values."""
+    return type(r)((values, r.indices))
+
+
+def _evenly(
+    a: HyperTensor, value: Tensor, dims: Any, pick: Callable[..., Any] | None = None
+) -> HyperTensor:
+    """Series of a reduction to ``value`` (torch's result on the primal) over ``dims``.
+
+    Coefficients 1..K are the mean of those of every entry equal to ``value`` (the
+    ``evenly_read_jvp`` of torch's forward AD). Where ``value`` is NaN, the entries averaged are
+    the NaN ones (nested jvp gives NaN there, the 0/0 of an empty tie mask; torch's backward
+    of max()/min()/median(), ``evenly_distribute_backward``, distributes over the NaN entries,
+    and so does this: the NaN entry is the one chosen, as in ``maximum``).
+
+    Args:
+        a: (*s) the input.
+        value: the reduced primal, keepdim or not; it is coefficient 0 unless ``pick``.
+        dims: int, sequence of ints (empty: all) or None (all), as torch accepted them.
+        pick: torch.max or torch.min: coefficient 0 is then ``pick`` along the reduced dims
+            flattened, the same value with a backward that gives no NaN (amax's is NaN for
+            every entry of a slice with a NaN, whatever its cotangent).
+    """
+    c = a._coeffs
+    if a.ndim == 0:
+        return wrap(c.clone())
+    if dims is None or (not isinstance(dims, int) and len(dims) == 0):
+        dims = range(a.ndim)
+    ld = sorted({d % a.ndim for d in ([dims] if isinstance(dims, int) else dims)})
+    x = c[0]
+    v = value.reshape([1 if i in ld else n for i, n in enumerate(a.shape)])
+    tie = (x == v) | (torch.isnan(x) & torch.isnan(v))
+    count = tie.sum(ld, keepdim=True)
+    # where, not a product with the mask: an unselected inf/NaN coefficient must not leak in
+    hi = torch.where(tie, c[1:] / count, 0.0).sum(tuple(d + 1 for d in ld))
+    if pick is not None:
+        keep = [i for i in range(a.ndim) if i not in ld]
+        flat = x.permute(keep + ld).reshape(
+            [a.shape[i] for i in keep] + [math.prod(a.shape[i] for i in ld)]
+        )
+        value = pick(flat, -1).values.reshape(value.shape)
+    return wrap(torch.cat([value.unsqueeze(0), hi.reshape((c.shape[0] - 1,) + value.shape)]))
+
+
+def _max_min(name: str, binary: Callable[[Any, Any], HyperTensor]) -> Callable:
+    """``max``/``min``: ``(x)`` reduces all (mean at ties), ``(x, dim, keepdim)`` follows the
+    index, ``(x, other)`` is ``maximum``/``minimum``."""
+    real = getattr(torch, name)
+
+    @implements(*ops(name))
+    def rule(a: Any, *args: Any, **kwargs: Any) -> Any:
+        if args and isinstance(args[0], Tensor):
+            if len(args) > 1 or kwargs or not is_hyper(a):  # torch's checks on the primals
+                real(primal_of(a), primal_of(args[0]), *args[1:], **kwargs)
+            return binary(a, args[0])
+        r = real(a.primal, *args, **kwargs)
+        if isinstance(r, Tensor):
+            return _evenly(a, r, None)
+        return _with_values(
+            r, _follow(a, r.indices, _dim_arg(args, kwargs, 0, None), r.values.shape)
+        )
+
+    rule.__name__ = rule.__qualname__ = name
+    return rule
+
+
+_max_min("max", maximum)
+_max_min("min", minimum)
+
+
+def _evenly_rule(name: str, pick: Callable[..., Any]) -> None:
+    real = getattr(torch, name)
+
+    @implements(*ops(name))
+    def rule(a: HyperTensor, *args: Any, **kwargs: Any) -> HyperTensor:
+        r = real(a.primal.detach(), *args, **kwargs)
+        return _evenly(a, r, _dim_arg(args, kwargs, 0, ()), pick)
+
+    rule.__name__ = rule.__qualname__ = name
+
+
+_evenly_rule("amax", torch.max)
+_evenly_rule("amin", torch.min)
+
+
+@implements(*ops("median"))
+def median(a: HyperTensor, *args: Any, **kwargs: Any) -> Any:
+    """``median(x)`` (mean of the series equal to it) or ``median(x, dim)`` (follows the index)."""
+    r = torch.median(a.primal, *args, **kwargs)
+    if isinstance(r, Tensor):
+        return _evenly(a, r, None)
+    return _with_values(r, _follow(a, r.indices, _dim_arg(args, kwargs, 0, -1), r.values.shape))
+
+
+def _indexed_rule(name: str, dim_pos: int, dim_default: Any) -> None:
+    """An op returning (values, indices) along one dim: the values' series follow the indices."""
+    real = getattr(torch, name)
+
+    @implements(*ops(name))
+    def rule(a: HyperTensor, *args: Any, **kwargs: Any) -> Any:
+        r = real(a.primal, *args, **kwargs)
+        d = _dim_arg(args, kwargs, dim_pos, dim_default)
+        return _with_values(r, _follow(a, r.indices, d, r.values.shape))
+
+    rule.__name__ = rule.__qualname__ = name
+
+
+_indexed_rule("sort", 0, -1)
+_indexed_rule("topk", 1, -1)
+_indexed_rule("kthvalue", 1, -1)
+_indexed_rule("cummax", 0, None)
+_indexed_rule("cummin", 0, None)
+
+
+@implements(*ops("msort"))
+def msort(a: HyperTensor, *args: Any, **kwargs: Any) -> HyperTensor:
+    """``msort(x)`` is ``sort(x, dim=0).values``."""
+    if args or kwargs:
+        torch.msort(a.primal, *args, **kwargs)  # torch's error
+    r = torch.sort(a.primal, 0)
+    return _follow(a, r.indices, 0, r.values.shape)
+
+
+def _index_only(real: Callable[..., Tensor]) -> Callable[..., Tensor]:
+    return lambda a, *args, **kwargs: real(primal_of(a), *args, **kwargs)
+
+
+for _n in ["argmax", "argmin", "argsort"]:
+    implements(*ops(_n))(_index_only(getattr(torch, _n)))
