@@ -10,7 +10,8 @@ and compares:
 * the derivatives with nested ``torch.func.jvp`` (``torch_hyper.baselines``) through the same
   call on the polynomial curves ``x(t) = x0 + t x1 + ... + t^K xK`` whose Taylor coefficients
   are the hyper inputs, or with a 50-digit mpmath reference where torch's nested jvp is wrong
-  (``linalg.solve`` at order >= 2).
+  (``linalg.solve`` at order >= 2), or with nested jvp through the op's elementary formula
+  (``FORMULA``: det, prod, layer_norm, huber_loss, where torch's is wrong or missing).
 
 The end of this file holds what the OpInfo database lacks: ``EXTRA`` (our samples for entries
 without an OpInfo), ``NAME_MAP`` (entries whose OpInfo spells them differently), ``RAISING``
@@ -22,6 +23,7 @@ the plain sample and so does the rule) or raises AssertionError describing the m
 
 from __future__ import annotations
 
+import itertools
 import math
 import zlib
 from collections.abc import Callable
@@ -282,6 +284,67 @@ def check(
         ref = _jvp_reference(ref_fn or fn, leaves, spec, coeffs, cfg.order)
     _close(ours, ref, cfg, "derivatives")
     return "match"
+
+
+# ------------------------------------------- references where torch's nested jvp is wrong
+# torch 2.13's forward-over-forward AD is wrong from order 2 for det (``det(2 + t + t^2/2)``
+# gives 1.5 for the second derivative, not 1), layer_norm and prod at zeros, and has no rule
+# for huber_loss there: their references are nested jvp through the elementary formula.
+
+
+def _leibniz_det(a: Tensor) -> Tensor:
+    n = a.shape[-1]
+    if n == 0:
+        return torch.ones(a.shape[:-2], dtype=a.dtype)
+    total: Any = 0.0
+    for perm in itertools.permutations(range(n)):
+        inversions = sum(perm[i] > perm[j] for i in range(n) for j in range(i + 1, n))
+        term = a[..., 0, perm[0]]
+        for i in range(1, n):
+            term = term * a[..., i, perm[i]]
+        total = total + (-1) ** inversions * term
+    return total
+
+
+def _product(x: Tensor, dim: Any = None, keepdim: bool = False, *, dtype: Any = None) -> Tensor:
+    x = x if dtype is None else x.to(dtype)
+    if dim is None:
+        x, dim = x.reshape(-1), 0
+    if x.ndim == 0:
+        return x
+    if x.shape[dim] == 0:
+        return torch.ones_like(x.sum(dim, keepdim=keepdim))
+    out = x.select(dim, 0)
+    for i in range(1, x.shape[dim]):
+        out = out * x.select(dim, i)
+    return out.unsqueeze(dim) if keepdim else out
+
+
+def _layer_norm(x: Tensor, shape: Any, weight: Any = None, bias: Any = None, eps: float = 1e-5):
+    dims = tuple(range(-len(shape), 0))
+    mean = x.mean(dims, keepdim=True)
+    var = ((x - mean) ** 2).mean(dims, keepdim=True)
+    y = (x - mean) / torch.sqrt(var + eps)
+    y = y if weight is None else y * weight
+    return y if bias is None else y + bias
+
+
+def _huber(x: Tensor, y: Tensor, reduction: str = "mean", delta: float = 1.0, weight: Any = None):
+    d = x - y
+    loss = torch.where(d.abs() < delta, 0.5 * d * d, delta * (d.abs() - 0.5 * delta))
+    loss = loss if weight is None else loss * weight
+    return {"none": loss, "sum": loss.sum(), "mean": loss.mean()}[reduction]
+
+
+FORMULA: dict[str, Callable] = {
+    "torch.det": _leibniz_det,
+    "torch.Tensor.det": _leibniz_det,
+    "torch.linalg.det": _leibniz_det,
+    "torch.prod": _product,
+    "torch.Tensor.prod": _product,
+    "torch.nn.functional.layer_norm": _layer_norm,
+    "torch.nn.functional.huber_loss": _huber,
+}
 
 
 # ----------------------------------------------- our samples and spellings (add yours here)

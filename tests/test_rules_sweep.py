@@ -43,6 +43,7 @@ from tests._sweep import (
     CONFIGS,
     EMPTY,
     EXTRA,
+    FORMULA,
     NAME_MAP,
     RAISING,
     SETITEM_CASES,
@@ -127,7 +128,7 @@ def _plan(key: Any) -> list[tuple[Callable, list[Sample], Callable | None, str]]
             plans.append((op, op.op if how == "op" else key, how))
     out = []
     for op, call, how in plans:
-        out.append((call, [op, how], None, ref))  # samples resolved per dtype in _run
+        out.append((call, [op, how], FORMULA.get(name), ref))  # samples resolved per dtype in _run
     return out  # type: ignore[return-value]
 
 

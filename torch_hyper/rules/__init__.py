@@ -11,6 +11,9 @@ Families (``jax.experimental.jet`` style, most ops register in one line):
 * :mod:`.bilinear` -- Cauchy products (matmul family, dot/inner/outer, cross, einsum),
 * :mod:`.reductions` -- sum, mean, trace, 2-/Frobenius norms,
 * :mod:`.linalg` -- inverse and solve,
+* :mod:`.composite` -- ops built from exact ones: ``F.linear`` and the ``add*`` family,
+  softmax/logsumexp, prod/cumprod/cumsum, var/std, det, layer_norm, p-norms, the losses,
+* :mod:`.activations` -- erf, GELU, SiLU, softplus, the ELU family, hardtanh, mish, sinc, ...,
 * :mod:`.structural` -- linear ops that act on every coefficient slice alike (one generic rule),
 * :mod:`.indexing` -- ``x[idx]`` and ``x[idx] = v``,
 * :mod:`.conversions` -- dtype/device conversions, autograd flags, factories.
@@ -19,8 +22,10 @@ To add an op: register it in the family it belongs to and add a sample to the op
 (``tests/test_rules_sweep.py``), which fails for any registered op it does not check.
 """
 
+from . import activations as activations
 from . import arithmetic as arithmetic
 from . import bilinear as bilinear
+from . import composite as composite
 from . import conversions as conversions
 from . import derivative_defined as derivative_defined
 from . import elementary as elementary

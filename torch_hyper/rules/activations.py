@@ -1,0 +1,261 @@
+"""Activations and other elementwise composites: erf, GELU, SiLU, softplus, ELU family, ...
+
+Smooth ones are series kernels (``compose_derivative``, ``riccati``-based ``sigmoid``/``tanh``)
+with torch's own op on the primal as coefficient 0. Piecewise ones choose the piece on the
+primal; at a kink the series is what nested ``torch.func.jvp`` through torch's op gives (its
+backward formulas decide, checked in ``tests/test_composite_rules.py``):
+
+* ``leaky_relu``: ``x > 0`` is the identity piece, ``x <= 0`` (0 included) the sloped one;
+* ``elu``/``celu``/``selu``: ``x < 0`` is the exponential piece, ``x > 0`` the linear one; at
+  exactly 0 torch's first derivative is the exponential piece's (``x <= 0``) and its higher
+  ones are 0 (``elu_double_backward`` masks ``x < 0``): the tangent line;
+* ``hardtanh``/``relu6``: at ``x == min_val`` or ``x == max_val`` the series is the constant
+  bound (derivative 0, torch's ``x <= min || x >= max`` mask);
+* ``softplus``: ``beta x > threshold`` is the identity, ``beta x < threshold`` the smooth
+  piece; at exactly ``beta x == threshold`` (the smooth piece's value) torch's first
+  derivative is ``sigmoid(beta x)`` and its higher ones are 0 (``softplus_double_backward``
+  masks ``beta x < threshold``): the tangent line;
+* ``sinc`` at exactly 0: the exact series (``sinc''(0) = -pi^2/3``); torch's derivative is
+  masked to 0 at 0 at every order, so nested jvp is wrong there from order 2 on.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from .. import _series as S
+from .._tensor import HyperTensor, implements
+from ._common import is_hyper, ops, pair, plain, primal_of, wrap
+from .derivative_defined import _inv_pow2_scale
+from .elementary import one_plus
+
+_SQRT1_2 = math.sqrt(0.5)
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+
+
+def _with(p0: Tensor, series: Tensor) -> HyperTensor:
+    """``series`` with coefficient 0 replaced by torch's primal ``p0``."""
+    return wrap(torch.cat([p0.to(series.dtype).unsqueeze(0), series[1:]], 0))
+
+
+def _no_inplace(name: str, inplace: bool) -> None:
+    if inplace:
+        raise NotImplementedError(f"torch_hyper: {name}(inplace=True); use {name}(x)")
+
+
+def _const(c: Tensor, v: Tensor) -> Tensor:
+    return S.constant(v.expand(c.shape[1:]), c.shape[0] - 1)
+
+
+def _safe(c: Tensor, ok: Tensor) -> Tensor:
+    """``c`` where ``ok`` (primal mask), the constant 0 elsewhere: the input of a branch that
+    is not taken there (double ``where``: no overflow, no NaN in its backward)."""
+    return torch.where(ok, c, torch.zeros_like(c))
+
+
+def _erf_prime(x: Tensor) -> Tensor:  # 2/sqrt(pi) exp(-x^2)
+    return S.exp(-S.mul(x, x)) * (2.0 / math.sqrt(math.pi))
+
+
+def _phi(x: Tensor) -> Tensor:  # the standard normal density
+    return S.exp(-0.5 * S.mul(x, x)) * _INV_SQRT_2PI
+
+
+def _erf(c: Tensor) -> Tensor:
+    return S.compose_derivative(c, torch.erf(c[0]), _erf_prime)
+
+
+def _erfc(c: Tensor) -> Tensor:
+    return S.compose_derivative(c, torch.erfc(c[0]), lambda x: -_erf_prime(x))
+
+
+def _normal_cdf(c: Tensor) -> Tensor:
+    # 0.5 erfc(-x / sqrt 2): no cancellation for very negative x (1 + erf would give 0)
+    return S.compose_derivative(c, 0.5 * torch.erfc(-c[0] * _SQRT1_2), _phi)
+
+
+def _softplus_smooth(c: Tensor, beta: float) -> Tensor:
+    # d softplus = sigmoid(beta x) dx: bounded, with no log1p(exp) overflow in the series
+    return S.compose_derivative(c, F.softplus(c[0], beta), lambda x: S.sigmoid(beta * x))
+
+
+for _n, _k in (("erf", _erf), ("erfc", _erfc)):
+    implements(*ops(_n), getattr(torch.special, _n))(lambda a, _k=_k: wrap(_k(a._coeffs)))
+
+
+@implements(F.silu)
+def silu(a: HyperTensor, inplace: bool = False) -> HyperTensor:
+    _no_inplace("silu", inplace)
+    c = a._coeffs
+    return _with(F.silu(c[0]), S.mul(c, S.sigmoid(c)))
+
+
+@implements(F.gelu)
+def gelu(a: HyperTensor, approximate: str = "none") -> HyperTensor:
+    c = a._coeffs
+    p0 = F.gelu(c[0], approximate=approximate)  # torch's check of ``approximate``
+    if approximate == "tanh":
+        # torch's formula: 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3)))
+        inner = math.sqrt(2.0 / math.pi) * (c + 0.044715 * S.mul(c, S.mul(c, c)))
+        return _with(p0, 0.5 * S.mul(c, one_plus(S.tanh(inner))))
+    return _with(p0, S.mul(c, _normal_cdf(c)))
+
+
+@implements(F.softplus)
+def softplus(a: HyperTensor, beta: float = 1.0, threshold: float = 20.0) -> HyperTensor:
+    c = a._coeffs
+    p0 = F.softplus(c[0], beta, threshold)
+    z = c[0] * beta
+    smooth = _softplus_smooth(_safe(c, z <= threshold), beta)
+    # at beta x == threshold: the tangent line (torch's first derivative is the smooth
+    # piece's, its higher ones are 0: softplus_double_backward masks beta x < threshold)
+    line = torch.sigmoid(z) * c
+    out = torch.where(z > threshold, c, torch.where(z == threshold, line, smooth))
+    return _with(p0, out)
+
+
+def _elu_series(c: Tensor, alpha: float, scale: float, input_scale: float) -> Tensor:
+    neg = c[0] <= 0  # torch's elu: x <= 0 takes the exponential piece, 0 included
+    e = S.exp(input_scale * _safe(c, neg)) * (alpha * scale)
+    # at exactly 0 torch's 1st derivative is the exponential piece's, its higher ones are 0
+    # (elu_double_backward masks x < 0): the tangent line
+    line = (alpha * scale * input_scale) * c
+    return torch.where(c[0] == 0, line, torch.where(neg, e, scale * c))
+
+
+@implements(F.elu)
+def elu(a: HyperTensor, alpha: float = 1.0, inplace: bool = False) -> HyperTensor:
+    _no_inplace("elu", inplace)
+    return _with(F.elu(a.primal, alpha), _elu_series(a._coeffs, alpha, 1.0, 1.0))
+
+
+@implements(F.celu)
+def celu(a: HyperTensor, alpha: float = 1.0, inplace: bool = False) -> HyperTensor:
+    _no_inplace("celu", inplace)
+    p0 = F.celu(a.primal, alpha)  # torch's alpha == 0 error
+    return _with(p0, _elu_series(a._coeffs, alpha, 1.0, 1.0 / alpha))
+
+
+@implements(F.selu)
+def selu(a: HyperTensor, inplace: bool = False) -> HyperTensor:
+    _no_inplace("selu", inplace)
+    alpha, scale = 1.6732632423543772848170429916717, 1.0507009873554804934193349852946
+    return _with(F.selu(a.primal), _elu_series(a._coeffs, alpha, scale, 1.0))
+
+
+@implements(F.leaky_relu)
+def leaky_relu(a: HyperTensor, negative_slope: float = 0.01, inplace: bool = False) -> HyperTensor:
+    _no_inplace("leaky_relu", inplace)
+    c = a._coeffs
+    return _with(F.leaky_relu(c[0], negative_slope), torch.where(c[0] > 0, c, negative_slope * c))
+
+
+def _hardtanh(a: HyperTensor, lo: float, hi: float, p0: Tensor) -> HyperTensor:
+    c = a._coeffs
+    # strictly inside: the input's series; on or past a bound: the constant bound (torch's
+    # derivative is 0 at x == min_val and x == max_val); NaN passes through
+    inside = ~((c[0] <= lo) | (c[0] >= hi))
+    return _with(p0, torch.where(inside, c, _const(c, p0)))
+
+
+@implements(F.hardtanh)
+def hardtanh(
+    a: HyperTensor, min_val: float = -1.0, max_val: float = 1.0, inplace: bool = False
+) -> HyperTensor:
+    _no_inplace("hardtanh", inplace)
+    return _hardtanh(a, min_val, max_val, F.hardtanh(a.primal, min_val, max_val))
+
+
+@implements(F.relu6)
+def relu6(a: HyperTensor, inplace: bool = False) -> HyperTensor:
+    _no_inplace("relu6", inplace)
+    return _hardtanh(a, 0.0, 6.0, F.relu6(a.primal))
+
+
+@implements(F.mish)
+def mish(a: HyperTensor, inplace: bool = False) -> HyperTensor:
+    _no_inplace("mish", inplace)
+    c = a._coeffs
+    return _with(F.mish(c[0]), S.mul(c, S.tanh(_softplus_smooth(c, 1.0))))
+
+
+@implements(F.softsign)
+def softsign(a: HyperTensor) -> HyperTensor:
+    c = a._coeffs
+    # x / (1 + |x|), |x| with torch's abs convention at 0 (every coefficient 0)
+    return _with(F.softsign(c[0]), S.div(c, one_plus(c * torch.sign(c[0]))))
+
+
+@implements(F.logsigmoid)
+def logsigmoid(a: HyperTensor) -> HyperTensor:
+    c = a._coeffs
+    return wrap(S.compose_derivative(c, F.logsigmoid(c[0]), lambda x: S.sigmoid(-x)))
+
+
+def _sinc_taylor(u: Tensor) -> Tensor:
+    """sin(u)/u by its power series in ``u``, |u_0| <= 2: 16 terms (2^32/33! < 1e-27)."""
+    mu2 = -S.mul(u, u)
+    acc = mu2 / float(math.factorial(31))
+    for k in range(14, 0, -1):
+        acc = S.mul(_plus(acc, 1.0 / float(math.factorial(2 * k + 1))), mu2)
+    return _plus(acc, 1.0)
+
+
+def _plus(c: Tensor, v: float | Tensor) -> Tensor:
+    """``c + v`` for a constant ``v``: coefficient 0 only."""
+    return torch.cat([(c[0] + v).unsqueeze(0), c[1:]], 0)
+
+
+@implements(*ops("sinc"), torch.special.sinc)
+def sinc(a: HyperTensor) -> HyperTensor:
+    c = a._coeffs
+    u = math.pi * c
+    # near 0 the quotient sin(u)/u cancels (and is 0/0 at 0): the entire power series there
+    small = u[0].abs() <= 2.0
+    us = _safe(u, small)
+    one = torch.ones_like(u[0])
+    ub = torch.where(small, _const(u, one), u)
+    out = torch.where(small, _sinc_taylor(us), S.div(S.sin_cos(ub)[0], ub))
+    return _with(torch.sinc(c[0]), out)
+
+
+@implements(*ops("hypot"))
+def hypot(a: Any, b: Any) -> HyperTensor:
+    p0 = torch.hypot(primal_of(a), primal_of(b))  # torch's checks, dtype and value
+    ca, cb, _ = pair(a, b)
+    ca, cb = torch.broadcast_tensors(ca, cb)
+    # degree-1 homogeneous: divide by a power of two near max(|a|, |b|) (exact) so the
+    # squares neither overflow nor underflow, multiply back after the root
+    inv_m = _inv_pow2_scale(torch.maximum(ca[0].abs(), cb[0].abs()))
+    ca, cb = ca * inv_m, cb * inv_m
+    r = S.pow_scalar(S.mul(ca, ca) + S.mul(cb, cb), 0.5)
+    return _with(p0, r / inv_m)
+
+
+@implements(*ops("xlogy"), torch.special.xlogy)
+def xlogy(x: Any, y: Any) -> HyperTensor:
+    p0 = torch.xlogy(primal_of(x), primal_of(y))
+    if not is_hyper(y):
+        # linear in x: coefficient j is xlogy(x_j, y), 0 where x_0 == 0 and y <= 0 (torch)
+        cx = x._coeffs.to(p0.dtype)
+        yp = plain(y, cx).to(p0.dtype)
+        hi = torch.xlogy(cx[1:], yp).masked_fill((cx[0] == 0) & (yp <= 0), 0.0)
+        return wrap(torch.cat([p0.unsqueeze(0), hi], 0))
+    cx, cy, _ = pair(x, y)
+    return _with(p0, S.mul(cx, S.log(cy)))
+
+
+@implements(*ops("logaddexp"))
+def logaddexp(a: Any, b: Any) -> HyperTensor:
+    p0 = torch.logaddexp(primal_of(a), primal_of(b))
+    ca, cb = torch.broadcast_tensors(*pair(a, b)[:2])
+    # shift by the larger primal (a constant: exact); a non-finite one shifts by 0
+    m = torch.maximum(ca[0], cb[0]).detach()
+    m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
+    s = S.exp(_plus(ca, -m)) + S.exp(_plus(cb, -m))
+    return _with(p0, S.log(s))  # (+ m changes coefficient 0 only: torch's p0 replaces it)
