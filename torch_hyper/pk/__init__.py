@@ -7,8 +7,9 @@
   pk serial chain, for the fast Theorem-2 path.
 * ``build_*_from_urdf`` / ``build_*_from_mjcf`` / :func:`build_chain_from_sdf`: ordinary pk
   chains whose geometry is exact in the requested dtype (pk's own readers round every offset to
-  float32); MJCF follows MuJoCo's kinematics, SDF the SDFormat specification. They take text
-  (str or bytes, with or without an XML declaration) or a path.
+  float32); MJCF follows MuJoCo's kinematics (a floating base by ``body=<base>``, without
+  missing mesh files, ``sites=False`` for a site named like a body), SDF the SDFormat
+  specification. They take text (str or bytes, with or without an XML declaration) or a path.
 * :func:`serial_chain`: a serial sub-chain in the chain's dtype (pk's ``SerialChain`` fails on
   float64 chains unless told the dtype).
 

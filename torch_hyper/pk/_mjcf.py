@@ -14,11 +14,20 @@ joint, followed by the body's own fixed frame; a body with one joint at its orig
 moving frame. Body frames (named after the body) and site frames then coincide with MuJoCo's
 ``xpos``/``xmat`` and ``site_xpos``/``site_xmat``. All offsets are MuJoCo's compiled float64
 numbers, rounded once to the chain's dtype.
+
+MuJoCo's compiler does the reading (``<default>`` classes, ``childclass``, ``<frame>``,
+``<include>``, every orientation form, ``<compiler angle eulerseq>``), so the chain follows
+whatever MuJoCo makes of the file. A floating base (free joint) is offered as the tree below it,
+in its frame (``body=``); a model whose mesh or texture files are missing is compiled without
+them, as kinematics needs none; equality constraints (coupled joints, closed loops) are named
+in a warning and not imposed. Checked against ``mj_kinematics`` on the MuJoCo Menagerie
+(``tests/test_real_mjcf_models.py``).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 
 import pytorch_kinematics as pk
@@ -65,11 +74,12 @@ def _tf(m: Mat | None, dtype: torch.dtype) -> Transform3d | None:
     return None if m is None else matrix_to_transform(m, dtype)
 
 
-def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: ANN001
+def _mjcf_tree(m, root_id: int, dtype: torch.dtype, with_sites: bool = True) -> pk_frame.Frame:  # noqa: ANN001
     import mujoco
 
     hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
-    kinds = {int(mujoco.mjtJoint.mjJNT_BALL): "ball", int(mujoco.mjtJoint.mjJNT_FREE): "free"}
+    free = int(mujoco.mjtJoint.mjJNT_FREE)
+    kinds = {int(mujoco.mjtJoint.mjJNT_BALL): "ball", free: "free"}
     body_name = [m.body(i).name or f"body{i}" for i in range(m.nbody)]
     body_name[0] = m.body(0).name or "world"
     names: dict[str, str] = {}
@@ -96,6 +106,11 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
             raise ValueError(
                 f"frame name {name!r} is used by {names[name]} and by {what}; rename one "
                 "(pk chains need unique frame names)"
+                + (
+                    ", or pass sites=False to leave site frames out"
+                    if "site" in what + names[name]
+                    else ""
+                )
             )
         names[name] = what
         return name
@@ -104,7 +119,7 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
     for i in range(1, m.nbody):
         children.setdefault(int(m.body_parentid[i]), []).append(i)
     sites: dict[int, list[int]] = {}
-    for i in range(m.nsite):
+    for i in range(m.nsite if with_sites else 0):
         sites.setdefault(int(m.site_bodyid[i]), []).append(i)
 
     def visuals(bid: int) -> list[pk_frame.Visual]:
@@ -119,19 +134,29 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
                 )
         return out
 
-    def body_frames(bid: int) -> tuple[pk_frame.Frame, pk_frame.Frame]:
-        """(first frame, body frame) of body ``bid``: its virtual joint frames, then itself."""
+    def body_frames(bid: int, floating: bool = False) -> tuple[pk_frame.Frame, pk_frame.Frame]:
+        """(first frame, body frame) of body ``bid``: its virtual joint frames, then itself.
+
+        ``floating``: ``bid`` is a floating-base root, at the identity, its free joint left out.
+        """
         name = claim(body_name[bid], f"body {bid}")
-        offset = quat_pos_matrix(m.body_quat[bid], m.body_pos[bid])
+        offset = None if floating else quat_pos_matrix(m.body_quat[bid], m.body_pos[bid])
         joints = []
-        for k in range(int(m.body_jntnum[bid])):
+        for k in range(0 if floating else int(m.body_jntnum[bid])):
             jid = int(m.body_jntadr[bid]) + k
             jtype = int(m.jnt_type[jid])
             jname = joint_name[jid]
+            if jtype == free:
+                raise ValueError(
+                    f"joint {jname!r} of body {name!r} is a free joint (a floating base), which "
+                    f"a pk chain cannot hold; pass body={name!r} for the tree below it, in that "
+                    "body's frame"
+                )
             if jtype not in (hinge, slide):
                 raise ValueError(
                     f"joint {jname!r} of body {name!r} is a {kinds.get(jtype, jtype)} joint; "
-                    "only hinge and slide joints are supported"
+                    "only hinge and slide joints are supported (a ball joint can be written "
+                    "as three hinges)"
                 )
             axis = [float(v) for v in m.jnt_axis[jid]]
             ref = float(m.qpos0[int(m.jnt_qposadr[jid])])
@@ -211,11 +236,14 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype) -> pk_frame.Frame:  # noqa: 
         root.link.visuals = visuals(0)
         recurse(root, 0)
         return root
-    if int(m.body_jntnum[root_id]) != 0:
+    adr, num = int(m.body_jntadr[root_id]), int(m.body_jntnum[root_id])
+    if any(int(m.jnt_type[j]) != free for j in range(adr, adr + num)):
         raise ValueError(
-            f"root body {body_name[root_id]!r} has joints; pick its parent (or the world) as root"
+            f"root body {body_name[root_id]!r} has hinge, slide or ball joints; pick its parent "
+            "(or the world) as root"
         )
-    root, last = body_frames(root_id)
+    # a floating base: the tree below it in its own frame, which its free joint never moves
+    root, last = body_frames(root_id, floating=num > 0)
     recurse(last, root_id)
     return root
 
@@ -230,7 +258,53 @@ def _model(data: str | bytes | object, assets: dict[str, bytes] | None):  # noqa
             return mujoco.MjModel.from_xml_path(str(path), assets)
         return mujoco.MjModel.from_xml_string(text, assets=assets)
     except ValueError as err:  # MuJoCo's compiler: "XML Error: ...\nElement '...', line N\n"
+        lines = _lines(err)
+        if not any(ln.startswith("Error: Error opening file") for ln in lines):
+            raise ValueError("MuJoCo cannot compile the MJCF: " + "; ".join(lines)) from None
+    # an asset file is missing (meshes are often not shipped with a model's XML): kinematics
+    # never needs one, so compile the model without mesh, height-field, skin and texture files
+    try:
+        if path is not None:
+            spec = mujoco.MjSpec.from_file(str(path), assets=assets)
+        else:
+            spec = mujoco.MjSpec.from_string(text, assets=assets)
+        _drop_asset_files(spec)
+        model = spec.compile()
+    except ValueError as err:
         raise ValueError("MuJoCo cannot compile the MJCF: " + "; ".join(_lines(err))) from None
+    warnings.warn(
+        f"MJCF {lines[0].removeprefix('Error: ')}: compiled without mesh, height-field, skin and "
+        "texture files (the kinematics is exact; mesh geoms are spheres in the frames' visuals)",
+        UserWarning,
+        stacklevel=3,
+    )
+    return model
+
+
+def _drop_asset_files(spec) -> None:  # noqa: ANN001
+    """Make ``spec`` compile without reading any asset file; body, joint and site frames stay.
+
+    A geom that names a mesh or height field (a primitive fitted to a mesh among them) becomes
+    a massless sphere; every body keeps a positive mass and inertia, which MuJoCo's compiler
+    insists on and which kinematics ignores.
+    """
+    import mujoco
+
+    t = mujoco.mjtGeom
+    for g in spec.geoms:
+        if g.meshname or g.hfieldname or g.type in (t.mjGEOM_MESH, t.mjGEOM_HFIELD, t.mjGEOM_SDF):
+            g.type, g.meshname, g.hfieldname = t.mjGEOM_SPHERE, "", ""
+            g.size = [1e-3, 0.0, 0.0]
+            g.mass = 0.0
+    for el in [*spec.meshes, *spec.hfields, *spec.skins]:
+        spec.delete(el)
+    for tex in spec.textures:
+        if tex.file or any(tex.cubefiles):
+            tex.file, tex.cubefiles = "", [""] * 6
+            tex.builtin = mujoco.mjtBuiltin.mjBUILTIN_FLAT
+            tex.width = tex.height = 2
+    spec.compiler.boundmass = max(spec.compiler.boundmass, 1e-9)
+    spec.compiler.boundinertia = max(spec.compiler.boundinertia, 1e-12)
 
 
 def _lines(err: BaseException) -> list[str]:
@@ -254,6 +328,8 @@ def build_chain_from_mjcf(
     dtype: torch.dtype = torch.float64,
     device: str | torch.device = "cpu",
     assets: dict[str, bytes] | None = None,
+    *,
+    sites: bool = True,
 ) -> pk.Chain:
     """Build a pk ``Chain`` from MJCF that reproduces MuJoCo's ``mj_kinematics`` exactly.
 
@@ -271,30 +347,86 @@ def build_chain_from_mjcf(
     MuJoCo's joint order; the fixed joints of body frames are ``"<body>_fixed_joint"``, suffixed
     the same way. So no two joints share a name, whichever body is the root.
 
+    Floating bases: a pk chain has no free joint, so a free joint (``<freejoint/>``) under the
+    root is refused by name. Pass ``body=<the floating body>`` instead: the chain is then the
+    tree below that body, in its frame (the root frame is the identity), with the remaining
+    joints in MuJoCo's order; MuJoCo's world pose of a frame is ``X_base @ chain pose``, with
+    ``X_base`` the pose the free joint's seven ``qpos`` give (``data.xpos``/``xmat`` of the
+    base). Ball joints are refused by name.
+
+    Missing asset files: model files are often shipped without their meshes. When MuJoCo cannot
+    open a mesh, height-field, skin or texture file, the model is compiled again without any of
+    them (through ``mujoco.MjSpec``), with a one-line ``UserWarning``: body, joint and site
+    frames are unchanged (MuJoCo places no body by its meshes), but the frames' visuals then
+    hold small spheres where the mesh geoms were.
+
+    Coupled joints: equality constraints (a joint coupling, a ``connect`` or ``weld`` closing a
+    kinematic loop, a tendon equality) are not kinematics: like ``mj_kinematics``, the chain
+    treats every joint as independent, and a model with any of them gets a one-line
+    ``UserWarning`` naming them. Impose the coupling on ``q`` yourself (for a ``joint``
+    equality, ``q2 = polycoef(q1)``). Tendons, actuators and keyframes are ignored.
+
     Args:
         data: MJCF text (str or bytes, with or without an XML declaration) or a path to a file.
             Needs the ``mujoco`` package.
-        body: name or id of the root body; None for MuJoCo's world body.
+        body: name or id of the root body; None for MuJoCo's world body. A body with joints
+            can be the root only if its joint is free (a floating base, see above).
         dtype: floating dtype of the chain.
         device: device of the chain.
         assets: optional MuJoCo assets dict (file name -> bytes), passed to
             ``MjModel.from_xml_path`` for a path (files not in it, ``<include>`` among them,
             are read relative to the file's directory) or ``MjModel.from_xml_string`` for text.
+        sites: False leaves the site frames out (for a model that names a site like a body:
+            MuJoCo keeps separate namespaces, a pk chain has one).
 
     Returns:
         An ordinary ``pytorch_kinematics.Chain``.
 
     Raises:
         TypeError: ``data`` is not text, bytes or a path, or ``dtype`` is not floating.
-        ValueError: a ball or free joint (named), a root body with joints, or two frames with
-            the same name (a generated body, site or virtual frame name is refused, not renamed,
-            when another frame has it).
+        ValueError: a ball or free joint (named), a root body with other joints than a free
+            one, MuJoCo's compiler error (one line), or two frames with the same name (a
+            generated body, site or virtual frame name is refused, not renamed, when another
+            frame has it).
     """
     check_dtype(dtype)
     m = _model(data, assets)
     root_id = _root_body(m, body)
-    root = _mjcf_tree(m, root_id, dtype)
+    root = _mjcf_tree(m, root_id, dtype, with_sites=sites)
+    _warn_couplings(m)
     return pk.Chain(root, dtype=dtype).to(device=device)
+
+
+def _warn_couplings(m) -> None:  # noqa: ANN001
+    """One-line warning naming the model's equality constraints (see build_chain_from_mjcf)."""
+    import mujoco
+
+    if m.neq == 0:
+        return
+    kind = {int(v): v.name.removeprefix("mjEQ_").lower() for v in mujoco.mjtEq.__members__.values()}
+
+    def what(i: int) -> str:
+        if m.equality(i).name:
+            return f"{kind.get(int(m.eq_type[i]), '?')} {m.equality(i).name!r}"
+        o, eq = mujoco.mjtObj, mujoco.mjtEq
+        typ = {int(eq.mjEQ_JOINT): o.mjOBJ_JOINT, int(eq.mjEQ_TENDON): o.mjOBJ_TENDON}.get(
+            int(m.eq_type[i]), int(m.eq_objtype[i])
+        )
+        objs = [
+            mujoco.mj_id2name(m, int(typ), int(oid)) or str(int(oid))
+            for oid in (m.eq_obj1id[i], m.eq_obj2id[i])
+            if int(oid) >= 0
+        ]
+        return f"{kind.get(int(m.eq_type[i]), '?')} of {' and '.join(map(repr, objs))}"
+
+    shown = [what(i) for i in range(min(int(m.neq), 3))]
+    more = f" and {m.neq - 3} more" if m.neq > 3 else ""
+    warnings.warn(
+        f"MJCF equality constraints ({', '.join(shown)}{more}) couple joints or close loops; "
+        "the chain, like mj_kinematics, treats every joint as independent",
+        UserWarning,
+        stacklevel=3,
+    )
 
 
 def build_serial_chain_from_mjcf(
@@ -304,6 +436,8 @@ def build_serial_chain_from_mjcf(
     dtype: torch.dtype = torch.float64,
     device: str | torch.device = "cpu",
     assets: dict[str, bytes] | None = None,
+    *,
+    sites: bool = True,
 ) -> pk.SerialChain:
     """Build a pk ``SerialChain`` from MJCF (MuJoCo's kinematics, see above).
 
@@ -314,6 +448,7 @@ def build_serial_chain_from_mjcf(
         dtype: floating dtype of the chain.
         device: device of the chain.
         assets: optional MuJoCo assets dict.
+        sites: False leaves the site frames out.
 
     Returns:
         An ordinary ``pytorch_kinematics.SerialChain`` that works in any dtype.
@@ -323,5 +458,5 @@ def build_serial_chain_from_mjcf(
     """
     from ._serial import serial_chain
 
-    chain = build_chain_from_mjcf(data, dtype=dtype, assets=assets)
+    chain = build_chain_from_mjcf(data, dtype=dtype, assets=assets, sites=sites)
     return serial_chain(chain, end_link_name, root_link_name or None).to(device=device)
