@@ -192,6 +192,10 @@ def matmul(a: Tensor, b: Tensor) -> Tensor:
     return bilinear(torch.matmul, a, b)
 
 
+def _zmul(a: Tensor, b: Tensor) -> Tensor:  # an exact zero factor is an absent term: 0 * inf = 0
+    return torch.where((a == 0) | (b == 0), 0.0, a * b)
+
+
 def div(a: Tensor, b: Tensor) -> Tensor:
     """Quotient series ``a / b`` by the recurrence ``b_0 c_j = a_j - sum_{p<j} c_p b_(j-p)``.
 
@@ -226,15 +230,19 @@ def exp(x: Tensor) -> Tensor:
 
 
 def log(x: Tensor) -> Tensor:
-    """``log(x)`` from ``x y' = x'``: ``x_0 y_j = x_j - (1/j) sum_{p=1..j-1} p y_p x_(j-p)``."""
-    order = x.shape[0] - 1
+    """``log(x)`` on the ratios ``u = x / x_0``: ``y_j = u_j - (1/j) sum_{p<j} p y_p u_(j-p)``.
+
+    The ratios keep ``log(1e300 + 1e305 e)`` finite (``y_p x_(j-p)`` overflows although every
+    coefficient, ``(-1)^(j+1) 1e5^j / j``, is representable).
+    """
     out = [torch.log(x[0])]
-    for j in range(1, order + 1):
-        acc = x[j]
+    u = x[1:] / x[0]
+    for j in range(1, x.shape[0]):
+        acc = u[j - 1]
         for p in range(1, j):
-            acc = acc - (p / j) * out[p] * x[j - p]
-        out.append(acc / x[0])
-    return torch.stack(out, 0)
+            acc = acc - ((p / j) * out[p]) * u[j - p - 1]
+        out.append(acc)
+    return torch.stack(torch.broadcast_tensors(*out), 0)
 
 
 def _trig_pair(x: Tensor, hyperbolic: bool) -> tuple[Tensor, Tensor]:
@@ -266,11 +274,9 @@ def sinh_cosh(x: Tensor) -> tuple[Tensor, Tensor]:
 def _pow_at_zero(x1: Tensor, r: float | Tensor, order: int) -> list[Tensor]:
     """Coefficients ``1..K`` of ``x ** r`` at a zero primal (``x = x1 e + ...``, real ``r``).
 
-    ``x ** r = O(e^r)``, so every coefficient ``j < r`` is exactly 0; for ``j > r`` the
-    derivative is infinite, with the sign of torch's derivative of ``x ** r`` along ``x1``:
-    ``binom(r, j) sign(x1)^j inf`` (NaN where ``x1 == 0``, decided by higher terms). (``j == r``
-    is an integer exponent, which callers send to :func:`pow_int`.) Detached: an infinite value
-    has no gradient, and an untaken ``torch.where`` branch must not make NaNs.
+    ``x ** r = O(e^r)``: coefficients ``j < r`` are 0, those ``j > r`` ``binom(r, j) sign(x1)^j
+    inf`` (NaN where ``x1 == 0``; ``j == r`` is an integer exponent, for :func:`pow_int`).
+    Detached: an infinite value has no gradient, an untaken ``where`` branch must make no NaN.
     """
     rt = torch.as_tensor(r, dtype=x1.dtype, device=x1.device)
     s1 = torch.sign(x1.detach())
@@ -292,44 +298,70 @@ def _concrete(t: Tensor) -> bool:
     return wrapped is None or not wrapped(t)
 
 
-def _pow_series(x: Tensor, r: float | Tensor) -> Tensor:
+def _pow_faa(x: Tensor, x0: Tensor, r: float | Tensor) -> list[Tensor]:
+    """Coefficients ``1..K`` of ``x ** r``: ``sum_k binom(r, k) x0^(r-k) [(x - x0)^k]_j``.
+
+    Faa di Bruno, no ratio ``x_p / x_0``: the rare path of a subnormal or non-finite primal
+    (``sqrt(1e-310 + e)``: coefficient 1 is 5e154, the ratio overflows; ``sqrt(inf + e)``: 0,
+    not ``0 * inf``). Exact zero coefficients are absent terms (as nested jvp skips a zero
+    tangent); a constant keeps ``0 * f'(x_0)``.
+    """
+    order, rt = x.shape[0] - 1, torch.as_tensor(r, dtype=x.dtype, device=x.device)
+    xt = torch.cat([torch.zeros_like(x[:1]), x[1:]], 0)
+    binom, pk, out = torch.ones_like(rt), xt, [torch.zeros_like(x[0])] * order
+    zk: list[Tensor] = []
+    const = (x[1:] == 0).all(0)  # a constant: sum_(k<=j) 0 * f^(k)(x0), as jvp of a zero tangent
+    neg = (x0 < 0) & (rt != torch.round(rt))  # -inf: nan, as torch's sqrt'(-inf) (not pow's 0)
+    for k in range(1, order + 1):
+        pk, binom = pk if k == 1 else mul(pk, xt), binom * (rt - (k - 1)) / k
+        ak = torch.where(neg, math.nan, binom * torch.pow(x0, rt - k))
+        zk.append(ak * 0 if k == 1 else zk[-1] + ak * 0)
+        for j in range(k, order + 1):
+            out[j - 1] = out[j - 1] + _zmul(ak, pk[j])
+    return [torch.where(const, z, o) for z, o in zip(zk, out)]
+
+
+def _pow_series(x: Tensor, r: float | Tensor, odd_at_neg_zero: bool = False) -> Tensor:
     """``x ** r`` by the recurrence ``j y_j = sum_{p=1..j} (r p - (j - p)) (x_p / x_0) y_(j-p)``.
 
-    The ratios ``x_p / x_0`` are formed before the products: ``x_p y_(j-p)`` overflows for a
-    base near 1e300 (and underflows near 1e-300) although every coefficient is representable,
-    while ``x_p / x_0`` is the relative size of the input's terms, ~1 in any sensible input
-    (it overflows only for a subnormal base with terms of order one, whose coefficients from
-    the second on overflow anyway; ``y_k / x_0`` would overflow at the ends for ``r < 0``).
+    The ratios ``x_p / x_0`` come first: ``x_p y_(j-p)`` overflows for a base near 1e300
+    although every coefficient is representable, while ``x_p / x_0`` is ~1 in sensible inputs.
 
-    A zero primal takes :func:`_pow_at_zero`; the recurrence itself runs on a base whose zero
-    primals are replaced by 1 (double ``where``: no 0/0 in its values or its backward).
+    Rare paths (one check of the primal): a zero primal takes :func:`_pow_at_zero` (negated
+    at -0.0 if ``odd_at_neg_zero``), a subnormal or non-finite one :func:`_pow_faa`; the
+    recurrence runs on a base whose special primals are 1 (double ``where``: no 0/0 anywhere).
     """
-    order = x.shape[0] - 1
-    x0 = x[0]
-    zero = x0 == 0
-    guarded = not (_concrete(x0) and not bool(zero.any()))  # the common case: no zero primal
-    safe = torch.where(zero, torch.ones_like(x0), x0) if guarded else x0
+    order, x0, fi = x.shape[0] - 1, x[0], torch.finfo(x.dtype)
+    a0 = torch.abs(x0.detach())
+    if _concrete(x0):  # one pass and one read of the extremes (NaN too)
+        lo, top = torch.stack(torch.aminmax(a0)).tolist() if a0.numel() else (1.0, 1.0)
+    guarded = not (_concrete(x0) and fi.tiny <= lo and top <= fi.max)  # all normal
+    normal = (a0 >= fi.tiny) & (a0 <= fi.max) if guarded else None
+    safe = torch.where(normal, x0, torch.ones_like(x0)) if normal is not None else x0
     u = x / safe
     out = [torch.pow(safe, r)]
     for j in range(1, order + 1):
         acc = _total((r * p - (j - p)) * u[p] * out[j - p] for p in range(1, j + 1))
         out.append(acc / j)
-    if not guarded:
-        return torch.stack(torch.broadcast_tensors(*out), 0)
-    p0 = torch.pow(x0, r)
-    at0 = _pow_at_zero(x[1], r, order) if order else []  # (order 0: compose_derivative's f')
-    hi = [torch.where(zero, at0[j - 1], out[j]) for j in range(1, order + 1)]
-    return torch.stack(torch.broadcast_tensors(p0, *hi), 0)
+    if not guarded or not order:  # (order 0: compose_derivative's f')
+        return torch.stack(torch.broadcast_tensors(torch.pow(x0, r), *out[1:]), 0)
+    zero, special = x0 == 0, safe != x0  # (NaN != 1 too)
+    at0 = _pow_at_zero(x[1], r, order)
+    if odd_at_neg_zero:  # torch: sqrt'(-0.0) = 1 / (2 * -0.0) = -inf, rsqrt'(-0.0) = +inf
+        at0 = [torch.where(torch.signbit(x0), -a, a) for a in at0]
+    faa = _pow_faa(x, torch.where(zero, torch.ones_like(x0), x0), r)
+    ys = [torch.where(zero, z, torch.where(special, f, y)) for z, f, y in zip(at0, faa, out[1:])]
+    return torch.stack(torch.broadcast_tensors(torch.pow(x0, r), *ys), 0)
 
 
-def pow_scalar(x: Tensor, r: float) -> Tensor:
+def pow_scalar(x: Tensor, r: float, odd_at_neg_zero: bool = False) -> Tensor:
     """``x ** r`` for a real exponent, from ``x y' = r x' y`` (see :func:`_pow_series`).
 
     At a zero primal the coefficients ``j < r`` are 0 and those past ``r`` are infinite (as
     torch's derivatives of ``x ** r`` at 0); integer exponents belong to :func:`pow_int`, which
-    is exact there.
+    is exact there. ``odd_at_neg_zero``: those change sign at -0.0 (torch's ``sqrt``/``rsqrt``).
     """
-    return _pow_series(x, r)
+    return _pow_series(x, r, odd_at_neg_zero)
 
 
 def pow_int(x: Tensor, n: int) -> Tensor:
