@@ -162,10 +162,10 @@ def test_torch_func_grad_and_jacrev_over_plain_parameters():
 
 def test_unsupported_op_raises_naming_it():
     x = th.variable(torch.tensor([0.1, 0.2], dtype=f64), 2)
-    with pytest.raises(NotImplementedError, match=r"torch\.erf.*no hypercomplex rule"):
-        torch.erf(x)
-    with pytest.raises(NotImplementedError, match="cumsum"):
-        x.cumsum(0)
+    with pytest.raises(NotImplementedError, match=r"torch\.lgamma.*no hypercomplex rule"):
+        torch.lgamma(x)
+    with pytest.raises(NotImplementedError, match="i0"):
+        x.i0()
     with pytest.raises(NotImplementedError, match="drop its derivatives"):
         float(x[0])
 

@@ -51,6 +51,13 @@ __all__ = [
 ]
 
 
+#: The recurrences read coefficient stacks through one ``unbind`` (or ``split``) each: autograd
+#: writes the backward of every ``x[p]`` (or ``x[p:p+1]``) as a zero-filled gradient of the
+#: whole stack, once per read, while an ``unbind``'s backward is one ``stack``. An MLP at hyper
+#: time (1-64-64-7, SiLU and tanh, order 4, 1e4 samples) spent 70 % of its backward filling zeros.
+_UNBIND = True
+
+
 def _total(terms: Iterable[Tensor]) -> Tensor:
     """Sum of a non-empty sequence of tensors (typed, unlike ``sum``)."""
     it = iter(terms)
@@ -167,12 +174,15 @@ def bilinear(f: Callable[[Tensor, Tensor], Tensor], a: Tensor, b: Tensor) -> Ten
     """
     order = a.shape[0] - 1
     if max(a[0].numel(), b[0].numel()) > _LOOP_THRESHOLD:
-        # slices keep a length-1 leading axis: ``f`` may index it (an einsum's order letter)
+        # slices keep a length-1 leading axis: ``f`` may index it (an einsum's order letter);
+        # one split per operand, whose backward is one concatenation (a slice's backward
+        # writes a zero-filled gradient of the whole stack, once per slice)
+        sa, sb = a.split(1), b.split(1)
         out = []
         for j in range(order + 1):
-            acc = f(a[0:1], b[j : j + 1])
+            acc = f(sa[0], sb[j])
             for p in range(1, j + 1):
-                acc = acc + f(a[p : p + 1], b[j - p : j - p + 1])
+                acc = acc + f(sa[p], sb[j - p])
             out.append(acc)
         return torch.cat(out, 0)
     pi, qi, si = _pair_index(order, a.device)
@@ -203,12 +213,13 @@ def div(a: Tensor, b: Tensor) -> Tensor:
     coefficient that depends on it.
     """
     order = a.shape[0] - 1
-    b0 = b[0]
+    a_, b_ = a.unbind(0), b.unbind(0)  # see _UNBIND
+    b0 = b_[0]
     out: list[Tensor] = []
     for j in range(order + 1):
-        acc = a[j]
+        acc = a_[j]
         for p in range(j):
-            acc = acc - out[p] * b[j - p]
+            acc = acc - out[p] * b_[j - p]
         out.append(acc / b0)
     return torch.stack(torch.broadcast_tensors(*out), 0)
 
@@ -222,9 +233,10 @@ def reciprocal(b: Tensor) -> Tensor:
 def exp(x: Tensor) -> Tensor:
     """``exp(x)`` from ``y' = y x'``: ``j y_j = sum_{p=1..j} p x_p y_(j-p)``."""
     order = x.shape[0] - 1
-    out = [torch.exp(x[0])]
+    xs = x.unbind(0)  # see _UNBIND
+    out = [torch.exp(xs[0])]
     for j in range(1, order + 1):
-        acc = _total(p * x[p] * out[j - p] for p in range(1, j + 1))
+        acc = _total(p * xs[p] * out[j - p] for p in range(1, j + 1))
         out.append(acc / j)
     return torch.stack(out, 0)
 
@@ -235,8 +247,9 @@ def log(x: Tensor) -> Tensor:
     The ratios keep ``log(1e300 + 1e305 e)`` finite (``y_p x_(j-p)`` overflows although every
     coefficient, ``(-1)^(j+1) 1e5^j / j``, is representable).
     """
-    out = [torch.log(x[0])]
-    u = x[1:] / x[0]
+    x0 = x[0]
+    out = [torch.log(x0)]
+    u = (x[1:] / x0).unbind(0)  # see _UNBIND
     for j in range(1, x.shape[0]):
         acc = u[j - 1]
         for p in range(1, j):
@@ -248,14 +261,16 @@ def log(x: Tensor) -> Tensor:
 def _trig_pair(x: Tensor, hyperbolic: bool) -> tuple[Tensor, Tensor]:
     # s' = c x', c' = -/+ s x': the pair is propagated together, as in jet's sin/cos rule.
     order = x.shape[0] - 1
+    xs = x.unbind(0)  # see _UNBIND
     if hyperbolic:
-        s, c = [torch.sinh(x[0])], [torch.cosh(x[0])]
+        s, c = [torch.sinh(xs[0])], [torch.cosh(xs[0])]
     else:
-        s, c = [torch.sin(x[0])], [torch.cos(x[0])]
+        s, c = [torch.sin(xs[0])], [torch.cos(xs[0])]
     sign = 1.0 if hyperbolic else -1.0
+    px = [p * xs[p] for p in range(order + 1)]
     for j in range(1, order + 1):
-        sj = _total(p * x[p] * c[j - p] for p in range(1, j + 1)) / j
-        cj = sign * _total(p * x[p] * s[j - p] for p in range(1, j + 1)) / j
+        sj = _total(px[p] * c[j - p] for p in range(1, j + 1)) / j
+        cj = sign * _total(px[p] * s[j - p] for p in range(1, j + 1)) / j
         s.append(sj)
         c.append(cj)
     return torch.stack(s, 0), torch.stack(c, 0)
@@ -338,7 +353,7 @@ def _pow_series(x: Tensor, r: float | Tensor, odd_at_neg_zero: bool = False) -> 
     guarded = not (_concrete(x0) and fi.tiny <= lo and top <= fi.max)  # all normal
     normal = (a0 >= fi.tiny) & (a0 <= fi.max) if guarded else None
     safe = torch.where(normal, x0, torch.ones_like(x0)) if normal is not None else x0
-    u = x / safe
+    u = (x / safe).unbind(0)  # see _UNBIND
     out = [torch.pow(safe, r)]
     for j in range(1, order + 1):
         acc = _total((r * p - (j - p)) * u[p] * out[j - p] for p in range(1, j + 1))
@@ -439,17 +454,18 @@ def riccati(
             1.7e-17), and every coefficient is proportional to it.
     """
     order = x.shape[0] - 1
-    y0, _ = torch.broadcast_tensors(y0, x[0])
+    xs = x.unbind(0)  # see _UNBIND
+    y0, _ = torch.broadcast_tensors(y0, xs[0])
     ys = [y0]
     for j in range(1, order + 1):
         if g0 is None:
-            gy = g(torch.stack(ys, 0))
-            ys.append(_total(p * x[p] * gy[j - p] for p in range(1, j + 1)) / j)
+            gy = g(torch.stack(ys, 0)).unbind(0)
+            ys.append(_total(p * xs[p] * gy[j - p] for p in range(1, j + 1)) / j)
             continue
-        acc = j * x[j] * g0
+        acc = j * xs[j] * g0
         if j > 1:  # g(y)_1.. from the series, its slot 0 replaced by g0
-            gy = g(torch.stack(ys, 0))
-            acc = acc + _total(p * x[p] * gy[j - p] for p in range(1, j))
+            gy = g(torch.stack(ys, 0)).unbind(0)
+            acc = acc + _total(p * xs[p] * gy[j - p] for p in range(1, j))
         ys.append(acc / j)
     return torch.stack(torch.broadcast_tensors(*ys), 0)
 
@@ -505,10 +521,11 @@ def inv(a: Tensor) -> Tensor:
         a: (K+1, ..., m, m) coefficients.
     """
     order = a.shape[0] - 1
-    x0 = torch.linalg.inv(a[0])
+    a_ = a.unbind(0)  # see _UNBIND
+    x0 = torch.linalg.inv(a_[0])
     out = [x0]
     for j in range(1, order + 1):
-        acc = _total(a[p] @ out[j - p] for p in range(1, j + 1))
+        acc = _total(a_[p] @ out[j - p] for p in range(1, j + 1))
         out.append(-(x0 @ acc))
     return torch.stack(out, 0)
 
@@ -524,12 +541,13 @@ def solve(a: Tensor, b: Tensor) -> Tensor:
         b: (K+1, ..., m, k) coefficients.
     """
     order = a.shape[0] - 1
-    lu, piv = torch.linalg.lu_factor(a[0])
+    a_, b_ = a.unbind(0), b.unbind(0)  # see _UNBIND
+    lu, piv = torch.linalg.lu_factor(a_[0])
     out: list[Tensor] = []
     for j in range(order + 1):
-        acc = b[j]
+        acc = b_[j]
         for p in range(1, j + 1):
-            acc = acc - a[p] @ out[j - p]
+            acc = acc - a_[p] @ out[j - p]
         out.append(torch.linalg.lu_solve(lu, piv, acc))
     return torch.stack(torch.broadcast_tensors(*out), 0)
 
@@ -555,15 +573,16 @@ def sin_1mcos_nilpotent(x: Tensor) -> tuple[Tensor, Tensor]:
         ``(s, d)``: (K, ...) coefficients 1..K of ``sin x`` and of ``1 - cos x``.
     """
     order = x.shape[0]
+    xs = x.unbind(0)  # see _UNBIND
     s: list[Tensor] = []
     d: list[Tensor] = []
     for m in range(1, order + 1):
-        sm = x[m - 1]
+        sm = xs[m - 1]
         for i in range(1, m - 1):
-            sm = sm - (i / m) * x[i - 1] * d[m - i - 1]
+            sm = sm - (i / m) * xs[i - 1] * d[m - i - 1]
         s.append(sm)
         if m == 1:
-            d.append(torch.zeros_like(x[0]))
+            d.append(torch.zeros_like(xs[0]))
             continue
         dm = _total(s[i - 1] * s[m - i - 1] for i in range(1, m))
         if m >= 4:
