@@ -24,6 +24,7 @@ from torch_hyper import dynamics as D
 from torch_hyper.dynamics import _rnea
 from torch_hyper.robots import iiwa7
 
+from ._pin import PinModel
 from ._refs import nested_derivatives, skew
 
 IIWA = str(iiwa7().urdf_path)
@@ -124,57 +125,6 @@ def planar_urdf(m1, m2, l1, lc1, lc2, i1, i2) -> str:
     <origin xyz="{l1} 0 0"/><axis xyz="0 0 1"/>
     <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
 </robot>"""
-
-
-# ------------------------------------------------------------------------- pinocchio glue
-def _pin():
-    return pytest.importorskip("pinocchio")
-
-
-class PinModel:
-    """Pinocchio model of a URDF, evaluated in our joint order (continuous joints: nq = 2)."""
-
-    def __init__(self, urdf: str, joint_names, from_file: bool = False):
-        pin = _pin()
-        self.pin = pin
-        self.model = pin.buildModelFromUrdf(urdf) if from_file else pin.buildModelFromXML(urdf)
-        self.data = self.model.createData()
-        names = list(self.model.names)
-        self.jid = [names.index(n) for n in joint_names]
-        self.vidx = [self.model.idx_vs[j] for j in self.jid]
-
-    def qpin(self, q):
-        out = np.zeros(self.model.nq)
-        for k, j in enumerate(self.jid):
-            i0 = self.model.idx_qs[j]
-            if self.model.nqs[j] == 2:
-                out[i0 : i0 + 2] = (math.cos(q[k]), math.sin(q[k]))
-            else:
-                out[i0] = q[k]
-        return out
-
-    def vpin(self, v):
-        out = np.zeros(self.model.nv)
-        out[self.vidx] = v
-        return out
-
-    def rnea(self, q, v, a):
-        return self.pin.rnea(self.model, self.data, self.qpin(q), self.vpin(v), self.vpin(a))[
-            self.vidx
-        ]
-
-    def mass(self, q):
-        m = self.pin.crba(self.model, self.data, self.qpin(q))
-        m = np.triu(m) + np.triu(m, 1).T
-        return m[np.ix_(self.vidx, self.vidx)]
-
-    def rate(self, q, v, a, j):
-        """tau' = dtau/dq v + dtau/dv a + M j (chain rule)."""
-        dq, dv, _ = self.pin.computeRNEADerivatives(
-            self.model, self.data, self.qpin(q), self.vpin(v), self.vpin(a)
-        )
-        ix = np.ix_(self.vidx, self.vidx)
-        return dq[ix] @ v + dv[ix] @ a + self.mass(q) @ j
 
 
 def _states(rng, b, n):

@@ -6,7 +6,6 @@ also defines what a URDF may omit), MuJoCo's ``mj_inverse``, and literal expecte
 
 from __future__ import annotations
 
-import math
 import re
 
 import numpy as np
@@ -16,6 +15,8 @@ import torch
 import torch_hyper as th
 from torch_hyper import dynamics as D
 from torch_hyper.robots import iiwa7
+
+from ._pin import PinModel
 
 IIWA = str(iiwa7().urdf_path)
 
@@ -53,58 +54,13 @@ def edge_urdf(jt1="revolute", jt2="revolute", ax1="0 0 1", ax2="1 0 0", j2="j2",
     )
 
 
-class Pin:
-    """Pinocchio model of a URDF text in our joint order (continuous joints: nq = 2)."""
-
-    def __init__(self, urdf: str, joint_names):
-        self.pin = pytest.importorskip("pinocchio")
-        self.model = self.pin.buildModelFromXML(urdf)
-        self.data = self.model.createData()
-        names = list(self.model.names)
-        jid = [names.index(n) for n in joint_names]
-        self.jid = jid
-        self.vidx = [self.model.idx_vs[j] for j in jid]
-
-    def qpin(self, q):
-        out = np.zeros(self.model.nq)
-        for k, j in enumerate(self.jid):
-            i0 = self.model.idx_qs[j]
-            if self.model.nqs[j] == 2:
-                out[i0 : i0 + 2] = (math.cos(q[k]), math.sin(q[k]))
-            else:
-                out[i0] = q[k]
-        return out
-
-    def vpin(self, v):
-        out = np.zeros(self.model.nv)
-        out[self.vidx] = v
-        return out
-
-    def rnea(self, q, v, a):
-        tau = self.pin.rnea(self.model, self.data, self.qpin(q), self.vpin(v), self.vpin(a))
-        return tau[self.vidx]
-
-    def mass(self, q):
-        m = self.pin.crba(self.model, self.data, self.qpin(q))
-        m = np.triu(m) + np.triu(m, 1).T
-        return m[np.ix_(self.vidx, self.vidx)]
-
-    def rate(self, q, v, a, j):
-        """tau' = dtau/dq v + dtau/dv a + M j (chain rule)."""
-        dq, dv, _ = self.pin.computeRNEADerivatives(
-            self.model, self.data, self.qpin(q), self.vpin(v), self.vpin(a)
-        )
-        ix = np.ix_(self.vidx, self.vidx)
-        return dq[ix] @ v + dv[ix] @ a + self.mass(q) @ j
-
-
 def _one_line(e: pytest.ExceptionInfo) -> str:
     msg = str(e.value)
     assert "\n" not in msg
     return msg
 
 
-def _assert_plain_matches_pinocchio(model: D.RigidBodyModel, ref: Pin, seed: int = 0) -> None:
+def _assert_plain_matches_pinocchio(model: D.RigidBodyModel, ref: PinModel, seed: int = 0) -> None:
     rng = np.random.default_rng(seed)
     for _ in range(3):
         q, v, a = rng.normal(size=(3, model.dof))
@@ -118,7 +74,7 @@ def test_leading_whitespace_and_byte_order_marks_are_read(tmp_path):
     """Fails before the fix: text with whitespace before ``<?xml`` (a triple-quoted literal)
     was refused as not well-formed, a str with a byte-order mark was taken for a file path."""
     text = edge_urdf()
-    ref = Pin(text, ("j1", "j2"))
+    ref = PinModel(text, ("j1", "j2"))
     path = tmp_path / "indented.urdf"
     path.write_text("\n   " + text)
     for data in ("\n   " + text, "\ufeff" + text, b"\r\n" + text.encode(), path, str(path)):
@@ -186,7 +142,7 @@ def test_mass_matrix_takes_lists_and_refuses_a_0d_q():
     a one-joint model was accepted (its coefficient axis taken for the joint axis) where
     ``inverse_dynamics`` refuses it, and for others the error said '1 joint values'."""
     model = D.from_urdf(IIWA)
-    ref = Pin(open(IIWA).read(), model.joint_names)
+    ref = PinModel(open(IIWA).read(), model.joint_names)
     q = [0.3, -0.5, 0.7, 1.1, -0.2, 0.4, 0.9]
     np.testing.assert_allclose(model.mass_matrix(q).numpy(), ref.mass(np.array(q)), atol=1e-13)
     with pytest.raises(ValueError) as e:
@@ -203,7 +159,7 @@ def test_mass_matrix_takes_lists_and_refuses_a_0d_q():
         single.inverse_dynamics(*(torch.tensor(0.3, dtype=torch.float64),) * 3)
     np.testing.assert_allclose(
         single.mass_matrix(torch.tensor([0.3], dtype=torch.float64)).numpy(),
-        Pin(one, ("j1",)).mass(np.array([0.3])),
+        PinModel(one, ("j1",)).mass(np.array([0.3])),
         atol=1e-14,
     )
 
@@ -290,7 +246,7 @@ def test_merged_rotated_inertias_match_pinocchio(jt1, jt2, ax1, ax2):
     mass matrix against Pinocchio."""
     text = edge_urdf(jt1, jt2, ax1, ax2)
     model = D.from_urdf(text, gravity=(1.0, 2.0, -9.0))
-    ref = Pin(text, model.joint_names)
+    ref = PinModel(text, model.joint_names)
     ref.model.gravity.linear = np.array([1.0, 2.0, -9.0])
     _assert_plain_matches_pinocchio(model, ref)
     rng = np.random.default_rng(1)
