@@ -323,9 +323,38 @@ def test_uncovered_pk_calls_raise_clearly() -> None:
         chain.forward_kinematics(q)
     with torch_hyper.lift(4):
         tf = chain.forward_kinematics(q)
-        # a pk function outside the covered set: fails naming the torch op it needed
-        with pytest.raises(NotImplementedError, match=r"torch_hyper: torch\.\S+ has no hyper"):
-            pk.matrix_to_quaternion(tf.get_matrix()[:, :3, :3])
+        # a pk function outside the covered set fails naming what it needed (so3_log_map
+        # branches on a Python float of its input)
+        with pytest.raises(NotImplementedError, match=r"torch_hyper: .*drop its derivatives"):
+            pk.so3_log_map(tf.get_matrix()[:, :3, :3])
+
+
+@pytest.mark.parametrize(
+    "convert",
+    [
+        pk.matrix_to_quaternion,
+        lambda m: pk.matrix_to_euler_angles(m, "XYZ"),
+        pk.matrix_to_axis_angle,
+        lambda m: pk.quaternion_to_axis_angle(pk.matrix_to_quaternion(m)),
+        pk.matrix_to_rotation_6d,
+    ],
+    ids=["quaternion", "euler", "axis_angle", "quat_to_axis_angle", "rotation_6d"],
+)
+def test_pk_rotation_conversions_of_hyper_poses_match_nested_jvp(convert) -> None:
+    """pk's rotation conversions (max/argmax selections, masked sqrt, atan2) on a lifted FK,
+    against nested jvp through pk's plain functions, order 4."""
+    chain = _chain("iiwa7")
+    qc = torch.rand(5, 3, 7, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
+    with torch_hyper.lift(4):
+        rot = chain.forward_kinematics(HyperTensor.from_coeffs(qc)).get_matrix()[:, :3, :3]
+        got = convert(rot).derivatives()
+
+    def plain(t):
+        q = sum(qc[j] * t**j for j in range(5))
+        return convert(chain.forward_kinematics(q).get_matrix()[:, :3, :3])
+
+    want = torch.stack(nested_jvp_derivatives(plain, torch.zeros((), dtype=torch.float64), 4))
+    torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-10 * float(want.abs().max()))
 
 
 def test_bridge_input_errors() -> None:

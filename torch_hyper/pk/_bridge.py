@@ -26,7 +26,10 @@ functions here enter that mode themselves):
 * ``SerialChain.forward_kinematics(q, end_only=True/False)`` with the serial chain's joints;
 * ``SerialChain.jacobian(q)``: the hyper geometric Jacobian (B, 6, n), i.e. the Taylor
   expansion of J(q(t));
-* ``Transform3d.get_matrix()`` on those results.
+* ``Transform3d.get_matrix()`` on those results;
+* pk's rotation conversions of those matrices: ``matrix_to_quaternion``,
+  ``matrix_to_euler_angles``, ``matrix_to_axis_angle``, ``matrix_to_rotation_6d``,
+  ``quaternion_to_axis_angle`` (their max/argmax selections decide on the primal).
 
 These are the calls the tests check against nested ``torch.func.jvp`` (tests/test_pk_bridge.py).
 
@@ -34,8 +37,9 @@ pk's default ``analytical_grad=True`` attaches a first-order ``autograd.Function
 ``q.detach()``; with hyper inputs that would cut the coefficients' autograd graph. The functions
 here always call ``analytical_grad=False``, and ``lift`` keeps unmodified pk calls off that
 path. Any other pk function given a HyperTensor runs only through the HyperTensor op table, never
-plain-tensor maths: it raises ``NotImplementedError`` naming the torch op that has no rule (e.g.
-``matrix_to_quaternion``, hence ``repr`` of a hyper ``Transform3d`` and pk's IK solvers), or,
+plain-tensor maths: it raises ``NotImplementedError`` naming the torch op that has no rule or
+the Python value it needed (e.g. ``so3_log_map``, which branches on a float of its input, and
+pk's IK solvers), or,
 where every op it uses has a rule, it runs but is not checked here (e.g. ``Transform3d.
 transform_points``, ``compose``, ``inverse``). pk FK outside ``lift`` raises ``TypeError`` (pk
 would write hyper values into plain buffers).
