@@ -1,6 +1,6 @@
 """Activations and other elementwise composites: erf, GELU, SiLU, softplus, ELU family, ...
 
-Smooth ones are series kernels (``compose_derivative``, ``riccati``-based ``sigmoid``/``tanh``)
+Smooth ones are series kernels (``compose_derivative``, the Riccati-type ``sigmoid``/``tanh``)
 with torch's own op on the primal as coefficient 0. Piecewise ones choose the piece on the
 primal; at a kink the series is what nested ``torch.func.jvp`` through torch's op gives (its
 backward formulas decide, checked in ``tests/test_composite_rules.py``):
