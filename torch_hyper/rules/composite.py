@@ -183,29 +183,35 @@ def prod(a: HyperTensor, *args: Any, **kw: Any) -> Any:
     return _with(p0, wrap(_prod_last(moved).reshape((c.shape[0],) + p0.shape)))
 
 
-@implements(*ops("cumsum"))
-def cumsum(a: HyperTensor, dim: int, *, dtype: Any = None) -> Any:
-    p0 = torch.cumsum(a.primal, dim, dtype=dtype)
-    c = a._coeffs if dtype is None else a._coeffs.to(dtype)
-    if a.ndim == 0:
-        return _with(p0, wrap(c.clone()))
-    return _with(p0, wrap(torch.cumsum(c, dims(dim, a.ndim))))
-
-
-@implements(*ops("cumprod"))
-def cumprod(a: HyperTensor, dim: int, *, dtype: Any = None) -> Any:
-    """Prefix products by a Hillis-Steele scan: ``log2 n`` Cauchy products, no division."""
-    p0 = torch.cumprod(a.primal, dim, dtype=dtype)
-    c = a._coeffs if dtype is None else a._coeffs.to(dtype)
-    if a.ndim == 0:
-        return _with(p0, wrap(c.clone()))
-    c = c.movedim(dims(dim, a.ndim), -1)
+def _prefix_products(c: Tensor, d: int) -> Tensor:
+    """Prefix products of a series along stack dim ``d`` by a Hillis-Steele scan: ``log2 n``
+    Cauchy products, no division (exact with zeros)."""
+    c = c.movedim(d, -1)
     n, step = c.shape[-1], 1
     while step < n:
         head, tail = c[..., :step], S.mul(c[..., step:], c[..., : n - step])
         c = torch.cat([head, tail], -1)
         step *= 2
-    return _with(p0, wrap(c.movedim(-1, dims(dim, a.ndim))))
+    return c.movedim(-1, d)
+
+
+def _cumulative(name: str, scan: Any) -> None:
+    """``cumsum``/``cumprod``: torch's op on the primal, ``scan`` on the coefficient stack."""
+    real = getattr(torch, name)
+
+    @implements(*ops(name))
+    def rule(a: HyperTensor, dim: int, *, dtype: Any = None) -> Any:
+        p0 = real(a.primal, dim, dtype=dtype)
+        c = a._coeffs if dtype is None else a._coeffs.to(dtype)
+        if a.ndim == 0:
+            return _with(p0, wrap(c.clone()))
+        return _with(p0, wrap(scan(c, dims(dim, a.ndim))))
+
+    rule.__name__ = rule.__qualname__ = name
+
+
+_cumulative("cumsum", torch.cumsum)  # linear: every coefficient alike
+_cumulative("cumprod", _prefix_products)
 
 
 # ------------------------------------------------------------------ moments
