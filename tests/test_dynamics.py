@@ -116,7 +116,7 @@ def planar_urdf(m1, m2, l1, lc1, lc2, i1, i2) -> str:
     return f"""<robot name="planar2">
   <link name="base"/>
   <link name="l1"><inertial><origin xyz="{lc1} 0 0"/><mass value="{m1}"/>
-    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="{i1}"/></inertial></link>
+    <inertia ixx="0.03" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="{i1}"/></inertial></link>
   <link name="l2"><inertial><origin xyz="{lc2} 0 0"/><mass value="{m2}"/>
     <inertia ixx="0.03" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="{i2}"/></inertial></link>
   <joint name="shoulder" type="revolute"><parent link="base"/><child link="l1"/>

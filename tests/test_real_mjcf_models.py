@@ -234,10 +234,11 @@ def test_equality_constraints_are_named_in_a_warning() -> None:
 def test_real_refusals_name_the_element_in_one_line() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        # an unnamed <freejoint/> gets its generated name; the message says what to pass
+        # an unnamed <freejoint/> is named by its place (not by a name the file does not
+        # have); the message says what to pass
         _one_line_error(
             ValueError,
-            r"joint 'base_joint0' of body 'base' is a free joint .*pass body='base'",
+            r"^the unnamed joint 0 of body 'base' is a free joint .*pass body='base'",
             thpk.build_chain_from_mjcf,
             DATA / "unitree_go2" / "go2.xml",
         )

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import copy
 import os
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -15,7 +17,7 @@ from .._constants import building_constants
 from .._tensor import HyperTensor
 from ._plain import PlainConsts, plain_constants, plain_rnea
 from ._rnea import RneaConsts, derived_constants, mass_matrix_coeffs, rnea_coeffs
-from ._urdf import BodyTree, add_rigid_inertia, parse_urdf
+from ._urdf import BodyTree, add_rigid_inertia, inertia_defect, parse_urdf
 
 __all__ = ["RigidBodyModel", "from_urdf"]
 
@@ -25,12 +27,52 @@ def _check_dtype(dtype: torch.dtype) -> None:
         raise TypeError(f"dtype must be a floating-point torch.dtype, got {dtype!r}")
 
 
+def _requires_grad(x: Any) -> bool:
+    """Whether ``x`` is, or a (nested) list or tuple holds, a tensor that requires grad."""
+    if isinstance(x, Tensor):
+        return x.requires_grad
+    return isinstance(x, (list, tuple)) and any(_requires_grad(v) for v in x)
+
+
 def _numbers(x: Any, name: str, want: str) -> Tensor:
-    """``x`` as a detached float64 tensor; anything that is not numbers is a ValueError."""
+    """``x`` as a float64 tensor of its own (a constant of the model).
+
+    Raises:
+        ValueError: anything that is not numbers; a tensor that requires grad (the model's
+            parameters are constants, cached per device: its gradient would silently be
+            missing).
+    """
+    if _requires_grad(x):
+        raise ValueError(
+            f"{name} requires grad, but the model's {name} is a constant (no gradient would "
+            f"reach it); pass {name}.detach()"
+        )
     try:
-        return torch.as_tensor(x, dtype=torch.float64).detach()
+        # a copy: an in-place edit of the caller's tensor must not change the model behind
+        # the back of its cached constants
+        return torch.as_tensor(x, dtype=torch.float64).detach().to("cpu", copy=True)
     except (TypeError, ValueError, RuntimeError):
         raise ValueError(f"{name} must be {want}, got {x!r}") from None
+
+
+def _damping(tree: BodyTree, damping: object) -> Tensor:
+    """(n,) float64 viscous friction coefficients: the URDF's if ``damping`` is True."""
+    if not isinstance(damping, (bool, np.bool_)):
+        # a number or per-joint values would otherwise read as a flag (True: the URDF's values)
+        got = repr(damping) if isinstance(damping, (int, float)) else type(damping).__name__
+        raise TypeError(
+            f"damping is a flag (True: each joint's URDF <dynamics damping>), got {got}; "
+            "for other coefficients d add d * qd to the torques of a model built without it"
+        )
+    if not bool(damping):
+        return torch.zeros(len(tree.joint_names), dtype=torch.float64)
+    neg = [f"{j!r} ({d})" for j, d in zip(tree.joint_names, tree.damping) if d < 0]
+    if neg:
+        raise ValueError(
+            f"URDF <dynamics damping> must be >= 0 (a negative one feeds energy in), joints "
+            f"{', '.join(neg)}"
+        )
+    return torch.tensor(tree.damping, dtype=torch.float64)
 
 
 class RigidBodyModel:
@@ -49,6 +91,7 @@ class RigidBodyModel:
         gravity: (3,) gravity vector in the base frame [m/s^2].
         masses: (n,) mass of each moving body (fixed-jointed links merged) [kg].
         damping: (n,) viscous friction coefficients used (zeros unless ``damping=True``).
+            Coulomb friction (``<dynamics friction>``) is not modelled.
         armature: (n,) rotor inertias added to the diagonal [kg m^2] (zeros unless given).
     """
 
@@ -73,7 +116,7 @@ class RigidBodyModel:
                 arm = arm.expand(n).clone()
             if arm.shape != (n,) or not bool(torch.isfinite(arm).all()) or bool((arm < 0).any()):
                 raise ValueError(f"armature must be a number or {n} non-negative numbers")
-        damp = torch.tensor(tree.damping, dtype=torch.float64) if damping else torch.zeros(n)
+        damp = _damping(tree, damping)
         self._tree = tree
         self.joint_names: tuple[str, ...] = tuple(tree.joint_names)
         self.link_names: tuple[str, ...] = tuple(tree.link_names)
@@ -214,7 +257,12 @@ class RigidBodyModel:
             A new :class:`RigidBodyModel` (this one is unchanged).
 
         Raises:
-            ValueError: unknown link, a link fixed to the base, bad numbers.
+            ValueError: unknown link, a link fixed to the base, bad numbers, a tensor that
+                requires grad (the payload is a constant: pass ``.detach()``).
+
+        Warns:
+            UserWarning: an inertia whose principal moments violate ``A + B >= C`` (no rigid
+                body has it; see :func:`torch_hyper.dynamics._urdf.inertia_defect`).
         """
         place = self._tree.link_place
         if link not in place:
@@ -222,22 +270,32 @@ class RigidBodyModel:
         body, rot, pos = place[link]
         if body < 0:
             raise ValueError(f"link {link!r} is fixed to the base; a payload there moves nothing")
-        c = torch.as_tensor(com, dtype=torch.float64).flatten()
+        m = _numbers(mass, "mass", "a number")
+        m = m.reshape(()) if m.numel() == 1 else m
+        c = _numbers(com, "com", "3 numbers").flatten()
         ic = (
             torch.zeros(3, 3, dtype=torch.float64)
             if inertia is None
-            else torch.as_tensor(inertia, dtype=torch.float64)
+            else _numbers(inertia, "inertia", "a (3, 3) matrix of numbers")
         )
-        if c.shape != (3,) or ic.shape != (3, 3):
-            raise ValueError("com must have 3 entries and inertia shape (3, 3)")
-        if not (float(mass) >= 0.0 and bool(torch.isfinite(c).all() & torch.isfinite(ic).all())):
+        if m.ndim != 0 or c.shape != (3,) or ic.shape != (3, 3):
+            raise ValueError("payload mass must be a number, com have 3 entries, inertia (3, 3)")
+        if not (float(m) >= 0.0 and bool(torch.isfinite(c).all() & torch.isfinite(ic).all())):
             raise ValueError("payload mass must be >= 0 and com / inertia finite")
         if not torch.allclose(ic, ic.T, rtol=1e-12, atol=1e-15):
             # an inertia tensor is symmetric; the RNEA would use the matrix as given (its
             # torques match no rigid body), so refuse rather than guess which half is meant
             raise ValueError(f"payload inertia must be symmetric, got {ic.tolist()}")
+        why = inertia_defect(ic.tolist())
+        if why is not None:
+            warnings.warn(
+                f"payload inertia on link {link!r} is no rigid body's ({why}); its torques "
+                "are computed as given",
+                UserWarning,
+                stacklevel=2,
+            )
         tree = copy.deepcopy(self._tree)
-        add_rigid_inertia(tree, body, float(mass), rot, pos, c.tolist(), ic.tolist())
+        add_rigid_inertia(tree, body, float(m), rot, pos, c.tolist(), ic.tolist())
         return RigidBodyModel(
             tree,
             dtype=self.dtype,
@@ -411,18 +469,48 @@ def from_urdf(
         gravity: (3,) gravity in the base frame [m/s^2].
         damping: add the viscous friction ``<dynamics damping>`` of each joint,
             ``damping * qd``, to the torques (default off: rigid-body torques, as Pinocchio's
-            ``rnea``).
+            ``rnea``). A flag: other coefficients ``d`` are ``d * qd`` added to the torques.
+            Coulomb friction ``<dynamics friction>`` is not modelled (as in Pinocchio's
+            ``rnea``; MuJoCo's ``frictionloss`` is a constraint, not a torque term).
         armature: optional (n,) or scalar rotor inertias, ``armature * qdd`` added.
+
+    ``gravity``, ``damping`` and ``armature`` are constants of the model: a tensor that requires
+    grad is refused. To fit armature or damping, add ``a * qdd`` and ``d * qd`` to the torques
+    of a model built without them.
 
     Returns:
         :class:`RigidBodyModel`.
 
     Raises:
         ValueError: bad XML, unsupported joints, a joint that moves no link with an
-            ``<inertial>`` (see :func:`torch_hyper.dynamics._urdf.parse_urdf`).
-        TypeError: ``dtype`` is not a floating dtype, ``data`` of another type.
+            ``<inertial>``, a negative mass (see :func:`torch_hyper.dynamics._urdf.parse_urdf`);
+            a negative ``<dynamics damping>`` with ``damping=True``; a negative armature;
+            ``gravity`` or ``armature`` that requires grad.
+        TypeError: ``dtype`` is not a floating dtype, ``data`` of another type, ``damping``
+            not a bool.
+
+    Warns:
+        UserWarning: once per model, naming the joints with a non-zero ``<dynamics friction>``
+            (not modelled); once per model, naming the moving links whose ``<inertia>`` is no
+            rigid body's (a negative principal moment or ``A + B < C`` beyond ``1e-9`` of the
+            largest moment; their torques are computed as given, MuJoCo refuses such models).
     """
     _check_dtype(dtype)
-    return RigidBodyModel(
-        parse_urdf(data), dtype=dtype, gravity=gravity, damping=damping, armature=armature
-    )
+    tree = parse_urdf(data)
+    model = RigidBodyModel(tree, dtype=dtype, gravity=gravity, damping=damping, armature=armature)
+    friction = [f"{j!r} ({f})" for j, f in zip(tree.joint_names, tree.friction) if f != 0]
+    if friction:
+        warnings.warn(
+            f"URDF <dynamics friction> of joints {', '.join(friction)} is not modelled (Coulomb "
+            "friction; the torques omit it, as Pinocchio's rnea)",
+            UserWarning,
+            stacklevel=2,
+        )
+    if tree.nonphysical:
+        warnings.warn(
+            f"URDF <inertia> of links {', '.join(tree.nonphysical)} is no rigid body's; their "
+            "torques are computed as given (MuJoCo refuses such a model)",
+            UserWarning,
+            stacklevel=2,
+        )
+    return model

@@ -3,7 +3,7 @@
 Only what dynamics needs is read: every ``<link>``'s ``<inertial>`` (mass, centre-of-mass
 ``<origin xyz rpy>``, the full inertia tensor about the centre of mass in the frame that origin
 defines) and every ``<joint>``'s type, parent, child, ``<origin>``, ``<axis>`` and
-``<dynamics damping>``. Fixed joints are merged: the links they attach become part of the
+``<dynamics damping friction>``. Fixed joints are merged: the links they attach become part of the
 moving body above them (their inertias are added in that body's frame), as Pinocchio does.
 
 Bodies (one per movable joint) are numbered in the order of pytorch-kinematics'
@@ -19,7 +19,9 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["BodyTree", "parse_urdf"]
+import torch
+
+__all__ = ["BodyTree", "inertia_defect", "parse_urdf"]
 
 Mat3 = list[list[float]]
 Vec3 = list[float]
@@ -42,6 +44,10 @@ class BodyTree:
         mass, first_moment, inertia: mass [kg], ``m c`` [kg m] and rotational inertia about
             the body origin [kg m^2], all links rigidly attached to the body included.
         damping: ``<dynamics damping>`` of each joint (0 when absent).
+        friction: ``<dynamics friction>`` of each joint (0 when absent; Coulomb friction, which
+            the model does not use: :func:`~torch_hyper.dynamics.from_urdf` warns about it).
+        nonphysical: the links whose ``<inertial>`` is no rigid body's, each with why
+            (see :func:`inertia_defect`), in file order.
         base_link: the root link's name.
         link_place: every link's body (-1: the base) and the pose of the link frame in it.
     """
@@ -57,6 +63,8 @@ class BodyTree:
     first_moment: list[Vec3] = field(default_factory=list)
     inertia: list[Mat3] = field(default_factory=list)
     damping: list[float] = field(default_factory=list)
+    friction: list[float] = field(default_factory=list)
+    nonphysical: list[str] = field(default_factory=list)
     base_link: str = ""
     link_place: dict[str, tuple[int, Mat3, Vec3]] = field(default_factory=dict)
 
@@ -103,6 +111,30 @@ def add_rigid_inertia(
         for s in range(3):
             tree.inertia[body][r][s] += ib[r][s] + mass * ((cc if r == s else 0.0) - c[r] * c[s])
     tree.mass[body] += mass
+
+
+def inertia_defect(ic: Mat3) -> str | None:
+    """Why a symmetric inertia tensor about the centre of mass is no rigid body's, or None.
+
+    A rigid body's principal moments ``A <= B <= C`` satisfy ``A + B >= C`` (the triangle
+    inequality; it implies ``A >= 0``). Equality is the limit of a point mass, a slender rod or
+    a flat plate, which passes, as does a violation within ``1e-9`` of the largest moment
+    (rounding in CAD exports). MuJoCo refuses the model beyond these; Pinocchio accepts it.
+
+    Args:
+        ic: (3, 3) symmetric inertia about the centre of mass [kg m^2].
+
+    Returns:
+        None for a physical tensor, else a short reason naming the principal moments.
+    """
+    a, b, c = torch.linalg.eigvalsh(torch.tensor(ic, dtype=torch.float64)).tolist()
+    tol = 1e-9 * max(abs(a), abs(c))
+    moments = f"principal moments {a:.6g}, {b:.6g}, {c:.6g}"
+    if a < -tol:
+        return f"{moments}: one is negative"
+    if a + b - c < -tol:
+        return f"{moments} violate A + B >= C"
+    return None
 
 
 # ----------------------------------------------------------------------------------- parsing
@@ -180,6 +212,19 @@ def _link_inertial(link: ET.Element) -> tuple[float, Vec3, Mat3] | None:
         [v["ixz"], v["iyz"], v["izz"]],
     ]
     return mass, com, _mm(_mm(rot, ic), _mt(rot))
+
+
+def _nonphysical(
+    inertials: dict[str, tuple[float, Vec3, Mat3] | None], place: dict[str, tuple[int, Mat3, Vec3]]
+) -> list[str]:
+    """``'link' (reason)`` for every moving link whose inertia tensor is no rigid body's (the
+    inertias of links fixed to the base enter no torque)."""
+    out = []
+    for name, inert in inertials.items():
+        why = None if inert is None or place[name][0] < 0 else inertia_defect(inert[2])
+        if why is not None:
+            out.append(f"{name!r} ({why})")
+    return out
 
 
 def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
@@ -284,6 +329,7 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
                     raise ValueError(f"joint {jname!r} has a zero-length axis")
                 dyn = j.find("dynamics")
                 (damping,) = _floats(dyn, "damping", 1, 0.0, f"joint {jname!r} <dynamics>")
+                (friction,) = _floats(dyn, "friction", 1, 0.0, f"joint {jname!r} <dynamics>")
                 i = len(tree.joint_names)
                 tree.joint_names.append(jname)
                 tree.link_names.append(child)
@@ -296,6 +342,7 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
                 tree.first_moment.append([0.0, 0.0, 0.0])
                 tree.inertia.append([[0.0] * 3 for _ in range(3)])
                 tree.damping.append(damping)
+                tree.friction.append(friction)
                 has_inertial.append(False)
                 moved_by.append(([*moved_by[body]] if body >= 0 else []) + [i])
                 place[child] = (i, _eye(), [0.0, 0.0, 0.0])
@@ -322,4 +369,5 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
                 f"{tree.link_names[i]!r} and below): inverse dynamics needs their masses and "
                 "inertias"
             )
+    tree.nonphysical = _nonphysical(inertials, place)
     return tree

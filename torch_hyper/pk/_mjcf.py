@@ -146,15 +146,17 @@ def _mjcf_tree(m, root_id: int, dtype: torch.dtype, with_sites: bool = True) -> 
             jid = int(m.body_jntadr[bid]) + k
             jtype = int(m.jnt_type[jid])
             jname = joint_name[jid]
+            # errors name the joint as the file does: an unnamed one by its place in the body
+            label = f"joint {jname!r}" if m.joint(jid).name else f"the unnamed joint {k}"
             if jtype == free:
                 raise ValueError(
-                    f"joint {jname!r} of body {name!r} is a free joint (a floating base), which "
+                    f"{label} of body {name!r} is a free joint (a floating base), which "
                     f"a pk chain cannot hold; pass body={name!r} for the tree below it, in that "
                     "body's frame"
                 )
             if jtype not in (hinge, slide):
                 raise ValueError(
-                    f"joint {jname!r} of body {name!r} is a {kinds.get(jtype, jtype)} joint; "
+                    f"{label} of body {name!r} is a {kinds.get(jtype, jtype)} joint; "
                     "only hinge and slide joints are supported (a ball joint can be written "
                     "as three hinges)"
                 )
