@@ -335,6 +335,13 @@ def _pow_faa(x: Tensor, x0: Tensor, r: float | Tensor) -> list[Tensor]:
     return [torch.where(const, z, o) for z, o in zip(zk, out)]
 
 
+def _pow_normal(lo: float, top: float, rs: list, fi: torch.finfo) -> bool:
+    """Whether ``|x| ** r`` is normal for all ``lo <= |x| <= top`` and ``r`` between the
+    ``rs`` (``r log2 |x|`` is extreme at a corner; NaN fails the comparisons)."""
+    ends = [float(v) * math.log2(b) for v in rs for b in (lo, top)]
+    return all(math.log2(fi.tiny) <= e < math.log2(fi.max) for e in ends)
+
+
 def _pow_series(x: Tensor, r: float | Tensor, odd_at_neg_zero: bool = False) -> Tensor:
     """``x ** r`` by the recurrence ``j y_j = sum_{p=1..j} (r p - (j - p)) (x_p / x_0) y_(j-p)``.
 
@@ -342,15 +349,27 @@ def _pow_series(x: Tensor, r: float | Tensor, odd_at_neg_zero: bool = False) -> 
     although every coefficient is representable, while ``x_p / x_0`` is ~1 in sensible inputs.
 
     Rare paths (one check of the primal): a zero primal takes :func:`_pow_at_zero` (negated
-    at -0.0 if ``odd_at_neg_zero``), a subnormal or non-finite one :func:`_pow_faa`; the
-    recurrence runs on a base whose special primals are 1 (double ``where``: no 0/0 anywhere).
+    at -0.0 if ``odd_at_neg_zero``), a subnormal or non-finite one, or one whose power
+    ``|x_0| ** r`` is not a normal number (``(1e-300 + e) ** 1.5``: the recurrence's ``y_0``
+    underflows to 0, coefficient 1 is 1.5e-150), :func:`_pow_faa`; the recurrence runs on a
+    base whose special primals are 1 (double ``where``: no 0/0 anywhere).
     """
     order, x0, fi = x.shape[0] - 1, x[0], torch.finfo(x.dtype)
     a0 = torch.abs(x0.detach())
-    if _concrete(x0):  # one pass and one read of the extremes (NaN too)
-        lo, top = torch.stack(torch.aminmax(a0)).tolist() if a0.numel() else (1.0, 1.0)
-    guarded = not (_concrete(x0) and fi.tiny <= lo and top <= fi.max)  # all normal
-    normal = (a0 >= fi.tiny) & (a0 <= fi.max) if guarded else None
+    rd, guarded, one = r.detach() if isinstance(r, Tensor) else None, True, x0.new_ones(())
+    if _concrete(x0) and (rd is None or _concrete(rd)):  # one read of the extremes (NaN too)
+        ext = [*torch.aminmax(a0)] if a0.numel() else [one, one]
+        if rd is not None:
+            ext += [*torch.aminmax(rd.to(a0.dtype))] if rd.numel() else [one, one]
+        lims = torch.stack(ext).tolist()
+        lo, top = lims[:2]
+        guarded = not (
+            fi.tiny <= lo and top <= fi.max and _pow_normal(lo, top, lims[2:] or [r], fi)
+        )
+    normal = None
+    if guarded:  # the base and its power are normal numbers (docstring)
+        y0 = torch.pow(a0, rd if rd is not None else r)
+        normal = (a0 >= fi.tiny) & (a0 <= fi.max) & (y0 >= fi.tiny) & (y0 <= fi.max)
     safe = torch.where(normal, x0, torch.ones_like(x0)) if normal is not None else x0
     u = (x / safe).unbind(0)  # see _UNBIND
     out = [torch.pow(safe, r)]
@@ -381,7 +400,8 @@ def pow_scalar(x: Tensor, r: float, odd_at_neg_zero: bool = False) -> Tensor:
 def pow_int(x: Tensor, n: int) -> Tensor:
     """``x ** n`` for an integer ``n`` by repeated squaring (exact also at a zero primal)."""
     if n < 0:
-        return reciprocal(pow_int(x, -n))
+        # not 1 / x ** -n: (inf + e) ** 2 is inf + inf e, whose reciprocal is NaN from e on
+        return pow_int(reciprocal(x), -n)
     result: Tensor | None = None
     base = x
     while n:

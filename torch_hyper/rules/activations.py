@@ -229,12 +229,38 @@ def hypot(a: Any, b: Any) -> HyperTensor:
     p0 = torch.hypot(primal_of(a), primal_of(b))  # torch's checks, dtype and value
     ca, cb, _ = pair(a, b)
     ca, cb = torch.broadcast_tensors(ca, cb)
-    # degree-1 homogeneous: divide by a power of two near max(|a|, |b|) (exact) so the
-    # squares neither overflow nor underflow, multiply back after the root
-    inv_m = _inv_pow2_scale(torch.maximum(ca[0].abs(), cb[0].abs()))
-    ca, cb = ca * inv_m, cb * inv_m
-    r = S.pow_scalar(S.mul(ca, ca) + S.mul(cb, cb), 0.5)
-    return _with(p0, r / inv_m)
+    return wrap(_hypot_series(ca, cb, p0.to(ca.dtype)))
+
+
+def _hypot_series(a: Tensor, b: Tensor, r0: Tensor) -> Tensor:
+    """Series of ``r = hypot(a, b)`` from ``r^2 = a^2 + b^2``, ``r_0`` torch's hypot.
+
+    In the frame of the primal's direction ``(u, v) = (a_0, b_0) / r_0`` the radial part of a
+    coefficient is ``n_p = u a_p + v b_p`` and the tangential one ``t_p = v a_p - u b_p``
+    (a rotation: ``a_p a_q + b_p b_q = n_p n_q + t_p t_q``). Coefficient j of ``r^2``, solved
+    for ``r_j = n_j + s_j``: ``s_j = sum_(0<p<j) (t_p t_(j-p) - s_p (n_(j-p) + r_(j-p))) / (2 r_0)``
+    (``s_1 = 0``). No primal is squared (``a_0^2`` overflows past 1e154 and underflows below
+    1e-154 although every coefficient is representable), and the radial parts, which cancel
+    in ``a_p a_q + b_p b_q - r_p r_q``, never enter ``s_j`` (at ``a = b = 1e-300 + e`` that
+    cancellation leaves a rounding error times 1e300). ``(u, v)`` is formed on the primals
+    divided by a power of two near their size (exact), so it is finite where ``r_0``
+    overflows. At ``r_0 = 0`` (the cone point) and at an infinite primal every higher
+    coefficient is NaN (``0 / 0``, ``inf / inf``), as torch's derivative ``a / hypot(a, b)``.
+    """
+    a_, b_ = a.unbind(0), b.unbind(0)  # see _series._UNBIND
+    inv_m = _inv_pow2_scale(torch.maximum(a_[0].abs(), b_[0].abs()))
+    am, bm = a_[0] * inv_m, b_[0] * inv_m
+    rm = torch.hypot(am, bm)
+    u, v = am / rm, bm / rm
+    n = [u * a_[p] + v * b_[p] for p in range(a.shape[0])]
+    t = [v * a_[p] - u * b_[p] for p in range(a.shape[0])]
+    r0x2 = 2.0 * r0
+    out, s = [r0, n[1]], [torch.zeros_like(r0), torch.zeros_like(r0)]
+    for j in range(2, a.shape[0]):
+        sj = S._total(t[p] * t[j - p] - s[p] * (n[j - p] + out[j - p]) for p in range(1, j))
+        s.append(sj / r0x2)
+        out.append(n[j] + s[j])
+    return torch.stack(torch.broadcast_tensors(*out), 0)
 
 
 @implements(*ops("xlogy"), torch.special.xlogy)
@@ -247,15 +273,35 @@ def xlogy(x: Any, y: Any) -> HyperTensor:
         hi = torch.xlogy(cx[1:], yp).masked_fill((cx[0] == 0) & (yp <= 0), 0.0)
         return wrap(torch.cat([p0.unsqueeze(0), hi], 0))
     cx, cy, _ = pair(x, y)
+    if not is_hyper(x):
+        # a plain x scales log(y)'s series: a Cauchy product with its zero higher coefficients
+        # would add 0 * log(y_0), NaN for y_0 < 0 where torch's derivative x y' / y is finite
+        return _with(p0, cx[:1] * S.log(cy))
     return _with(p0, S.mul(cx, S.log(cy)))
 
 
-@implements(*ops("logaddexp"))
-def logaddexp(a: Any, b: Any) -> HyperTensor:
-    p0 = torch.logaddexp(primal_of(a), primal_of(b))
-    ca, cb = torch.broadcast_tensors(*pair(a, b)[:2])
-    # shift by the larger primal (a constant: exact); a non-finite one shifts by 0
-    m = torch.maximum(ca[0], cb[0]).detach()
-    m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
-    s = S.exp(_plus(ca, -m)) + S.exp(_plus(cb, -m))
-    return _with(p0, S.log(s))  # (+ m changes coefficient 0 only: torch's p0 replaces it)
+def _logaddexp_rule(real: Any, scale: float) -> Any:
+    """``logaddexp`` (``scale = 1``) or ``logaddexp2`` (``scale = ln 2``) from its derivative.
+
+    ``d f = w da + (1 - w) db`` with ``w = sigmoid(scale (a - b))`` (the share of ``exp(a)``),
+    integrated once: the weight is bounded, so an infinite primal on one side gives that side's
+    series (``logaddexp(inf + e, 1)``: ``inf, 1, 0, ...``; torch's first derivative is 1 too),
+    and equal infinite primals give ``w = sigmoid(nan)``, NaN from order 1, as torch's
+    ``1 / (1 + exp(b - a))``.
+    """
+
+    def rule(a: Any, b: Any) -> HyperTensor:
+        p0 = real(primal_of(a), primal_of(b))  # torch's checks, dtype and value
+        ca, cb, order = pair(a, b)
+        ca, cb = torch.broadcast_tensors(ca, cb)
+        d = ca[:order] - cb[:order]
+        w = S.sigmoid(d if scale == 1.0 else d * scale)
+        da, db = S.derivative_series(ca), S.derivative_series(cb)
+        return wrap(S.integrate(p0.to(ca.dtype), db + S.mul(w, da - db)))
+
+    rule.__name__ = rule.__qualname__ = real.__name__
+    return rule
+
+
+logaddexp = implements(*ops("logaddexp"))(_logaddexp_rule(torch.logaddexp, 1.0))
+logaddexp2 = implements(*ops("logaddexp2"))(_logaddexp_rule(torch.logaddexp2, math.log(2.0)))
