@@ -12,13 +12,15 @@ to the requested dtype, then build an ordinary :class:`pytorch_kinematics.Chain`
 ``SerialChain``) from that tree. They take what pk takes: text (str or bytes, with or without an
 ``<?xml ...?>`` declaration) or a path. They read what urdfdom reads (a moving joint without
 ``<axis>`` turns about x; fixed joints ignore their axis), also files whose non-kinematic
-elements pk's parser refuses, and refuse by name what is not one tree of one-axis joints
-(urdfdom refuses it too; pk silently kept a part of it). MJCF (:mod:`._mjcf`, MuJoCo's own
+elements pk's parser refuses, and refuse by name, in one line, what is not one tree of
+one-axis joints (urdfdom refuses it too; pk silently kept a part of it) or not three finite
+numbers where a pose or an axis is read. MJCF (:mod:`._mjcf`, MuJoCo's own
 kinematics) and SDF (:mod:`._sdf`, the SDFormat specification) build their trees themselves.
 """
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 
 import pytorch_kinematics as pk
@@ -26,12 +28,18 @@ import torch
 from pytorch_kinematics import frame as pk_frame
 from pytorch_kinematics.transforms import Transform3d
 from pytorch_kinematics.urdf_parser_py.urdf import URDF
-from pytorch_kinematics.urdf_parser_py.xml_reflection.core import ParseError
 
 from ._mjcf import build_chain_from_mjcf as build_chain_from_mjcf
 from ._mjcf import build_serial_chain_from_mjcf as build_serial_chain_from_mjcf
 from ._serial import serial_chain
-from ._xml import check_dtype, matrix_to_transform, read_xml, rpy_xyz_matrix, unit_axis
+from ._xml import (
+    check_dtype,
+    element_tree,
+    matrix_to_transform,
+    read_xml,
+    rpy_xyz_matrix,
+    unit_axis,
+)
 
 __all__ = [
     "build_chain_from_mjcf",
@@ -75,8 +83,8 @@ def _urdf_root(robot: URDF) -> tuple[str, dict[str, object]]:
     Raises:
         ValueError: naming the element: a link or joint defined twice, a joint type with
             several degrees of freedom (or unknown), a joint naming an undefined link, a link
-            with two parent joints, a link ``<origin>`` (not URDF), several root links, or
-            links not connected to the root (a cycle).
+            with two parent joints, a non-zero link ``<origin>`` (not URDF), several root
+            links, or links not connected to the root (a cycle).
     """
     for kind, items in (("link", robot.links), ("joint", robot.joints)):
         seen: set[str] = set()
@@ -86,10 +94,13 @@ def _urdf_root(robot: URDF) -> tuple[str, dict[str, object]]:
             seen.add(item.name)
     links = robot.link_map
     for link in robot.links:
-        if getattr(link, "origin", None) is not None:
+        origin = getattr(link, "origin", None)
+        # an identity <origin> (motoman sia10d, drake's allegro hand) means the same either way
+        if origin is not None and any(v != 0.0 for v in [*(origin.xyz or ()), *(origin.rpy or ())]):
             raise ValueError(
-                f"link {link.name!r} has an <origin>, which is not part of URDF (urdfdom and "
-                "pinocchio ignore it, pytorch-kinematics applies it); put it on the joint"
+                f"link {link.name!r} has a non-zero <origin>, which is not part of URDF "
+                "(urdfdom and pinocchio ignore it, pytorch-kinematics applies it); put it on "
+                "the joint"
             )
     joint_by_child: dict[str, object] = {}
     for j in robot.joints:
@@ -133,34 +144,101 @@ def _urdf_root(robot: URDF) -> tuple[str, dict[str, object]]:
 
 
 #: URDF elements that play no part in kinematics, where pk's strict parser refuses real files
-#: (pr2: a ``<transmission>`` of the old format; icub: a ``<texture>`` without a file)
+#: (pr2: a ``<transmission>`` of the old format; icub: a ``<texture>`` without a file;
+#: pioneer-lx: an ``<origin>`` inside a ``<geometry>``)
 _NON_KINEMATIC = ("transmission", "gazebo", "material", "visual", "collision")
 
+_MOVING = ("revolute", "continuous", "prismatic")
 
-def _kinematics_only(data: str) -> str:
-    """``data`` without the :data:`_NON_KINEMATIC` elements (anywhere in the tree)."""
-    root = ET.fromstring(data)
+
+def _three_numbers(el: ET.Element, attr: str, what: str) -> None:
+    value = el.get(attr)
+    if value is None:
+        return
+    try:
+        nums = [float(v) for v in value.split()]
+    except ValueError:
+        nums = []
+    if len(nums) != 3 or not all(math.isfinite(v) for v in nums):
+        raise ValueError(f"{what} has <{el.tag} {attr}={value!r}>, not three finite numbers")
+
+
+def _check_urdf_xml(root: ET.Element) -> None:
+    """Refuse by name what pk's parser refuses without naming it, or reads as a number.
+
+    Raises:
+        ValueError: a root element other than ``<robot>``, no ``<link>``, a joint ``<origin>``
+            or moving-joint ``<axis>`` whose ``xyz``/``rpy`` is not three finite numbers, a
+            moving joint's ``<axis>`` without ``xyz``, a ``<parent>``/``<child>`` without
+            ``link``.
+    """
+    if root.tag != "robot":
+        hint = " (an SDFormat file: use build_chain_from_sdf)" if root.tag == "sdf" else ""
+        raise ValueError(f"the root element is <{root.tag}>, not <robot>: not a URDF{hint}")
+    if root.find("link") is None:
+        name = root.get("name")
+        raise ValueError(
+            f"{f'robot {name!r}' if name else '<robot>'} has no <link>; a URDF needs one"
+        )
+    for j in root.findall("joint"):
+        what = f"joint {j.get('name')!r}"
+        origin = j.find("origin")
+        if origin is not None:
+            _three_numbers(origin, "xyz", what)
+            _three_numbers(origin, "rpy", what)
+        for end in ("parent", "child"):
+            el = j.find(end)
+            if el is not None and el.get("link") is None:
+                raise ValueError(f"{what} has a <{end}> without a link attribute")
+        axis = j.find("axis")
+        # fixed (and floating, planar) joints have no axis: urdfdom does not read it
+        if axis is not None and j.get("type") in _MOVING:
+            if axis.get("xyz") is None:
+                raise ValueError(
+                    f"{what} has an <axis> without xyz (URDF requires it; leave out <axis> "
+                    "to turn about x)"
+                )
+            _three_numbers(axis, "xyz", what)
+
+
+def _kinematics_only(root: ET.Element) -> str:
+    """The URDF of ``root`` without the :data:`_NON_KINEMATIC` elements (anywhere in the tree)
+    and without the ``<axis>`` of joints that have none (fixed, floating, planar)."""
     for parent in list(root.iter()):
         for child in list(parent):
             if child.tag in _NON_KINEMATIC:
                 parent.remove(child)
+    for j in root.findall("joint"):
+        if j.get("type") not in _MOVING:
+            for axis in j.findall("axis"):
+                j.remove(axis)
     return ET.tostring(root, encoding="unicode")
 
 
 def _parse_urdf(data: str) -> tuple[URDF, str]:
     """pk's parse of ``data``, and the text it parsed: where pk's parser refuses an element
     that plays no part in kinematics, the text without those elements (the chain's links then
-    have no visuals)."""
+    have no visuals); where ``data`` uses undeclared namespace prefixes, the text with them
+    declared.
+
+    Raises:
+        ValueError: in one line: text that is not well-formed XML, what
+            :func:`_check_urdf_xml` refuses, or what pk's parser refuses in the kinematic
+            elements (with pk's path to the element).
+    """
+    root, data = element_tree(data, "URDF")
+    _check_urdf_xml(root)
     try:
         return URDF.from_xml_string(data), data
-    except ParseError as err:
-        lean = _kinematics_only(data)
-        if lean == data:
-            raise
-        try:
-            return URDF.from_xml_string(lean), lean
-        except ParseError:
-            raise err from None
+    # pk's parser raises ParseError, and also bare AssertionError / AttributeError
+    except Exception:
+        pass
+    try:
+        lean = _kinematics_only(root)
+        return URDF.from_xml_string(lean), lean
+    except Exception as err:
+        msg = " ".join(str(err).split()) or type(err).__name__
+        raise ValueError(f"pytorch-kinematics' URDF parser refuses the file: {msg}") from None
 
 
 def _exact_urdf_tree(data: str, dtype: torch.dtype) -> pk_frame.Frame:
@@ -210,13 +288,17 @@ def build_chain_from_urdf(
 
     Read as urdfdom (and pinocchio) read URDF: a moving joint without ``<axis>`` turns about
     (or slides along) x, the specification's default (pk's own reader takes z); fixed joints
-    ignore their axis (``<axis xyz="0 0 0"/>`` on a fixed joint is fine); a robot of one link
-    and no joint is a chain of one frame. Text in UTF-8, -16 or -32 is decoded by its
-    byte-order mark or its declared encoding. Where pk's strict parser refuses an element that
-    plays no part in kinematics (an old-style ``<transmission>``, a ``<texture>`` without a
-    file), the file is read without its transmission, gazebo, material, visual and collision
-    elements (its links then have no visuals). ``<mimic>`` is not applied: a mimic joint is a
-    joint of its own (pinocchio's default reading).
+    ignore their axis (``<axis xyz="0 0 0"/>`` or ``<axis xzy="..."/>`` on a fixed joint is
+    fine); a link ``<origin>`` that is the identity is fine (not URDF, but ignoring it and
+    applying it agree); namespace prefixes used without a declaration (``<sensor:camera>``,
+    which urdfdom's TinyXML reads) are declared; a robot of one link and no joint is a chain
+    of one frame. Text in UTF-8, -16 or -32 is decoded by its byte-order mark or its declared
+    encoding. Where pk's strict parser refuses an element that plays no part in kinematics (an
+    old-style ``<transmission>``, a ``<texture>`` without a file, an ``<origin>`` in a
+    ``<geometry>``), the file is read without its transmission, gazebo, material, visual and
+    collision elements (its links then have no visuals). ``<mimic>`` is not applied: a mimic
+    joint is a joint of its own, with its own entry in q (pinocchio's default reading, and
+    pk's).
 
     Args:
         data: URDF text (str or bytes, with or without an ``<?xml ...?>`` declaration) or a
@@ -229,11 +311,14 @@ def build_chain_from_urdf(
 
     Raises:
         TypeError: ``data`` is not text, bytes or a path, or ``dtype`` is not floating.
-        ValueError: what is not one tree of one-axis joints, each named: a link or joint
-            defined twice, a floating or planar joint, a joint naming an undefined link, a
-            link with two parent joints, several root links, links in a cycle, a link
-            ``<origin>`` (not URDF: urdfdom ignores it, pk applies it), or a moving joint with
-            a zero axis.
+        ValueError: in one line, naming the element: text that is not well-formed XML or
+            not a ``<robot>`` with a ``<link>``; what is not one tree of one-axis joints (a
+            link or joint defined twice, a floating or planar joint, a joint naming an
+            undefined link, a link with two parent joints, several root links, links in a
+            cycle); a non-zero link ``<origin>`` (not URDF: urdfdom ignores it, pk applies
+            it); a joint ``<origin>`` or ``<axis>`` that is not three finite numbers, a moving
+            joint's ``<axis>`` without ``xyz`` or with a zero axis; what pk's parser refuses
+            in a kinematic element (e.g. a ``<limit>`` without ``effort``, as urdfdom).
     """
     check_dtype(dtype)
     text, _ = read_xml(data, "URDF")

@@ -6,6 +6,7 @@ import codecs
 import math
 import os
 import re
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from pytorch_kinematics.transforms import Transform3d
 
 __all__ = [
     "check_dtype",
+    "element_tree",
     "matrix_to_transform",
     "quat_pos_matrix",
     "read_xml",
@@ -86,6 +88,64 @@ def read_xml(data: object, kind: str) -> tuple[str, Path | None]:
     if path is not None:
         text = _decode(path.read_bytes())
     return _DECL.sub("", text, count=1), path
+
+
+#: what may precede the root element: whitespace, comments, processing instructions, DOCTYPE
+_PROLOG = re.compile(r"\s*(?:<!--.*?-->|<\?.*?\?>|<!DOCTYPE[^>]*>)?", re.S)
+_START_TAG = re.compile(r"<([^\s/>!?]+)[^>]*>", re.S)
+_USED_PREFIX = re.compile(
+    r"</?([A-Za-z_][\w.-]*):[A-Za-z_]|\s([A-Za-z_][\w.-]*):[A-Za-z_][\w.-]*\s*="
+)
+_DECLARED = re.compile(r"\sxmlns:([A-Za-z_][\w.-]*)\s*=")
+
+
+def _declare_prefixes(text: str) -> str:
+    """``text`` with each namespace prefix it uses but never declares on its root element
+    declared there (as ``urn:undeclared:<prefix>``).
+
+    urdfdom (TinyXML) reads names with a colon as plain names, so real URDFs use
+    ``<sensor:camera>`` inside ``<gazebo>`` without declaring ``sensor`` (fetch.urdf): not
+    namespace-well-formed for lxml and ElementTree. Declaring the prefix changes no element
+    that a kinematics reader looks at.
+    """
+    pos = 0
+    while True:
+        m = _PROLOG.match(text, pos)
+        if m is None or m.end() == pos:
+            break
+        pos = m.end()
+    tag = _START_TAG.match(text, pos)
+    if tag is None:
+        return text
+    declared = set(_DECLARED.findall(tag.group(0))) | {"xml", "xmlns"}
+    used = {a or b for a, b in _USED_PREFIX.findall(text)} - declared
+    if not used:
+        return text
+    name_end = pos + 1 + len(tag.group(1))
+    decl = "".join(f' xmlns:{p}="urn:undeclared:{p}"' for p in sorted(used))
+    return text[:name_end] + decl + text[name_end:]
+
+
+def element_tree(text: str, kind: str) -> tuple[ET.Element, str]:
+    """The parsed root element of XML ``text`` and the text that parsed.
+
+    Undeclared namespace prefixes (which urdfdom's TinyXML accepts) are declared on the root
+    element first (see :func:`_declare_prefixes`); the text returned is then that text.
+
+    Raises:
+        ValueError: the text is not well-formed XML, in one line with the position.
+    """
+    try:
+        return ET.fromstring(text), text
+    except ET.ParseError as err:
+        first = err
+    declared = _declare_prefixes(text)
+    if declared != text:
+        try:
+            return ET.fromstring(declared), declared
+        except ET.ParseError as err:
+            first = err
+    raise ValueError(f"{kind} is not well-formed XML: {first}") from None
 
 
 def check_dtype(dtype: torch.dtype) -> None:
