@@ -9,7 +9,7 @@ shared with the benchmarks and examples).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import torch
 from torch import Tensor
@@ -18,6 +18,7 @@ from torch_hyper.baselines import nested_jvp_derivatives as nested_jvp_derivativ
 
 __all__ = [
     "autograd_node_names",
+    "central_difference_errors",
     "compiled_matches_eager",
     "nested_derivatives",
     "nested_jvp_derivatives",
@@ -129,3 +130,30 @@ def skew(w: Tensor) -> Tensor:
             torch.stack([-w[1], w[0], z]),
         ]
     )
+
+
+def central_difference_errors(
+    got: Mapping[str, Tensor], poses: Callable[[float], Mapping[str, object]], h: float = 1e-3
+) -> tuple[float, float]:
+    """Max errors of every frame's hyper derivatives 1 and 2 against 5-point central
+    differences of an independent FK along the same path.
+
+    Args:
+        got: {frame: hyper transform} (``derivative(j)`` per frame), the library's result at
+            t = 0.
+        poses: ``t -> {frame: (4, 4) array}``, the reference FK at ``q(t)``; the frames of
+            ``poses(0.0)`` are compared.
+        h: the step (the stencil's own error is ~h^4 and rounding / h^2).
+
+    Returns:
+        ``(e1, e2)``.
+    """
+    p = [poses(t) for t in (-2 * h, -h, 0.0, h, 2 * h)]
+    e1 = e2 = 0.0
+    for frame in p[2]:
+        m2, m1, c, p1, p2 = (p[i][frame] for i in range(5))
+        d1 = (-p2 + 8 * p1 - 8 * m1 + m2) / (12 * h)
+        d2 = (-p2 + 16 * (p1 + m1) - 30 * c - m2) / (12 * h * h)
+        e1 = max(e1, float(abs(got[frame].derivative(1).numpy() - d1).max()))
+        e2 = max(e2, float(abs(got[frame].derivative(2).numpy() - d2).max()))
+    return e1, e2

@@ -28,6 +28,7 @@ import pytest
 import torch
 
 import torch_hyper.pk as thpk
+from tests._refs import central_difference_errors
 from tests.test_pk_loader import _one_line_error
 from torch_hyper import HyperTensor
 
@@ -191,19 +192,10 @@ def test_menagerie_derivatives_match_mujoco_differences(name: str, tmp_path: Pat
     chain, ref = _setup(name, tmp_path)
     rng = np.random.default_rng(1)
     q0, v, a = ref.random_q(rng), rng.normal(size=len(ref.joints)), rng.normal(size=len(ref.joints))
-    h = 1e-3
-    p = [ref.poses(q0 + v * t + a * t * t / 2) for t in (-2 * h, -h, 0.0, h, 2 * h)]
     got = thpk.forward_kinematics(
         chain, HyperTensor.from_coeffs(torch.tensor(np.stack([q0, v, a / 2])))
     )
-    e1 = e2 = 0.0
-    for frame in p[2]:
-        d1 = (-p[4][frame] + 8 * p[3][frame] - 8 * p[1][frame] + p[0][frame]) / (12 * h)
-        d2 = (-p[4][frame] + 16 * (p[3][frame] + p[1][frame]) - 30 * p[2][frame] - p[0][frame]) / (
-            12 * h * h
-        )
-        e1 = max(e1, float(np.abs(got[frame].derivative(1).numpy() - d1).max()))
-        e2 = max(e2, float(np.abs(got[frame].derivative(2).numpy() - d2).max()))
+    e1, e2 = central_difference_errors(got, lambda t: ref.poses(q0 + v * t + a * t * t / 2))
     # the differences' own error (h^4 truncation, rounding / h^2) is ~1e-10 and ~1e-9
     assert e1 < 1e-8 and e2 < 5e-8, (e1, e2)
 
