@@ -20,6 +20,7 @@ LAYERS = {
     "_checks": 0,
     "_reuse": 0,
     "_constants": 0,
+    "_xml": 0,
     "baselines": 0,
     "_tensor": 1,
     "rules": 1,

@@ -593,7 +593,7 @@ def test_other_bad_input():
     text = tree_urdf(random_tree(0))
     for old, new, match in [
         ('type="prismatic"', 'type="floating"', "type 'floating'"),
-        ('<axis xyz="', '<axs xyz="', "no <axis"),
+        ('<axis xyz="', '<axis xzy="', "an <axis> without xyz"),
         ("<mass value=", "<mass valu=", "no <mass"),
         ('<robot name="random_tree">', "<robt>", "not well-formed"),
     ]:

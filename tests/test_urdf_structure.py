@@ -129,7 +129,7 @@ def test_hyper_derivatives_use_the_default_axis() -> None:
             '<robot name="r"><link name="a"><origin xyz="1 0 0"/></link><link name="b"/>'
             + _joint("j", "a", "b", "0 0 1")
             + "</robot>",
-            "link 'a' has an <origin>",
+            "link 'a' has a non-zero <origin>",
         ),
     ],
     ids=[

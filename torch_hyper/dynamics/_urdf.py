@@ -1,6 +1,7 @@
 """URDF -> rigid-body tree for inverse dynamics: joints, frames and link inertias, in float64.
 
-Only what dynamics needs is read: every ``<link>``'s ``<inertial>`` (mass, centre-of-mass
+The XML is read as the kinematics loaders read it (:mod:`torch_hyper._xml`). Only what
+dynamics needs is interpreted: every ``<link>``'s ``<inertial>`` (mass, centre-of-mass
 ``<origin xyz rpy>``, the full inertia tensor about the centre of mass in the frame that origin
 defines) and every ``<joint>``'s type, parent, child, ``<origin>``, ``<axis>`` and
 ``<dynamics damping friction>``. Fixed joints are merged: the links they attach become part of the
@@ -17,9 +18,10 @@ import math
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import torch
+
+from .._xml import element_tree, read_xml
 
 __all__ = ["BodyTree", "inertia_defect", "parse_urdf"]
 
@@ -139,27 +141,11 @@ def inertia_defect(ic: Mat3) -> str | None:
 
 # ----------------------------------------------------------------------------------- parsing
 def _root_element(data: str | bytes | os.PathLike[str]) -> ET.Element:
-    if isinstance(data, os.PathLike):
-        raw: str | bytes = Path(data).read_bytes()
-    elif isinstance(data, bytes):
-        raw = data
-    elif isinstance(data, str):
-        # text parses as text: its characters are already decoded, so an encoding declaration
-        # other than UTF-8 must not re-decode them (encoding to UTF-8 bytes first garbled every
-        # non-ASCII name); a byte-order mark or leading whitespace (a triple-quoted literal)
-        # before the declaration is dropped, as Pinocchio's parser accepts them
-        text = data.lstrip("\ufeff \t\r\n")
-        raw = text if text.startswith("<") else Path(data).read_bytes()
-    else:
-        raise TypeError(f"URDF data must be text, bytes or a path, got {type(data).__name__}")
-    if isinstance(raw, bytes):
-        stripped = raw.lstrip(b" \t\r\n")
-        if stripped.startswith(b"<"):  # ASCII-compatible bytes: whitespace before <?xml
-            raw = stripped
-    try:
-        root = ET.fromstring(raw)
-    except ET.ParseError as exc:
-        raise ValueError(f"URDF is not well-formed XML: {exc}") from None
+    """The ``<robot>`` element, read as the kinematics loaders read it (:mod:`torch_hyper._xml`:
+    byte-order marks and declared encodings, leading whitespace, undeclared namespace prefixes
+    such as ``<sensor:camera>`` in ``<gazebo>``, which urdfdom accepts)."""
+    text, _ = read_xml(data, "URDF")
+    root, _ = element_tree(text, "URDF")
     if root.tag != "robot":
         raise ValueError(f"URDF root element must be <robot>, got <{root.tag}>")
     return root
@@ -181,6 +167,23 @@ def _floats(el: ET.Element | None, attr: str, n: int, default: float, what: str)
 def _origin(el: ET.Element, what: str) -> tuple[Mat3, Vec3]:
     o = el.find("origin")
     return _rpy(_floats(o, "rpy", 3, 0.0, what)), _floats(o, "xyz", 3, 0.0, what)
+
+
+def _check_link_origin(link: ET.Element, name: str) -> None:
+    """Refuse a non-zero ``<origin>`` directly in a ``<link>``, as the kinematics loader does.
+
+    It is not part of URDF: urdfdom and Pinocchio ignore it, pytorch-kinematics applies it to the
+    link frame, so the file means two different robots. An identity one (motoman sia10d) is read.
+    """
+    o = link.find("origin")
+    if o is None:
+        return
+    what = f"link {name!r} <origin>"
+    if any(v != 0.0 for v in _floats(o, "xyz", 3, 0.0, what) + _floats(o, "rpy", 3, 0.0, what)):
+        raise ValueError(
+            f"link {name!r} has a non-zero <origin>, which is not part of URDF (urdfdom and "
+            "Pinocchio ignore it, pytorch-kinematics applies it); put it on the joint"
+        )
 
 
 def _link_inertial(link: ET.Element) -> tuple[float, Vec3, Mat3] | None:
@@ -237,13 +240,16 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
         The tree, bodies in pytorch-kinematics' joint order.
 
     Raises:
-        ValueError: malformed XML, a joint type other than revolute / continuous / prismatic /
-            fixed, a movable joint without ``<axis>`` or with a zero axis, a mimic joint, no or
-            several root links, a link that is the child of two joints, a cycle, two links or
-            two joints of one name, a negative mass, an ``<inertial>`` without ``<inertia>``
-            or with one of its six attributes missing, or a movable joint that moves no link
-            with an ``<inertial>`` (its torque would be identically zero: the URDF lacks the
-            inertias that dynamics needs).
+        ValueError: malformed XML, a root element other than ``<robot>``, no ``<link>``, a
+            non-zero ``<origin>`` directly in a ``<link>`` (pytorch-kinematics applies it,
+            urdfdom ignores it), a joint type other than revolute / continuous / prismatic /
+            fixed, a movable joint without ``<axis>`` or with a zero axis, a movable mimic
+            joint (a fixed joint's ``<mimic>`` is ignored), no or several root links, a link
+            that is the child of two joints, a cycle, two links or two joints of one name, a
+            negative mass, an ``<inertial>`` without ``<inertia>`` or with one of its six
+            attributes missing, a pose, axis or inertia value that is not the right count of
+            finite numbers, or a movable joint that moves no link with an ``<inertial>`` (its
+            torque would be identically zero: the URDF lacks the inertias that dynamics needs).
     """
     root = _root_element(data)
     links = {}
@@ -253,7 +259,11 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
             raise ValueError("a <link> has no name")
         if name in links:  # the later one would silently replace the first's inertial
             raise ValueError(f"link {name!r} is defined twice")
+        _check_link_origin(el, name)
         links[name] = el
+    if not links:  # else reported as "no root link (a cycle)" or as an unknown link
+        robot = f"robot {root.get('name')!r}" if root.get("name") else "<robot>"
+        raise ValueError(f"{robot} has no <link>; a URDF needs one")
     inertials = {name: _link_inertial(el) for name, el in links.items()}  # all validated
     joints = root.findall("joint")
     children: dict[str, list[ET.Element]] = {}
@@ -307,23 +317,30 @@ def parse_urdf(data: str | bytes | os.PathLike[str]) -> BodyTree:
             jname = j.get("name", "?")
             jtype = j.get("type")
             child = str(j.find("child").get("link"))  # type: ignore[union-attr]
-            if j.find("mimic") is not None:
-                raise ValueError(
-                    f"joint {jname!r} is a mimic joint, which dynamics does not support"
-                )
             rot_o, pos_o = _origin(j, f"joint {jname!r} <origin>")
             rot_j = _mm(rot_l, rot_o)
             pos_j = [pos_l[k] + v for k, v in enumerate(_mv(rot_l, pos_o))]
             if jtype == "fixed":
                 place[child] = (body, rot_j, pos_j)
             elif jtype in _MOVABLE:
-                ax_el = j.find("axis")
-                if ax_el is None or ax_el.get("xyz") is None:
+                # a fixed joint's <mimic> (talos' gripper) moves nothing: it is ignored above,
+                # as the kinematics loader and urdfdom ignore a fixed joint's <axis> and <limit>
+                if j.find("mimic") is not None:
                     raise ValueError(
-                        f"joint {jname!r} has no <axis xyz=...>; give it explicitly (URDF's "
-                        "default is x, pytorch-kinematics assumes z)"
+                        f"joint {jname!r} is a mimic joint, which dynamics does not support"
                     )
-                ax = _floats(ax_el, "xyz", 3, 0.0, f"joint {jname!r} <axis>")
+                ax_el = j.find("axis")
+                if ax_el is not None and ax_el.get("xyz") is None:
+                    raise ValueError(
+                        f"joint {jname!r} has an <axis> without xyz (URDF requires it; leave out "
+                        "<axis> to turn about x)"
+                    )
+                # no <axis>: URDF's default x, as urdfdom, pinocchio and the kinematics loader
+                ax = (
+                    [1.0, 0.0, 0.0]
+                    if ax_el is None
+                    else _floats(ax_el, "xyz", 3, 0.0, f"joint {jname!r} <axis>")
+                )
                 norm = math.sqrt(sum(v * v for v in ax))
                 if norm < 1e-12:
                     raise ValueError(f"joint {jname!r} has a zero-length axis")
