@@ -10,7 +10,8 @@ backward formulas decide, checked in ``tests/test_composite_rules.py``):
   exactly 0 torch's first derivative is the exponential piece's (``x <= 0``) and its higher
   ones are 0 (``elu_double_backward`` masks ``x < 0``): the tangent line;
 * ``hardtanh``/``relu6``: at ``x == min_val`` or ``x == max_val`` the series is the constant
-  bound (derivative 0, torch's ``x <= min || x >= max`` mask);
+  bound (derivative 0, torch's ``x <= min || x >= max`` mask); at a NaN input the tangent line
+  (torch's first derivative is the input's, its higher ones are 0);
 * ``softplus``: ``beta x > threshold`` is the identity, ``beta x < threshold`` the smooth
   piece; at exactly ``beta x == threshold`` (the smooth piece's value) torch's first
   derivative is ``sigmoid(beta x)`` and its higher ones are 0 (``softplus_double_backward``
@@ -111,7 +112,7 @@ def softplus(a: HyperTensor, beta: float = 1.0, threshold: float = 20.0) -> Hype
     c = a._coeffs
     p0 = F.softplus(c[0], beta, threshold)
     z = c[0] * beta
-    smooth = _softplus_smooth(_safe(c, z <= threshold), beta)
+    smooth = _softplus_smooth(_safe(c, ~(z > threshold)), beta)  # a NaN input stays NaN
     # at beta x == threshold: the tangent line (torch's first derivative is the smooth
     # piece's, its higher ones are 0: softplus_double_backward masks beta x < threshold)
     line = torch.sigmoid(z) * c
@@ -158,9 +159,13 @@ def leaky_relu(a: HyperTensor, negative_slope: float = 0.01, inplace: bool = Fal
 def _hardtanh(a: HyperTensor, lo: float, hi: float, p0: Tensor) -> HyperTensor:
     c = a._coeffs
     # strictly inside: the input's series; on or past a bound: the constant bound (torch's
-    # derivative is 0 at x == min_val and x == max_val); NaN passes through
-    inside = ~((c[0] <= lo) | (c[0] >= hi))
-    return _with(p0, torch.where(inside, c, _const(c, p0)))
+    # derivative is 0 at x == min_val and x == max_val). At a NaN input torch's two masks part:
+    # hardtanh_backward passes the tangent (it masks x <= min || x >= max), its own forward
+    # rule zeroes the higher orders (it keeps min < x < max): the tangent line
+    inside = (c[0] > lo) & (c[0] < hi)
+    line = (inside | torch.isnan(c[0])).unsqueeze(0)
+    rows = torch.cat([line, line, inside.unsqueeze(0).expand((c.shape[0] - 2,) + inside.shape)])
+    return wrap(torch.where(rows[: c.shape[0]], c, _const(c, p0.to(c.dtype))))
 
 
 @implements(F.hardtanh)
@@ -265,6 +270,21 @@ def _hypot_series(a: Tensor, b: Tensor, r0: Tensor) -> Tensor:
 
 @implements(*ops("xlogy"), torch.special.xlogy)
 def xlogy(x: Any, y: Any) -> HyperTensor:
+    """``x log y`` with torch's value and torch's derivative conventions.
+
+    A plain ``y``: linear in ``x``, coefficient j is ``xlogy(x_j, y)``, 0 where ``x_0 == 0`` and
+    ``y <= 0`` (torch). A hyper ``y``: coefficient j is ``sum_(p+q=j) x_p L_q`` (``L = log y``)
+    with its ``q = 0`` term ``xlogy(x_j, y_0)`` (0 for an exact zero ``x_j``, as torch's rule
+    also at ``y_0 = inf`` or ``y_0 < 0``) and its ``p = 0`` term ``x_0 L_j`` formed by the log
+    recurrence with ``x_0`` folded into its driving term (:func:`_log_and_scaled`): at a tiny
+    ``y_0`` the ``L_j`` overflow while ``x_0 L_j`` is representable (``xlogy(1e-300 + e,
+    1e-300 + e)`` is ``1e300`` at order 2). Where ``x_0 == 0`` and ``y_0 <= 0`` torch's forward
+    rule masks ``x' log y`` and its nested jvp gives the series of ``x y' / y`` alone: the
+    weights ``q / j`` (``f' = x' L + x L'``, of which ``x L'`` weighs each term by ``q / j``).
+    A plain ``x``: ``x (L - L_0)``, the series of torch's derivative ``x y' / y``, finite also for
+    ``y_0 < 0``. (At ``y_0 < 0`` with ``x_0 != 0``, a NaN value, torch's nested jvp also drops
+    the terms after an exact zero derivative of ``x``: ``x = 2 + e^2``; this keeps them.)
+    """
     p0 = torch.xlogy(primal_of(x), primal_of(y))
     if not is_hyper(y):
         # linear in x: coefficient j is xlogy(x_j, y), 0 where x_0 == 0 and y <= 0 (torch)
@@ -272,12 +292,42 @@ def xlogy(x: Any, y: Any) -> HyperTensor:
         yp = plain(y, cx).to(p0.dtype)
         hi = torch.xlogy(cx[1:], yp).masked_fill((cx[0] == 0) & (yp <= 0), 0.0)
         return wrap(torch.cat([p0.unsqueeze(0), hi], 0))
-    cx, cy, _ = pair(x, y)
-    if not is_hyper(x):
-        # a plain x scales log(y)'s series: a Cauchy product with its zero higher coefficients
-        # would add 0 * log(y_0), NaN for y_0 < 0 where torch's derivative x y' / y is finite
-        return _with(p0, cx[:1] * S.log(cy))
-    return _with(p0, S.mul(cx, S.log(cy)))
+    cx, cy, order = pair(x, y)
+    if not is_hyper(x):  # f' = x y' / y, x multiplied in before dividing by y
+        dy = S.derivative_series(cy)
+        return wrap(S.integrate(p0.to(cy.dtype), S.div(cx[:1] * dy, cy[:order])))
+    return wrap(_xlogy_series(p0.to(cy.dtype), *torch.broadcast_tensors(cx, cy)))
+
+
+def _xlogy_series(p0: Tensor, x: Tensor, y: Tensor) -> Tensor:
+    """Series of ``xlogy(x, y)`` for two series (see :func:`xlogy`), coefficient 0 ``p0``.
+
+    ``L_j`` (``j >= 1``) by the recurrence of :func:`torch_hyper._series.log` on the ratios
+    ``u = y / y_0``; ``M_j = x_0 L_j`` by the same recurrence driven by ``(x_0 / y_0) y_j``.
+    """
+    x_, y_ = x.unbind(0), y.unbind(0)  # see _series._UNBIND
+    order = len(x_) - 1
+    masked = (x_[0] == 0) & (y_[0] <= 0)
+    u = [y_[j] / y_[0] for j in range(order + 1)]
+    r = x_[0] / y_[0]
+    big_l: list[Tensor] = [y_[0]]  # entry 0 unused
+    m: list[Tensor] = [y_[0]]
+    out = [p0]
+    for j in range(1, order + 1):
+        mj, lj = y_[j] * r, u[j]
+        if j > 1:
+            mj = mj - S._total(((p / j) * m[p]) * u[j - p] for p in range(1, j))
+            lj = lj - S._total(((p / j) * big_l[p]) * u[j - p] for p in range(1, j))
+        m.append(mj)
+        if j < order:
+            big_l.append(lj)
+        hi = mj + torch.where(masked, 0.0, torch.xlogy(x_[j], y_[0]))
+        if j > 1:
+            a = S._total(x_[p] * big_l[j - p] for p in range(1, j))
+            b = S._total((p / j) * x_[p] * big_l[j - p] for p in range(1, j))
+            hi = hi + torch.where(masked, a - b, a)
+        out.append(hi)
+    return torch.stack(torch.broadcast_tensors(*out), 0)
 
 
 def _logaddexp_rule(real: Any, scale: float) -> Any:

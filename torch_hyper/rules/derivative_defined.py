@@ -36,6 +36,21 @@ def _inv_pow2_scale(a: Tensor) -> Tensor:
     return torch.exp2((1 - e).clamp_max(top).to(a.dtype))
 
 
+def _inv_pow2_mid(a: Tensor) -> Tensor:
+    """A power of two ``1/m`` that brings ``a`` into ``[2^-(top/2-4), 1]``, ``2^top`` the largest
+    finite power of two: ``a`` itself where it already lies there, else ``a/m`` near that end.
+
+    ``(a/m)^2`` neither overflows nor leaves the normal range, and a primal that is small but
+    squares fine is not scaled up (that would overflow products of the scaled higher
+    coefficients: ``atan2(1e-40 - 3e, 0 + e)`` in float32, whose first derivative is
+    ``-1e40``, i.e. ``-inf``, not NaN).
+    """
+    _, e = torch.frexp(a.detach())
+    top = math.frexp(torch.finfo(a.dtype).max)[1] - 1
+    low = -(top // 2) + 4
+    return torch.exp2(((1 - e).clamp_max(0) + (low - e).clamp_min(0)).to(a.dtype))
+
+
 def _scaled(c: Tensor) -> tuple[Tensor | float, Tensor, Tensor]:
     """``1/m``, ``x/m`` and ``(1 + x^2) / m^2`` (series), ``m`` a power of two ~ max(1, |x_0|).
 
@@ -97,8 +112,8 @@ def atan2(y: Any, x: Any) -> HyperTensor:
     cy, cx = torch.broadcast_tensors(cy, cx)
     f0 = torch.atan2(cy[0], cx[0])
     # atan2's derivatives are homogeneous of degree 0 in (y, x): dividing both by a power of
-    # two near their size is exact and keeps x^2 + y^2 from overflowing (or underflowing)
-    inv_m = _inv_pow2_scale(torch.maximum(torch.abs(cy[0]), torch.abs(cx[0])))
+    # two is exact and keeps x^2 + y^2 from overflowing (or underflowing)
+    inv_m = _inv_pow2_mid(torch.maximum(torch.abs(cy[0]), torch.abs(cx[0])))
     cy, cx = cy * inv_m, cx * inv_m
     lo = slice(0, order)
     num = S.mul(cx[lo], S.derivative_series(cy)) - S.mul(cy[lo], S.derivative_series(cx))

@@ -3,8 +3,10 @@ dims (max/min, amax/amin, argmax/argmin, sort/argsort/msort, topk, median, kthva
 cummax/cummin) and comparisons.
 
 A selection picks whole series, so its derivatives are those of the chosen operand. NaN follows
-torch: ``maximum``/``minimum``/``relu``/``clamp`` propagate a NaN primal (the NaN operand is the
-one chosen), ``fmax``/``fmin`` ignore it (the other operand is chosen).
+torch's value and its forward-mode rule (nested ``torch.func.jvp``): ``maximum``/``minimum``
+give NaN with the second operand's series, ``relu`` the input's, ``clamp`` the series its
+``clamp_jvp`` picks (see :func:`clamp`); ``fmax``/``fmin`` ignore a NaN (the other operand is
+chosen).
 
 At a tie (equal primals) the function has a kink; the series is then what nested
 ``torch.func.jvp`` through torch's own op gives, torch's convention for each op:
@@ -30,6 +32,7 @@ from typing import Any, cast
 import torch
 from torch import Tensor
 
+from .. import _series as S
 from .._series import _concrete
 from .._tensor import HyperTensor, implements
 from ._common import align, is_hyper, ops, pair, primal_of, wrap
@@ -90,15 +93,23 @@ def _tie_average(a: Any, b: Any, chosen: HyperTensor) -> HyperTensor:
 def _extremum(
     name: str, keep_a: Callable[[Any, Any], Any], nan_from_a: bool, average: bool
 ) -> Callable:
-    """The rule of ``name``: ``a`` where ``keep_a(primal a, primal b)`` or where the NaN-deciding
-    input (``a`` for maximum/minimum, which propagate NaN; ``b`` for fmax/fmin, which ignore
-    it) is NaN, else ``b``: the whole series follows the primal's choice; with ``average``, the
-    mean of both series at ties (``keep_a`` then strict)."""
+    """The rule of ``name``: ``a``'s series where ``keep_a(primal a, primal b)``, else ``b``'s.
+
+    ``maximum``/``minimum`` (``nan_from_a``) take torch's value, NaN where either primal is NaN,
+    and there ``b``'s series (NaN compares false: torch's forward rule ``b' + [a > b] (a' - b')``
+    and nested jvp give ``b``'s derivatives at every order; torch's backward passes the gradient
+    to both operands there, a first derivative ``a' + b'`` that is neither's). ``fmax``/``fmin``
+    take the series of the operand that is not NaN (``keep_a`` or ``b`` NaN). With ``average``,
+    the mean of both series at ties (``keep_a`` then strict)."""
 
     @implements(*ops(name))
     def rule(a: Any, b: Any) -> HyperTensor:
         pa, pb = primal_of(a), primal_of(b)
-        out = select(torch.as_tensor(keep_a(pa, pb)) | _nan(a if nan_from_a else b), a, b)
+        if nan_from_a:
+            keep = torch.as_tensor(keep_a(pa, pb))
+            out = _select_rows(keep | _nan(a), keep, a, b)
+        else:
+            out = select(torch.as_tensor(keep_a(pa, pb)) | _nan(b), a, b)
         return _tie_average(a, b, out) if average else out
 
     rule.__name__ = rule.__qualname__ = name
@@ -120,6 +131,16 @@ def relu(a: HyperTensor, inplace: bool = False) -> HyperTensor:
 
 @implements(*ops("clamp"), *ops("clip"))
 def clamp(a: Any, min: Any = None, max: Any = None) -> HyperTensor:
+    """``clamp`` with torch's value and torch's forward-mode series (nested ``torch.func.jvp``).
+
+    Tensor bounds (torch's ``clamp.Tensor``, whose ``clamp_jvp`` decides on the primals): with
+    both, ``max`` where ``min > max``, else ``min`` where ``x < min``, ``max`` where ``x > max``,
+    the input elsewhere; with one, the input where ``x > min`` (``x < max``), the bound
+    elsewhere. Number bounds (``clamp.Scalar``, a 0-d tensor mixed with a number included): the
+    input where ``min <= x <= max``, a constant elsewhere. A NaN input thus takes the bound's
+    series with one tensor bound, the input's with two, and is a constant with number bounds
+    (torch's backward gives 0 at a NaN input in every case: it masks ``min <= x <= max``).
+    """
     if not is_hyper(a):
         raise NotImplementedError(
             "torch_hyper: clamp of a plain tensor with hyper bounds has no rule; "
@@ -128,19 +149,45 @@ def clamp(a: Any, min: Any = None, max: Any = None) -> HyperTensor:
     if min is None and max is None:
         raise RuntimeError("torch.clamp: At least one of 'min' or 'max' must not be None")
     x, lo, hi = a.primal, _bound(min), _bound(max)
-    keep = ~torch.isnan(x)  # a NaN input stays NaN
-    # torch's precedence: a NaN bound, then min > max (gives max), then x below min or above max
-    if lo is not None and hi is not None:
-        to_lo = keep & (torch.isnan(lo) | (~torch.isnan(hi) & ~(lo > hi) & (x < lo)))
-        to_hi = keep & ~to_lo & (torch.isnan(hi) | (lo > hi) | (x > hi))
-        return select(to_hi, max, select(to_lo, min, a))
-    # one bound: a tensor bound wins its ties, a number bound loses them
-    if lo is not None:
-        past = x <= lo if isinstance(min, Tensor) else x < lo
-        return select(keep & (torch.isnan(lo) | past), min, a)
-    top = cast(Tensor, hi)  # min is None here, so max is not (checked above)
-    past = x >= top if isinstance(max, Tensor) else x > top
-    return select(keep & (torch.isnan(top) | past), max, a)
+    given = [b for b in (min, max) if b is not None]
+    if all(isinstance(b, Tensor) for b in given) or any(is_hyper(b) for b in given):
+        if lo is not None and hi is not None:
+            out = select(lo > hi, max, select(x < lo, min, select(x > hi, max, a)))
+            # torch's value (a NaN bound gives NaN, which the selection does not)
+            return _with_primal(out, torch.clamp(x, _value(min), _value(max)))
+        keep = x > lo if lo is not None else x < cast(Tensor, hi)
+        return _select_rows(keep | torch.isnan(x), keep, a, min if lo is not None else max)
+    if lo is None or hi is None:  # one number: outside, the constant bound
+        inside = x >= lo if lo is not None else x <= cast(Tensor, hi)
+        bound = torch.zeros(a.order + 1, dtype=a.dtype, device=x.device)
+        bound[0] = min if min is not None else max
+        const = wrap(bound.reshape((-1,) + (1,) * x.ndim))
+    else:
+        inside = (x >= lo) & (x <= hi)
+        p0 = torch.clamp(x, min, max)  # torch's value (min > max gives max) and checks
+        const = wrap(S.constant(p0.to(a.dtype), a.order))
+    return _select_rows(inside | torch.isnan(x), inside, a, const)
+
+
+def _select_rows(first: Tensor, rest: Tensor, a: Any, b: Any) -> HyperTensor:
+    """``where`` on the series with the condition ``first`` for coefficient 0 and ``rest`` for
+    the others (a boolean stack: cheaper than selecting twice and concatenating)."""
+    ca, cb, order = pair(a, b)
+    first, rest = torch.broadcast_tensors(first, rest)
+    cond = torch.cat([first.unsqueeze(0), rest.unsqueeze(0).expand((order,) + rest.shape)], 0)
+    nd = max(ca.ndim - 1, cb.ndim - 1, rest.ndim)
+    return wrap(torch.where(align(cond, nd), align(ca, nd), align(cb, nd)))
+
+
+def _with_primal(out: HyperTensor, p0: Tensor) -> HyperTensor:
+    """``out`` with coefficient 0 replaced by ``p0`` (torch's value)."""
+    c = out._coeffs
+    return wrap(torch.cat([p0.to(c.dtype).expand(c.shape[1:]).unsqueeze(0), c[1:]], 0))
+
+
+def _value(b: Any) -> Any:
+    """A clamp bound as torch's op takes it: numbers stay numbers, hyper bounds their primal."""
+    return primal_of(b) if is_hyper(b) else b
 
 
 def _bound(b: Any) -> Tensor | None:
