@@ -247,6 +247,31 @@ def test_chains_built_and_dropped_in_a_loop() -> None:
         gc.collect()
 
 
+def test_kernel_caches_are_bounded_across_chains() -> None:
+    # pk's lru_cache on Chain.get_joint_parameter_names keeps up to 128 dropped chains alive;
+    # a kernel cached on each (plans, result pools) went with them: now only the chains used
+    # most recently keep theirs, and an evicted chain rebuilds it, with the same results
+    from torch_hyper.pk import _tree_pool
+
+    chains = [_tree_chain(seed) for seed in range(_tree_pool.KERNELS_MAX + 3)]
+    trajs = [Trajectory.random(c.n_joints, seed=i) for i, c in enumerate(chains)]
+    first = None
+    for c, traj in zip(chains, trajs):
+        out = thpk.forward_kinematics(c, HyperTensor.from_coeffs(traj.coeffs(TIMES, 2)))
+        first = out if first is None else first
+    held = [hasattr(c, _tree._CACHE_ATTR) for c in chains]
+    assert (
+        sum(held) == _tree_pool.KERNELS_MAX
+        and held[-_tree_pool.KERNELS_MAX :] == [True] * _tree_pool.KERNELS_MAX
+    )
+    assert not held[0]
+    again = thpk.forward_kinematics(chains[0], HyperTensor.from_coeffs(trajs[0].coeffs(TIMES, 2)))
+    assert hasattr(chains[0], _tree._CACHE_ATTR) and not hasattr(chains[3], _tree._CACHE_ATTR)
+    for name, h in first.items():
+        assert torch.equal(again[name].coeffs, h.coeffs), name
+    _check_against(chains[0], again, _jvp_ref(chains[0], trajs[0], 2), "rebuilt")
+
+
 def test_differentiated_geometry_takes_pks_route() -> None:
     # calibration: gradients w.r.t. pk's offsets. The kernel holds the geometry as constants,
     # so it lost them (None, or "does not require grad" when q is a constant)

@@ -53,7 +53,7 @@ from . import _tree_plan
 from ._tree_geometry import _check_rotation, _compose, _depth_first, _rot_mul, _skew3
 from ._tree_grad import TreeFunction
 from ._tree_plan import _Plan
-from ._tree_pool import chunking, forward_plan, output_blocks
+from ._tree_pool import chunking, forward_plan, hold_kernel, output_blocks
 
 __all__ = ["TreeKernel", "chunking", "tree_kernel", "tree_transforms"]
 
@@ -502,6 +502,7 @@ def tree_kernel(chain: pk.Chain, frames: Sequence[int] | None = None) -> TreeKer
         except ValueError as err:  # a chain the kernel cannot take: the reason is cached too
             kern = err
         setattr(chain, _CACHE_ATTR, (_chain_key(chain), _snapshot(chain), kern))
+    hold_kernel(chain, _CACHE_ATTR)
     if isinstance(kern, ValueError):
         raise ValueError(str(kern))
     return kern if frames is None else kern.for_frames(chain, frames)

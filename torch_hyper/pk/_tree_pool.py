@@ -3,17 +3,59 @@ them, chunks of samples, the buffers of a level plan's products, fused op runs."
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
+import weakref
+from collections import OrderedDict
 from collections.abc import Sequence
 from typing import Any
 
+import pytorch_kinematics as pk
 import torch
 from torch import Tensor
 
 from .._reuse import is_free
 
-__all__ = ["chunking", "forward_plan", "fuse", "level_buffers", "output_blocks"]
+__all__ = [
+    "KERNELS_MAX",
+    "chunking",
+    "forward_plan",
+    "fuse",
+    "hold_kernel",
+    "level_buffers",
+    "output_blocks",
+]
+
+#: chains that keep their kernel (its plans and result pools) cached: pk's own ``lru_cache``
+#: on ``Chain.get_joint_parameter_names`` keeps up to 128 chains alive after their user drops
+#: them, and with them their kernels (about 340 MB for a 101-joint tree at 1500 samples)
+KERNELS_MAX = 8
+_HOLDERS: OrderedDict[int, weakref.ref[pk.Chain]] = OrderedDict()  # least recently used first
+_HOLDERS_LOCK = threading.Lock()
+
+
+def _forget(key: int, dead: weakref.ref[pk.Chain]) -> None:
+    """A dropped chain's entry (not a newer chain's that got the same id)."""
+    if _HOLDERS.get(key) is dead:
+        del _HOLDERS[key]
+
+
+def hold_kernel(chain: pk.Chain, attr: str) -> None:
+    """Mark ``chain``'s kernel cache (its attribute ``attr``) as the most recently used; drop
+    the caches of the chains used least recently beyond :data:`KERNELS_MAX` (they rebuild on
+    their next call; a backward still pending holds what it needs)."""
+    with _HOLDERS_LOCK:
+        key = id(chain)
+        ref = _HOLDERS.pop(key, None)
+        if ref is None or ref() is not chain:
+            ref = weakref.ref(chain, functools.partial(_forget, key))
+        _HOLDERS[key] = ref
+        while len(_HOLDERS) > KERNELS_MAX:
+            _, old = _HOLDERS.popitem(last=False)
+            other = old()
+            if other is not None and hasattr(other, attr):
+                delattr(other, attr)
 
 
 def output_blocks(kern: Any, shapes: Sequence[tuple[int, ...]], like: Tensor) -> list[Tensor]:
