@@ -10,7 +10,9 @@ from torch_hyper.pk import _tree
 
 
 def close(got: Tensor, ref: Tensor, rtol: float, what: str) -> None:
-    """Max error within ``rtol`` times the reference's scale (at least 1)."""
+    """Max error within ``rtol`` times the reference's scale (at least 1); either may require
+    grad (compared detached)."""
+    got, ref = got.detach(), ref.detach()
     scale = max(1.0, float(ref.abs().max()))
     err = float((got - ref).abs().max())
     assert err <= rtol * scale, f"{what}: error {err:.3e} (scale {scale:.3e})"
