@@ -394,10 +394,11 @@ def test_loss(name, reduction):
 
 def test_weighted_losses():
     x, y, w = _r(3, 4), _r(3, 4, seed=1), _r(3, 4, seed=2, lo=0.1)
-    # (not l1_loss: torch 2.13's F.l1_loss drops ``weight`` on its __torch_function__ path,
-    # so no override, ours included, ever sees it)
+    # (torch 2.13's F.l1_loss drops ``weight`` on its __torch_function__ path: the rule reads
+    # it from the caller's frame; without that it returned the unweighted loss)
     for fn, ref in (
         (F.mse_loss, None),
+        (F.l1_loss, None),
         (F.huber_loss, lambda a, b, **k: _huber_ref(a, b, 1.0, False, **k)),
     ):
         for red in ("none", "mean", "sum"):
@@ -409,6 +410,17 @@ def test_weighted_losses():
                 if ref is None
                 else (lambda a, b, f=ref, r=red: f(a, b, reduction=r, weight=w)),
             )
+
+
+def test_weighted_l1_loss_hyper_weight_and_torchs_size_check():
+    x, y = _r(3, 4), _r(3, 4, seed=1)
+    w = th.variable(_r(3, 4, seed=2, lo=0.1), 2)  # a hyper weight: its series counts too
+    h = th.variable(x, 2)
+    got = F.l1_loss(h, y, weight=w, reduction="sum")
+    ref = (torch.abs(h - y) * w).sum()
+    torch.testing.assert_close(got.coeffs, ref.coeffs, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="same size"):
+        F.l1_loss(h, y, weight=_r(4))
 
 
 def test_errors_are_torchs():

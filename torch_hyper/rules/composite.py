@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import sys
 from typing import Any
 
 import torch
@@ -416,15 +417,35 @@ def _reduce(loss: Any, reduction: str) -> Any:
     raise ValueError(f"{reduction} is not a valid value for reduction")
 
 
+def _dropped_weight(real: Any) -> Any:
+    """The ``weight`` a caller gave ``real`` when torch did not pass it on, else None.
+
+    torch 2.13's ``F.l1_loss`` names ``weight`` among the overridable arguments but leaves it
+    out of the call it hands to ``__torch_function__``: without this, a weighted L1 loss of a
+    HyperTensor would be the unweighted one. The weight is read from the frame of that
+    ``F.l1_loss`` call (the nearest one up the stack); other callers get None.
+    """
+    code = getattr(real, "__code__", None)
+    frame = sys._getframe(1)
+    while frame is not None and code is not None:
+        if frame.f_code is code:
+            return frame.f_locals.get("weight")
+        frame = frame.f_back
+    return None
+
+
 def _loss(name: str, elementwise: Any, weighted_mean_by_weight: bool) -> None:
     real = getattr(F, name)
 
     @implements(real)
     def rule(input: Any, target: Any, *args: Any, **kw: Any) -> Any:
-        p0 = real(primal_of(input), primal_of(target), *args, **kw)  # torch's checks, warnings
         bound = inspect.signature(real).bind(input, target, *args, **kw)
         bound.apply_defaults()
         ka = dict(bound.arguments)
+        if "weight" in ka and ka["weight"] is None:
+            ka["weight"] = _dropped_weight(real)
+        plain = {k: primal_of(v) for k, v in ka.items() if k not in ("input", "target")}
+        p0 = real(primal_of(input), primal_of(target), **plain)  # torch's checks, warnings
         reduction = ka["reduction"]
         if ka.get("size_average") is not None or ka.get("reduce") is not None:
             reduction = _reduction.legacy_get_string(ka["size_average"], ka["reduce"])
