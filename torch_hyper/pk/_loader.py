@@ -20,14 +20,20 @@ kinematics) and SDF (:mod:`._sdf`, the SDFormat specification) build their trees
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
+import re
+import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 
 import pytorch_kinematics as pk
 import torch
 from pytorch_kinematics import frame as pk_frame
 from pytorch_kinematics.transforms import Transform3d
 from pytorch_kinematics.urdf_parser_py.urdf import URDF
+from pytorch_kinematics.urdf_parser_py.xml_reflection import core as _xmlr_core
 
 from ._mjcf import build_chain_from_mjcf as build_chain_from_mjcf
 from ._mjcf import build_serial_chain_from_mjcf as build_serial_chain_from_mjcf
@@ -241,6 +247,46 @@ def _parse_urdf(data: str) -> tuple[URDF, str]:
         raise ValueError(f"pytorch-kinematics' URDF parser refuses the file: {msg}") from None
 
 
+_QUOTED = re.compile(r'"([^"]*)"')
+
+
+_LOG = logging.getLogger(__name__)
+
+
+@contextlib.contextmanager
+def _pk_parser_messages(what: str) -> Iterator[None]:
+    """Collect what pk's URDF parser reports while it reads (``Unknown tag "gazebo" in
+    /robot/...``, one stderr line per element, repeated for each of its parses) and report it
+    once: a warning naming the count and the first distinct tags where an element is unknown;
+    one logged line (on stderr unless logging is configured) where only attributes are, e.g.
+    panda's ``<dynamics D= K=>``, so that a file pk reads whole does not warn."""
+    seen: dict[str, None] = {}
+    old = _xmlr_core.on_error
+    _xmlr_core.on_error = lambda message: seen.setdefault(str(message))
+    try:
+        yield
+    finally:
+        _xmlr_core.on_error = old
+    if not seen:
+        return
+    names: dict[str, None] = {}
+    for message in seen:
+        m = _QUOTED.search(message)
+        names.setdefault(m.group(1) if m else message.split(" in ")[0])
+    first = ", ".join(repr(t) for t in list(names)[:5])
+    more = f" and {len(names) - 5} more" if len(names) > 5 else ""
+    text = (
+        f"{what}: pytorch-kinematics' URDF parser skipped {len(seen)} elements or attributes "
+        f"that it does not read ({len(names)} distinct: {first}{more})"
+    )
+    if any(m.startswith("Unknown attribute") for m in seen) and not any(
+        m.startswith("Unknown tag") for m in seen
+    ):
+        _LOG.warning(text)
+    else:
+        warnings.warn(text, stacklevel=4)
+
+
 def _exact_urdf_tree(data: str, dtype: torch.dtype) -> pk_frame.Frame:
     """pk's frame tree for ``data`` with all offsets and axes recomputed exactly."""
     robot, data = _parse_urdf(data)
@@ -321,8 +367,9 @@ def build_chain_from_urdf(
             in a kinematic element (e.g. a ``<limit>`` without ``effort``, as urdfdom).
     """
     check_dtype(dtype)
-    text, _ = read_xml(data, "URDF")
-    root = _exact_urdf_tree(text, dtype)
+    text, path = read_xml(data, "URDF")
+    with _pk_parser_messages(f"URDF {str(path)!r}" if path is not None else "URDF"):
+        root = _exact_urdf_tree(text, dtype)
     return pk.Chain(root, dtype=dtype).to(device=device)
 
 

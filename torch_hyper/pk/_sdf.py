@@ -7,8 +7,13 @@ SDFormat 1.7+, with the 1.4-1.6 ``use_parent_model_frame`` axis flag):
   ``R = Rz(y) Ry(p) Rx(r)`` (``rotation_format="quat_xyzw"``: ``x y z qx qy qz qw``;
   ``degrees="true"``: angles in degrees);
 * a link's pose is relative to the model frame unless ``relative_to`` names another frame; a
-  joint's pose is relative to its child link; a ``<frame>``'s pose is relative to its
-  ``attached_to`` frame (default the model frame);
+  joint's pose is relative to its child frame; a ``<frame>``'s pose is relative to its
+  ``attached_to`` frame (default the model frame); no frame of a model may name ``world``;
+* a joint's ``<parent>``/``<child>`` is a link (before 1.7) or any frame of the model (1.8;
+  libsdformat reads 1.7 alike): the joint connects the links those frames are attached to;
+* names: one per link, joint and frame, none reserved (``world``, ``__x__``); before 1.7, where
+  a joint or frame has the name of an earlier element, it is renamed as libsdformat renames it
+  (``<name>_joint``, ``<name>_frame``);
 * a joint's axis ``<xyz>`` is expressed in the joint frame unless ``expressed_in`` names
   another frame; before 1.7, in the model frame when ``<use_parent_model_frame>`` is true, and
   before 1.5 (which has no such element: sdformat's 1.4 -> 1.5 conversion sets it true on every
@@ -17,13 +22,19 @@ SDFormat 1.7+, with the 1.4-1.6 ``use_parent_model_frame`` axis flag):
   about, or translating (prismatic) along, that axis through the joint frame origin:
   ``X_C(q) = X_P(q) X_P0^-1 X_J0 M(axis, q) X_J0^-1 X_C0`` with ``X_*0`` the poses at q = 0.
 
-Frames of the chain: one per link (named after it, in the model frame), for a joint whose
+Frames of the chain: one per link (named after it, in the model frame; ``world``, where a joint
+names it as parent, at the inverse of the model's ``<pose>``, which places ``placement_frame``
+in the world), for a joint whose
 frame is not at its child link's origin a virtual moving frame ``"<child>/<joint>"`` before it,
 and one per ``<frame>``, fixed to the link it is attached to (``attached_to`` a joint: its child
 link; another frame: that frame's link; the model frame, the default: the canonical link,
 ``canonical_link`` or the first ``<link>``). The chain's root is the model's root link (or
-``world`` when a joint names it as parent). ``<include>``, nested ``<model>`` and a non-empty
-1.5/1.6 ``<pose frame>`` (declared but given no semantics) are refused, not skipped.
+``world`` when a joint names it as parent). ``<include>``, nested ``<model>``, a non-empty
+1.5/1.6 ``<pose frame>`` (declared but given no semantics; libsdformat reads it as
+``relative_to``, Gazebo classic ignored it) and ``<use_parent_model_frame>`` in 1.7+ (which
+ignores it) are refused, not skipped; so are versions outside 1.3-1.12 (1.3 reads as 1.4).
+XML is read as libsdformat's TinyXML2 reads it: a declaration after a comment, undeclared
+namespace prefixes (custom elements) and ``--`` inside comments are fine.
 pk's own ``build_chain_from_sdf`` ignores joint poses and builds rpy rotations as
 ``Rz(r) Ry(p) Rx(y)`` (roll and yaw swapped), so it is wrong for most non-trivial models.
 """
@@ -31,6 +42,7 @@ pk's own ``build_chain_from_sdf`` ignores joint poses and builds rpy rotations a
 from __future__ import annotations
 
 import math
+import re
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -40,6 +52,7 @@ from pytorch_kinematics import frame as pk_frame
 
 from ._xml import (
     check_dtype,
+    element_tree,
     matrix_to_transform,
     quat_pos_matrix,
     read_xml,
@@ -53,21 +66,35 @@ _MODEL = "__model__"
 _TYPES = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
 
 
+def _numbers(text: str | None, n: int, where: str) -> list[float]:
+    """``n`` finite numbers of an element's text (an empty text: ``n`` zeros, the default)."""
+    parts = (text or "").split()
+    if not parts:
+        return [0.0] * n
+    try:
+        vals = [float(v) for v in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{where}: cannot read {' '.join(parts)!r} as {n} finite numbers")
+    return vals
+
+
 def _pose(el: ET.Element | None, where: str) -> tuple[np.ndarray, str | None]:
     """(4x4 pose, relative_to or None) of a ``<pose>`` element (identity when absent)."""
     if el is None:
         return np.eye(4), None
-    vals = [float(v) for v in (el.text or "").split()] or [0.0] * 6
     fmt = el.get("rotation_format", "euler_rpy")
+    vals = _numbers(el.text, 7 if fmt == "quat_xyzw" else 6, f"<pose> of {where}")
     deg = el.get("degrees", "false").strip().lower() in ("true", "1")
-    if fmt == "euler_rpy" and len(vals) == 6:
+    if fmt == "euler_rpy":
         rpy = [math.radians(v) if deg else v for v in vals[3:]]
         m = np.array(rpy_xyz_matrix(rpy, vals[:3]))
-    elif fmt == "quat_xyzw" and len(vals) == 7:
+    elif fmt == "quat_xyzw":
         x, y, z, w = vals[3:]
         m = np.array(quat_pos_matrix([w, x, y, z], vals[:3]))
     else:
-        raise ValueError(f"<pose> of {where}: cannot read {el.text!r} as {fmt}")
+        raise ValueError(f"<pose> of {where}: unknown rotation_format {fmt!r}")
     if (el.get("frame") or "").strip():
         # 1.5/1.6 declared //pose/@frame without defining its semantics (sdformat ignored it)
         raise ValueError(
@@ -104,47 +131,151 @@ def _refuse_include(parent: ET.Element, where: str) -> None:
         )
 
 
-def _model_element(text: str) -> tuple[ET.Element, tuple[int, ...]]:
-    root = ET.fromstring(text)
+#: an XML declaration after leading comments (gazebo_models' mpl_right_arm: a licence comment
+#: first), which libsdformat's TinyXML2 reads and ElementTree refuses
+_LATE_DECL = re.compile(r"^((?:\s*<!--.*?-->)+)\s*<\?xml[^>]*\?>", re.S)
+_COMMENT = re.compile(r"<!--.*?-->", re.S)
+
+#: the SDFormat versions whose kinematics this loader follows (1.3 reads as 1.4: same joint pose
+#: and axis definitions; the 1.3 -> 1.4 conversion changes no kinematic element)
+_OLDEST, _NEWEST = (1, 3), (1, 12)
+
+
+def _document(text: str) -> tuple[ET.Element, tuple[int, ...]]:
+    """The ``<sdf>`` root element of ``text`` and its version."""
+    text = _LATE_DECL.sub(r"\1", text, count=1)
+    try:
+        root, _ = element_tree(text, "SDF")
+    except ValueError:
+        # TinyXML2 (libsdformat) ends a comment at the first "-->", also when it holds "--"
+        # (gz-sim's example worlds quote command lines in comments): comments hold no element
+        lean = _COMMENT.sub("", text)
+        if lean == text:
+            raise
+        root, _ = element_tree(lean, "SDF")
+    if root.tag == "gazebo":
+        raise ValueError(
+            f"<gazebo version={root.get('version')!r}>: SDFormat before 1.3 (<origin pose>) is not "
+            "supported; convert it with `gz sdf -p`"
+        )
     if root.tag != "sdf":
         raise ValueError(f"not an SDFormat document: root element <{root.tag}>")
-    version = tuple(int(v) for v in root.get("version", "1.7").split(".")[:2])
-    for w in root.findall("world"):
-        _refuse_include(w, f"world {w.get('name')!r}")
-    models = root.findall("model") or [m for w in root.findall("world") for m in w.iter("model")]
-    if len(models) != 1:
-        raise ValueError(f"expected one <model>, found {len(models)}")
-    model = models[0]
+    raw = (root.get("version") or "").strip()
+    try:
+        version = tuple(int(v) for v in raw.split("."))
+    except ValueError:
+        version = ()
+    if len(version) != 2:
+        raise ValueError(f"<sdf version={raw!r}>: not an SDFormat version such as '1.9'")
+    if not _OLDEST <= version <= _NEWEST:
+        raise ValueError(
+            f"<sdf version={raw!r}>: this loader follows SDFormat 1.3 to 1.12, whose pose and "
+            "joint semantics it knows"
+        )
+    return root, version
+
+
+def _model_element(text: str, name: str | None) -> tuple[ET.Element, tuple[int, ...]]:
+    """The model to build (the one in the file, or the one named ``name``) and the version."""
+    root, version = _document(text)
+    worlds = root.findall("world")
+    found = root.findall("model") + [m for w in worlds for m in w.findall("model")]
+    names = [m.get("name") for m in found]
+    if name is not None:
+        picked = [m for m in found if m.get("name") == name]
+        if len(picked) != 1:
+            incs = [
+                (i.findtext("name") or i.findtext("uri") or "").strip()
+                for w in worlds
+                for i in w.findall("include")
+            ]
+            extra = f" (and <include>s {incs}, which are not supported)" if incs else ""
+            raise ValueError(
+                f"model={name!r}: the file has {len(picked)} such models; its models are "
+                f"{names}{extra}"
+            )
+    else:
+        for w in worlds:
+            _refuse_include(w, f"world {w.get('name')!r}")
+        if len(found) != 1:
+            shown = ", ".join(repr(n) for n in names[:6]) + (", ..." if len(names) > 6 else "")
+            raise ValueError(
+                f"expected one <model>, found {len(found)} ({shown}); pass model=<name> to "
+                "build one"
+            )
+        picked = found
+    model = picked[0]
     if model.find("model") is not None:
         raise ValueError(f"model {model.get('name')!r} has nested models; not supported")
     _refuse_include(model, f"model {model.get('name')!r}")
     return model, version
 
 
-def _resolve(model: ET.Element) -> tuple[dict[str, np.ndarray], dict[str, ET.Element]]:
+_SUFFIX = {"link": "_link", "joint": "_joint", "frame": "_frame"}
+
+
+def _reserved(name: str) -> bool:
+    return name == "world" or (len(name) >= 4 and name.startswith("__") and name.endswith("__"))
+
+
+def _named(model: ET.Element, version: tuple[int, ...]) -> list[tuple[str, ET.Element]]:
+    """``(name, element)`` of every link, joint and frame, in document order.
+
+    One name per element across the three kinds (SDFormat 1.7+); in older files, where a link
+    and a joint could share a name, a later joint or frame is renamed as libsdformat renames
+    it (``<name>_joint``, ``<name>_frame``, then ``_joint0``, ...).
+    """
+    out: list[tuple[str, ET.Element]] = []
+    kind_of: dict[str, str] = {}
+    where = f"model {model.get('name')!r}"
+    for el in model:
+        if el.tag not in _SUFFIX:
+            continue
+        name = (el.get("name") or "").strip()
+        if not name:
+            raise ValueError(f"{where} has a <{el.tag}> without a name")
+        if _reserved(name):
+            raise ValueError(f"{el.tag} {name!r} in {where}: the name is reserved in SDFormat")
+        if name in kind_of:
+            old = kind_of[name]
+            if version >= (1, 7) or old == el.tag:
+                raise ValueError(f"name {name!r} is used twice in {where}")
+            if el.tag == "link":
+                # libsdformat renames the link, and then joints naming it mean the other element
+                raise ValueError(
+                    f"link {name!r} in {where} comes after a {old} of that name; rename one"
+                )
+            base, i, name = name, 0, name + _SUFFIX[el.tag]
+            while name in kind_of:
+                name, i = f"{base}{_SUFFIX[el.tag]}{i}", i + 1
+        kind_of[name] = el.tag
+        out.append((name, el))
+    return out
+
+
+def _resolve(
+    named: list[tuple[str, ET.Element]], version: tuple[int, ...]
+) -> dict[str, np.ndarray]:
     """Model-frame poses at q = 0 of every link, joint and frame."""
     raw: dict[str, tuple[np.ndarray, str]] = {}
-    joints: dict[str, ET.Element] = {}
-    for link in model.findall("link"):
-        name = link.get("name") or ""
-        m, rel = _pose(link.find("pose"), f"link {name!r}")
-        raw[name] = (m, rel or _MODEL)
-    for j in model.findall("joint"):
-        name = j.get("name") or ""
-        joints[name] = j
-        m, rel = _pose(j.find("pose"), f"joint {name!r}")
-        raw[name] = (m, rel or _text(j, "child", f"joint {name!r}"))
-    for f in model.findall("frame"):
-        name = f.get("name") or ""
-        m, rel = _pose(f.find("pose"), f"frame {name!r}")
-        raw[name] = (m, rel or f.get("attached_to") or _MODEL)
-    names = [el.get("name") or "" for el in model if el.tag in ("link", "joint", "frame")]
-    for n in names:
-        if not n:
-            raise ValueError(f"model {model.get('name')!r} has an unnamed link, joint or frame")
-        if names.count(n) > 1:
-            raise ValueError(f"name {n!r} is used twice in model {model.get('name')!r}")
-    out: dict[str, np.ndarray] = {_MODEL: np.eye(4), "world": np.eye(4)}
+    for name, el in named:
+        what = f"{el.tag} {name!r}"
+        m, rel = _pose(el.find("pose"), what)
+        if el.tag == "link":
+            default = _MODEL
+        elif el.tag == "joint":
+            default = _text(el, "child", f"joint {name!r}")
+            if default == "world":
+                raise ValueError(f"joint {name!r} has child 'world', which SDFormat forbids")
+            if version >= (1, 7) and el.find("axis/use_parent_model_frame") is not None:
+                raise ValueError(
+                    f"joint {name!r} has <use_parent_model_frame>, which SDFormat 1.7+ ignores; "
+                    'write <xyz expressed_in="__model__"> (or remove it)'
+                )
+        else:
+            default = (el.get("attached_to") or "").strip() or _MODEL
+        raw[name] = (m, rel or default)
+    out: dict[str, np.ndarray] = {_MODEL: np.eye(4)}
 
     def get(name: str, seen: tuple[str, ...]) -> np.ndarray:
         if name in out:
@@ -152,6 +283,11 @@ def _resolve(model: ET.Element) -> tuple[dict[str, np.ndarray], dict[str, ET.Ele
         if name in seen:
             raise ValueError(f"pose frames form a cycle: {' -> '.join(seen + (name,))}")
         if name not in raw:
+            if name == "world":
+                raise ValueError(
+                    f"pose of {seen[-1]!r} is relative to 'world', which a model's frames cannot "
+                    "name (SDFormat)"
+                )
             raise ValueError(f"pose relative_to {name!r}: no such frame in the model")
         m, rel = raw[name]
         out[name] = get(rel, seen + (name,)) @ m
@@ -159,31 +295,92 @@ def _resolve(model: ET.Element) -> tuple[dict[str, np.ndarray], dict[str, ET.Ele
 
     for n in raw:
         get(n, ())
-    return out, joints
+    return out
 
 
-def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
-    model, version = _model_element(text)
-    x0, joints = _resolve(model)
-    links = [link.get("name") or "" for link in model.findall("link")]
+def _world_in_model(model: ET.Element, x0: dict[str, np.ndarray]) -> np.ndarray:
+    """The world frame's pose in the model frame: the inverse of the model's ``<pose>``
+    (which places ``placement_frame``, default the model frame, in the world)."""
+    name = model.get("name")
+    m, rel = _pose(model.find("pose"), f"model {name!r}")
+    if rel not in (None, "", "world"):
+        raise ValueError(
+            f"model {name!r} has a joint to 'world' and a pose relative_to {rel!r}; only a pose "
+            "in the world frame is supported there"
+        )
+    place = (model.get("placement_frame") or "").strip()
+    if place:
+        if place not in x0:
+            raise ValueError(f"model {name!r}: placement_frame {place!r} is not in the model")
+        m = m @ _rel(x0[place], np.eye(4))
+    return _rel(m, np.eye(4))
+
+
+def _sdf_tree(text: str, dtype: torch.dtype, model_name: str | None) -> pk_frame.Frame:
+    model, version = _model_element(text, model_name)
+    named = _named(model, version)
+    x0 = _resolve(named, version)
+    links = [n for n, el in named if el.tag == "link"]
+    joints = {n: el for n, el in named if el.tag == "joint"}
+    elems = {n: el for n, el in named if el.tag == "frame"}
+    canonical = (model.get("canonical_link") or "").strip() or (links[0] if links else "")
+
+    def attached_link(name: str, seen: tuple[str, ...]) -> str:
+        """The link that the frame ``name`` is attached to (SDFormat 1.7+)."""
+        if name in links:
+            return name
+        if name in seen:
+            raise ValueError(f"frames attached_to form a cycle: {' -> '.join(seen + (name,))}")
+        if name in joints:
+            return attached_link(_text(joints[name], "child", f"joint {name!r}"), seen + (name,))
+        if name in (_MODEL, ""):
+            if canonical not in links:
+                raise ValueError(f"canonical_link {canonical!r} is not a link of the model")
+            return canonical
+        if name in elems:
+            to = (elems[name].get("attached_to") or "").strip() or _MODEL
+            return attached_link(to, seen + (name,))
+        if name == "world":
+            raise ValueError(f"{seen[-1]!r} is attached to 'world', which a model cannot name")
+        raise ValueError(f"frame {seen[-1]!r} is attached to {name!r}, which is not in the model")
+
+    ends: dict[str, tuple[str, str]] = {}  # joint -> (parent link or "world", child link)
     by_child: dict[str, str] = {}
     kids: dict[str, list[str]] = {}
     for name, j in joints.items():
-        parent = _text(j, "parent", f"joint {name!r}")
-        child = _text(j, "child", f"joint {name!r}")
-        for end in (parent, child):
-            if end not in links and end != "world":
-                raise ValueError(f"joint {name!r} names link {end!r}, which is not in the model")
+        resolved = []
+        for end in ("parent", "child"):
+            frame = _text(j, end, f"joint {name!r}")
+            if frame == "world":
+                if end == "child":
+                    raise ValueError(f"joint {name!r} has child 'world', which SDFormat forbids")
+                resolved.append(frame)
+            elif frame in links:
+                resolved.append(frame)
+            elif version >= (1, 7) and (frame in joints or frame in elems or frame == _MODEL):
+                # SDFormat 1.8 (and libsdformat for 1.7): a joint's parent or child may be any
+                # frame of the model; the joint connects the links those frames are attached to
+                resolved.append(attached_link(frame, (name,)))
+            else:
+                raise ValueError(f"joint {name!r} names link {frame!r}, which is not in the model")
+        parent, child = resolved
+        if parent == child:
+            raise ValueError(
+                f"joint {name!r} connects link {child!r} to itself (its parent and child frames "
+                "are attached to the same link)"
+            )
         if child in by_child:
             raise ValueError(
                 f"link {child!r} is the child of two joints ({by_child[child]!r} and {name!r}); "
                 "a kinematic tree needs one parent per link"
             )
+        ends[name] = (parent, child)
         by_child[child] = name
         kids.setdefault(parent, []).append(name)
     roots = [n for n in links if n not in by_child]
     if "world" in kids:
         roots = ["world"] + roots
+        x0["world"] = _world_in_model(model, x0)
     if len(roots) != 1:
         raise ValueError(
             f"the model's joints leave {len(roots)} root links {roots}; a chain needs exactly one"
@@ -194,24 +391,6 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
 
     # each <frame> is a fixed frame on the link it is attached to: a link, a joint's child link,
     # another frame's link, or (the model frame) the canonical link
-    elems = {f.get("name") or "": f for f in model.findall("frame")}
-    canonical = model.get("canonical_link") or (links[0] if links else "")
-
-    def attached_link(name: str, seen: tuple[str, ...]) -> str:
-        if name in links or (name == "world" and name == roots[0]):
-            return name
-        if name in joints:
-            return _text(joints[name], "child", f"joint {name!r}")
-        if name in (_MODEL, ""):
-            if canonical not in links:
-                raise ValueError(f"canonical_link {canonical!r} is not a link of the model")
-            return canonical
-        if name in seen:
-            raise ValueError(f"frames attached_to form a cycle: {' -> '.join(seen + (name,))}")
-        if name in elems:
-            return attached_link(elems[name].get("attached_to") or _MODEL, seen + (name,))
-        raise ValueError(f"frame {seen[-1]!r} is attached to {name!r}, which is not in the model")
-
     frames_on: dict[str, list[str]] = {}
     for fname in elems:
         frames_on.setdefault(attached_link(fname, ()), []).append(fname)
@@ -219,7 +398,7 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
     def joint_frames(name: str, parent: str) -> tuple[pk_frame.Frame, pk_frame.Frame]:
         j = joints[name]
         kind = j.get("type", "")
-        child = _text(j, "child", f"joint {name!r}")
+        child = ends[name][1]
         xj, xc, xp = x0[name], x0[child], x0[parent]
         if kind == "fixed":
             fr = pk_frame.Frame(
@@ -237,7 +416,7 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
         xyz_el = None if axis_el is None else axis_el.find("xyz")
         if axis_el is None or xyz_el is None:
             raise ValueError(f"joint {name!r} has no <axis><xyz>")
-        a = np.array([float(v) for v in (xyz_el.text or "").split()])
+        a = np.array(_numbers(xyz_el.text, 3, f"<axis><xyz> of joint {name!r}"))
         frame_of_axis = xyz_el.get("expressed_in")
         upm = axis_el.find("use_parent_model_frame")
         if frame_of_axis is None and version < (1, 7):
@@ -249,6 +428,10 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
             if in_model:
                 frame_of_axis = _MODEL
         if frame_of_axis:
+            if frame_of_axis == "world":
+                raise ValueError(
+                    f"joint {name!r}: axis expressed_in 'world', which a model cannot name"
+                )
             if frame_of_axis not in x0:
                 raise ValueError(f"joint {name!r}: axis expressed_in unknown {frame_of_axis!r}")
             a = xj[:3, :3].T @ x0[frame_of_axis][:3, :3] @ a
@@ -294,7 +477,7 @@ def _sdf_tree(text: str, dtype: torch.dtype) -> pk_frame.Frame:
             claim(first)
             if last is not first:
                 claim(last)
-            recurse(last, _text(joints[jn], "child", jn))
+            recurse(last, ends[jn][1])
             out.append(first)
         for fname in frames_on.get(link, []):
             off = tf(_rel(x0[link], x0[fname]))
@@ -318,27 +501,34 @@ def build_chain_from_sdf(
     data: str | bytes | object,
     dtype: torch.dtype = torch.float64,
     device: str | torch.device = "cpu",
+    model: str | None = None,
 ) -> pk.Chain:
     """Build a pk ``Chain`` from SDFormat that follows the specification exactly.
 
     See the module docstring for the conventions; every pose is computed in float64 and rounded
-    once to ``dtype``. Frames are in the model frame (the model's own ``<pose>`` is not applied).
+    once to ``dtype``. Frames are in the model frame (the model's own ``<pose>`` is not applied
+    to them; it only places the ``world`` frame of a model jointed to the world).
 
     Args:
         data: SDF text (str or bytes, with or without an XML declaration) or a path.
         dtype: floating dtype of the chain.
         device: device of the chain.
+        model: the name of the ``<model>`` to build, where the file (a ``<world>``) has several;
+            None: the file's only model.
 
     Returns:
         An ordinary ``pytorch_kinematics.Chain``.
 
     Raises:
         TypeError: ``data`` is not text, bytes or a path, or ``dtype`` is not floating.
-        ValueError: an unsupported joint type, a link with two parent joints, several root
-            links, an unknown or cyclic pose frame or ``attached_to``, a missing element, an
-            ``<include>`` or nested model, a ``<pose frame>``, two chain frames with one name
-            (each named).
+        ValueError: in one line, naming the element: text that is not well-formed XML, not
+            ``<sdf>`` or of an unknown version; no or several models (without ``model``); an
+            unsupported joint type, a link with two parent joints, several root links, a joint
+            connecting a link to itself, an unknown or cyclic pose frame or ``attached_to``, a
+            reference to ``world`` inside the model, a duplicate or reserved name, a missing
+            element, a pose or axis that is not finite numbers, an ``<include>`` or nested
+            model, a ``<pose frame>``, two chain frames with one name.
     """
     check_dtype(dtype)
     text, _ = read_xml(data, "SDF")
-    return pk.Chain(_sdf_tree(text, dtype), dtype=dtype).to(device=device)
+    return pk.Chain(_sdf_tree(text, dtype, model), dtype=dtype).to(device=device)
