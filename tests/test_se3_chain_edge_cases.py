@@ -8,6 +8,7 @@ autograd (:func:`tests._refs.nested_derivatives`), or plain torch arithmetic.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -326,3 +327,15 @@ def test_from_transform_check_false_skips_the_check():
     c = _hyper_pose()
     c[:, 2, :3, :3] *= 2.0
     th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(c), check=False)
+
+
+def test_from_transform_check_of_a_pose_that_requires_grad_does_not_warn():
+    # the rigidity check reads values only: float() of a tensor that requires grad warned
+    c = torch.zeros(3, 2, 4, 4, dtype=torch.float64)
+    c[0] = torch.eye(4, dtype=torch.float64)
+    c[1, :, :3, 3] = 1.0
+    c.requires_grad_(True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        state = th.HyperSE3.from_transform(th.HyperTensor.from_coeffs(c))
+    assert state.coeffs.requires_grad

@@ -55,6 +55,7 @@ def _check_rigid(c: Tensor) -> None:
     float32-rounded rotation in a float64 stack, as pk's float32 reader leaves it, passes)."""
     if c[0].numel() == 0:
         return
+    c = c.detach()  # values only: no graph, and no warning for a pose that requires grad
     tol = max(1e-5, torch.finfo(c.dtype).eps ** 0.5)
     rot = c[0, ..., :3, :3]
     gram = rot.transpose(-1, -2) @ rot
