@@ -10,6 +10,7 @@ import torch
 from torch import Tensor
 
 from .. import _series as S
+from .._series import _total
 from .._tensor import HyperTensor, implements
 from ._common import align, as_dtype, is_hyper, ops, pair, plain, result_dtype, wrap
 
@@ -113,31 +114,75 @@ def square(a: HyperTensor) -> HyperTensor:
     return wrap(S.mul(a._coeffs, a._coeffs))
 
 
-def _exp_log_pow(a: Any, b: HyperTensor) -> HyperTensor:
-    """``a ** b`` for a hyper exponent: ``exp(b log a)``, primal by ``torch.pow``.
+def _pow_both(a: Tensor, b: Tensor) -> Tensor:
+    """``a ** b`` for a hyper base and a hyper exponent (stacks of one shape and dtype).
 
-    The derivative along the exponent is ``a^b log a``: NaN for a negative base, exactly what
-    torch's own derivative gives; the value itself is torch's (``(-2) ** 2 = 4``). A plain zero
-    base with ``b0 >= 0`` gives a constant series (torch's derivative there is 0, and
-    ``0 ** b`` is identically 0 near any ``b0 > 0``).
+    From ``a y' = y (b a' + a b' log a)``. With ``u = a / a_0`` and the exponent split as
+    ``b = b_0 + d`` (``d_0 = 0``), coefficient j is::
+
+        j y_j = sum_(p=1..j) (b_0 p - (j - p)) u_p y_(j-p) + sum_(i<j) e_i y_(j-1-i),
+        e = d u' + u d' log a
+
+    The first sum is the recurrence of ``a ** b_0`` (:func:`_series.pow_scalar`), exact zeros
+    past an integer ``b_0`` included; ``e`` carries the exponent's variation. ``exp(b log a)``
+    instead cancels ``b_0 log a``'s huge coefficients (``log(1e-300 + e)`` has ``-5e599`` at
+    e^2): ``(1e-300 + e) ** (1 + e)`` was ``-inf`` at e^2, its exact value is -689.78.
+    ``log a`` is needed to order K-1 only. A negative or zero base gives NaN from order 1, as
+    ``log a_0`` (torch's derivative along the exponent, ``a^b log a``, is NaN there too).
+    """
+    order = a.shape[0] - 1
+    a0, b0 = a[0], b[0]
+    u = [a0.new_ones(()), *(a[1:] / a0).unbind(0)]  # see _series._UNBIND
+    d = b.unbind(0)
+    # log a to order K-1 on the ratios (as _series.log)
+    lg = [torch.log(a0)]
+    for j in range(1, order):
+        acc = u[j]
+        for p in range(1, j):
+            acc = acc - ((p / j) * lg[p]) * u[j - p]
+        lg.append(acc)
+    # e = d u' + u d' log a, orders 0..K-1 (d_0 = 0, u_0 = 1); the primes as p d_p, p u_p
+    dd = [q * d[q] for q in range(order + 1)]
+    du = [q * u[q] for q in range(order + 1)]
+    dl = [_total(dd[q] * lg[i + 1 - q] for q in range(1, i + 2)) for i in range(order)]
+    e = [
+        _total([dl[i], *(u[r] * dl[i - r] for r in range(1, i + 1))])
+        + _total([dl[i].new_zeros(()), *(d[q] * du[i + 1 - q] for q in range(1, i + 1))])
+        if i
+        else dl[0]
+        for i in range(order)
+    ]
+    bu = [b0 * (p * u[p]) for p in range(order + 1)]  # b_0 p u_p
+    out = [torch.pow(a0, b0)]
+    for j in range(1, order + 1):
+        # (b_0 p - (j - p)) u_p + e_(p-1): the two sums of the docstring, term by term
+        acc = _total((bu[p] - (j - p) * u[p] + e[p - 1]) * out[j - p] for p in range(1, j + 1))
+        out.append(acc / j)
+    return torch.stack(torch.broadcast_tensors(*out), 0)
+
+
+def _exp_log_pow(a: Any, b: HyperTensor) -> HyperTensor:
+    """``a ** b`` for a hyper exponent, primal by ``torch.pow``.
+
+    A hyper base takes :func:`_pow_both`. A plain base: ``exp(b log a)``. The derivative along
+    the exponent is ``a^b log a``: NaN for a negative base, exactly what torch's own derivative
+    gives; the value itself is torch's (``(-2) ** 2 = 4``). A plain zero base with ``b0 >= 0``
+    gives a constant series (torch's derivative there is 0, and ``0 ** b`` is identically 0
+    near any ``b0 > 0``).
     """
     dt = result_dtype(a, b)  # promote before the log (an integer base would log in float32)
     cb = as_dtype(b._coeffs, dt)
     if is_hyper(a):
-        ca = as_dtype(a._coeffs, dt)
-        p0 = torch.pow(ca[0], cb[0])
-        cl = S.log(ca)
-        zero = None
-    else:
-        pa = as_dtype(plain(a, cb), dt)
-        p0 = torch.pow(pa, cb[0])
-        zero = (pa == 0) & (cb[0] >= 0)
-        # double where: the untaken branch never sees log(0), so gradients stay finite
-        cl = S.constant(torch.log(torch.where(zero, torch.ones_like(pa), pa)), b.order)
+        ca, cb, _ = pair(wrap(as_dtype(a._coeffs, dt)), wrap(cb))
+        return wrap(_pow_both(ca, cb))
+    pa = as_dtype(plain(a, cb), dt)
+    p0 = torch.pow(pa, cb[0])
+    zero = (pa == 0) & (cb[0] >= 0)
+    # double where: the untaken branch never sees log(0), so gradients stay finite
+    cl = S.constant(torch.log(torch.where(zero, torch.ones_like(pa), pa)), b.order)
     cb, cl, _ = pair(wrap(cb), wrap(cl))
     out = S.exp(S.mul(cb, cl))[1:]
-    if zero is not None:
-        out = torch.where(zero, torch.zeros_like(out), out)
+    out = torch.where(zero, torch.zeros_like(out), out)
     return wrap(torch.cat([p0.expand(out.shape[1:]).unsqueeze(0), out], 0))
 
 
