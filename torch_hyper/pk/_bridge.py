@@ -322,21 +322,32 @@ def forward_kinematics_tensor(
         return _lift_tensor(chain, q)
 
 
+#: bytes of pk's frame buffer (K+1, frames, b, 4, 4) per lift chunk (a few stay in 32 MiB L3)
+_LIFT_CHUNK_BYTES = 8 * 2**20
+
+
 def _lift_tensor(chain: pk.Chain, q: HyperTensor) -> HyperTensor:
+    """pk's FK on hyper q (..., n): HyperTensor (num_frames, ..., 4, 4), in chunks of samples
+    (each read/write of pk's frame buffer has a backward the size of all of it: keep it cached)."""
     batch = tuple(q.shape[:-1])
-    # pk's kernel wants (B, n); flatten any batch shape (a 0-d batch becomes B = 1).
-    flat = q.reshape(math.prod(batch), chain.n_joints)
-    with lift(q.order):
-        # analytical_grad=False: pk's default would attach a first-order custom backward to FK
-        # run on a detached q, cutting the coefficients' autograd graph.
-        t = chain.forward_kinematics_tensor(flat, analytical_grad=False)
-    if not isinstance(t, HyperTensor):
-        # would mean pk built its result without the lifted buffers: derivatives lost
-        raise RuntimeError(
-            "pytorch_kinematics returned a plain tensor for hyper joint values; this pk version "
-            "is not supported by torch_hyper.pk (please report it)"
-        )
-    return cast(HyperTensor, t.reshape((t.shape[0],) + batch + (4, 4)))
+    b = math.prod(batch)  # pk's kernel wants (B, n); a 0-d batch becomes B = 1
+    flat = q.coeffs.reshape(q.order + 1, b, chain.n_joints)
+    frame_bytes = (q.order + 1) * chain._num_frames * 16 * flat.element_size()
+    out = []
+    # one split: a slice per chunk would zero-fill a gradient of all of q in each backward
+    for c in flat.split(max(1, _LIFT_CHUNK_BYTES // frame_bytes), 1):
+        with lift(q.order):
+            # analytical_grad=False: pk's default runs FK on q.detach(), cutting our graph
+            t = chain.forward_kinematics_tensor(HyperTensor.from_coeffs(c), analytical_grad=False)
+        if not isinstance(t, HyperTensor):
+            # would mean pk built its result without the lifted buffers: derivatives lost
+            raise RuntimeError(
+                "pytorch_kinematics returned a plain tensor for hyper joint values; this pk "
+                "version is not supported by torch_hyper.pk (please report it)"
+            )
+        out.append(t.coeffs)
+    c = out[0] if len(out) == 1 else torch.cat(out, 2)
+    return HyperTensor.from_coeffs(c.reshape(c.shape[:2] + batch + (4, 4)))
 
 
 def forward_kinematics(
@@ -407,8 +418,9 @@ def forward_kinematics(
             out = _tree_route(chain, q, idx)
             if out is not None:
                 return {chain.idx_to_frame[i]: HyperTensor.from_coeffs(c) for i, c in zip(idx, out)}
-        t = _lift_tensor(chain, q)
-        return {chain.idx_to_frame[i]: cast(HyperTensor, t[i]) for i in idx}
+        # one unbind: a select per frame would zero-fill a whole stack's gradient per frame
+        stacks = _lift_tensor(chain, q).coeffs.unbind(1)
+        return {chain.idx_to_frame[i]: HyperTensor.from_coeffs(stacks[i]) for i in idx}
 
 
 def hyper_states(
