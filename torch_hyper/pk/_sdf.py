@@ -34,8 +34,9 @@ link; another frame: that frame's link; the model frame, the default: the canoni
 ``relative_to``, Gazebo classic ignored it) and ``<use_parent_model_frame>`` in 1.7+ (which
 ignores it) are refused, not skipped; so are versions outside 1.3-1.12 (1.3 reads as 1.4).
 A 1.11+ ``<mimic>`` is not applied: a mimic joint is a joint of its own, with its own entry
-in q (as in the URDF loader). XML is read as libsdformat's TinyXML2 reads it: a declaration after a comment, undeclared
-namespace prefixes (custom elements) and ``--`` inside comments are fine.
+in q (as in the URDF loader). XML is read as libsdformat's TinyXML2 reads it: a declaration
+after a comment, undeclared namespace prefixes (custom elements) and ``--`` inside comments
+are fine.
 pk's own ``build_chain_from_sdf`` ignores joint poses and builds rpy rotations as
 ``Rz(r) Ry(p) Rx(y)`` (roll and yaw swapped), so it is wrong for most non-trivial models.
 """
