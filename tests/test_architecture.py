@@ -17,6 +17,7 @@ PKG = Path(__file__).resolve().parents[1] / "torch_hyper"
 #: layer of each top-level module or subpackage (higher imports lower only)
 LAYERS = {
     "_series": 0,
+    "_riccati": 0,
     "_checks": 0,
     "_reuse": 0,
     "_constants": 0,

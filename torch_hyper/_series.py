@@ -41,8 +41,6 @@ __all__ = [
     "integrate",
     "derivative_series",
     "compose_derivative",
-    "tanh",
-    "sigmoid",
     "pow_tensor",
     "inv",
     "solve",
@@ -453,51 +451,6 @@ def compose_derivative(x: Tensor, f0: Tensor, fprime: Callable[[Tensor], Tensor]
     dx = derivative_series(x)
     g = mul(fprime(x[:order]), dx)
     return integrate(f0, g)
-
-
-def _quadratic_riccati(x: Tensor, y0: Tensor, g0: Tensor, a1: float, a2: float) -> Tensor:
-    """Series ``y = f(x)`` for an ``f`` with ``f' = g(f) = a0 + a1 f + a2 f^2``.
-
-    Used where ``f`` is bounded but the textbook identity overflows (``tanh = sinh / cosh`` is
-    ``inf / inf`` past |x| ~ 710 in float64): the recurrence only sees ``y`` and ``x``,
-    ``j y_j = sum_{p=1..j} p x_p g(y)_(j-p)``. ``y0`` is ``f(x_0)`` and ``g0`` ``f'(x_0)``, both
-    from accurate real implementations: where ``f`` saturates, ``g(y_0)`` cancels (``1 -
-    tanh(20)^2`` is 0 in float64, not 1.7e-17), and every coefficient is proportional to it.
-
-    ``g(y)_m = a1 y_m + a2 (y^2)_m`` for m >= 1, where ``(y^2)_m = sum_(i+k=m) y_i y_k`` needs
-    only ``y_0..y_m``: each step forms one new coefficient of ``y^2`` (half its products, by
-    symmetry) instead of the whole product series of the coefficients so far.
-    """
-    order = x.shape[0] - 1
-    xs = x.unbind(0)  # see _UNBIND
-    y0, _ = torch.broadcast_tensors(y0, xs[0])
-    ys, gs = [y0], [g0]
-    for j in range(1, order + 1):
-        if j >= 2:  # g(y)_(j-1), from y_0..y_(j-1)
-            m = j - 1
-            sq = _total(ys[i] * ys[m - i] for i in range((m + 1) // 2))
-            sq = 2.0 * sq
-            if m % 2 == 0:
-                sq = sq + ys[m // 2] * ys[m // 2]
-            gm = a2 * sq if a1 == 0 else a1 * ys[m] + a2 * sq
-            gs.append(gm)
-        ys.append(_total((p * xs[p]) * gs[j - p] for p in range(1, j + 1)) / j)
-    return torch.stack(torch.broadcast_tensors(*ys), 0)
-
-
-def tanh(x: Tensor) -> Tensor:
-    """``tanh(x)`` from ``y' = (1 - y^2) x'``: finite for every finite primal."""
-    # tanh' = sech^2 = 1 / cosh^2, without the cancellation of 1 - tanh^2 (0 at |x| > 19)
-    x0 = x[0]
-    return _quadratic_riccati(x, torch.tanh(x0), torch.cosh(x0).pow(-2), 0.0, -1.0)
-
-
-def sigmoid(x: Tensor) -> Tensor:
-    """``sigmoid(x)`` from ``y' = y (1 - y) x'``: no ``exp(-x)`` overflow for very negative x."""
-    # sigmoid' = sigmoid(x) sigmoid(-x), without the cancellation of y (1 - y) (0 at x > 37)
-    x0 = x[0]
-    y0 = torch.sigmoid(x0)
-    return _quadratic_riccati(x, y0, y0 * torch.sigmoid(-x0), 1.0, -1.0)
 
 
 def pow_tensor(x: Tensor, r: Tensor) -> Tensor:

@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from .. import _riccati as R
 from .. import _series as S
 from .._tensor import HyperTensor, implements
 from ._common import is_hyper, ops, pair, plain, primal_of, wrap
@@ -82,7 +83,7 @@ def _normal_cdf(c: Tensor) -> Tensor:
 
 def _softplus_smooth(c: Tensor, beta: float) -> Tensor:
     # d softplus = sigmoid(beta x) dx: bounded, with no log1p(exp) overflow in the series
-    return S.compose_derivative(c, F.softplus(c[0], beta), lambda x: S.sigmoid(beta * x))
+    return S.compose_derivative(c, F.softplus(c[0], beta), lambda x: R.sigmoid(beta * x))
 
 
 for _n, _k in (("erf", _erf), ("erfc", _erfc)):
@@ -92,8 +93,10 @@ for _n, _k in (("erf", _erf), ("erfc", _erfc)):
 @implements(F.silu)
 def silu(a: HyperTensor, inplace: bool = False) -> HyperTensor:
     _no_inplace("silu", inplace)
-    c = a._coeffs
-    return _with(F.silu(c[0]), S.mul(c, S.sigmoid(c)))
+    # one read of every coefficient (see _series._UNBIND) and one stack: no splice of torch's
+    # primal into a product series whose coefficient 0 is formed and thrown away
+    xs = a._coeffs.unbind(0)
+    return wrap(torch.stack([F.silu(xs[0]), *R.silu_higher(xs)], 0))
 
 
 @implements(F.gelu)
@@ -103,7 +106,7 @@ def gelu(a: HyperTensor, approximate: str = "none") -> HyperTensor:
     if approximate == "tanh":
         # torch's formula: 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3)))
         inner = math.sqrt(2.0 / math.pi) * (c + 0.044715 * S.mul(c, S.mul(c, c)))
-        return _with(p0, 0.5 * S.mul(c, one_plus(S.tanh(inner))))
+        return _with(p0, 0.5 * S.mul(c, one_plus(R.tanh(inner))))
     return _with(p0, S.mul(c, _normal_cdf(c)))
 
 
@@ -186,7 +189,7 @@ def relu6(a: HyperTensor, inplace: bool = False) -> HyperTensor:
 def mish(a: HyperTensor, inplace: bool = False) -> HyperTensor:
     _no_inplace("mish", inplace)
     c = a._coeffs
-    return _with(F.mish(c[0]), S.mul(c, S.tanh(_softplus_smooth(c, 1.0))))
+    return _with(F.mish(c[0]), S.mul(c, R.tanh(_softplus_smooth(c, 1.0))))
 
 
 @implements(F.softsign)
@@ -199,7 +202,7 @@ def softsign(a: HyperTensor) -> HyperTensor:
 @implements(F.logsigmoid)
 def logsigmoid(a: HyperTensor) -> HyperTensor:
     c = a._coeffs
-    return wrap(S.compose_derivative(c, F.logsigmoid(c[0]), lambda x: S.sigmoid(-x)))
+    return wrap(S.compose_derivative(c, F.logsigmoid(c[0]), lambda x: R.sigmoid(-x)))
 
 
 def _sinc_taylor(u: Tensor) -> Tensor:
@@ -345,7 +348,7 @@ def _logaddexp_rule(real: Any, scale: float) -> Any:
         ca, cb, order = pair(a, b)
         ca, cb = torch.broadcast_tensors(ca, cb)
         d = ca[:order] - cb[:order]
-        w = S.sigmoid(d if scale == 1.0 else d * scale)
+        w = R.sigmoid(d if scale == 1.0 else d * scale)
         da, db = S.derivative_series(ca), S.derivative_series(cb)
         return wrap(S.integrate(p0.to(ca.dtype), db + S.mul(w, da - db)))
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import inspect
 import math
 import sys
+from types import FrameType
 from typing import Any
 
 import torch
@@ -50,6 +51,15 @@ def _scaled(x: Any, s: Any) -> Any:
 # ------------------------------------------------------------------ linear and the add* family
 @implements(F.linear)
 def linear(input: Any, weight: Any, bias: Any = None) -> Any:
+    if is_hyper(input) and not is_hyper(weight) and not is_hyper(bias):
+        # a layer of plain parameters: the bias enters coefficient 0 only, so coefficients
+        # 1..K are one matmul of the input's, and coefficient 0 is torch's own F.linear. One
+        # split (its backward is one concatenation, a read of c[0] and c[1:] would zero-fill
+        # the whole stack twice) and one stack at the end
+        c0, hi = input._coeffs.split([1, input._coeffs.shape[0] - 1])
+        p0 = F.linear(c0.squeeze(0), weight, bias)  # torch's checks, dtype and value
+        out = torch.matmul(hi, weight.t() if weight.ndim == 2 else weight)
+        return wrap(torch.cat([p0.unsqueeze(0), out], 0))
     p0 = F.linear(primal_of(input), primal_of(weight), primal_of(bias))
     w_t = weight.t() if weight.ndim == 2 else weight
     out = torch.matmul(input, w_t)
@@ -426,7 +436,7 @@ def _dropped_weight(real: Any) -> Any:
     ``F.l1_loss`` call (the nearest one up the stack); other callers get None.
     """
     code = getattr(real, "__code__", None)
-    frame = sys._getframe(1)
+    frame: FrameType | None = sys._getframe(1)
     while frame is not None and code is not None:
         if frame.f_code is code:
             return frame.f_locals.get("weight")

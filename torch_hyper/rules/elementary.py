@@ -8,6 +8,7 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
+from .. import _riccati as R
 from .. import _series as S
 from .._tensor import implements
 from ._common import ops, wrap
@@ -50,8 +51,8 @@ unary(lambda c: S.sin_cos(c)[1], "cos")
 unary(with_primal(lambda c: S.div(*S.sin_cos(c)), torch.tan), "tan")
 unary(lambda c: S.sinh_cosh(c)[0], "sinh")
 unary(lambda c: S.sinh_cosh(c)[1], "cosh")
-unary(S.tanh, "tanh")
+unary(R.tanh, "tanh")
 unary(with_primal(lambda c: S.pow_scalar(c, 0.5, True), torch.sqrt), "sqrt")
 unary(with_primal(lambda c: S.pow_scalar(c, -0.5, True), torch.rsqrt), "rsqrt")
-unary(S.sigmoid, "sigmoid")
+unary(R.sigmoid, "sigmoid")
 unary(with_primal(_sign_times, torch.abs), "abs", "absolute")  # abs(-0.0) is +0.0
