@@ -138,14 +138,19 @@ def test_chain_poisoned_sample_changes_no_other(chain, batch, dtype):
                     assert _close(a[fin], b[fin], 1e-4 if dtype == F32 else 1e-9)
 
 
+def _chain_inputs(batch: int, seed: int):  # noqa: ANN202
+    """(chain, q coefficients, cotangents of h and of the pose) at order 4, float64."""
+    chain = IIWA.screw_chain if batch < 2048 else SMALL
+    gen = torch.Generator().manual_seed(seed)
+    qc = torch.randn(5, batch, chain.dof, generator=gen, dtype=F64)
+    w = torch.randn(5, batch, 3, 4, generator=gen, dtype=F64)
+    wp = torch.randn(batch, 4, 4, generator=gen, dtype=F64)
+    return chain, qc, w, wp
+
+
 @pytest.mark.parametrize("batch", [1, 511, 513, 2049])
 def test_chain_batched_equals_per_sample(batch):
-    chain = IIWA.screw_chain if batch < 2048 else SMALL
-    gen = torch.Generator().manual_seed(7)
-    order, n = 4, chain.dof
-    qc = torch.randn(order + 1, batch, n, generator=gen, dtype=F64)
-    w = torch.randn(order + 1, batch, 3, 4, generator=gen, dtype=F64)
-    wp = torch.randn(batch, 4, 4, generator=gen, dtype=F64)
+    chain, qc, w, wp = _chain_inputs(batch, 7)
     h0, p0, g0 = _state(chain, qc, w, wp, "theorem2")
     for p in sorted({0, batch // 2, batch - 1}):
         h, pp, g = _state(chain, qc[:, p : p + 1], w[:, p : p + 1], wp[p : p + 1], "poe")
@@ -155,12 +160,7 @@ def test_chain_batched_equals_per_sample(batch):
 
 @pytest.mark.parametrize("batch", [2, 513, 2049])
 def test_chain_poisoned_cotangent_changes_no_other(batch):
-    chain = IIWA.screw_chain if batch < 2048 else SMALL
-    gen = torch.Generator().manual_seed(11)
-    order, n = 4, chain.dof
-    qc = torch.randn(order + 1, batch, n, generator=gen, dtype=F64)
-    w = torch.randn(order + 1, batch, 3, 4, generator=gen, dtype=F64)
-    wp = torch.randn(batch, 4, 4, generator=gen, dtype=F64)
+    chain, qc, w, wp = _chain_inputs(batch, 11)
     *_, g0 = _state(chain, qc, w, wp, "theorem2")
     for val in _poisons(F64):
         for p in (0, batch - 1):
