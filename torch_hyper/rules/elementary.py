@@ -1,4 +1,8 @@
-"""Elementary functions with a series kernel in ``_series`` (exp, log, trig, hyperbolic, roots)."""
+"""Elementary functions with a series kernel in ``_series`` (exp, log, trig, hyperbolic, roots).
+
+``torch.special``'s spellings of the same functions (``expm1``, ``exp2``, ``log1p``,
+``expit``) are function objects of their own: each is registered with its rule.
+"""
 
 from __future__ import annotations
 
@@ -14,9 +18,12 @@ from .._tensor import implements
 from ._common import ops, wrap
 
 
-def unary(kernel: Callable[[Tensor], Tensor], *names: str) -> None:
-    """Register ``kernel`` (coefficient stack -> stack) for ``torch.name`` and ``Tensor.name``."""
+def unary(kernel: Callable[[Tensor], Tensor], *names: str, special: str | None = None) -> None:
+    """Register ``kernel`` (coefficient stack -> stack) for ``torch.name`` and ``Tensor.name``
+    (and ``torch.special.<special>``, a function object of its own, where given)."""
     funcs = [f for n in names for f in ops(n)]
+    if special is not None:
+        funcs.append(getattr(torch.special, special))
     implements(*funcs)(lambda a: wrap(kernel(a._coeffs)))
 
 
@@ -41,9 +48,10 @@ def _sign_times(c: Tensor) -> Tensor:
 
 
 unary(S.exp, "exp")
-unary(with_primal(S.exp, torch.expm1), "expm1")
+unary(with_primal(S.exp, torch.expm1), "expm1", special="expm1")
+unary(with_primal(lambda c: S.exp(c * math.log(2.0)), torch.exp2), "exp2", special="exp2")
 unary(S.log, "log")
-unary(with_primal(lambda c: S.log(one_plus(c)), torch.log1p), "log1p")
+unary(with_primal(lambda c: S.log(one_plus(c)), torch.log1p), "log1p", special="log1p")
 unary(with_primal(lambda c: S.log(c) / math.log(2.0), torch.log2), "log2")
 unary(with_primal(lambda c: S.log(c) / math.log(10.0), torch.log10), "log10")
 unary(lambda c: S.sin_cos(c)[0], "sin")
@@ -54,5 +62,5 @@ unary(lambda c: S.sinh_cosh(c)[1], "cosh")
 unary(R.tanh, "tanh")
 unary(with_primal(lambda c: S.pow_scalar(c, 0.5, True), torch.sqrt), "sqrt")
 unary(with_primal(lambda c: S.pow_scalar(c, -0.5, True), torch.rsqrt), "rsqrt")
-unary(R.sigmoid, "sigmoid")
+unary(R.sigmoid, "sigmoid", special="expit")
 unary(with_primal(_sign_times, torch.abs), "abs", "absolute")  # abs(-0.0) is +0.0

@@ -12,7 +12,8 @@ from ._common import ops, wrap
 def zero_derivative(*names: str) -> None:
     for n in names:
         real = getattr(torch, n)
-        implements(*ops(n))(
+        special = [getattr(torch.special, n)] if hasattr(torch.special, n) else []
+        implements(*ops(n), *special)(
             lambda a, *args, _real=real, **kw: wrap(
                 S.constant(_real(a._coeffs[0], *args, **kw), a.order)
             )
