@@ -23,6 +23,7 @@ backward formulas decide, checked in ``tests/test_composite_rules.py``):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -64,26 +65,12 @@ def _erf_prime(x: Tensor) -> Tensor:  # 2/sqrt(pi) exp(-x^2)
     return S.exp(-S.mul(x, x)) * (2.0 / math.sqrt(math.pi))
 
 
-def _phi(x: Tensor) -> Tensor:  # the standard normal density
-    return S.exp(-0.5 * S.mul(x, x)) * _INV_SQRT_2PI
-
-
 def _erf(c: Tensor) -> Tensor:
     return S.compose_derivative(c, torch.erf(c[0]), _erf_prime)
 
 
 def _erfc(c: Tensor) -> Tensor:
     return S.compose_derivative(c, torch.erfc(c[0]), lambda x: -_erf_prime(x))
-
-
-def _normal_cdf(c: Tensor) -> Tensor:
-    # 0.5 erfc(-x / sqrt 2): no cancellation for very negative x (1 + erf would give 0)
-    return S.compose_derivative(c, 0.5 * torch.erfc(-c[0] * _SQRT1_2), _phi)
-
-
-def _softplus_smooth(c: Tensor, beta: float) -> Tensor:
-    # d softplus = sigmoid(beta x) dx: bounded, with no log1p(exp) overflow in the series
-    return S.compose_derivative(c, F.softplus(c[0], beta), lambda x: R.sigmoid(beta * x))
 
 
 for _n, _k in (("erf", _erf), ("erfc", _erfc)):
@@ -99,57 +86,120 @@ def silu(a: HyperTensor, inplace: bool = False) -> HyperTensor:
     return wrap(torch.stack([F.silu(xs[0]), *R.silu_higher(xs)], 0))
 
 
+def _mul_terms(a: Sequence[Tensor], b: Sequence[Tensor], lo: int = 0) -> list[Tensor]:
+    """Coefficients ``lo..K`` of the Cauchy product of two coefficient lists, summed in the
+    order of :func:`torch_hyper._series.bilinear` (``p = 0..j``): the same values."""
+    return [S._total(a[p] * b[j - p] for p in range(j + 1)) for j in range(lo, len(a))]
+
+
+def _exp_terms(xs: Sequence[Tensor]) -> list[Tensor]:
+    """:func:`torch_hyper._series.exp` on a coefficient list, the same operations."""
+    out = [torch.exp(xs[0])]
+    for j in range(1, len(xs)):
+        out.append(S._total(p * xs[p] * out[j - p] for p in range(1, j + 1)) / j)
+    return out
+
+
+def _integral_terms(xs: Sequence[Tensor], fprime: Any) -> list[Tensor]:
+    """Coefficients ``1..K`` of :func:`torch_hyper._series.compose_derivative` on lists (the
+    same operations): ``fprime`` maps coefficients ``0..K-1`` of ``x`` to those of ``f'(x)``."""
+    order = len(xs) - 1
+    dx = [xs[m + 1] * (m + 1) for m in range(order)]
+    g = _mul_terms(fprime(xs[:order]), dx)
+    return [g[j - 1] / j for j in range(1, order + 1)]
+
+
+def _normal_cdf_terms(xs: Sequence[Tensor]) -> list[Tensor]:
+    def phi(x: Sequence[Tensor]) -> list[Tensor]:  # the standard normal density, as _phi
+        return [e * _INV_SQRT_2PI for e in _exp_terms([-0.5 * q for q in _mul_terms(x, x)])]
+
+    # 0.5 erfc(-x / sqrt 2): no cancellation for very negative x (1 + erf would give 0)
+    return [0.5 * torch.erfc(-xs[0] * _SQRT1_2), *_integral_terms(xs, phi)]
+
+
+def _softplus_terms(xs: Sequence[Tensor], beta: float) -> list[Tensor]:
+    """Coefficients ``1..K`` of ``softplus(x)``'s smooth piece from ``x``'s."""
+    # d softplus = sigmoid(beta x) dx: bounded, with no log1p(exp) overflow in the series
+    return _integral_terms(xs, lambda x: R._sigmoid_terms([beta * t for t in x]))
+
+
+def _stack(xs: Sequence[Tensor]) -> HyperTensor:
+    return wrap(torch.stack(torch.broadcast_tensors(*xs), 0))
+
+
+# The smooth composites below read their argument by one ``unbind`` and form one stack at the
+# end (see ``_series._UNBIND``): a splice of torch's primal into a series (``_with``) and each
+# read of one coefficient would write a zero-filled gradient of the whole stack
 @implements(F.gelu)
 def gelu(a: HyperTensor, approximate: str = "none") -> HyperTensor:
-    c = a._coeffs
-    p0 = F.gelu(c[0], approximate=approximate)  # torch's check of ``approximate``
+    xs = a._coeffs.unbind(0)
+    p0 = F.gelu(xs[0], approximate=approximate)  # torch's check of ``approximate``
     if approximate == "tanh":
         # torch's formula: 0.5 x (1 + tanh(sqrt(2/pi) (x + 0.044715 x^3)))
-        inner = math.sqrt(2.0 / math.pi) * (c + 0.044715 * S.mul(c, S.mul(c, c)))
-        return _with(p0, 0.5 * S.mul(c, one_plus(R.tanh(inner))))
-    return _with(p0, S.mul(c, _normal_cdf(c)))
+        cube = _mul_terms(xs, _mul_terms(xs, xs))
+        inner = [math.sqrt(2.0 / math.pi) * (x + 0.044715 * q) for x, q in zip(xs, cube)]
+        t = R._tanh_terms(inner)
+        t[0] = t[0] + 1  # one_plus
+        return _stack([p0, *(0.5 * q for q in _mul_terms(xs, t, 1))])
+    return _stack([p0, *_mul_terms(xs, _normal_cdf_terms(xs), 1)])
+
+
+def _split(c: Tensor) -> tuple[Tensor, Tensor]:
+    """``(c[0], c[1:])`` by one split: its backward is one concatenation (two reads would each
+    write a zero-filled gradient of the whole stack)."""
+    c0, hi = c.split([1, c.shape[0] - 1])
+    return c0.squeeze(0), hi
 
 
 @implements(F.softplus)
 def softplus(a: HyperTensor, beta: float = 1.0, threshold: float = 20.0) -> HyperTensor:
     c = a._coeffs
-    p0 = F.softplus(c[0], beta, threshold)
-    z = c[0] * beta
-    smooth = _softplus_smooth(_safe(c, ~(z > threshold)), beta)  # a NaN input stays NaN
+    x0, hi = _split(c)
+    p0 = F.softplus(x0, beta, threshold)
+    z = x0 * beta
+    big = z > threshold
+    smooth = _softplus_terms(_safe(c, ~big).unbind(0), beta)  # a NaN input stays NaN
     # at beta x == threshold: the tangent line (torch's first derivative is the smooth
     # piece's, its higher ones are 0: softplus_double_backward masks beta x < threshold)
-    line = torch.sigmoid(z) * c
-    out = torch.where(z > threshold, c, torch.where(z == threshold, line, smooth))
-    return _with(p0, out)
+    line = torch.sigmoid(z) * hi
+    out = torch.where(big, hi, torch.where(z == threshold, line, torch.stack(smooth, 0)))
+    return wrap(torch.cat([p0.unsqueeze(0), out], 0))
 
 
-def _elu_series(c: Tensor, alpha: float, scale: float, input_scale: float) -> Tensor:
-    neg = c[0] <= 0  # torch's elu: x <= 0 takes the exponential piece, 0 included
-    e = S.exp(input_scale * _safe(c, neg)) * (alpha * scale)
+def _elu(a: HyperTensor, real: Any, alpha: float, scale: float, celu: bool = False) -> HyperTensor:
+    """The ELU family: ``scale x`` for ``x > 0``, ``alpha scale (exp(x / s) - 1)`` for ``x <= 0``
+    (``s = alpha`` for ``celu``, else 1), coefficient 0 torch's ``real(x_0)``."""
+    c = a._coeffs
+    x0, hi = _split(c)
+    p0 = real(x0)  # torch's checks first (celu's alpha == 0 error)
+    input_scale = 1.0 / alpha if celu else 1.0
+    neg = x0 <= 0  # torch's elu: x <= 0 takes the exponential piece, 0 included
+    e = _exp_terms((input_scale * _safe(c, neg)).unbind(0))[1:]
+    e_hi = torch.stack(torch.broadcast_tensors(*e), 0) * (alpha * scale)
     # at exactly 0 torch's 1st derivative is the exponential piece's, its higher ones are 0
     # (elu_double_backward masks x < 0): the tangent line
-    line = (alpha * scale * input_scale) * c
-    return torch.where(c[0] == 0, line, torch.where(neg, e, scale * c))
+    line = (alpha * scale * input_scale) * hi
+    out = torch.where(x0 == 0, line, torch.where(neg, e_hi, scale * hi))
+    return wrap(torch.cat([p0.unsqueeze(0), out], 0))
 
 
 @implements(F.elu)
 def elu(a: HyperTensor, alpha: float = 1.0, inplace: bool = False) -> HyperTensor:
     _no_inplace("elu", inplace)
-    return _with(F.elu(a.primal, alpha), _elu_series(a._coeffs, alpha, 1.0, 1.0))
+    return _elu(a, lambda x: F.elu(x, alpha), alpha, 1.0)
 
 
 @implements(F.celu)
 def celu(a: HyperTensor, alpha: float = 1.0, inplace: bool = False) -> HyperTensor:
     _no_inplace("celu", inplace)
-    p0 = F.celu(a.primal, alpha)  # torch's alpha == 0 error
-    return _with(p0, _elu_series(a._coeffs, alpha, 1.0, 1.0 / alpha))
+    return _elu(a, lambda x: F.celu(x, alpha), alpha, 1.0, celu=True)
 
 
 @implements(F.selu)
 def selu(a: HyperTensor, inplace: bool = False) -> HyperTensor:
     _no_inplace("selu", inplace)
     alpha, scale = 1.6732632423543772848170429916717, 1.0507009873554804934193349852946
-    return _with(F.selu(a.primal), _elu_series(a._coeffs, alpha, scale, 1.0))
+    return _elu(a, F.selu, alpha, scale)
 
 
 @implements(F.leaky_relu)
@@ -188,8 +238,10 @@ def relu6(a: HyperTensor, inplace: bool = False) -> HyperTensor:
 @implements(F.mish)
 def mish(a: HyperTensor, inplace: bool = False) -> HyperTensor:
     _no_inplace("mish", inplace)
-    c = a._coeffs
-    return _with(F.mish(c[0]), S.mul(c, R.tanh(_softplus_smooth(c, 1.0))))
+    xs = a._coeffs.unbind(0)
+    p0 = F.mish(xs[0])
+    t = R._tanh_terms([F.softplus(xs[0], 1.0), *_softplus_terms(xs, 1.0)])
+    return _stack([p0, *_mul_terms(xs, t, 1)])
 
 
 @implements(F.softsign)
